@@ -1,0 +1,404 @@
+"""Pure MAVLink codec: datagrams -> typed telemetry, and the encoders the ground side sends.
+
+Dialect ardupilotmega, MAVLink 2.0, imported explicitly from ``pymavlink.dialects.v20`` (no
+environment variables). The decoder scans each datagram itself: bytes that are not part of a
+valid MAVLink 2 frame are skipped and counted, never raised. Each maximal run of skipped bytes
+counts once, under the reason of the first frame candidate in it:
+
+- ``not_mavlink``: no frame start in the run (boot banners, NMEA, noise);
+- ``truncated``: a frame header whose frame runs past the end of the datagram;
+- ``bad_header``: unknown incompatibility flags;
+- ``bad_crc``: checksum mismatch (CRC_EXTRA included);
+- ``bad_length``: valid checksum but a payload longer than the message allows;
+- ``unknown_msg_id``: a message id the dialect does not define;
+- ``decode_error``: pymavlink could not build the message.
+
+Valid MAVLink 1 frames are skipped and counted as ``mavlink1`` (the fleet speaks v2 only).
+``skipped_bytes`` counts bytes; ``frames`` counts good frames. Signed frames are accepted
+without checking the signature (no key is configured).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.mavlink.autopilots import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    Params7,
+    detect_autopilot,
+    mode_name,
+)
+from gcs.mavlink.messages import (
+    UINT16_MAX,
+    AutopilotVersion,
+    BatteryStatus,
+    CommandAck,
+    ExtendedSysState,
+    GlobalPosition,
+    Heartbeat,
+    HomePosition,
+    LandedState,
+    LocalPosition,
+    Message,
+    OtherMessage,
+    ParamValue,
+    StatusText,
+    SysStatus,
+    battery_pack_voltage_v,
+)
+
+MAGIC_V2 = 0xFD
+MAGIC_V1 = 0xFE
+HEADER_V2_LEN = 10
+HEADER_V1_LEN = 6
+CHECKSUM_LEN = 2
+SIGNATURE_LEN = 13
+IFLAG_SIGNED = 0x01
+MIN_V2_FRAME_LEN = HEADER_V2_LEN + CHECKSUM_LEN
+
+MAV_TYPE_GCS = 6
+MAV_COMP_ID_MISSIONPLANNER = 190
+MAV_COMP_ID_AUTOPILOT1 = 1
+MAV_FRAME_LOCAL_NED = 1
+MAV_STATE_ACTIVE = 4
+
+TYPE_MASK_VELOCITY_ONLY = 0x0DC7
+"""SET_POSITION_TARGET_LOCAL_NED: ignore position, acceleration, yaw and yaw rate (3527)."""
+TYPE_MASK_POSITION_VELOCITY = 0x0DC0
+"""SET_POSITION_TARGET_LOCAL_NED: position and velocity used; acceleration, yaw, yaw rate not."""
+
+DECODE_REASONS = (
+    "not_mavlink", "truncated", "bad_header", "bad_crc", "bad_length", "unknown_msg_id",
+    "decode_error",
+)
+
+_MAP: dict[int, Any] = mavlink2.mavlink_map
+
+
+@dataclass(frozen=True, slots=True)
+class Frame:
+    """One valid frame of a datagram: its exact bytes and its typed message."""
+
+    raw: bytes
+    msg_id: int
+    message: Message
+
+
+def _crc_ok(frame: bytes, crc_extra: int) -> bool:
+    body_end = len(frame) - CHECKSUM_LEN
+    crc = mavlink2.x25crc(frame[1:body_end] + bytes((crc_extra,))).crc
+    return crc == frame[body_end] | frame[body_end + 1] << 8
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, (bytes, bytearray)):
+        return bytes(value).split(b"\x00", 1)[0].decode("utf-8", errors="replace")
+    return str(value).split("\x00", 1)[0]
+
+
+def _to_heartbeat(m: Any, sysid: int, compid: int) -> Heartbeat:
+    kind = detect_autopilot(m.autopilot)
+    return Heartbeat(
+        sysid, compid, m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status,
+        bool(m.base_mode & MAV_MODE_FLAG_SAFETY_ARMED), kind, mode_name(kind, m.custom_mode),
+    )
+
+
+def _to_battery(m: Any, sysid: int, compid: int) -> BatteryStatus:
+    pack_v, cells_v, measured = battery_pack_voltage_v(list(m.voltages), list(m.voltages_ext))
+    return BatteryStatus(
+        sysid, compid, m.id, pack_v, cells_v, measured,
+        None if m.current_battery == -1 else m.current_battery / 100.0,
+        None if m.battery_remaining == -1 else int(m.battery_remaining),
+        None if m.temperature == 32767 else m.temperature / 100.0,
+    )
+
+
+def _to_sys_status(m: Any, sysid: int, compid: int) -> SysStatus:
+    return SysStatus(
+        sysid, compid,
+        None if m.voltage_battery == UINT16_MAX else m.voltage_battery / 1000.0,
+        None if m.current_battery == -1 else m.current_battery / 100.0,
+        None if m.battery_remaining == -1 else int(m.battery_remaining),
+        m.onboard_control_sensors_health,
+    )
+
+
+def _to_global(m: Any, sysid: int, compid: int) -> GlobalPosition:
+    return GlobalPosition(
+        sysid, compid, m.time_boot_ms, m.lat * 1e-7, m.lon * 1e-7, m.alt / 1000.0,
+        m.relative_alt / 1000.0, (m.vx / 100.0, m.vy / 100.0, m.vz / 100.0),
+        None if m.hdg == UINT16_MAX else m.hdg / 100.0,
+    )
+
+
+def _to_local(m: Any, sysid: int, compid: int) -> LocalPosition:
+    return LocalPosition(
+        sysid, compid, m.time_boot_ms, (float(m.x), float(m.y), float(m.z)),
+        (float(m.vx), float(m.vy), float(m.vz)),
+    )
+
+
+def _to_ext_state(m: Any, sysid: int, compid: int) -> ExtendedSysState:
+    landed = m.landed_state if m.landed_state in LandedState._value2member_map_ else 0
+    return ExtendedSysState(sysid, compid, m.vtol_state, LandedState(landed))
+
+
+def _to_ack(m: Any, sysid: int, compid: int) -> CommandAck:
+    return CommandAck(
+        sysid, compid, m.command, m.result, m.progress, m.result_param2, m.target_system,
+        m.target_component,
+    )
+
+
+def _to_home(m: Any, sysid: int, compid: int) -> HomePosition:
+    return HomePosition(
+        sysid, compid, m.latitude * 1e-7, m.longitude * 1e-7, m.altitude / 1000.0,
+        (float(m.x), float(m.y), float(m.z)), int(m.time_usec),
+    )
+
+
+_CONVERTERS: dict[int, Callable[[Any, int, int], Message]] = {
+    mavlink2.MAVLINK_MSG_ID_HEARTBEAT: _to_heartbeat,
+    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: _to_battery,
+    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: _to_sys_status,
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: _to_global,
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _to_local,
+    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _to_ext_state,
+    mavlink2.MAVLINK_MSG_ID_COMMAND_ACK: _to_ack,
+    mavlink2.MAVLINK_MSG_ID_STATUSTEXT: lambda m, s, c: StatusText(s, c, m.severity, _text(m.text)),
+    mavlink2.MAVLINK_MSG_ID_HOME_POSITION: _to_home,
+    mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: lambda m, s, c: AutopilotVersion(
+        s, c, m.capabilities, m.flight_sw_version, m.uid
+    ),
+    mavlink2.MAVLINK_MSG_ID_PARAM_VALUE: lambda m, s, c: ParamValue(
+        s, c, _text(m.param_id), float(m.param_value), m.param_type, m.param_index, m.param_count
+    ),
+}
+
+
+class MavlinkCodec:
+    """Bytes <-> typed messages for one ground endpoint (our system and component id).
+
+    Pure: no I/O and no clock. Stateful only in the outgoing sequence number and the
+    ``counters`` of what ``decode`` skipped.
+    """
+
+    def __init__(self, src_system: int = 255, src_component: int = MAV_COMP_ID_MISSIONPLANNER) -> None:
+        if not 1 <= src_system <= 255 or not 0 <= src_component <= 255:
+            raise ValueError(f"bad source ids system={src_system} component={src_component}")
+        self._mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+        self._mav.robust_parsing = True
+        self.src_system = src_system
+        self.src_component = src_component
+        self.counters: Counter[str] = Counter()
+
+    # ----------------------------------------------------------------- decoding
+    def decode(self, datagram: bytes) -> list[Message]:
+        """Typed messages of every valid MAVLink 2 frame in ``datagram``; never raises."""
+        return [frame.message for frame in self.decode_frames(datagram)]
+
+    def decode_frames(self, datagram: bytes) -> list[Frame]:
+        """Like :meth:`decode`, keeping each frame's exact bytes (for the .tlog)."""
+        data = bytes(datagram)
+        frames: list[Frame] = []
+        n = len(data)
+        i = 0
+        run_start = 0
+        run_reason: str | None = None
+
+        def flush(end: int) -> None:
+            if end > run_start:
+                self.counters[run_reason or "not_mavlink"] += 1
+                self.counters["skipped_bytes"] += end - run_start
+
+        while i < n:
+            byte = data[i]
+            if byte == MAGIC_V2:
+                length, reason = self._check_v2(data, i)
+            elif byte == MAGIC_V1:
+                length, reason = self._check_v1(data, i)
+                if reason is None:
+                    flush(i)
+                    self.counters["mavlink1"] += 1
+                    i += length
+                    run_start, run_reason = i, None
+                    continue
+                i += 1  # a 0xFE that starts no good v1 frame is just a stray byte
+                continue
+            else:
+                i += 1
+                continue
+            if reason is None:
+                frame = self._build(data[i:i + length])
+                if isinstance(frame, Frame):
+                    flush(i)
+                    frames.append(frame)
+                    self.counters["frames"] += 1
+                    i += length
+                    run_start, run_reason = i, None
+                    continue
+                reason = frame
+            if run_reason is None:
+                run_reason = reason
+            i += 1
+        flush(n)
+        return frames
+
+    @staticmethod
+    def _check_v2(data: bytes, i: int) -> tuple[int, str | None]:
+        """Frame length at ``i`` and why it is not a valid frame (None when it is)."""
+        if len(data) - i < MIN_V2_FRAME_LEN:
+            return 0, "truncated"
+        payload_len, incompat = data[i + 1], data[i + 2]
+        if incompat & ~IFLAG_SIGNED:
+            return 0, "bad_header"
+        total = HEADER_V2_LEN + payload_len + CHECKSUM_LEN
+        total += SIGNATURE_LEN if incompat & IFLAG_SIGNED else 0
+        if i + total > len(data):
+            return total, "truncated"
+        msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
+        msg_type = _MAP.get(msg_id)
+        if msg_type is None:
+            return total, "unknown_msg_id"
+        end = i + HEADER_V2_LEN + payload_len + CHECKSUM_LEN
+        if not _crc_ok(data[i:end], msg_type.crc_extra):
+            return total, "bad_crc"
+        if payload_len > msg_type.unpacker.size:
+            return total, "bad_length"
+        return total, None
+
+    @staticmethod
+    def _check_v1(data: bytes, i: int) -> tuple[int, str | None]:
+        if len(data) - i < HEADER_V1_LEN + CHECKSUM_LEN:
+            return 0, "truncated"
+        total = HEADER_V1_LEN + data[i + 1] + CHECKSUM_LEN
+        msg_type = _MAP.get(data[i + 5])
+        if i + total > len(data) or msg_type is None:
+            return total, "truncated" if msg_type is not None else "unknown_msg_id"
+        if not _crc_ok(data[i:i + total], msg_type.crc_extra):
+            return total, "bad_crc"
+        return total, None
+
+    def _build(self, raw: bytes) -> Frame | str:
+        """A typed frame from checked bytes, or the reason it failed."""
+        try:
+            m = self._mav.decode(bytearray(raw))
+            header = m.get_header()
+            convert = _CONVERTERS.get(header.msgId)
+            if convert is None:
+                message: Message = OtherMessage(
+                    header.srcSystem, header.srcComponent, header.msgId, m.get_type()
+                )
+            else:
+                message = convert(m, header.srcSystem, header.srcComponent)
+        except Exception:  # noqa: BLE001 - decode never raises: any failure is a counted bad frame
+            return "decode_error"
+        return Frame(raw, header.msgId, message)
+
+    # ----------------------------------------------------------------- encoding
+    def _pack(self, msg: Any) -> bytes:
+        return bytes(msg.pack(self._mav))
+
+    def encode_heartbeat(self) -> bytes:
+        """GCS HEARTBEAT (type GCS 6, autopilot INVALID 8), to send at 1 Hz."""
+        return self._pack(self._mav.heartbeat_encode(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE))
+
+    def encode_velocity_setpoint(
+        self, target_system: int, vel_ned_m_s: ArrayLike, time_boot_ms: int,
+        target_component: int = MAV_COMP_ID_AUTOPILOT1,
+    ) -> bytes:
+        """SET_POSITION_TARGET_LOCAL_NED (84), MAV_FRAME_LOCAL_NED, velocity only (0x0DC7).
+
+        vel_ned_m_s : (3,) float (north, east, down) m/s. ``time_boot_ms``: our time.
+        """
+        vel = _vector3(vel_ned_m_s, "vel_ned_m_s")
+        return self._pack(self._mav.set_position_target_local_ned_encode(
+            _u32(time_boot_ms), target_system, target_component, MAV_FRAME_LOCAL_NED,
+            TYPE_MASK_VELOCITY_ONLY, 0.0, 0.0, 0.0, vel[0], vel[1], vel[2], 0.0, 0.0, 0.0, 0.0, 0.0,
+        ))
+
+    def encode_position_velocity_setpoint(
+        self, target_system: int, pos_ned_m: ArrayLike, vel_ned_m_s: ArrayLike, time_boot_ms: int,
+        target_component: int = MAV_COMP_ID_AUTOPILOT1,
+    ) -> bytes:
+        """SET_POSITION_TARGET_LOCAL_NED with position and velocity (0x0DC0).
+
+        For altitude hold: ArduPilot needs all three position axes when any is used, so the
+        caller passes a full position (e.g. the current horizontal position, down = -altitude)
+        in the vehicle's LOCAL_NED frame, plus the velocity feed-forward. Both (3,) float.
+        """
+        pos = _vector3(pos_ned_m, "pos_ned_m")
+        vel = _vector3(vel_ned_m_s, "vel_ned_m_s")
+        return self._pack(self._mav.set_position_target_local_ned_encode(
+            _u32(time_boot_ms), target_system, target_component, MAV_FRAME_LOCAL_NED,
+            TYPE_MASK_POSITION_VELOCITY, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2],
+            0.0, 0.0, 0.0, 0.0, 0.0,
+        ))
+
+    def encode_command_long(
+        self, target_system: int, command: int, params: Sequence[float] = (),
+        confirmation: int = 0, target_component: int = MAV_COMP_ID_AUTOPILOT1,
+    ) -> bytes:
+        """COMMAND_LONG (76); ``params`` up to 7 floats, the rest zero."""
+        p = _params7(params)
+        return self._pack(self._mav.command_long_encode(
+            target_system, target_component, command, confirmation & 0xFF, *p
+        ))
+
+    def encode_set_message_interval(
+        self, target_system: int, msg_id: int, rate_hz: float, confirmation: int = 0,
+        target_component: int = MAV_COMP_ID_AUTOPILOT1,
+    ) -> bytes:
+        """MAV_CMD_SET_MESSAGE_INTERVAL (511) as COMMAND_LONG; ``rate_hz <= 0`` disables."""
+        return self.encode_command_long(
+            target_system, MAV_CMD_SET_MESSAGE_INTERVAL, set_message_interval_params(msg_id, rate_hz),
+            confirmation, target_component,
+        )
+
+    def encode_request_data_stream(
+        self, target_system: int, stream_id: int, rate_hz: float, start: bool = True,
+        target_component: int = MAV_COMP_ID_AUTOPILOT1,
+    ) -> bytes:
+        """REQUEST_DATA_STREAM (66), the legacy stream request (no acknowledgement)."""
+        rate = int(max(0, min(0xFFFF, round(rate_hz))))
+        return self._pack(self._mav.request_data_stream_encode(
+            target_system, target_component, stream_id, rate, 1 if start else 0
+        ))
+
+    def encode_set_mode(self, target_system: int, custom_mode: int, base_mode: int = 1) -> bytes:
+        """SET_MODE (11) message: no acknowledgement; verify by HEARTBEAT.custom_mode."""
+        return self._pack(self._mav.set_mode_encode(target_system, base_mode, _u32(custom_mode)))
+
+
+def set_message_interval_params(msg_id: int, rate_hz: float) -> Params7:
+    """MAV_CMD_SET_MESSAGE_INTERVAL params: p1 message id, p2 interval us (-1 disables)."""
+    interval_us = 1e6 / rate_hz if rate_hz > 0 else -1.0
+    return (float(msg_id), float(interval_us), 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _params7(params: Sequence[float]) -> Params7:
+    values = [float(p) for p in params]
+    if len(values) > 7:
+        raise ValueError(f"COMMAND_LONG takes at most 7 params, got {len(values)}")
+    values += [0.0] * (7 - len(values))
+    return (values[0], values[1], values[2], values[3], values[4], values[5], values[6])
+
+
+def _vector3(value: ArrayLike, name: str) -> tuple[float, float, float]:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite (3,) vector, got {arr!r}")
+    return float(arr[0]), float(arr[1]), float(arr[2])
+
+
+def _u32(value: int) -> int:
+    return int(value) & 0xFFFFFFFF
