@@ -1,0 +1,263 @@
+"""Density functions phi(q) > 0 over the mission region, and the quadrature used to integrate them.
+
+Every density has ``evaluate(points_ned_m (M, 2)) -> (M,)`` and a ``length_scale_m``: the length
+over which it varies (infinite for the uniform density). Cell moments of a non-uniform density are
+computed by ``triangle_rule``: fan triangles, each split ``4**level`` times until its sub-triangles
+are no larger than the length scale, with a tensor Gauss-Legendre rule on the collapsed square on
+each sub-triangle. For the Gaussian mixture this gives centroids accurate to ~1e-7 of the region
+diameter (tests check <= 1e-4 against a fine reference).
+
+Grid file formats (``GridDensity.from_file``):
+
+* ``.npz`` with arrays ``values`` (H, W), ``origin_ned_m`` (2,) and ``cell_m`` (scalar);
+* ``.npy`` holding ``values`` (H, W): ``origin_ned_m`` and ``cell_m`` must be passed;
+* ``.csv``: H rows of W comma-separated values (row r = north index r, column c = east index c);
+  optional leading comment lines ``# origin_ned_m: <north>, <east>`` and ``# cell_m: <size>``
+  (arguments passed to ``from_file`` take precedence).
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gcs.errors import GeometryError
+
+FloatArray = NDArray[np.float64]
+
+
+class Density(Protocol):
+    """What the partition needs of a density."""
+
+    @property
+    def length_scale_m(self) -> float:
+        """Length over which phi varies; ``math.inf`` for a constant density."""
+        ...
+
+    def evaluate(self, points_ned_m: FloatArray) -> FloatArray:
+        """phi at points (M, 2) -> (M,)."""
+        ...
+
+
+class UniformDensity:
+    """phi(q) = 1 on Q. Cell moments are exact polygon moments."""
+
+    length_scale_m: float = math.inf
+
+    def evaluate(self, points_ned_m: ArrayLike) -> FloatArray:
+        """(M,) ones for points (M, 2)."""
+        p = np.asarray(points_ned_m, dtype=np.float64)
+        return np.ones(p.shape[:-1])
+
+    def __repr__(self) -> str:
+        return "UniformDensity()"
+
+
+class GaussianMixtureDensity:
+    """phi(q) = floor + sum_k w_k exp(-|q - c_k|^2 / (2 sigma_k^2)) (unnormalised bumps).
+
+    Parameters
+    ----------
+    centres_ned_m : (K, 2) float
+    sigmas_m : (K,) float, > 0
+    weights : (K,) float, >= 0 (peak heights above the floor)
+    floor : float >= 0; phi must be positive on Q, so floor > 0 unless the bumps cover Q.
+    """
+
+    def __init__(
+        self,
+        centres_ned_m: ArrayLike,
+        sigmas_m: ArrayLike,
+        weights: ArrayLike,
+        floor: float = 0.0,
+    ) -> None:
+        c = np.array(centres_ned_m, dtype=np.float64)
+        s = np.array(sigmas_m, dtype=np.float64).reshape(-1)
+        w = np.array(weights, dtype=np.float64).reshape(-1)
+        if c.ndim != 2 or c.shape[1] != 2 or c.shape[0] == 0:
+            raise GeometryError(f"Gaussian centres must have shape (K, 2), K >= 1, got {c.shape}")
+        k = c.shape[0]
+        if s.shape != (k,) or w.shape != (k,):
+            raise GeometryError(
+                f"Gaussian sigmas and weights must have shape ({k},), got {s.shape} and {w.shape}"
+            )
+        if not (np.all(np.isfinite(c)) and np.all(np.isfinite(s)) and np.all(np.isfinite(w))):
+            raise GeometryError("Gaussian parameters must be finite")
+        if np.any(s <= 0.0):
+            raise GeometryError("Gaussian sigmas must be > 0")
+        if np.any(w < 0.0):
+            raise GeometryError("Gaussian weights must be >= 0")
+        if not math.isfinite(floor) or floor < 0.0:
+            raise GeometryError(f"density floor must be finite and >= 0, got {floor}")
+        if floor == 0.0 and not np.any(w > 0.0):
+            raise GeometryError("density is identically zero (all weights 0 and floor 0)")
+        for arr in (c, s, w):
+            arr.setflags(write=False)
+        self.centres_ned_m = c
+        self.sigmas_m = s
+        self.weights = w
+        self.floor = float(floor)
+        self._inv2s2 = 1.0 / (2.0 * s * s)
+
+    @property
+    def length_scale_m(self) -> float:
+        """Smallest sigma (m)."""
+        return float(self.sigmas_m.min())
+
+    def evaluate(self, points_ned_m: ArrayLike) -> FloatArray:
+        """phi at points (..., 2) -> (...)."""
+        p = np.asarray(points_ned_m, dtype=np.float64)
+        out = np.full(p.shape[:-1], self.floor)
+        for (cn, ce), a, w in zip(self.centres_ned_m, self._inv2s2, self.weights):
+            dn = p[..., 0] - cn
+            de = p[..., 1] - ce
+            out += w * np.exp(-a * (dn * dn + de * de))
+        return out
+
+    def __repr__(self) -> str:
+        return (
+            f"GaussianMixtureDensity({self.centres_ned_m.tolist()}, {self.sigmas_m.tolist()}, "
+            f"{self.weights.tolist()}, floor={self.floor})"
+        )
+
+
+class GridDensity:
+    """A density sampled on a regular grid, bilinearly interpolated (continuous, piecewise bilinear).
+
+    ``values[r, c]`` is phi at the cell centre ``origin_ned_m + ((r + 0.5) cell_m, (c + 0.5) cell_m)``.
+    Between centres phi is bilinear; beyond the outermost centres it is held at the edge value.
+    Moments over cells are by high-order quadrature on sub-triangles no larger than ``cell_m``
+    (not exact: the bilinear kinks at grid lines limit the accuracy to a small fraction of a cell).
+    """
+
+    def __init__(self, origin_ned_m: ArrayLike, cell_m: float, values: ArrayLike) -> None:
+        o = np.array(origin_ned_m, dtype=np.float64).reshape(-1)
+        v = np.array(values, dtype=np.float64)
+        if o.shape != (2,) or not np.all(np.isfinite(o)):
+            raise GeometryError(f"grid origin must be 2 finite numbers, got {o.tolist()}")
+        if not math.isfinite(cell_m) or cell_m <= 0.0:
+            raise GeometryError(f"grid cell size must be > 0, got {cell_m}")
+        if v.ndim != 2 or v.shape[0] < 1 or v.shape[1] < 1:
+            raise GeometryError(f"grid values must have shape (H, W), got {v.shape}")
+        if not np.all(np.isfinite(v)) or np.any(v <= 0.0):
+            raise GeometryError("grid values must be finite and > 0")
+        o.setflags(write=False)
+        v.setflags(write=False)
+        self.origin_ned_m = o
+        self.cell_m = float(cell_m)
+        self.values = v
+
+    @property
+    def length_scale_m(self) -> float:
+        """The grid cell size (m)."""
+        return self.cell_m
+
+    @classmethod
+    def from_file(
+        cls,
+        path: str | Path,
+        origin_ned_m: ArrayLike | None = None,
+        cell_m: float | None = None,
+    ) -> GridDensity:
+        """Load a grid from ``.npz``, ``.npy`` or ``.csv`` (formats in the module docstring)."""
+        p = Path(path)
+        suffix = p.suffix.lower()
+        origin: ArrayLike | None = origin_ned_m
+        cell: float | None = cell_m
+        try:
+            if suffix == ".npz":
+                with np.load(p) as data:
+                    values = np.array(data["values"], dtype=np.float64)
+                    if origin is None and "origin_ned_m" in data:
+                        origin = np.array(data["origin_ned_m"], dtype=np.float64)
+                    if cell is None and "cell_m" in data:
+                        cell = float(data["cell_m"])
+            elif suffix == ".npy":
+                values = np.array(np.load(p), dtype=np.float64)
+            elif suffix == ".csv":
+                rows: list[list[float]] = []
+                for line in p.read_text().splitlines():
+                    s = line.strip()
+                    if not s:
+                        continue
+                    if s.startswith("#"):
+                        key, _, val = s[1:].partition(":")
+                        if key.strip() == "origin_ned_m" and origin is None:
+                            origin = [float(x) for x in val.split(",")]
+                        elif key.strip() == "cell_m" and cell is None:
+                            cell = float(val)
+                        continue
+                    rows.append([float(x) for x in s.split(",")])
+                if not rows or len({len(r) for r in rows}) != 1:
+                    raise GeometryError(f"{p}: grid CSV rows must be non-empty and of equal length")
+                values = np.array(rows)
+            else:
+                raise GeometryError(f"{p}: unknown grid file type {suffix!r} (.npz, .npy, .csv)")
+        except (OSError, KeyError, ValueError) as exc:
+            if isinstance(exc, GeometryError):
+                raise
+            raise GeometryError(f"{p}: cannot read density grid: {exc}") from exc
+        if origin is None or cell is None:
+            raise GeometryError(f"{p}: grid origin_ned_m and cell_m are required")
+        return cls(origin, float(cell), values)
+
+    def evaluate(self, points_ned_m: ArrayLike) -> FloatArray:
+        """Bilinear phi at points (..., 2) -> (...)."""
+        p = np.asarray(points_ned_m, dtype=np.float64)
+        h, w = self.values.shape
+        fr = np.clip((p[..., 0] - self.origin_ned_m[0]) / self.cell_m - 0.5, 0.0, h - 1.0)
+        fc = np.clip((p[..., 1] - self.origin_ned_m[1]) / self.cell_m - 0.5, 0.0, w - 1.0)
+        r0 = np.minimum(np.floor(fr).astype(np.intp), max(h - 2, 0))
+        c0 = np.minimum(np.floor(fc).astype(np.intp), max(w - 2, 0))
+        r1 = np.minimum(r0 + 1, h - 1)
+        c1 = np.minimum(c0 + 1, w - 1)
+        tr = fr - r0
+        tc = fc - c0
+        v = self.values
+        top = v[r0, c0] * (1.0 - tc) + v[r0, c1] * tc
+        bot = v[r1, c0] * (1.0 - tc) + v[r1, c1] * tc
+        return top * (1.0 - tr) + bot * tr
+
+    def __repr__(self) -> str:
+        return f"GridDensity({self.origin_ned_m.tolist()}, {self.cell_m}, values{self.values.shape})"
+
+
+# --------------------------------------------------------------------------- quadrature rules
+@lru_cache(maxsize=None)
+def gauss_legendre_01(n: int) -> tuple[FloatArray, FloatArray]:
+    """n-point Gauss-Legendre nodes (n,) and weights (n,) on [0, 1] (weights sum to 1)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+@lru_cache(maxsize=None)
+def triangle_rule(n: int, level: int) -> tuple[FloatArray, FloatArray]:
+    """Composite rule on the reference triangle: barycentric coefficients (P, 3), weights (P,).
+
+    A point is ``coef @ [A, B, C]``; weights sum to 1 (multiply by the triangle area).
+    ``n`` x ``n`` collapsed-square Gauss-Legendre on each of ``4**level`` sub-triangles.
+    """
+    t, wt = gauss_legendre_01(n)
+    u, v = np.meshgrid(t, t, indexing="ij")
+    u = u.ravel()
+    v = v.ravel()
+    base_w = (np.outer(wt, wt).ravel() * u) * 2.0
+    base = np.stack([1.0 - u, u * (1.0 - v), u * v], axis=1)
+    tris = [np.eye(3)]
+    for _ in range(level):
+        nxt = []
+        for tri in tris:
+            a, b, c = tri
+            ab, bc, ca = (a + b) / 2, (b + c) / 2, (c + a) / 2
+            nxt += [np.array(x) for x in ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])]
+        tris = nxt
+    coef = np.concatenate([base @ tri for tri in tris], axis=0)
+    w = np.tile(base_w, len(tris)) / len(tris)
+    coef.setflags(write=False)
+    w.setflags(write=False)
+    return coef, w

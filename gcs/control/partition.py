@@ -1,0 +1,381 @@
+"""Voronoi partition of generators clipped to the convex region Q, with cell moments.
+
+All cells are computed at once: every cell starts as Q and is clipped (vectorised
+Sutherland-Hodgman on padded arrays) by the bisector half-planes of its candidate neighbours
+(Delaunay neighbours; all pairs for small or collinear sets). The weak inequality of the paper is
+kept: a point on a bisector belongs to both cells.
+
+Each polygon edge carries a label: the index ``j >= 0`` of the neighbour whose bisector it lies on,
+``BOUNDARY`` for an edge of Q, or ``SPLIT`` for a split line between coincident generators.
+
+Degenerate inputs:
+
+* **Coincident generators** (closer than ``1e-10`` of Q's diameter) share one Voronoi cell; the rule
+  is to split it into equal-angle wedges about the common point, the first wedge boundary pointing
+  north, wedges assigned counter-clockwise in index order. Each gets a convex, non-empty cell, the
+  masses still add up, and their centroids differ, so a coverage law moves them apart. Split edges
+  are treated as fixed (no Jacobian terms: the bisector is undefined there).
+* **A generator on the boundary of Q** needs nothing special (its cell is clipped by Q as usual).
+* **1 generator**: its cell is Q. **2 generators**: one bisector.
+* **Collinear generators** (Delaunay fails): neighbours are the consecutive points along the line.
+* **A generator outside Q** may get an empty cell: mass 0 and centroid = its own position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import Delaunay, QhullError, cKDTree
+
+from gcs.control.density import Density, UniformDensity, triangle_rule
+from gcs.control.region import ConvexRegion
+from gcs.errors import GeometryError
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+BOUNDARY = -1
+SPLIT = -2
+_ALL_PAIRS_MAX = 10
+_COINCIDENT_REL = 1e-10
+_EDGE_REL = 1e-12
+
+
+@dataclass(frozen=True)
+class Partition:
+    """Clipped Voronoi cells of N generators and their moments.
+
+    Attributes
+    ----------
+    positions_ned_m : (N, 2) generators.
+    vertices_ned_m : (N, W, 2) cell corners, CCW, padded; row i valid up to ``counts[i]``.
+    counts : (N,) int, number of corners of each cell (0 for an empty cell).
+    labels : (N, W) int, label of the edge from corner k to corner k+1 (see module docstring).
+    masses : (N,) M_i = int phi over the cell.
+    moments_ned_m : (N, 2) L_i = int q phi over the cell.
+    centroids_ned_m : (N, 2) C_i = L_i / M_i.
+    pair_i, pair_j : (P,) int, directed shared edges: cell pair_i[p] has an edge on the bisector
+        with pair_j[p] of positive length (each unordered pair appears in both directions).
+    edge_a_ned_m, edge_b_ned_m : (P, 2) endpoints of that edge (as computed in cell pair_i).
+    """
+
+    positions_ned_m: FloatArray
+    vertices_ned_m: FloatArray
+    counts: IntArray
+    labels: IntArray
+    masses: FloatArray
+    moments_ned_m: FloatArray
+    centroids_ned_m: FloatArray
+    pair_i: IntArray
+    pair_j: IntArray
+    edge_a_ned_m: FloatArray
+    edge_b_ned_m: FloatArray
+
+    @property
+    def n(self) -> int:
+        """Number of generators."""
+        return int(self.positions_ned_m.shape[0])
+
+    def cell(self, i: int) -> FloatArray:
+        """(K_i, 2) corners of cell i, CCW (K_i = 0 for an empty cell)."""
+        return self.vertices_ned_m[i, : self.counts[i]].copy()
+
+    @property
+    def cells(self) -> list[FloatArray]:
+        """Every cell's corners as a list of (K_i, 2) arrays."""
+        return [self.cell(i) for i in range(self.n)]
+
+    def neighbours(self, i: int) -> IntArray:
+        """Sorted indices of the Voronoi neighbours of generator i (shared edge of positive length)."""
+        return np.unique(self.pair_j[self.pair_i == i])
+
+
+# --------------------------------------------------------------------------- candidates
+def _coincident_groups(x: FloatArray, tol: float) -> list[list[int]]:
+    """Groups (sorted, size >= 2) of generators closer than tol to each other (transitively)."""
+    n = len(x)
+    if n < 2:
+        return []
+    if n <= 64:
+        d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=2)
+        ii, jj = np.nonzero(np.triu(d2 <= tol * tol, k=1))
+        pairs = list(zip(ii.tolist(), jj.tolist()))
+    else:
+        pairs = list(cKDTree(x).query_pairs(tol))
+    if not pairs:
+        return []
+    parent = list(range(n))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b in pairs:
+        ra, rb = find(a), find(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    groups: dict[int, list[int]] = {}
+    for a in range(n):
+        groups.setdefault(find(a), []).append(a)
+    return [sorted(g) for g in groups.values() if len(g) > 1]
+
+
+def _candidate_pairs(x: FloatArray) -> tuple[IntArray, IntArray]:
+    """Directed candidate neighbour pairs (i, j), i != j, containing every Voronoi neighbour pair."""
+    n = len(x)
+    if n <= _ALL_PAIRS_MAX:
+        ii, jj = np.nonzero(~np.eye(n, dtype=bool))
+        return ii.astype(np.intp), jj.astype(np.intp)
+    try:
+        tri = Delaunay(x)
+    except QhullError:
+        return _collinear_pairs(x)
+    indptr, indices = tri.vertex_neighbor_vertices
+    ii = np.repeat(np.arange(n, dtype=np.intp), np.diff(indptr))
+    jj = indices.astype(np.intp)
+    if len(tri.coplanar):
+        # points Qhull left out (near-duplicates): give them their nearest vertex's neighbourhood
+        extra_i: list[int] = []
+        extra_j: list[int] = []
+        for p, _, v in tri.coplanar.tolist():
+            hood = [v, *indices[indptr[v] : indptr[v + 1]].tolist()]
+            for q in hood:
+                if q != p:
+                    extra_i += [p, q]
+                    extra_j += [q, p]
+        ii = np.concatenate([ii, np.array(extra_i, dtype=np.intp)])
+        jj = np.concatenate([jj, np.array(extra_j, dtype=np.intp)])
+        key = np.unique(ii * n + jj)
+        ii, jj = key // n, key % n
+    return ii, jj
+
+
+def _collinear_pairs(x: FloatArray) -> tuple[IntArray, IntArray]:
+    """Neighbours of collinear points: consecutive along the line (and ties at equal positions)."""
+    n = len(x)
+    centred = x - x.mean(axis=0)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)
+    order = np.argsort(centred @ vt[0], kind="stable")
+    # neighbours at distance 1 and 2 in sorted order cover coincident pairs on the line
+    a = np.concatenate([order[:-1], order[:-2]])
+    b = np.concatenate([order[1:], order[2:]])
+    ii = np.concatenate([a, b]).astype(np.intp)
+    jj = np.concatenate([b, a]).astype(np.intp)
+    key = np.unique(ii * n + jj)
+    return key // n, key % n
+
+
+def _constraints(
+    x: FloatArray, tol: float
+) -> tuple[FloatArray, FloatArray, IntArray, NDArray[np.bool_]]:
+    """Half-planes a.q <= b per cell, padded: a (N, C, 2), b (N, C), label (N, C), valid (N, C)."""
+    n = len(x)
+    ii, jj = _candidate_pairs(x)
+    groups = _coincident_groups(x, tol)
+    extra_a: list[FloatArray] = []
+    extra_b: list[float] = []
+    extra_i: list[int] = []
+    if groups:
+        gid = np.full(n, -1, dtype=np.intp)
+        for g_index, g in enumerate(groups):
+            gid[g] = g_index
+        # members share their non-member candidates; bisectors between members are dropped
+        add_i: list[int] = []
+        add_j: list[int] = []
+        for g in groups:
+            hood = set(jj[np.isin(ii, g)].tolist()) | set(ii[np.isin(jj, g)].tolist())
+            hood -= set(g)
+            for m in g:
+                for q in hood:
+                    add_i += [m, q]
+                    add_j += [q, m]
+        ii = np.concatenate([ii, np.array(add_i, dtype=np.intp)])
+        jj = np.concatenate([jj, np.array(add_j, dtype=np.intp)])
+        keep = (gid[ii] < 0) | (gid[ii] != gid[jj])
+        key = np.unique(ii[keep] * n + jj[keep])
+        ii, jj = key // n, key % n
+        for g in groups:
+            m = len(g)
+            p = x[g[0]]
+            for k, member in enumerate(g):
+                for ang, sign in ((2.0 * np.pi * k / m, 1.0), (2.0 * np.pi * (k + 1) / m, -1.0)):
+                    u = np.array([np.cos(ang), np.sin(ang)])
+                    a = sign * np.array([u[1], -u[0]])
+                    extra_a.append(a)
+                    extra_b.append(float(a @ p))
+                    extra_i.append(member)
+    a_pair = x[jj] - x[ii]
+    b_pair = 0.5 * np.einsum("ij,ij->i", a_pair, x[jj] + x[ii])
+    lab_pair = jj.copy()
+    if extra_i:
+        ii = np.concatenate([ii, np.array(extra_i, dtype=np.intp)])
+        a_pair = np.concatenate([a_pair, np.array(extra_a)])
+        b_pair = np.concatenate([b_pair, np.array(extra_b)])
+        lab_pair = np.concatenate([lab_pair, np.full(len(extra_i), SPLIT, dtype=np.intp)])
+    order = np.argsort(ii, kind="stable")
+    ii, a_pair, b_pair, lab_pair = ii[order], a_pair[order], b_pair[order], lab_pair[order]
+    deg = np.bincount(ii, minlength=n)
+    c_max = int(deg.max()) if len(ii) else 0
+    start = np.concatenate([[0], np.cumsum(deg)[:-1]])
+    col = np.arange(len(ii)) - start[ii]
+    a = np.zeros((n, c_max, 2))
+    b = np.ones((n, c_max))
+    lab = np.full((n, c_max), BOUNDARY, dtype=np.intp)
+    valid = np.zeros((n, c_max), dtype=bool)
+    a[ii, col] = a_pair
+    b[ii, col] = b_pair
+    lab[ii, col] = lab_pair
+    valid[ii, col] = True
+    return a, b, lab, valid
+
+
+# --------------------------------------------------------------------------- clipping
+def _clip(
+    poly: FloatArray, cnt: IntArray, lab: IntArray, a: FloatArray, b: FloatArray, new_lab: IntArray
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """Clip every padded convex polygon (R, W, 2) by its half-plane a (R, 2) . q <= b (R,)."""
+    r, w = poly.shape[:2]
+    k = np.arange(w)
+    valid = k[None, :] < cnt[:, None]
+    s = poly[..., 0] * a[:, None, 0] + poly[..., 1] * a[:, None, 1] - b[:, None]
+    nxt = np.where(k[None, :] + 1 < cnt[:, None], k[None, :] + 1, 0)
+    rows = np.arange(r)[:, None]
+    pn = poly[rows, nxt]
+    sn = s[rows, nxt]
+    ins = s <= 0.0
+    emit1 = valid & ins
+    emit2 = valid & (ins != (sn <= 0.0))
+    denom = np.where(emit2, s - sn, 1.0)
+    t = np.where(emit2, s / denom, 0.0)
+    xpt = poly + t[..., None] * (pn - poly)
+    cand = np.stack([poly, xpt], axis=2).reshape(r, 2 * w, 2)
+    mask = np.stack([emit1, emit2], axis=2).reshape(r, 2 * w)
+    labs = np.stack([lab, np.where(ins, new_lab[:, None], lab)], axis=2).reshape(r, 2 * w)
+    new_cnt = mask.sum(axis=1)
+    w_out = max(int(new_cnt.max()), 1)
+    pos = np.cumsum(mask, axis=1) - 1
+    ri, ci = np.nonzero(mask)
+    out = np.zeros((r, w_out, 2))
+    out_lab = np.full((r, w_out), BOUNDARY, dtype=np.intp)
+    out[ri, pos[ri, ci]] = cand[ri, ci]
+    out_lab[ri, pos[ri, ci]] = labs[ri, ci]
+    return out, new_cnt.astype(np.intp), out_lab
+
+
+def clip_cells(
+    positions_ned_m: FloatArray, region: ConvexRegion
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """Padded clipped Voronoi cells: vertices (N, W, 2), counts (N,), edge labels (N, W)."""
+    x = positions_ned_m
+    n = len(x)
+    tol = _COINCIDENT_REL * region.diameter_m
+    q = region.vertices_ned_m
+    poly = np.broadcast_to(q, (n, len(q), 2)).copy()
+    cnt = np.full(n, len(q), dtype=np.intp)
+    lab = np.full((n, len(q)), BOUNDARY, dtype=np.intp)
+    if n == 1:
+        return poly, cnt, lab
+    a, b, clab, valid = _constraints(x, tol)
+    n_active = valid.sum(axis=0)
+    for c in range(a.shape[1]):
+        if n_active[c] == n:
+            poly, cnt, lab = _clip(poly, cnt, lab, a[:, c], b[:, c], clab[:, c])
+        else:
+            rows = np.nonzero(valid[:, c])[0]
+            p2, c2, l2 = _clip(poly[rows], cnt[rows], lab[rows], a[rows, c], b[rows, c], clab[rows, c])
+            w = max(poly.shape[1], p2.shape[1])
+            if w > poly.shape[1]:
+                poly = np.pad(poly, ((0, 0), (0, w - poly.shape[1]), (0, 0)))
+                lab = np.pad(lab, ((0, 0), (0, w - lab.shape[1])), constant_values=BOUNDARY)
+            poly[rows] = 0.0
+            poly[rows, : p2.shape[1]] = p2
+            lab[rows] = BOUNDARY
+            lab[rows, : l2.shape[1]] = l2
+            cnt[rows] = c2
+    cnt = np.where(cnt >= 3, cnt, 0)
+    return poly, cnt, lab
+
+
+# --------------------------------------------------------------------------- moments
+def polygon_moments(
+    poly: FloatArray, cnt: IntArray, density: Density
+) -> tuple[FloatArray, FloatArray]:
+    """Mass (N,) and first moment (N, 2) of padded CCW polygons (N, W, 2) under ``density``."""
+    n, w = poly.shape[:2]
+    k = np.arange(w)
+    if isinstance(density, UniformDensity):
+        valid = k[None, :] < cnt[:, None]
+        nxt = np.where(k[None, :] + 1 < cnt[:, None], k[None, :] + 1, 0)
+        pn = poly[np.arange(n)[:, None], nxt]
+        cross = np.where(valid, poly[..., 0] * pn[..., 1] - pn[..., 0] * poly[..., 1], 0.0)
+        mass = 0.5 * cross.sum(axis=1)
+        moment = ((poly + pn) * cross[..., None]).sum(axis=1) / 6.0
+        return mass, moment
+    # fan triangles (corner 0, corner k, corner k+1), k = 1 .. cnt-2
+    tri_mask = (k[None, :] >= 1) & (k[None, :] <= cnt[:, None] - 2)
+    ci, kk = np.nonzero(tri_mask)
+    p0 = poly[ci, 0]
+    p1 = poly[ci, kk]
+    p2 = poly[ci, kk + 1]
+    e1 = p1 - p0
+    e2 = p2 - p0
+    area = 0.5 * (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    mass = np.zeros(n)
+    moment = np.zeros((n, 2))
+    if len(ci) == 0:
+        return mass, moment
+    size = np.sqrt(np.maximum.reduce([(e1**2).sum(1), (e2**2).sum(1), ((p2 - p1) ** 2).sum(1)]))
+    level = np.clip(np.ceil(np.log2(np.maximum(size / density.length_scale_m, 1e-300))), 0, 6)
+    level = level.astype(np.intp)
+    for lv in np.unique(level):
+        sel = np.nonzero(level == lv)[0]
+        coef, wts = triangle_rule(7, int(lv))
+        pts = (
+            coef[None, :, 0, None] * p0[sel, None, :]
+            + coef[None, :, 1, None] * p1[sel, None, :]
+            + coef[None, :, 2, None] * p2[sel, None, :]
+        )
+        f = density.evaluate(pts) * wts[None, :] * area[sel, None]
+        mass += np.bincount(ci[sel], weights=f.sum(axis=1), minlength=n)
+        moment[:, 0] += np.bincount(ci[sel], weights=(f * pts[..., 0]).sum(axis=1), minlength=n)
+        moment[:, 1] += np.bincount(ci[sel], weights=(f * pts[..., 1]).sum(axis=1), minlength=n)
+    return mass, moment
+
+
+def _shared_edges(
+    poly: FloatArray, cnt: IntArray, lab: IntArray, tol: float
+) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
+    """Directed shared edges (pair_i, pair_j, a (P, 2), b (P, 2)) of positive length."""
+    n, w = poly.shape[:2]
+    k = np.arange(w)
+    nxt = np.where(k[None, :] + 1 < cnt[:, None], k[None, :] + 1, 0)
+    pn = poly[np.arange(n)[:, None], nxt]
+    length2 = ((pn - poly) ** 2).sum(axis=2)
+    sel = (k[None, :] < cnt[:, None]) & (lab >= 0) & (length2 > tol * tol)
+    ri, ci = np.nonzero(sel)
+    return ri.astype(np.intp), lab[ri, ci], poly[ri, ci], pn[ri, ci]
+
+
+def compute_partition(
+    positions_ned_m: ArrayLike, region: ConvexRegion, density: Density | None = None
+) -> Partition:
+    """Clipped Voronoi partition of generators (N, 2), N >= 1, with masses and centroids."""
+    x = np.array(positions_ned_m, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 2 or x.shape[0] < 1:
+        raise GeometryError(f"generator positions must have shape (N, 2), N >= 1, got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise GeometryError("generator positions must be finite")
+    dens: Density = UniformDensity() if density is None else density
+    poly, cnt, lab = clip_cells(x, region)
+    mass, moment = polygon_moments(poly, cnt, dens)
+    ok = (cnt >= 3) & (mass > 0.0)
+    safe = np.where(ok, mass, 1.0)
+    centroid = np.where(ok[:, None], moment / safe[:, None], x)
+    mass = np.where(ok, mass, 0.0)
+    pi, pj, ea, eb = _shared_edges(poly, cnt, lab, _EDGE_REL * region.diameter_m)
+    x.setflags(write=False)
+    return Partition(x, poly, cnt, lab, mass, moment, centroid, pi, pj, ea, eb)
