@@ -1,0 +1,509 @@
+"""Mission config: frozen dataclasses and ``load_config(path)``, which validates everything before
+anything flies (schema in docs/DESIGN.md; mission frame NED, points are ``(north_m, east_m)``).
+
+Each failure is a :class:`gcs.errors.ConfigError` naming the dotted field (``vehicles[2].access_ned_m``).
+Paths in the file (battery models, density grids) are relative to the config file's directory.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from gcs import config_checks as cc
+from gcs.errors import BatteryModelError, ConfigError, GcsError, GeometryError
+
+LAWS = ("paper", "shared-gain", "lloyd")
+AUTOPILOTS = ("arducopter", "px4")
+DENSITY_KINDS = ("uniform", "gaussian", "grid")
+SHUTDOWN_MODES = ("return", "land")
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """Mission timing and the scheduler: at most ``field_count`` vehicles in the field."""
+    duration_s: float | None
+    cycles: int | None
+    field_count: int
+    control_rate_hz: float = 10.0
+    launch_interval_s: float = 120.0
+    swap_s: float = 25.0
+    charged_voltage_v: float = 12.0
+    altitude_tolerance_m: float = 0.3
+    action_retries: int = 3
+    action_backoff_s: float = 2.0
+    action_timeout_s: float = 30.0
+    shutdown: str = "return"
+
+
+@dataclass(frozen=True)
+class OriginConfig:
+    """Mission origin (the tangent point of the NED frame)."""
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class RegionConfig:
+    """Q as NED vertices; ``vertices_latlon_deg`` kept when the file gave lat/lon."""
+    vertices_ned_m: tuple[Point, ...]
+    vertices_latlon_deg: tuple[Point, ...] | None = None
+
+
+@dataclass(frozen=True)
+class GaussianComponent:
+    centre_ned_m: Point
+    sigma_m: float
+    weight: float
+
+
+@dataclass(frozen=True)
+class DensityConfig:
+    """phi on Q: ``uniform``, ``gaussian`` (components + floor) or ``grid`` (a file)."""
+    kind: str = "uniform"
+    floor: float = 0.0
+    components: tuple[GaussianComponent, ...] = ()
+    file: Path | None = None
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Control-law gains and the energy model's voltages (SPEC §3-§4)."""
+    law: str = "lloyd"
+    gamma: float = 1.0
+    kappa: float = 1.0
+    gamma_alpha: float = 10.0
+    eps: float = 1.0e-3
+    v_s_v: float = 11.0
+    v_empty_v: float = 9.9
+    margin_s: float = 30.0
+    sensor_radius_m: float = 1.0
+    arrive_radius_m: float = 0.1
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The shared MAVLink endpoint and link timing."""
+    connection: str | None = None
+    gcs_system_id: int = 255
+    heartbeat_timeout_s: float = 3.0
+    telemetry_rate_hz: float = 10.0
+    command_timeout_s: float = 1.0
+    command_retries: int = 3
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One vehicle; ``connection`` and ``battery_model`` are resolved (never None)."""
+    system_id: int
+    base_ned_m: Point
+    access_ned_m: Point
+    altitude_m: float
+    speed_limit_m_s: float
+    connection: str
+    battery_model: Path
+    autopilot: str = "arducopter"
+    access_edge: int = 0
+
+
+@dataclass(frozen=True)
+class SimVehicleConfig:
+    capacity_scale: float = 1.0
+    voltage_bias_v: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    speedup: float = 1.0
+    seed: int = 0
+    vehicles: Mapping[int, SimVehicleConfig] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    mission: MissionSettings
+    region: RegionConfig
+    density: DensityConfig
+    control: ControlConfig
+    link: LinkConfig
+    vehicles: tuple[VehicleConfig, ...]
+    sim: SimConfig
+    origin: OriginConfig | None = None
+    battery_model: Path | None = None
+    base_dir: Path = Path(".")
+
+    def vehicle(self, system_id: int) -> VehicleConfig:
+        """The vehicle with this system id (KeyError if none)."""
+        for v in self.vehicles:
+            if v.system_id == system_id:
+                return v
+        raise KeyError(system_id)
+
+
+TOP_KEYS = ("mission", "region", "origin", "density", "control", "link", "battery_model",
+            "vehicles", "sim")
+
+
+def load_config(path: str | Path) -> MissionConfig:
+    """Read and validate a mission YAML file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError("<file>", f"cannot read config file {p}: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError("<file>", f"{p} is not valid YAML: {exc}") from exc
+    return parse_config(data, p.resolve().parent)
+
+
+def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
+    """Validate a parsed YAML mapping; relative paths resolve against ``base_dir``."""
+    base = Path(base_dir)
+    root = cc.Section(mapping, "", TOP_KEYS)
+    control = _parse_control(cc.Section(root.raw("control", {}), "control", _fields(ControlConfig)))
+    link = _parse_link(cc.Section(root.raw("link", {}), "link", _fields(LinkConfig)))
+    origin = None
+    if root.has("origin"):
+        sec = cc.Section(root.raw("origin"), "origin", _fields(OriginConfig))
+        origin = OriginConfig(lat_deg=_f(sec.number("lat_deg", ge=-90.0, le=90.0)),
+                              lon_deg=_f(sec.number("lon_deg", ge=-180.0, le=180.0)),
+                              alt_m=_f(sec.number("alt_m", 0.0)))
+    region_cfg = _parse_region(cc.Section(root.raw("region"), "region",
+                                          ("vertices_ned_m", "vertices_latlon_deg")), origin)
+    region = _make_region(region_cfg)
+    density = _parse_density(cc.Section(root.raw("density", {}), "density",
+                                        ("kind", "floor", "components", "file")), base)
+    default_model = _path(root, "battery_model", base, optional=True)
+    vehicles = _parse_vehicles(root, base, region, control, link, default_model, origin)
+    mission = _parse_mission(cc.Section(root.raw("mission"), "mission", _fields(MissionSettings)),
+                             len(vehicles), control)
+    sim = _parse_sim(root, {v.system_id for v in vehicles})
+    cfg = MissionConfig(mission=mission, region=region_cfg, density=density, control=control,
+                        link=link, vehicles=vehicles, sim=sim, origin=origin,
+                        battery_model=default_model, base_dir=base)
+    build_density(cfg)  # a grid that does not load, or a density the core rejects, fails here
+    return cfg
+
+
+def build_region(cfg: MissionConfig) -> Any:
+    """The control core's ``ConvexRegion`` for Q."""
+    return _make_region(cfg.region)
+
+
+def build_density(cfg: MissionConfig) -> Any:
+    """The control core's density object for ``cfg.density``."""
+    from gcs.control import density as dens
+
+    d = cfg.density
+    if d.kind == "uniform":
+        return dens.UniformDensity()
+    if d.kind == "gaussian":
+        try:
+            return dens.GaussianMixtureDensity([c.centre_ned_m for c in d.components],
+                                               [c.sigma_m for c in d.components],
+                                               [c.weight for c in d.components], floor=d.floor)
+        except GeometryError as exc:
+            raise ConfigError("density.components", f"density rejected: {exc}") from exc
+    try:
+        return dens.GridDensity.from_file(d.file)
+    except (GcsError, OSError, ValueError) as exc:
+        raise ConfigError("density.file", f"cannot load density grid {d.file}: {exc}") from exc
+
+
+# --- sections ----------------------------------------------------------------------------------
+
+def _fields(cls: type) -> tuple[str, ...]:
+    return tuple(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+
+
+def _f(value: float | None) -> float:
+    assert value is not None
+    return value
+
+
+def _i(value: int | None) -> int:
+    assert value is not None
+    return value
+
+
+def _path(sec: cc.Section, key: str, base: Path, optional: bool = False) -> Path | None:
+    value = sec.string(key, None if optional else cc.MISSING, optional=optional)
+    if value is None:
+        return None
+    p = Path(value)
+    p = p if p.is_absolute() else base / p
+    if not p.is_file():
+        raise ConfigError(sec.field(key), f"file '{value}' does not exist (looked for {p}; "
+                                          "paths are relative to the config file's directory)")
+    return p
+
+
+def _parse_control(sec: cc.Section) -> ControlConfig:
+    d = ControlConfig()
+    v_s = _f(sec.number("v_s_v", d.v_s_v, gt=0.0))
+    v_empty = _f(sec.number("v_empty_v", d.v_empty_v, gt=0.0))
+    if not v_empty < v_s:
+        raise ConfigError("control.v_empty_v", f"must be < control.v_s_v ({v_s:g} V), "
+                                               f"got {v_empty:g} V")
+    return ControlConfig(
+        law=str(sec.string("law", d.law, choices=LAWS)),
+        gamma=_f(sec.number("gamma", d.gamma, gt=0.0)),
+        kappa=_f(sec.number("kappa", d.kappa, gt=0.0)),
+        gamma_alpha=_f(sec.number("gamma_alpha", d.gamma_alpha, gt=0.0)),
+        eps=_f(sec.number("eps", d.eps, gt=0.0)),
+        v_s_v=v_s, v_empty_v=v_empty,
+        margin_s=_f(sec.number("margin_s", d.margin_s, ge=0.0)),
+        sensor_radius_m=_f(sec.number("sensor_radius_m", d.sensor_radius_m, gt=0.0)),
+        arrive_radius_m=_f(sec.number("arrive_radius_m", d.arrive_radius_m, gt=0.0)))
+
+
+def _parse_link(sec: cc.Section) -> LinkConfig:
+    d = LinkConfig()
+    conn = sec.raw("connection", None)
+    return LinkConfig(
+        connection=None if conn is None else cc.check_connection(conn, "link.connection"),
+        gcs_system_id=_i(sec.integer("gcs_system_id", d.gcs_system_id, ge=1, le=255)),
+        heartbeat_timeout_s=_f(sec.number("heartbeat_timeout_s", d.heartbeat_timeout_s, gt=0.0)),
+        telemetry_rate_hz=_f(sec.number("telemetry_rate_hz", d.telemetry_rate_hz, gt=0.0)),
+        command_timeout_s=_f(sec.number("command_timeout_s", d.command_timeout_s, gt=0.0)),
+        command_retries=_i(sec.integer("command_retries", d.command_retries, ge=0)))
+
+
+def _parse_region(sec: cc.Section, origin: OriginConfig | None) -> RegionConfig:
+    has_ned, has_ll = sec.has("vertices_ned_m"), sec.has("vertices_latlon_deg")
+    if has_ned == has_ll:
+        raise ConfigError("region", "give exactly one of vertices_ned_m or vertices_latlon_deg")
+    if has_ned:
+        return RegionConfig(vertices_ned_m=sec.points("vertices_ned_m"))
+    latlon = sec.points("vertices_latlon_deg")
+    if origin is None:
+        raise ConfigError("origin", "required when region.vertices_latlon_deg is given "
+                                    "(the tangent point of the mission frame)")
+    for i, (lat, lon) in enumerate(latlon):
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            raise ConfigError(f"region.vertices_latlon_deg[{i}]",
+                              f"expected [lat_deg, lon_deg] in range, got {[lat, lon]}")
+    ned = tuple(cc.latlon_to_ned_m(lat, lon, origin.lat_deg, origin.lon_deg)
+                for lat, lon in latlon)
+    return RegionConfig(vertices_ned_m=ned, vertices_latlon_deg=latlon)
+
+
+def _make_region(region: RegionConfig) -> Any:
+    from gcs.control.region import ConvexRegion
+
+    field = "region.vertices_ned_m" if region.vertices_latlon_deg is None \
+        else "region.vertices_latlon_deg"
+    if len(region.vertices_ned_m) < 3:
+        raise ConfigError(field, f"a region needs at least 3 vertices, got "
+                                 f"{len(region.vertices_ned_m)}")
+    try:
+        return ConvexRegion(region.vertices_ned_m)
+    except GeometryError as exc:
+        raise ConfigError(field, f"region is not a usable convex polygon: {exc}") from exc
+
+
+def _parse_density(sec: cc.Section, base: Path) -> DensityConfig:
+    kind = str(sec.string("kind", "uniform", choices=DENSITY_KINDS))
+    allowed = {"uniform": {"kind"}, "gaussian": {"kind", "floor", "components"},
+               "grid": {"kind", "file"}}[kind]
+    for key in sec.data:
+        if key not in allowed:
+            raise ConfigError(sec.field(key), f"not used by density kind '{kind}' "
+                                              f"(allowed: {', '.join(sorted(allowed))})")
+    if kind == "uniform":
+        return DensityConfig()
+    if kind == "grid":
+        return DensityConfig(kind="grid", file=_path(sec, "file", base))
+    comps_raw = sec.raw("components")
+    if not isinstance(comps_raw, list) or not comps_raw:
+        raise ConfigError("density.components",
+                          f"expected a non-empty list of components, got {comps_raw!r}")
+    comps = []
+    for i, item in enumerate(comps_raw):
+        c = cc.Section(item, f"density.components[{i}]", ("centre_ned_m", "sigma_m", "weight"))
+        comps.append(GaussianComponent(centre_ned_m=_pt(c.point("centre_ned_m")),
+                                       sigma_m=_f(c.number("sigma_m", gt=0.0)),
+                                       weight=_f(c.number("weight", 1.0, gt=0.0))))
+    return DensityConfig(kind="gaussian", floor=_f(sec.number("floor", 0.0, ge=0.0)),
+                         components=tuple(comps))
+
+
+def _pt(p: Point | None) -> Point:
+    assert p is not None
+    return p
+
+
+VEHICLE_KEYS = ("system_id", "base_ned_m", "access_ned_m", "base_latlon_deg",
+                "access_latlon_deg", "altitude_m", "speed_limit_m_s", "connection",
+                "battery_model", "autopilot")
+
+
+def _vehicle_point(sec: cc.Section, what: str, origin: OriginConfig | None) -> Point:
+    ned, ll = f"{what}_ned_m", f"{what}_latlon_deg"
+    if sec.has(ned) == sec.has(ll):
+        raise ConfigError(sec.field(ned), f"give exactly one of {ned} or {ll}")
+    if sec.has(ned):
+        return _pt(sec.point(ned))
+    if origin is None:
+        raise ConfigError(sec.field(ll), "needs the top-level origin to convert lat/lon")
+    lat, lon = _pt(sec.point(ll))
+    return cc.latlon_to_ned_m(lat, lon, origin.lat_deg, origin.lon_deg)
+
+
+def _parse_vehicles(root: cc.Section, base: Path, region: Any, control: ControlConfig,
+                    link: LinkConfig, default_model: Path | None,
+                    origin: OriginConfig | None) -> tuple[VehicleConfig, ...]:
+    raw = root.raw("vehicles")
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError("vehicles", f"expected a non-empty list of vehicles, got {raw!r}")
+    models: dict[Path, Any] = {}
+    out: list[VehicleConfig] = []
+    seen_ids: dict[int, str] = {}
+    for i, item in enumerate(raw):
+        path = f"vehicles[{i}]"
+        sec = cc.Section(item, path, VEHICLE_KEYS)
+        sysid = _i(sec.integer("system_id", ge=1, le=255))
+        if sysid in seen_ids:
+            raise ConfigError(sec.field("system_id"),
+                              f"duplicate system id {sysid} (also {seen_ids[sysid]}); "
+                              "each vehicle needs its own")
+        if sysid == link.gcs_system_id:
+            raise ConfigError(sec.field("system_id"), f"system id {sysid} is the ground "
+                                                      "station's (link.gcs_system_id)")
+        seen_ids[sysid] = sec.field("system_id")
+        access = _vehicle_point(sec, "access", origin)
+        base_pt = _vehicle_point(sec, "base", origin)
+        edge = cc.check_access_and_base(region, access, base_pt, path)
+        conn_raw = sec.raw("connection", None)
+        if conn_raw is None and link.connection is None:
+            raise ConfigError(sec.field("connection"),
+                              "no connection: set it here or set link.connection for all vehicles")
+        conn = link.connection if conn_raw is None else cc.check_connection(
+            conn_raw, sec.field("connection"))
+        model_path = _path(sec, "battery_model", base, optional=True) or default_model
+        if model_path is None:
+            raise ConfigError(sec.field("battery_model"), "no battery model: set it here or set "
+                                                          "the top-level battery_model")
+        speed = _f(sec.number("speed_limit_m_s", 1.0, gt=0.0))
+        vehicle = VehicleConfig(
+            system_id=sysid, base_ned_m=base_pt, access_ned_m=access,
+            altitude_m=_f(sec.number("altitude_m", gt=0.0)), speed_limit_m_s=speed,
+            connection=str(conn), battery_model=model_path,
+            autopilot=str(sec.string("autopilot", "arducopter", choices=AUTOPILOTS)),
+            access_edge=edge)
+        if model_path not in models:
+            models[model_path] = _load_model(model_path, sec.field("battery_model"))
+        _check_v_crit(vehicle, models[model_path], control, path)
+        out.append(vehicle)
+    _check_fleet_geometry(out, control)
+    cc.check_connections_consistent(
+        ([("link.connection", link.connection)] if link.connection else [])
+        + [(f"vehicles[{i}].connection", v.connection) for i, v in enumerate(out)])
+    return tuple(out)
+
+
+def _load_model(path: Path, field: str) -> Any:
+    from gcs.battery_io import load_voltage_model
+
+    try:
+        return load_voltage_model(path)
+    except (GcsError, OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(field, f"battery model {path} does not load: {exc}") from exc
+
+
+def _check_v_crit(v: VehicleConfig, model: Any, control: ControlConfig, path: str) -> None:
+    """v_crit at the access point (t_E = 0, t_B = travel x_E -> x_B) must be below v_s."""
+    from gcs.battery import critical_voltage_v, travel_time_s
+
+    dist_m = math.dist(v.base_ned_m, v.access_ned_m)
+    t_b = travel_time_s(dist_m, control.kappa, v.speed_limit_m_s, control.arrive_radius_m)
+    try:
+        v_crit = float(critical_voltage_v(model, control.v_empty_v, 0.0, t_b, control.margin_s))
+    except BatteryModelError as exc:
+        raise ConfigError(join_vc(path), f"cannot compute v_crit at the access point: {exc}") \
+            from exc
+    if v_crit >= control.v_s_v:
+        raise ConfigError(join_vc(path),
+                          f"v_crit at the access point is {v_crit:.3f} V >= control.v_s_v "
+                          f"({control.v_s_v:g} V): the battery model leaves no time to cover; "
+                          "lower margin_s or v_empty_v, move the base closer, or raise v_s_v")
+
+
+def join_vc(path: str) -> str:
+    return cc.join(path, "battery_model")
+
+
+def _check_fleet_geometry(vehicles: list[VehicleConfig], control: ControlConfig) -> None:
+    """Distinct access points and base stations; no two x_B -> x_E paths cross at one altitude."""
+    sep = 2.0 * control.arrive_radius_m
+    for j, b in enumerate(vehicles):
+        for i, a in enumerate(vehicles[:j]):
+            for key in ("access_ned_m", "base_ned_m"):
+                if math.dist(getattr(a, key), getattr(b, key)) < sep:
+                    raise ConfigError(f"vehicles[{j}].{key}",
+                                      f"is within {sep:g} m of vehicles[{i}].{key}; each vehicle "
+                                      "needs its own")
+            if abs(a.altitude_m - b.altitude_m) < 0.5 and cc.segments_cross(
+                    a.base_ned_m, a.access_ned_m, b.base_ned_m, b.access_ned_m):
+                raise ConfigError(f"vehicles[{j}].base_ned_m",
+                                  f"path base -> access crosses vehicles[{i}]'s at the same "
+                                  "altitude; move a base station or separate the altitudes by "
+                                  ">= 0.5 m")
+
+
+def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig) -> MissionSettings:
+    d = MissionSettings(duration_s=None, cycles=None, field_count=n_vehicles)
+    duration = sec.number("duration_s", None, gt=0.0, optional=True)
+    cycles = sec.integer("cycles", None, ge=1, optional=True)
+    if duration is None and cycles is None:
+        raise ConfigError("mission", "set mission.cycles or mission.duration_s (or both); "
+                                     "a mission needs an end")
+    field_count = _i(sec.integer("field_count", n_vehicles, ge=1))
+    if field_count > n_vehicles:
+        raise ConfigError("mission.field_count", f"must be <= the number of vehicles "
+                                                 f"({n_vehicles}), got {field_count}")
+    charged = _f(sec.number("charged_voltage_v", d.charged_voltage_v, gt=0.0))
+    if not charged > control.v_s_v:
+        raise ConfigError("mission.charged_voltage_v", f"must be > control.v_s_v "
+                                                       f"({control.v_s_v:g} V), got {charged:g} V")
+    return MissionSettings(
+        duration_s=duration, cycles=cycles, field_count=field_count,
+        control_rate_hz=_f(sec.number("control_rate_hz", d.control_rate_hz, gt=0.0)),
+        launch_interval_s=_f(sec.number("launch_interval_s", d.launch_interval_s, ge=0.0)),
+        swap_s=_f(sec.number("swap_s", d.swap_s, ge=0.0)),
+        charged_voltage_v=charged,
+        altitude_tolerance_m=_f(sec.number("altitude_tolerance_m", d.altitude_tolerance_m,
+                                           gt=0.0)),
+        action_retries=_i(sec.integer("action_retries", d.action_retries, ge=0)),
+        action_backoff_s=_f(sec.number("action_backoff_s", d.action_backoff_s, ge=0.0)),
+        action_timeout_s=_f(sec.number("action_timeout_s", d.action_timeout_s, gt=0.0)),
+        shutdown=str(sec.string("shutdown", d.shutdown, choices=SHUTDOWN_MODES)))
+
+
+def _parse_sim(root: cc.Section, system_ids: set[int]) -> SimConfig:
+    sec = cc.Section(root.raw("sim", {}), "sim", ("speedup", "seed", "vehicles"))
+    per: dict[int, SimVehicleConfig] = {}
+    raw = sec.raw("vehicles", {}) or {}
+    if not isinstance(raw, Mapping):
+        raise ConfigError("sim.vehicles", f"expected a mapping system_id -> settings, got "
+                                          f"{cc.type_name(raw)}")
+    for key, item in raw.items():
+        path = f"sim.vehicles.{key}"
+        sysid = cc.check_integer(key, path)
+        if sysid not in system_ids:
+            raise ConfigError(path, f"no vehicle has system id {sysid} "
+                                    f"(known: {sorted(system_ids)})")
+        v = cc.Section(item, path, ("capacity_scale", "voltage_bias_v"))
+        per[sysid] = SimVehicleConfig(capacity_scale=_f(v.number("capacity_scale", 1.0, gt=0.0)),
+                                      voltage_bias_v=_f(v.number("voltage_bias_v", 0.0)))
+    return SimConfig(speedup=_f(sec.number("speedup", 1.0, gt=0.0)),
+                     seed=_i(sec.integer("seed", 0)), vehicles=per)
