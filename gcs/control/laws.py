@@ -1,0 +1,258 @@
+"""The coverage and docking laws and the control step (SPEC §3-4, paper eq 17-21).
+
+Laws (each output is saturated per vehicle: a vector longer than the vehicle's speed limit is
+scaled down to it, keeping its direction):
+
+* ``paper``: u_i = p_i (kappa gamma |e_i|^2 + G_i) / (2 gamma), p_i = d_i / (|d_i|^2 + eps)
+  (eq 17-18 with SPEC's gamma; with eps = 0 and no saturation dE_C/dt = -kappa E_C);
+* ``shared-gain``: u_i = c d_i, c = (kappa E_C + sum_k G_k) / (2 gamma sum_k |d_k|^2)
+  (exact exp(-kappa t) decay while unsaturated; 0 if every d_k vanishes);
+* ``lloyd``: u_i = (kappa / 2)(T_i - x_i) (blended move-to-target; no decay guarantee);
+* docking (eq 21): u_i = (kappa / 2)(x_Ei - x_i).
+
+The switch (eq 20): a covering vehicle with v_i <= v_crit,i is switched to the docking law in the
+same step and is not a generator; ``switched_to_docking`` reports it so the caller latches it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gcs.control.density import Density
+from gcs.control.energy import (
+    CoverageTerms,
+    alpha,
+    alpha_prime,
+    coverage_terms,
+    predicted_e_c_rate,
+)
+from gcs.control.jacobians import CentroidJacobians, centroid_jacobians
+from gcs.control.partition import Partition, compute_partition
+from gcs.control.region import ConvexRegion
+from gcs.errors import GeometryError
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+LawName = Literal["paper", "shared-gain", "lloyd"]
+LAWS: tuple[str, ...] = ("paper", "shared-gain", "lloyd")
+
+
+def saturate(velocities_m_s: ArrayLike, speed_limit_m_s: ArrayLike) -> FloatArray:
+    """Scale each row of (N, 2) velocities down to its speed limit (N,) (or scalar), keeping direction."""
+    u = np.array(velocities_m_s, dtype=np.float64)
+    lim = np.broadcast_to(np.asarray(speed_limit_m_s, dtype=np.float64), u.shape[:-1])
+    speed = np.linalg.norm(u, axis=-1)
+    over = speed > lim
+    scale = np.where(over, lim / np.where(over, speed, 1.0), 1.0)
+    return u * scale[..., None]
+
+
+def goto_velocity(
+    pos_ned_m: ArrayLike, goal_ned_m: ArrayLike, kappa: float, speed_limit_m_s: ArrayLike
+) -> FloatArray:
+    """Bounded docking law toward any goal: sat((kappa / 2)(goal - pos), speed_limit); (2,) or (N, 2)."""
+    p = np.asarray(pos_ned_m, dtype=np.float64)
+    g = np.asarray(goal_ned_m, dtype=np.float64)
+    return saturate(0.5 * kappa * (g - p), speed_limit_m_s)
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Gains of the laws. ``eps`` regularises the paper law's denominator (eq 18)."""
+
+    law: LawName = "lloyd"
+    gamma: float = 1.0
+    kappa: float = 1.0
+    gamma_alpha: float = 10.0
+    v_s_v: float = 11.0
+    eps: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if self.law not in LAWS:
+            raise GeometryError(f"unknown control law {self.law!r}; choose one of {LAWS}")
+        for name in ("gamma", "kappa", "gamma_alpha"):
+            val = getattr(self, name)
+            if not np.isfinite(val) or val <= 0.0:
+                raise GeometryError(f"control parameter {name} must be > 0, got {val}")
+        if not np.isfinite(self.eps) or self.eps < 0.0:
+            raise GeometryError(f"control parameter eps must be >= 0, got {self.eps}")
+        if not np.isfinite(self.v_s_v):
+            raise GeometryError(f"control parameter v_s_v must be finite, got {self.v_s_v}")
+
+
+@dataclass(frozen=True)
+class ControlInputs:
+    """One snapshot of the team (N vehicles; rows in a fixed vehicle order).
+
+    positions_ned_m (N, 2); voltages_v (N,); voltage_slopes_v_s (N,) estimated dv/dt;
+    access_points_ned_m (N, 2) x_Ei; covering (N,) bool: generators on the continuous law;
+    docking (N,) bool: on the fail-safe docking law (eq 21), not generators; v_crit_v (N,);
+    speed_limit_m_s (N,); region Q; density phi.
+    """
+
+    positions_ned_m: ArrayLike
+    voltages_v: ArrayLike
+    voltage_slopes_v_s: ArrayLike
+    access_points_ned_m: ArrayLike
+    covering: ArrayLike
+    docking: ArrayLike
+    v_crit_v: ArrayLike
+    speed_limit_m_s: ArrayLike
+    region: ConvexRegion
+    density: Density
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """The output of one control step (N rows, vehicle order of the inputs).
+
+    velocities_ned_m_s (N, 2): commanded horizontal velocity (zero for vehicles neither covering
+    nor docking); switched_to_docking (N,): covering with v <= v_crit (eq 20 applied now);
+    e_c: E_C over generators (eq 6); e_d: E_D over docking vehicles (eq 22); alpha (N,);
+    centroids_ned_m (N, 2), NaN for non-generators; cells: per vehicle its (K_i, 2) cell or None;
+    partition: the generators' Partition (None without generators), rows = ``generator_indices``;
+    targets_ned_m (N, 2) T_i (NaN for non-generators); d_ned_m (N, 2) d_i (NaN for
+    non-generators); de_c_dt_predicted: dE_C/dt of eq 13-16 for the commanded velocities;
+    unbounded_speeds_m_s (N,): |u_i| before saturation; v_crit_v (N,) as given.
+    """
+
+    velocities_ned_m_s: FloatArray
+    switched_to_docking: BoolArray
+    e_c: float
+    e_d: float
+    alpha: FloatArray
+    centroids_ned_m: FloatArray
+    cells: list[FloatArray | None]
+    partition: Partition | None
+    generator_indices: NDArray[np.intp]
+    targets_ned_m: FloatArray
+    d_ned_m: FloatArray
+    de_c_dt_predicted: float
+    unbounded_speeds_m_s: FloatArray
+    v_crit_v: FloatArray
+    jacobians: CentroidJacobians | None = field(default=None, repr=False)
+    terms: CoverageTerms | None = field(default=None, repr=False)
+
+
+def _vec(name: str, value: ArrayLike, n: int, dtype: type = np.float64) -> NDArray[np.generic]:
+    a = np.asarray(value, dtype=dtype)
+    if a.shape != (n,):
+        raise GeometryError(f"{name} must have shape ({n},), got {a.shape}")
+    if dtype is np.float64 and not np.all(np.isfinite(a)):
+        raise GeometryError(f"{name} must be finite")
+    return a
+
+
+def _points(name: str, value: ArrayLike) -> FloatArray:
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 2:
+        raise GeometryError(f"{name} must have shape (N, 2), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise GeometryError(f"{name} must be finite")
+    return a
+
+
+def coverage_velocities(
+    terms: CoverageTerms, params: ControlParams
+) -> FloatArray:
+    """Unsaturated continuous-law velocities (G, 2) of the generators for ``params.law``."""
+    gamma, kappa = params.gamma, params.kappa
+    e, d, gt = terms.errors_ned_m, terms.d_ned_m, terms.g_terms
+    if params.law == "lloyd":
+        return 0.5 * kappa * e
+    if params.law == "paper":
+        d2 = np.einsum("nk,nk->n", d, d)
+        num = kappa * gamma * np.einsum("nk,nk->n", e, e) + gt
+        denom = d2 + params.eps
+        safe = np.where(denom > 0.0, denom, 1.0)
+        p = np.where((denom > 0.0)[:, None], d / safe[:, None], 0.0)
+        return p * (num / (2.0 * gamma))[:, None]
+    total_d2 = float(np.sum(d * d))
+    if total_d2 <= 0.0:
+        return np.zeros_like(d)
+    c = (kappa * terms.e_c + float(gt.sum())) / (2.0 * gamma * total_d2)
+    return c * d
+
+
+def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
+    """One control step: partition, centroids, Jacobians, energy terms, laws, switch, saturation."""
+    x = _points("positions_ned_m", inputs.positions_ned_m)
+    n = len(x)
+    v = _vec("voltages_v", inputs.voltages_v, n)
+    vdot = _vec("voltage_slopes_v_s", inputs.voltage_slopes_v_s, n)
+    xe = _points("access_points_ned_m", inputs.access_points_ned_m)
+    if xe.shape != (n, 2):
+        raise GeometryError(f"access_points_ned_m must have shape ({n}, 2), got {xe.shape}")
+    covering = _vec("covering", inputs.covering, n, bool).astype(bool)
+    docking = _vec("docking", inputs.docking, n, bool).astype(bool)
+    v_crit = _vec("v_crit_v", inputs.v_crit_v, n)
+    limit = _vec("speed_limit_m_s", inputs.speed_limit_m_s, n)
+    if np.any(limit < 0.0):
+        raise GeometryError("speed_limit_m_s must be >= 0")
+    if np.any(covering & docking):
+        bad = np.nonzero(covering & docking)[0].tolist()
+        raise GeometryError(f"vehicles {bad} are marked both covering and docking")
+
+    a = alpha(v, params.gamma_alpha, params.v_s_v)
+    switched = covering & (v <= v_crit)
+    gen = np.nonzero(covering & ~switched)[0]
+    dock = docking | switched
+
+    u = np.zeros((n, 2))
+    centroids = np.full((n, 2), np.nan)
+    targets = np.full((n, 2), np.nan)
+    d_out = np.full((n, 2), np.nan)
+    cells: list[FloatArray | None] = [None] * n
+    part: Partition | None = None
+    jac: CentroidJacobians | None = None
+    terms: CoverageTerms | None = None
+    e_c = 0.0
+    rate = 0.0
+    if len(gen):
+        part = compute_partition(x[gen], inputs.region, inputs.density)
+        jac = centroid_jacobians(part, inputs.density)
+        terms = coverage_terms(
+            x[gen],
+            part.centroids_ned_m,
+            jac,
+            a[gen],
+            alpha_prime(v[gen], params.gamma_alpha, params.v_s_v),
+            vdot[gen],
+            xe[gen],
+            params.gamma,
+        )
+        u[gen] = coverage_velocities(terms, params)
+        centroids[gen] = part.centroids_ned_m
+        targets[gen] = terms.targets_ned_m
+        d_out[gen] = terms.d_ned_m
+        e_c = terms.e_c
+        for k, i in enumerate(gen.tolist()):
+            cells[i] = part.cell(k)
+    u[dock] = 0.5 * params.kappa * (xe[dock] - x[dock])
+    unbounded = np.linalg.norm(u, axis=1)
+    u = saturate(u, limit)
+    if terms is not None:
+        rate = predicted_e_c_rate(terms, u[gen], params.gamma)
+    e_d = float(params.gamma * np.sum((xe[dock] - x[dock]) ** 2))
+    return ControlStep(
+        velocities_ned_m_s=u,
+        switched_to_docking=switched,
+        e_c=e_c,
+        e_d=e_d,
+        alpha=a,
+        centroids_ned_m=centroids,
+        cells=cells,
+        partition=part,
+        generator_indices=gen.astype(np.intp),
+        targets_ned_m=targets,
+        d_ned_m=d_out,
+        de_c_dt_predicted=rate,
+        unbounded_speeds_m_s=unbounded,
+        v_crit_v=v_crit,
+        jacobians=jac,
+        terms=terms,
+    )
