@@ -159,7 +159,7 @@ def _is_strictly_decreasing(model: VoltageModel) -> bool:
     real = roots[np.abs(roots.imag) <= 1e-9 * max(1.0, t1 - t0)].real
     inside = real[(real > t0) & (real < t1)]
     # A root of F' inside the window is a stationary point (or a sign change the grid missed).
-    return inside.size == 0
+    return bool(inside.size == 0)
 
 
 @dataclass(frozen=True)

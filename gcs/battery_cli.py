@@ -23,7 +23,7 @@ import numpy as np
 
 from gcs.battery import FitReport, VoltageModel, fit_voltage_model
 from gcs.battery_io import ModelSource, reference_times_s, save_voltage_model
-from gcs.errors import BatteryModelError, GcsError
+from gcs.errors import GcsError
 
 TIME_COLUMN_NAMES = (
     "t_s", "time_s", "t", "time", "timestamp", "timestamp_s", "time_boot_s", "time_boot_ms",
@@ -147,8 +147,10 @@ def format_report(model: VoltageModel, report: FitReport) -> str:
     """Human-readable summary of a fit: errors, monotonicity, window and reference times."""
     t0, t1 = report.window_s
     lines = [
-        f"degree {report.degree} fit of {report.n_samples} samples on {t0:g}..{t1:g} s "
-        f"({model.v_full_v:.4f} V -> {model.v_end_v:.4f} V)",
+        (
+            f"degree {report.degree} fit of {report.n_samples} samples on {t0:g}..{t1:g} s "
+            f"({model.v_full_v:.4f} V -> {model.v_end_v:.4f} V)"
+        ),
         f"  RMSE        {report.rmse_v * 1e3:.3f} mV",
         f"  max error   {report.max_abs_error_v * 1e3:.3f} mV",
         f"  monotone    {'yes' if report.monotone else 'NO'}",
@@ -180,7 +182,7 @@ def run_fit(args: argparse.Namespace) -> int:
         samples = read_samples_csv(path, args.t_column, args.v_column, args.t_unit, args.v_unit)
         t, v = _select(samples, args.t_min, args.t_max, args.v_min)
         model, report = fit_voltage_model(t, v, degree=args.degree)
-    except (GcsError, BatteryModelError) as exc:
+    except GcsError as exc:
         print(f"gcs battery fit: error: {exc}", file=sys.stderr)
         return 1
     out = Path(args.out) if args.out else path.with_suffix(".yaml")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import ast
-from functools import lru_cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,7 @@ def hover_samples() -> tuple[np.ndarray, np.ndarray]:
     return data[:, 0], data[:, 1]
 
 
-@lru_cache(maxsize=None)
+@cache
 def hover_fit(t_max_s: float) -> tuple[VoltageModel, FitReport]:
     t, v = hover_samples()
     keep = t <= t_max_s
@@ -162,7 +162,7 @@ def test_model_validation() -> None:
 
 def test_battery_module_is_pure() -> None:
     tree = ast.parse((ROOT / "gcs" / "battery.py").read_text())
-    modules = set()
+    modules: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             modules.update(alias.name.split(".")[0] for alias in node.names)
