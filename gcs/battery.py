@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.polynomial import Polynomial
+from numpy.polynomial import polynomial as P
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.errors import BatteryModelError
@@ -28,8 +29,9 @@ FloatArray = NDArray[np.float64]
 
 #: Grid size for the dense monotonicity check of a model on its window.
 MONOTONE_GRID_POINTS = 4097
-#: Bisection steps of the inverse: the bracket shrinks by 2**-60 (sub-nanosecond for any window).
-_BISECTION_STEPS = 60
+#: The inverse: bisection steps (bracket 2**-24 of the window), then Newton steps inside it.
+_BISECTION_STEPS = 24
+_NEWTON_STEPS = 3
 
 
 def _as_float_array(x: ArrayLike, name: str) -> FloatArray:
@@ -102,7 +104,7 @@ class VoltageModel:
         return _scalar_or_array(np.asarray(self._dpoly(_as_float_array(t_s, "t_s"))))
 
     def time_at_voltage_s(self, voltage_v: ArrayLike, clip: bool = True) -> FloatArray | float:
-        """F^-1(v) in seconds by vectorised bisection on the window (assumes F decreasing).
+        """F^-1(v) in seconds: vectorised bisection + Newton on the window (assumes F decreasing).
 
         ``clip=True``: voltages above F(t0) give t0, below F(t1) give t1. ``clip=False``: such a
         voltage raises ``BatteryModelError``. NaN in gives NaN out.
@@ -120,14 +122,24 @@ class VoltageModel:
                     f"[{v_lo:.4f}, {v_hi:.4f}] V (window {t0:g}..{t1:g} s)"
                 )
         target = np.clip(np.where(finite, v, v_lo), v_lo, v_hi)
-        lo = np.full(target.shape, t0)
-        hi = np.full(target.shape, t1)
+        c = np.asarray(self.coefficients)
+        dc = P.polyder(c)
+        # Bisection in the scaled variable s in [-1, 1], then safeguarded Newton steps.
+        lo = np.full(target.shape, -1.0)
+        hi = np.full(target.shape, 1.0)
         for _ in range(_BISECTION_STEPS):
             mid = 0.5 * (lo + hi)
-            above = self._poly(mid) > target  # F decreasing: still above the target -> go right
+            above = P.polyval(mid, c) > target  # F decreasing: still above the target -> go right
             lo = np.where(above, mid, lo)
             hi = np.where(above, hi, mid)
-        t = 0.5 * (lo + hi)
+        s = 0.5 * (lo + hi)
+        for _ in range(_NEWTON_STEPS):
+            f = P.polyval(s, c) - target
+            df = P.polyval(s, dc)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = np.where(df < 0.0, f / df, 0.0)
+            s = np.clip(s - step, lo, hi)
+        t = 0.5 * (t0 + t1) + 0.5 * (t1 - t0) * s
         t = np.where(target >= v_hi, t0, np.where(target <= v_lo, t1, t))
         return _scalar_or_array(np.where(finite, t, np.nan))
 
