@@ -216,3 +216,23 @@ def battery_pack_voltage_v(voltages_mv: list[int], voltages_ext_mv: list[int]) -
         voltages_mv[1] == UINT16_MAX or voltages_mv[0] == UINT16_MAX - 1
     )
     return sum(valid_mv) / 1000.0, tuple(v / 1000.0 for v in valid_mv), not pack_total_only
+
+
+MESSAGE_IDS: dict[type, int] = {
+    Heartbeat: 0, SysStatus: 1, ParamValue: 22, LocalPosition: 32, GlobalPosition: 33,
+    CommandAck: 77, BatteryStatus: 147, AutopilotVersion: 148, HomePosition: 242,
+    ExtendedSysState: 245, StatusText: 253,
+}
+"""MAVLink message id of each typed message class."""
+
+
+def message_id(message: Message) -> int:
+    """MAVLink message id of a typed message."""
+    if isinstance(message, OtherMessage):
+        return message.msg_id
+    return MESSAGE_IDS[type(message)]
+
+
+def time_boot_ms_of(message: Message) -> int | None:
+    """The vehicle time a message carries, or None."""
+    return getattr(message, "time_boot_ms", None)

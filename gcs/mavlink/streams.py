@@ -1,0 +1,233 @@
+"""Per-vehicle telemetry stream requests, as a pure state machine handed ``now_s``.
+
+Telemetry must be requested (SPEC §7). For each vehicle, once its autopilot heartbeat is seen:
+
+1. every configured message is requested with MAV_CMD_SET_MESSAGE_INTERVAL (511) through the
+   :class:`CommandTracker` (one at a time per vehicle: COMMAND_ACK cannot tell them apart);
+2. if the vehicle answers UNSUPPORTED, or never acks after the retries, the vehicle falls back to
+   REQUEST_DATA_STREAM for the stream groups that carry those messages (no ack exists, so the
+   request is repeated while a stream stays missing);
+3. everything is requested again after a reboot (``time_boot_ms`` going backwards) or after the
+   heartbeat was lost and came back, and a single message is re-requested when it does not arrive
+   within ``stale_periods`` of its period.
+
+REQUEST_DATA_STREAM bytes go to this manager's own outbox; commands to the tracker's.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Mapping
+
+from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL
+from gcs.mavlink.codec import MavlinkCodec, set_message_interval_params
+from gcs.mavlink.commands import CommandHandle, CommandState, CommandTracker
+from gcs.mavlink.messages import Heartbeat, MavResult, Message, message_id, time_boot_ms_of
+
+MSG_SYS_STATUS, MSG_LOCAL_POSITION_NED, MSG_GLOBAL_POSITION_INT = 1, 32, 33
+MSG_BATTERY_STATUS, MSG_HOME_POSITION, MSG_EXTENDED_SYS_STATE = 147, 242, 245
+
+DEFAULT_RATES_HZ: Mapping[int, float] = {
+    MSG_GLOBAL_POSITION_INT: 10.0,
+    MSG_LOCAL_POSITION_NED: 10.0,
+    MSG_BATTERY_STATUS: 2.0,
+    MSG_SYS_STATUS: 2.0,
+    MSG_EXTENDED_SYS_STATE: 1.0,
+}
+"""What the ground side needs, message id -> rate (Hz)."""
+
+MAV_DATA_STREAM_EXTENDED_STATUS, MAV_DATA_STREAM_POSITION = 2, 6
+MAV_DATA_STREAM_EXTRA1, MAV_DATA_STREAM_EXTRA3 = 10, 12
+
+DATA_STREAM_OF_MESSAGE: Mapping[int, int] = {
+    MSG_SYS_STATUS: MAV_DATA_STREAM_EXTENDED_STATUS,
+    MSG_GLOBAL_POSITION_INT: MAV_DATA_STREAM_POSITION,
+    MSG_LOCAL_POSITION_NED: MAV_DATA_STREAM_POSITION,
+    MSG_BATTERY_STATUS: MAV_DATA_STREAM_EXTRA3,
+    MSG_EXTENDED_SYS_STATE: MAV_DATA_STREAM_EXTENDED_STATUS,
+    MSG_HOME_POSITION: MAV_DATA_STREAM_EXTRA3,
+}
+"""Legacy stream group (MAV_DATA_STREAM) carrying each message, as ArduPilot groups them."""
+
+REBOOT_TOLERANCE_MS = 1000
+"""time_boot_ms may step back this much (reordered datagrams) without counting as a reboot."""
+
+
+def is_reboot(last_time_boot_ms: int | None, time_boot_ms: int, tolerance_ms: int = REBOOT_TOLERANCE_MS) -> bool:
+    """True when vehicle time went backwards by more than ``tolerance_ms``."""
+    return last_time_boot_ms is not None and time_boot_ms + tolerance_ms < last_time_boot_ms
+
+
+class StreamMethod(enum.Enum):
+    """How a vehicle's streams are requested."""
+
+    MESSAGE_INTERVAL = "message_interval"
+    DATA_STREAM = "data_stream"
+
+
+@dataclass
+class VehicleStreams:
+    """Request state of one vehicle."""
+
+    system_id: int
+    method: StreamMethod = StreamMethod.MESSAGE_INTERVAL
+    needs_request: bool = True
+    handles: dict[int, CommandHandle] = field(default_factory=dict)
+    last_arrival_s: dict[int, float] = field(default_factory=dict)
+    requested_s: dict[int, float] = field(default_factory=dict)
+    last_heartbeat_s: float | None = None
+    last_time_boot_ms: int | None = None
+    requests: int = 0
+    reboots: int = 0
+
+
+class StreamManager:
+    """Requests and watches the telemetry streams of every vehicle that sends a heartbeat."""
+
+    def __init__(
+        self, codec: MavlinkCodec, tracker: CommandTracker,
+        rates_hz: Mapping[int, float] = DEFAULT_RATES_HZ,
+        data_streams: Mapping[int, int] = DATA_STREAM_OF_MESSAGE,
+        heartbeat_timeout_s: float = 3.0, command_timeout_s: float = 1.0, command_retries: int = 2,
+        stale_periods: float = 5.0, min_stale_s: float = 2.0, rerequest_interval_s: float = 5.0,
+    ) -> None:
+        self._codec = codec
+        self._tracker = tracker
+        self.rates_hz = dict(rates_hz)
+        self.data_streams = dict(data_streams)
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.command_timeout_s = command_timeout_s
+        self.command_retries = command_retries
+        self.stale_periods = stale_periods
+        self.min_stale_s = min_stale_s
+        self.rerequest_interval_s = rerequest_interval_s
+        self.vehicles: dict[int, VehicleStreams] = {}
+        self.counters: Counter[str] = Counter()
+        self._outbox: list[tuple[int, bytes]] = []
+
+    # ----------------------------------------------------------------- inputs
+    def handle_message(self, message: Message, now_s: float) -> None:
+        """Note arrivals; detect new vehicles, reboots and heartbeats that come back."""
+        sysid = message.system_id
+        if isinstance(message, Heartbeat):
+            if message.autopilot == MAV_AUTOPILOT_INVALID:
+                return  # a GCS, gimbal or camera: not the vehicle's autopilot
+            vehicle = self.vehicles.get(sysid)
+            if vehicle is None:
+                vehicle = self.vehicles[sysid] = VehicleStreams(sysid)
+                self.counters["vehicles"] += 1
+            elif vehicle.last_heartbeat_s is not None and now_s - vehicle.last_heartbeat_s > self.heartbeat_timeout_s:
+                self._restart(vehicle, "heartbeat_returned", now_s)
+            vehicle.last_heartbeat_s = now_s
+        vehicle = self.vehicles.get(sysid)
+        if vehicle is None:
+            return
+        boot_ms = time_boot_ms_of(message)
+        if boot_ms is not None:
+            if is_reboot(vehicle.last_time_boot_ms, boot_ms):
+                vehicle.reboots += 1
+                self._restart(vehicle, "reboot", now_s)
+            vehicle.last_time_boot_ms = boot_ms
+        vehicle.last_arrival_s[message_id(message)] = now_s
+
+    def poll(self, now_s: float) -> None:
+        """Send the requests due now (call at the control or watchdog rate)."""
+        for vehicle in self.vehicles.values():
+            if vehicle.last_heartbeat_s is None or now_s - vehicle.last_heartbeat_s > self.heartbeat_timeout_s:
+                continue  # lost: requests resume when its heartbeat returns
+            if vehicle.needs_request:
+                vehicle.needs_request = False
+                vehicle.requests += 1
+                self._request(vehicle, list(self.rates_hz), now_s)
+                continue
+            stale = [m for m in self.rates_hz if self._is_stale(vehicle, m, now_s)]
+            if stale:
+                self.counters["stale_rerequests"] += len(stale)
+                self._request(vehicle, stale, now_s)
+
+    def take_outbox(self) -> list[tuple[int, bytes]]:
+        """Pending ``(system_id, REQUEST_DATA_STREAM datagram)`` pairs; empties the outbox."""
+        out, self._outbox = self._outbox, []
+        return out
+
+    def method(self, system_id: int) -> StreamMethod:
+        """How the vehicle's streams are being requested."""
+        return self.vehicles[system_id].method
+
+    # ----------------------------------------------------------------- internals
+    def _cancel_all(self, vehicle: VehicleStreams, now_s: float, keep: CommandHandle | None = None) -> None:
+        """Cancel the vehicle's interval commands, queued ones first (so none is sent)."""
+        handles = sorted(vehicle.handles.values(), key=lambda h: h.state is not CommandState.QUEUED)
+        for handle in handles:
+            if handle is not keep:
+                self._tracker.cancel(handle, now_s)
+        vehicle.handles.clear()
+
+    def _restart(self, vehicle: VehicleStreams, reason: str, now_s: float) -> None:
+        self.counters[reason] += 1
+        self._cancel_all(vehicle, now_s)
+        vehicle.requested_s.clear()
+        vehicle.last_arrival_s.clear()
+        vehicle.method = StreamMethod.MESSAGE_INTERVAL  # the firmware may have changed
+        vehicle.needs_request = True
+
+    def _is_stale(self, vehicle: VehicleStreams, msg_id: int, now_s: float) -> bool:
+        handle = vehicle.handles.get(msg_id)
+        if handle is not None and not handle.done:
+            return False
+        requested = vehicle.requested_s.get(msg_id)
+        if requested is None or now_s - requested < self.rerequest_interval_s:
+            return False
+        limit_s = max(self.stale_periods / self.rates_hz[msg_id], self.min_stale_s)
+        last = vehicle.last_arrival_s.get(msg_id)
+        return last is None or now_s - last > limit_s
+
+    def _request(self, vehicle: VehicleStreams, msg_ids: list[int], now_s: float) -> None:
+        for msg_id in msg_ids:
+            vehicle.requested_s[msg_id] = now_s
+        if vehicle.method is StreamMethod.DATA_STREAM:
+            self._request_data_streams(vehicle, msg_ids)
+            return
+        for msg_id in msg_ids:
+            old = vehicle.handles.get(msg_id)
+            if old is not None and not old.done:
+                continue
+            vehicle.handles[msg_id] = self._tracker.submit(
+                vehicle.system_id, MAV_CMD_SET_MESSAGE_INTERVAL,
+                set_message_interval_params(msg_id, self.rates_hz[msg_id]), now_s,
+                timeout_s=self.command_timeout_s, retries=self.command_retries,
+                on_done=lambda h, v=vehicle: self._on_interval_done(v, h),
+            )
+
+    def _on_interval_done(self, vehicle: VehicleStreams, handle: CommandHandle) -> None:
+        if vehicle.method is StreamMethod.DATA_STREAM or handle.state is CommandState.CANCELLED:
+            return
+        unsupported = handle.state is CommandState.FAILED and handle.result is MavResult.UNSUPPORTED
+        if not (unsupported or handle.state is CommandState.TIMED_OUT):
+            if handle.state is CommandState.FAILED:
+                self.counters["interval_rejected"] += 1
+            return
+        self.counters["fallbacks"] += 1
+        vehicle.method = StreamMethod.DATA_STREAM
+        now_s = handle.completed_s if handle.completed_s is not None else handle.submitted_s
+        self._cancel_all(vehicle, now_s, keep=handle)
+        msg_ids = list(self.rates_hz)
+        for msg_id in msg_ids:
+            vehicle.requested_s[msg_id] = now_s
+        self._request_data_streams(vehicle, msg_ids)
+
+    def _request_data_streams(self, vehicle: VehicleStreams, msg_ids: list[int]) -> None:
+        rates: dict[int, float] = {}
+        for msg_id in msg_ids:
+            stream = self.data_streams.get(msg_id)
+            if stream is None:
+                self.counters["no_data_stream_for_message"] += 1
+                continue
+            rates[stream] = max(rates.get(stream, 0.0), self.rates_hz[msg_id])
+        for stream, rate_hz in sorted(rates.items()):
+            self._outbox.append((vehicle.system_id, self._codec.encode_request_data_stream(
+                vehicle.system_id, stream, max(1.0, rate_hz)
+            )))
+            self.counters["data_stream_requests"] += 1
