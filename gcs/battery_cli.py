@@ -23,7 +23,7 @@ import numpy as np
 
 from gcs.battery import FitReport, VoltageModel, fit_voltage_model
 from gcs.battery_io import ModelSource, reference_times_s, save_voltage_model
-from gcs.errors import GcsError
+from gcs.errors import BatteryModelError, GcsError
 
 TIME_COLUMN_NAMES = (
     "t_s", "time_s", "t", "time", "timestamp", "timestamp_s", "time_boot_s", "time_boot_ms",
@@ -38,7 +38,7 @@ _TIME_SCALE = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 _VOLT_SCALE = {"V": 1.0, "mV": 1e-3}
 
 
-class CsvError(GcsError, ValueError):
+class CsvError(BatteryModelError):
     """A CSV of samples cannot be read (names the file, and the column or row at fault)."""
 
 
