@@ -208,16 +208,23 @@ class MavlinkCodec:
 
     def decode_frames(self, datagram: bytes) -> list[Frame]:
         """Like :meth:`decode`, keeping each frame's exact bytes (for the .tlog)."""
-        data = bytes(datagram)
+        frames, _ = self._scan(bytes(datagram), keep_tail=False)
+        return frames
+
+    def _scan(self, data: bytes, keep_tail: bool) -> tuple[list[Frame], bytes]:
+        """Frames of ``data``; with ``keep_tail`` an incomplete trailing frame is returned, not
+        counted, so a byte stream can complete it with the next chunk."""
         frames: list[Frame] = []
         n = len(data)
         i = 0
         run_start = 0
         run_reason: str | None = None
+        run_reason_at = 0
+        truncated_at: int | None = None
 
-        def flush(end: int) -> None:
+        def flush(end: int, reason: str | None) -> None:
             if end > run_start:
-                self.counters[run_reason or "not_mavlink"] += 1
+                self.counters[reason or "not_mavlink"] += 1
                 self.counters["skipped_bytes"] += end - run_start
 
         while i < n:
@@ -227,10 +234,10 @@ class MavlinkCodec:
             elif byte == MAGIC_V1:
                 length, reason = self._check_v1(data, i)
                 if reason is None:
-                    flush(i)
+                    flush(i, run_reason)
                     self.counters["mavlink1"] += 1
                     i += length
-                    run_start, run_reason = i, None
+                    run_start, run_reason, truncated_at = i, None, None
                     continue
                 i += 1  # a 0xFE that starts no good v1 frame is just a stray byte
                 continue
@@ -240,18 +247,23 @@ class MavlinkCodec:
             if reason is None:
                 frame = self._build(data[i:i + length])
                 if isinstance(frame, Frame):
-                    flush(i)
+                    flush(i, run_reason)
                     frames.append(frame)
                     self.counters["frames"] += 1
                     i += length
-                    run_start, run_reason = i, None
+                    run_start, run_reason, truncated_at = i, None, None
                     continue
                 reason = frame
             if run_reason is None:
-                run_reason = reason
+                run_reason, run_reason_at = reason, i
+            if reason == "truncated" and truncated_at is None:
+                truncated_at = i
             i += 1
-        flush(n)
-        return frames
+        if keep_tail and truncated_at is not None:
+            flush(truncated_at, run_reason if run_reason_at < truncated_at else None)
+            return frames, data[truncated_at:]
+        flush(n, run_reason)
+        return frames, b""
 
     @staticmethod
     def _check_v2(data: bytes, i: int) -> tuple[int, str | None]:
@@ -306,7 +318,10 @@ class MavlinkCodec:
 
     # ----------------------------------------------------------------- encoding
     def _pack(self, msg: Any) -> bytes:
-        return bytes(msg.pack(self._mav))
+        data = bytes(msg.pack(self._mav))
+        self._mav.seq = (self._mav.seq + 1) % 256  # pymavlink advances seq only in send()
+        self.counters["encoded"] += 1
+        return data
 
     def encode_heartbeat(self) -> bytes:
         """GCS HEARTBEAT (type GCS 6, autopilot INVALID 8), to send at 1 Hz."""
@@ -377,6 +392,27 @@ class MavlinkCodec:
     def encode_set_mode(self, target_system: int, custom_mode: int, base_mode: int = 1) -> bytes:
         """SET_MODE (11) message: no acknowledgement; verify by HEARTBEAT.custom_mode."""
         return self._pack(self._mav.set_mode_encode(target_system, base_mode, _u32(custom_mode)))
+
+
+class MavlinkStreamDecoder:
+    """Decoder for byte streams (TCP, serial) where frames may be split across reads.
+
+    Keeps an incomplete trailing frame (at most one frame, < 280 bytes) until the next chunk;
+    everything else is decoded and counted exactly as :meth:`MavlinkCodec.decode_frames` does.
+    """
+
+    def __init__(self, codec: MavlinkCodec) -> None:
+        self.codec = codec
+        self._tail = b""
+
+    def feed(self, chunk: bytes) -> list[Frame]:
+        """Frames completed by ``chunk``."""
+        frames, self._tail = self.codec._scan(self._tail + bytes(chunk), keep_tail=True)
+        return frames
+
+    @property
+    def pending_bytes(self) -> int:
+        return len(self._tail)
 
 
 def set_message_interval_params(msg_id: int, rate_hz: float) -> Params7:

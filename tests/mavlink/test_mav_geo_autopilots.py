@@ -1,0 +1,93 @@
+"""Mission-frame projection against its closed form; mode tables against pymavlink."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from gcs.errors import ConfigError
+from gcs.geo import EARTH_RADIUS_M, GeoOrigin, latlon_to_ned_m, ned_m_to_latlon
+from gcs.mavlink.autopilots import (
+    ARDUCOPTER_MODES,
+    ARDUPILOT_PROFILE,
+    PX4_MODES,
+    PX4_PROFILE,
+    AutopilotKind,
+    arm_params,
+    detect_autopilot,
+    mode_name,
+    profile_for,
+    px4_custom_mode,
+    px4_main_sub,
+)
+
+ORIGIN = GeoOrigin(47.3977, 8.5456, 488.0)
+
+
+def test_projection_closed_form() -> None:
+    ned = latlon_to_ned_m(47.3977 + 1e-4, 8.5456 - 2e-4, ORIGIN)
+    assert ned[0] == pytest.approx(math.radians(1e-4) * EARTH_RADIUS_M, rel=1e-9)
+    assert ned[1] == pytest.approx(-math.radians(2e-4) * EARTH_RADIUS_M * math.cos(math.radians(47.3977)), rel=1e-9)
+
+
+def test_projection_vectorised_round_trip() -> None:
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-500.0, 500.0, size=(4, 5, 2))
+    lat, lon = ned_m_to_latlon(pts, ORIGIN)
+    assert lat.shape == (4, 5)
+    np.testing.assert_allclose(latlon_to_ned_m(lat, lon, ORIGIN), pts, atol=1e-6)
+
+
+def test_projection_wraps_antimeridian() -> None:
+    origin = GeoOrigin(0.0, 179.9999)
+    ned = latlon_to_ned_m(0.0, -179.9999, origin)
+    assert ned[1] == pytest.approx(math.radians(2e-4) * EARTH_RADIUS_M, rel=1e-6)
+
+
+@pytest.mark.parametrize(("lat", "lon", "field"), [(91.0, 0.0, "origin.lat_deg"), (0.0, 181.0, "origin.lon_deg")])
+def test_bad_origin(lat: float, lon: float, field: str) -> None:
+    with pytest.raises(ConfigError, match=field):
+        GeoOrigin(lat, lon)
+
+
+def test_arducopter_table_matches_pymavlink() -> None:
+    assert dict(ARDUCOPTER_MODES) == {name: num for num, name in mavutil.mode_mapping_acm.items()}
+    assert (ARDUCOPTER_MODES["GUIDED"], ARDUCOPTER_MODES["LAND"], ARDUCOPTER_MODES["RTL"]) == (4, 9, 6)
+    assert (ARDUCOPTER_MODES["BRAKE"], ARDUCOPTER_MODES["LOITER"], ARDUCOPTER_MODES["STABILIZE"]) == (17, 5, 0)
+
+
+def test_px4_table_matches_pymavlink() -> None:
+    for name, (_, main, sub) in mavutil.px4_map.items():
+        assert PX4_MODES[name] == (main, sub), name
+    assert px4_custom_mode(*PX4_MODES["OFFBOARD"]) == 6 << 16
+    assert px4_custom_mode(*PX4_MODES["LAND"]) == 4 << 16 | 6 << 24
+    for name, main_sub in PX4_MODES.items():
+        assert px4_main_sub(px4_custom_mode(*main_sub)) == main_sub
+        assert mode_name(AutopilotKind.PX4, px4_custom_mode(*main_sub)) == name
+    assert mavutil.interpret_px4_mode(0, px4_custom_mode(*PX4_MODES["POSCTL"])) == "POSCTL"
+
+
+def test_detect_and_profiles() -> None:
+    assert detect_autopilot(3) is AutopilotKind.ARDUPILOT
+    assert detect_autopilot(12) is AutopilotKind.PX4
+    assert detect_autopilot(0) is AutopilotKind.UNKNOWN
+    assert profile_for(AutopilotKind.PX4) is PX4_PROFILE
+    assert (ARDUPILOT_PROFILE.guided_mode, ARDUPILOT_PROFILE.setpoint_timeout_s) == ("GUIDED", 3.0)
+    assert (PX4_PROFILE.guided_mode, PX4_PROFILE.setpoint_timeout_s) == ("OFFBOARD", 1.0)
+    assert PX4_PROFILE.stream_setpoints_before_mode and not ARDUPILOT_PROFILE.stream_setpoints_before_mode
+
+
+def test_set_mode_and_takeoff_params() -> None:
+    assert ARDUPILOT_PROFILE.set_mode_params("guided")[:2] == (1.0, 4.0)
+    assert PX4_PROFILE.set_mode_params("RTL")[:3] == (1.0, 4.0, 5.0)
+    assert PX4_PROFILE.set_mode_params("OFFBOARD")[:3] == (1.0, 6.0, 0.0)
+    assert ARDUPILOT_PROFILE.takeoff_params(2.0)[6] == 2.0
+    assert PX4_PROFILE.takeoff_params(2.0, home_amsl_m=488.0)[6] == 490.0
+    assert math.isnan(PX4_PROFILE.takeoff_params(2.0)[6])
+    assert arm_params(True) == (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) and arm_params(False, force=True)[1] == 21196.0
+    with pytest.raises(KeyError, match="FLYAWAY"):
+        PX4_PROFILE.set_mode_params("FLYAWAY")
+    assert mode_name(AutopilotKind.ARDUPILOT, 99) == "MODE(99)"
