@@ -160,7 +160,7 @@ def check_point(value: object, field: str) -> tuple[float, float]:
 
 # --- connection strings ------------------------------------------------------------------------
 
-_NET_RE = re.compile(r"^(udpin|udpout|udp|udpbcast|tcp|tcpin):([^:\s]+):(\d{1,5})$")
+_NET_RE = re.compile(r"^(udpin|udpout|udp|udpbcast|tcp|tcpin):([A-Za-z0-9._-]+):(\d{1,6})$")
 _SERIAL_RE = re.compile(r"^(/dev/[^,\s]+|COM\d+)(?:,(\d+))?$")
 LISTENING_SCHEMES = ("udpin", "udp", "tcpin")
 
