@@ -1,0 +1,133 @@
+"""Time one full control step (partition + centroids + Jacobians + S + law) of ``gcs.control``.
+
+N = 7, 32, 100, 500 generators at seeded random positions in a 100 m x 100 m square, uniform
+density and 0.01 + four Gaussians; median of ``--repeats`` steps (>= 20). Prints a table and, as
+the last line, one JSON object ``{"uniform": {"7": ms, ...}, "gaussian": {...}}``.
+
+Where the C++/CGAL package ``coverage-control`` is importable, its plain Lloyd step is timed on the
+same positions in the same process and the ratio is printed; otherwise that column is skipped.
+
+Usage: ``.venv/bin/python benchmarks/controller.py [--repeats 30] [--seed 7]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from gcs.control import (
+    ControlInputs,
+    ControlParams,
+    ConvexRegion,
+    GaussianMixtureDensity,
+    UniformDensity,
+    compute_step,
+)
+from gcs.control.density import Density
+
+SIZES = (7, 32, 100, 500)
+SIDE_M = 100.0
+GAUSSIAN = GaussianMixtureDensity(
+    centres_ned_m=[(25.0, 30.0), (70.0, 75.0), (60.0, 20.0), (30.0, 80.0)],
+    sigmas_m=[8.0, 12.0, 10.0, 15.0],
+    weights=[1.0, 0.8, 0.6, 0.5],
+    floor=0.01,
+)
+
+
+def make_inputs(n: int, density: Density, rng: np.random.Generator) -> ControlInputs:
+    """A team of n covering vehicles at random positions in the square, voltages falling."""
+    region = ConvexRegion([[0.0, 0.0], [SIDE_M, 0.0], [SIDE_M, SIDE_M], [0.0, SIDE_M]])
+    positions = rng.uniform(0.0, SIDE_M, size=(n, 2))
+    access = np.stack([np.zeros(n), rng.uniform(0.0, SIDE_M, size=n)], axis=1)
+    return ControlInputs(
+        positions_ned_m=positions,
+        voltages_v=rng.uniform(10.8, 12.4, size=n),
+        voltage_slopes_v_s=np.full(n, -1.5e-3),
+        access_points_ned_m=access,
+        covering=np.ones(n, dtype=bool),
+        docking=np.zeros(n, dtype=bool),
+        v_crit_v=np.full(n, 10.0),
+        speed_limit_m_s=np.full(n, 5.0),
+        region=region,
+        density=density,
+    )
+
+
+def median_ms(fn: Callable[[], Any], repeats: int) -> float:
+    """Median wall time of fn() in ms over ``repeats`` calls (after 3 warm-up calls)."""
+    for _ in range(3):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
+def coverage_control_timer(positions: np.ndarray, density_kind: str) -> Callable[[], Any] | None:
+    """A plain Lloyd step of the ``coverage-control`` package on these positions, if importable."""
+    try:
+        cc = importlib.import_module("coverage_control")
+    except ImportError:
+        return None
+    params = cc.Parameters()
+    n = len(positions)
+    pts = cc.PointVector([cc.Point2(float(p[1]), float(p[0])) for p in positions])
+    world = cc.WorldIDF(params)
+    if density_kind == "gaussian":
+        for (cn, ce), s, w in zip(GAUSSIAN.centres_ned_m, GAUSSIAN.sigmas_m, GAUSSIAN.weights):
+            world.AddNormalDistribution(cc.BivariateNormalDistribution(cc.Point2(ce, cn), s, w))
+    env = cc.CoverageSystem(params, world, pts)
+
+    def step() -> None:
+        env.ComputeVoronoiCells()
+        cells = env.GetVoronoiCells()
+        actions = cc.PointVector([cells[i].centroid() - env.GetRobotPosition(i) for i in range(n)])
+        env.StepActions(actions)
+
+    return step
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=30, help="timed steps per case (>= 20)")
+    ap.add_argument("--seed", type=int, default=7)
+    args = ap.parse_args(argv)
+    repeats = max(20, args.repeats)
+    params = ControlParams(law="paper", eps=1e-3)
+    results: dict[str, dict[str, float]] = {"uniform": {}, "gaussian": {}}
+    have_cc = importlib.util.find_spec("coverage_control") is not None
+    header = f"{'density':<9} {'N':>5} {'gcs ms':>9}"
+    header += f" {'cov-ctrl ms':>12} {'ratio':>7}" if have_cc else ""
+    print(header)
+    for kind, density in (("uniform", UniformDensity()), ("gaussian", GAUSSIAN)):
+        for n in SIZES:
+            rng = np.random.default_rng(args.seed + n)
+            inputs = make_inputs(n, density, rng)
+            ms = median_ms(lambda: compute_step(inputs, params), repeats)
+            results[kind][str(n)] = round(ms, 4)
+            line = f"{kind:<9} {n:>5} {ms:>9.3f}"
+            if have_cc:
+                timer = coverage_control_timer(np.asarray(inputs.positions_ned_m), kind)
+                if timer is not None:
+                    cc_ms = median_ms(timer, repeats)
+                    line += f" {cc_ms:>12.3f} {cc_ms / ms:>7.1f}"
+            print(line)
+    if not have_cc:
+        print("coverage-control is not importable: skipped the comparison column")
+    print(json.dumps(results))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
