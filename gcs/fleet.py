@@ -261,7 +261,6 @@ class Fleet:
             self.counters["source_rebound"] += 1
             record.source = source
             return True
-        self.counters["roaming_rejected"] += 1
         self._event("roaming_rejected", record, now_s, repr(source))
         return False
 
