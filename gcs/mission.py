@@ -1,0 +1,249 @@
+"""Pure mission state machine: the fleet scheduler :class:`MissionPlanner` over one
+:class:`~gcs.mission_vehicle.VehicleMission` per vehicle.
+
+No I/O and no clock. Each tick the service calls ``update(now_s, observations)`` and executes the
+returned actions; it reports what became of each with ``handle_result(result, now_s)``; it reads
+``control_view()`` for the controller's masks and goals, and ``drain_events()`` for the events log.
+Phases: STANDBY -> LAUNCH -> TRANSIT_IN -> COVER [-> FAILSAFE] -> EXIT -> LAND -> SWAP -> STANDBY
+(or DONE after the last cycle); LOST overlays any phase while the link is down.
+
+Scheduler: the first ``field_count`` launches are staggered by ``launch_interval_s``; afterwards
+a vehicle leaving the field (a return that reaches x_E, a fail-safe docking, a launch fault) frees
+one slot, taken by the charged standby vehicle that has waited longest. The mission ends when
+every vehicle has flown its cycles, when ``duration_s`` has elapsed (airborne vehicles return
+home), or on ``request_shutdown`` (return home, or land in place).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from gcs.config import MissionConfig
+from gcs.mission_types import (ACTION_TYPES, FIELD_PHASES, FLYING_PHASES, GROUND_PHASES, Action,
+                               ActionResult, Arm, ControlView, Disarm, Land, MissionEvent,
+                               Observation, Phase, SetMode, Takeoff, action_kind)
+from gcs.mission_vehicle import VehicleMission
+
+__all__ = ["MissionPlanner", "VehicleMission", "Phase", "Observation", "ActionResult",
+           "ControlView", "MissionEvent", "Action", "Arm", "Disarm", "SetMode", "Takeoff", "Land",
+           "ACTION_TYPES", "action_kind", "FIELD_PHASES", "FLYING_PHASES", "GROUND_PHASES"]
+
+STATE_VERSION = 1
+_COUNTERS = ("launches", "dockings_attempted", "dockings_succeeded", "failsafe_activations",
+             "swaps")
+
+
+class MissionPlanner:
+    """The whole fleet's mission: per-vehicle machines plus launch/release/end scheduling."""
+
+    def __init__(self, cfg: MissionConfig) -> None:
+        self.cfg = cfg
+        self.settings = cfg.mission
+        self.vehicles = [VehicleMission(v) for v in cfg.vehicles]
+        self._by_id = {vm.system_id: vm for vm in self.vehicles}
+        self.swap_radius_m = max(0.5, 5.0 * cfg.control.arrive_radius_m)
+        """A vehicle that lands within this distance (m) of x_B is docked (gets a swap)."""
+        self.started = False
+        self.start_s = 0.0
+        self.initial_left = self.settings.field_count
+        self.next_launch_s = 0.0
+        self.pending_releases = 0
+        self.ending = False
+        self.end_reason = ""
+        self.end_mode = "return"
+        self.finished = False
+        self.launches = self.dockings_attempted = self.dockings_succeeded = 0
+        self.failsafe_activations = self.swaps = 0
+        self._next_id = 1
+        self._events: list[MissionEvent] = []
+
+    # ----------------------------------------------------------------- helpers for vehicles
+    def event(self, t_s: float, kind: str, system_id: int | None = None,
+              detail: dict[str, Any] | None = None) -> None:
+        """Record an event for the log."""
+        self._events.append(MissionEvent(t_s, kind, system_id, dict(detail or {})))
+
+    def next_action_id(self) -> int:
+        aid = self._next_id
+        self._next_id += 1
+        return aid
+
+    def vehicle(self, system_id: int) -> VehicleMission:
+        """The machine of one vehicle (KeyError for an unknown system id)."""
+        return self._by_id[system_id]
+
+    # ----------------------------------------------------------------- service API
+    def start(self, now_s: float) -> None:
+        """Start the mission clock: the first launch is due at ``now_s``."""
+        if self.started:
+            return
+        self.started, self.start_s, self.next_launch_s = True, now_s, now_s
+        for vm in self.vehicles:
+            vm.standby_since_s = now_s
+        self.event(now_s, "mission_start", None, {"vehicles": len(self.vehicles),
+                                                  "field_count": self.settings.field_count})
+
+    def update(self, now_s: float, observations: Iterable[Observation] = ()) -> list[Action]:
+        """Advance every vehicle with its latest observation; returns the actions to execute."""
+        by_id = {o.system_id: o for o in observations if o.system_id in self._by_id}
+        if self.started and not self.ending and self.settings.duration_s is not None \
+                and now_s - self.start_s >= self.settings.duration_s:
+            self._begin_end(now_s, "duration", "return")
+        actions: list[Action] = []
+        for vm in self.vehicles:
+            actions += vm.update(now_s, by_id.get(vm.system_id), self)
+            self._collect_slots(now_s, vm)
+        if self.started and not self.ending:
+            for vm in self._schedule(now_s):
+                actions += vm.update(now_s, None, self)
+        self._check_end(now_s)
+        return actions
+
+    def handle_result(self, result: ActionResult, now_s: float) -> None:
+        """An action's outcome (accepted, or failed with a reason)."""
+        vm = self._by_id.get(result.system_id)
+        if vm is None:
+            self.event(now_s, "stale_result", result.system_id, {"action_id": result.action_id})
+            return
+        vm.handle_result(result, now_s, self)
+        self._collect_slots(now_s, vm)
+
+    def request_shutdown(self, now_s: float, mode: str | None = None) -> None:
+        """Stop launching and bring every airborne vehicle down: 'return' home (via x_E) or
+        'land' in place; default ``mission.shutdown``. Takes effect at the next ``update``."""
+        mode = mode or self.settings.shutdown
+        if mode not in ("return", "land"):
+            raise ValueError(f"shutdown mode must be 'return' or 'land', got {mode!r}")
+        if self.ending and self.end_reason == "shutdown" and self.end_mode == mode:
+            return
+        self._begin_end(now_s, "shutdown", mode)
+
+    def reset_pending_actions(self, now_s: float) -> None:
+        """Forget actions in flight (after a restart nobody will report them): resend each."""
+        for vm in self.vehicles:
+            if vm.pending is not None:
+                vm.pending, vm.retry_at_s = None, now_s
+
+    def control_view(self) -> ControlView:
+        """Masks and goals for this tick, in config order (see :class:`ControlView`)."""
+        n = len(self.vehicles)
+        goal = np.full((n, 2), np.nan)
+        for i, vm in enumerate(self.vehicles):
+            g = vm.goal_ned_m()
+            if g is not None:
+                goal[i] = g
+        return ControlView(
+            system_ids=np.array([vm.system_id for vm in self.vehicles], dtype=np.int64),
+            covering=np.array([vm.phase == Phase.COVER for vm in self.vehicles], dtype=bool),
+            docking=np.array([vm.phase == Phase.FAILSAFE for vm in self.vehicles], dtype=bool),
+            goal_ned_m=goal,
+            streaming=np.array([vm.streaming() for vm in self.vehicles], dtype=bool),
+            altitude_m=np.array([vm.cfg.altitude_m for vm in self.vehicles], dtype=float))
+
+    def status(self) -> list[dict[str, Any]]:
+        """One row per vehicle for a status view."""
+        return [{"system_id": vm.system_id, "phase": vm.phase.value,
+                 "resume_phase": None if vm.resume_phase is None else vm.resume_phase.value,
+                 "returning": vm.returning, "cycles_done": vm.cycles_done, "reason": vm.reason,
+                 "alive": vm.obs.alive, "voltage_v": vm.obs.voltage_v, "v_crit_v": vm.obs.v_crit_v,
+                 "alpha": vm.obs.alpha} for vm in self.vehicles]
+
+    def counters(self) -> dict[str, int]:
+        """Mission totals: launches, dockings attempted/succeeded, fail-safe activations, swaps."""
+        return {name: int(getattr(self, name)) for name in _COUNTERS}
+
+    def drain_events(self) -> list[dict[str, Any]]:
+        """Events since the last call, as JSON-ready records."""
+        out = [e.to_record() for e in self._events]
+        self._events.clear()
+        return out
+
+    # ----------------------------------------------------------------- scheduling
+    def _collect_slots(self, now_s: float, vm: VehicleMission) -> None:
+        if vm.slots_freed:
+            self.pending_releases += vm.slots_freed
+            self.event(now_s, "slot_freed", vm.system_id, {"pending_releases":
+                                                           self.pending_releases})
+            vm.slots_freed = 0
+
+    def _launchable(self, vm: VehicleMission) -> bool:
+        s, o = self.settings, vm.obs
+        return (vm.phase == Phase.STANDBY and o.alive and o.voltage_v is not None
+                and o.voltage_v >= s.charged_voltage_v
+                and (s.cycles is None or vm.cycles_done < s.cycles))
+
+    def _schedule(self, now_s: float) -> list[VehicleMission]:
+        launched: list[VehicleMission] = []
+        while self.initial_left > 0 and now_s >= self.next_launch_s:
+            ready = [vm for vm in self.vehicles if self._launchable(vm)]
+            if not ready:
+                break
+            ready[0].launch(now_s, self, f"initial launch {self.settings.field_count - self.initial_left + 1}"
+                            f" of {self.settings.field_count}")
+            launched.append(ready[0])
+            self.initial_left -= 1
+            self.next_launch_s += self.settings.launch_interval_s
+        while self.pending_releases > 0:
+            ready = sorted((vm for vm in self.vehicles if self._launchable(vm)),
+                           key=lambda vm: vm.standby_since_s)
+            if not ready:
+                break
+            self.pending_releases -= 1
+            self.event(now_s, "release", ready[0].system_id,
+                       {"pending_releases": self.pending_releases})
+            ready[0].launch(now_s, self, "released by a vehicle leaving the field")
+            launched.append(ready[0])
+        return launched
+
+    def _begin_end(self, now_s: float, reason: str, mode: str) -> None:
+        self.ending, self.end_reason, self.end_mode = True, reason, mode
+        self.event(now_s, "mission_ending", None, {"reason": reason, "mode": mode})
+
+    def _effective(self, vm: VehicleMission) -> Phase:
+        return vm.resume_phase if vm.phase == Phase.LOST and vm.resume_phase else vm.phase
+
+    def _check_end(self, now_s: float) -> None:
+        phases = [self._effective(vm) for vm in self.vehicles]
+        if self.started and not self.ending and all(p in (Phase.DONE, Phase.FAULTED)
+                                                    for p in phases):
+            self._begin_end(now_s, "cycles", "return")
+        if self.ending and not self.finished and all(p in GROUND_PHASES for p in phases):
+            self.finished = True
+            self.event(now_s, "mission_end", None, {"reason": self.end_reason,
+                                                    **self.counters()})
+
+    # ----------------------------------------------------------------- state
+    def to_dict(self) -> dict[str, Any]:
+        """Everything needed to resume (JSON-ready); events already drained are not included."""
+        return {"version": STATE_VERSION, "started": self.started, "start_s": self.start_s,
+                "initial_left": self.initial_left, "next_launch_s": self.next_launch_s,
+                "pending_releases": self.pending_releases, "ending": self.ending,
+                "end_reason": self.end_reason, "end_mode": self.end_mode,
+                "finished": self.finished, "next_action_id": self._next_id,
+                "counters": self.counters(),
+                "vehicles": [vm.to_dict() for vm in self.vehicles]}
+
+    @classmethod
+    def from_dict(cls, cfg: MissionConfig, data: dict[str, Any]) -> MissionPlanner:
+        """Rebuild a planner saved by ``to_dict`` for the same fleet (ValueError otherwise)."""
+        if data.get("version") != STATE_VERSION:
+            raise ValueError(f"mission state version {data.get('version')!r} is not "
+                             f"{STATE_VERSION}")
+        ids = [v["system_id"] for v in data["vehicles"]]
+        if ids != [v.system_id for v in cfg.vehicles]:
+            raise ValueError(f"mission state is for vehicles {ids}, the config has "
+                             f"{[v.system_id for v in cfg.vehicles]}")
+        plan = cls(cfg)
+        for key in ("started", "start_s", "initial_left", "next_launch_s", "pending_releases",
+                    "ending", "end_reason", "end_mode", "finished"):
+            setattr(plan, key, data[key])
+        plan._next_id = data["next_action_id"]
+        for name in _COUNTERS:
+            setattr(plan, name, data["counters"][name])
+        plan.vehicles = [VehicleMission.from_dict(v, d) for v, d in
+                         zip(cfg.vehicles, data["vehicles"])]
+        plan._by_id = {vm.system_id: vm for vm in plan.vehicles}
+        return plan

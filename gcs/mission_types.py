@@ -1,0 +1,162 @@
+"""Value types of the mission state machine (``gcs.mission``): phases, the actions it asks the
+service to execute, their results, the observations it consumes, its events and the per-tick view
+the controller reads. Pure data, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+from typing import Any, Union
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class Phase(str, Enum):
+    """Per-vehicle mission phase (DESIGN.md, "Mission phases")."""
+
+    STANDBY = "standby"        # docked, waiting to be released
+    LAUNCH = "launch"          # mode, arm, take off above x_B
+    TRANSIT_IN = "transit_in"  # x_B -> x_E, not a generator
+    COVER = "cover"            # generator (continuous law); 'returning' when alpha < 0.5
+    FAILSAFE = "failsafe"      # v <= v_crit: docking law to x_E, latched, not a generator
+    EXIT = "exit"              # x_E -> x_B (via x_E if it left from inside Q)
+    LAND = "land"              # land and disarm at x_B
+    SWAP = "swap"              # landed, disarmed: waiting for a fresh pack
+    DONE = "done"              # flew its last cycle (or landed away from base): stays docked
+    FAULTED = "faulted"        # actions failed on the ground, or an inconsistent state
+    LOST = "lost"              # link down: overlays the phase it was in (``resume_phase``)
+
+
+FIELD_PHASES = frozenset({Phase.LAUNCH, Phase.TRANSIT_IN, Phase.COVER, Phase.FAILSAFE})
+"""Phases that hold one of the ``field_count`` slots."""
+FLYING_PHASES = frozenset({Phase.TRANSIT_IN, Phase.COVER, Phase.FAILSAFE, Phase.EXIT})
+GROUND_PHASES = frozenset({Phase.STANDBY, Phase.SWAP, Phase.DONE, Phase.FAULTED})
+
+
+@dataclass(frozen=True)
+class Arm:
+    system_id: int
+    action_id: int
+
+
+@dataclass(frozen=True)
+class Disarm:
+    system_id: int
+    action_id: int
+
+
+@dataclass(frozen=True)
+class SetMode:
+    """``mode`` is abstract: 'guided' = ArduPilot GUIDED / PX4 OFFBOARD (the service maps it)."""
+    system_id: int
+    mode: str
+    action_id: int
+
+
+@dataclass(frozen=True)
+class Takeoff:
+    system_id: int
+    altitude_m: float
+    action_id: int
+
+
+@dataclass(frozen=True)
+class Land:
+    system_id: int
+    action_id: int
+
+
+Action = Union[Arm, Disarm, SetMode, Takeoff, Land]
+ACTION_TYPES: dict[str, type] = {"arm": Arm, "disarm": Disarm, "set_mode": SetMode,
+                                 "takeoff": Takeoff, "land": Land}
+
+
+def action_kind(action: Action) -> str:
+    """'arm' | 'disarm' | 'set_mode' | 'takeoff' | 'land'."""
+    for kind, cls in ACTION_TYPES.items():
+        if isinstance(action, cls):
+            return kind
+    raise TypeError(f"not an action: {action!r}")
+
+
+@dataclass(frozen=True)
+class ActionResult:
+    """What became of an action: ``ok`` (accepted) or failed with ``reason``."""
+    action_id: int
+    system_id: int
+    ok: bool
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the service knows of one vehicle at ``now_s`` (None = unknown).
+
+    ``switched_to_docking`` and ``v_crit_v`` come from the latest control step; ``alpha`` too
+    (if None the machine computes alpha from the voltage).
+    """
+    system_id: int
+    alive: bool
+    position_ned_m: tuple[float, float] | None = None
+    altitude_m: float | None = None
+    armed: bool | None = None
+    landed: bool | None = None
+    voltage_v: float | None = None
+    v_crit_v: float | None = None
+    alpha: float | None = None
+    switched_to_docking: bool = False
+
+
+@dataclass(frozen=True)
+class MissionEvent:
+    """One record for the JSON-lines events log."""
+    t_s: float
+    kind: str
+    system_id: int | None = None
+    detail: dict[str, Any] = field(default_factory=dict)
+
+    def to_record(self) -> dict[str, Any]:
+        rec: dict[str, Any] = {"t_s": self.t_s, "event": self.kind}
+        if self.system_id is not None:
+            rec["system_id"] = self.system_id
+        rec.update(self.detail)
+        return rec
+
+
+@dataclass(frozen=True)
+class ControlView:
+    """Per-vehicle masks for one control tick, in config order.
+
+    system_ids : (N,) int. covering : (N,) bool (generators, continuous law). docking : (N,) bool
+    (fail-safe docking law to x_E). goal_ned_m : (N, 2) float, the point a transit/hold phase
+    flies to, NaN where none. streaming : (N,) bool, vehicles that must get setpoints this tick.
+    altitude_m : (N,) float, the altitude to hold.
+    """
+    system_ids: NDArray[np.int64]
+    covering: NDArray[np.bool_]
+    docking: NDArray[np.bool_]
+    goal_ned_m: NDArray[np.float64]
+    streaming: NDArray[np.bool_]
+    altitude_m: NDArray[np.float64]
+
+
+@dataclass
+class PendingAction:
+    """An action sent and not yet resolved."""
+    action_id: int
+    kind: str
+    sent_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def alpha_of(voltage_v: float, v_s_v: float, gamma_alpha: float) -> float:
+    """Energy weight alpha(v) = 1 / (1 + exp(-gamma_alpha (v - v_s))) (eq 7, SPEC §3)."""
+    z = -gamma_alpha * (voltage_v - v_s_v)
+    if z > 700.0:
+        return 0.0
+    return 1.0 / (1.0 + math.exp(z))
