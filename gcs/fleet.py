@@ -166,6 +166,7 @@ class Fleet:
         slope_estimator_factory: Callable[[], SlopeEstimatorLike] = SlopeEstimator,
     ) -> None:
         self.origin = origin
+        self._origin_far_from_null_island = abs(origin.lat_deg) > 1.0 or abs(origin.lon_deg) > 1.0
         self.heartbeat_timeout_s = heartbeat_timeout_s
         self.battery_stale_s = battery_stale_s
         self.allow_roaming = allow_roaming
@@ -218,7 +219,9 @@ class Fleet:
             record.last_time_boot_ms, record.last_time_boot_rx_s = boot_ms, now_s
         if isinstance(message, GlobalPosition):
             record.global_position = message
-            if record.spec.local_origin_ned_m is None:
+            if message.lat_deg == 0.0 and message.lon_deg == 0.0 and self._origin_far_from_null_island:
+                self.counters["position_without_fix"] += 1  # autopilots send 0/0 before a fix
+            elif record.spec.local_origin_ned_m is None:
                 ned = latlon_to_ned_m(message.lat_deg, message.lon_deg, self.origin)
                 self._set_position(record, (float(ned[0]), float(ned[1])), message.relative_alt_m,
                                    message.vel_ned_m_s, now_s)

@@ -94,7 +94,7 @@ class Frame:
 
 def _crc_ok(frame: bytes, crc_extra: int) -> bool:
     body_end = len(frame) - CHECKSUM_LEN
-    crc = mavlink2.x25crc(frame[1:body_end] + bytes((crc_extra,))).crc
+    crc: int = mavlink2.x25crc(frame[1:body_end] + bytes((crc_extra,))).crc
     return crc == frame[body_end] | frame[body_end + 1] << 8
 
 

@@ -17,6 +17,7 @@ REQUEST_DATA_STREAM bytes go to this manager's own outbox; commands to the track
 from __future__ import annotations
 
 import enum
+import functools
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Mapping
@@ -198,7 +199,7 @@ class StreamManager:
                 vehicle.system_id, MAV_CMD_SET_MESSAGE_INTERVAL,
                 set_message_interval_params(msg_id, self.rates_hz[msg_id]), now_s,
                 timeout_s=self.command_timeout_s, retries=self.command_retries,
-                on_done=lambda h, v=vehicle: self._on_interval_done(v, h),
+                on_done=functools.partial(self._on_interval_done, vehicle),
             )
 
     def _on_interval_done(self, vehicle: VehicleStreams, handle: CommandHandle) -> None:
