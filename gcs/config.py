@@ -7,16 +7,19 @@ Paths in the file (battery models, density grids) are relative to the config fil
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from gcs import config_checks as cc
-from gcs.errors import BatteryModelError, ConfigError, GcsError, GeometryError
+from gcs.errors import ConfigError, GcsError, GeometryError
+
+if TYPE_CHECKING:
+    from gcs.control.density import Density
+    from gcs.control.region import ConvexRegion
 
 LAWS = ("paper", "shared-gain", "lloyd")
 AUTOPILOTS = ("arducopter", "px4")
@@ -194,12 +197,12 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
     return cfg
 
 
-def build_region(cfg: MissionConfig) -> Any:
+def build_region(cfg: MissionConfig) -> ConvexRegion:
     """The control core's ``ConvexRegion`` for Q."""
     return _make_region(cfg.region)
 
 
-def build_density(cfg: MissionConfig) -> Any:
+def build_density(cfg: MissionConfig) -> Density:
     """The control core's density object for ``cfg.density``."""
     from gcs.control import density as dens
 
@@ -213,6 +216,7 @@ def build_density(cfg: MissionConfig) -> Any:
                                                [c.weight for c in d.components], floor=d.floor)
         except GeometryError as exc:
             raise ConfigError("density.components", f"density rejected: {exc}") from exc
+    assert d.file is not None
     try:
         return dens.GridDensity.from_file(d.file)
     except (GcsError, OSError, ValueError) as exc:
@@ -297,7 +301,7 @@ def _parse_region(sec: cc.Section, origin: OriginConfig | None) -> RegionConfig:
     return RegionConfig(vertices_ned_m=ned, vertices_latlon_deg=latlon)
 
 
-def _make_region(region: RegionConfig) -> Any:
+def _make_region(region: RegionConfig) -> ConvexRegion:
     from gcs.control.region import ConvexRegion
 
     field = "region.vertices_ned_m" if region.vertices_latlon_deg is None \
@@ -402,9 +406,9 @@ def _parse_vehicles(root: cc.Section, base: Path, region: Any, control: ControlC
             access_edge=edge)
         if model_path not in models:
             models[model_path] = _load_model(model_path, sec.field("battery_model"))
-        _check_v_crit(vehicle, models[model_path], control, path)
+        cc.check_v_crit(vehicle, models[model_path], control, path)
         out.append(vehicle)
-    _check_fleet_geometry(out, control)
+    cc.check_fleet_geometry(out, control.arrive_radius_m)
     cc.check_connections_consistent(
         ([("link.connection", link.connection)] if link.connection else [])
         + [(f"vehicles[{i}].connection", v.connection) for i, v in enumerate(out)])
@@ -418,46 +422,6 @@ def _load_model(path: Path, field: str) -> Any:
         return load_voltage_model(path)
     except (GcsError, OSError, ValueError, KeyError, TypeError) as exc:
         raise ConfigError(field, f"battery model {path} does not load: {exc}") from exc
-
-
-def _check_v_crit(v: VehicleConfig, model: Any, control: ControlConfig, path: str) -> None:
-    """v_crit at the access point (t_E = 0, t_B = travel x_E -> x_B) must be below v_s."""
-    from gcs.battery import critical_voltage_v, travel_time_s
-
-    dist_m = math.dist(v.base_ned_m, v.access_ned_m)
-    t_b = travel_time_s(dist_m, control.kappa, v.speed_limit_m_s, control.arrive_radius_m)
-    try:
-        v_crit = float(critical_voltage_v(model, control.v_empty_v, 0.0, t_b, control.margin_s))
-    except BatteryModelError as exc:
-        raise ConfigError(join_vc(path), f"cannot compute v_crit at the access point: {exc}") \
-            from exc
-    if v_crit >= control.v_s_v:
-        raise ConfigError(join_vc(path),
-                          f"v_crit at the access point is {v_crit:.3f} V >= control.v_s_v "
-                          f"({control.v_s_v:g} V): the battery model leaves no time to cover; "
-                          "lower margin_s or v_empty_v, move the base closer, or raise v_s_v")
-
-
-def join_vc(path: str) -> str:
-    return cc.join(path, "battery_model")
-
-
-def _check_fleet_geometry(vehicles: list[VehicleConfig], control: ControlConfig) -> None:
-    """Distinct access points and base stations; no two x_B -> x_E paths cross at one altitude."""
-    sep = 2.0 * control.arrive_radius_m
-    for j, b in enumerate(vehicles):
-        for i, a in enumerate(vehicles[:j]):
-            for key in ("access_ned_m", "base_ned_m"):
-                if math.dist(getattr(a, key), getattr(b, key)) < sep:
-                    raise ConfigError(f"vehicles[{j}].{key}",
-                                      f"is within {sep:g} m of vehicles[{i}].{key}; each vehicle "
-                                      "needs its own")
-            if abs(a.altitude_m - b.altitude_m) < 0.5 and cc.segments_cross(
-                    a.base_ned_m, a.access_ned_m, b.base_ned_m, b.access_ned_m):
-                raise ConfigError(f"vehicles[{j}].base_ned_m",
-                                  f"path base -> access crosses vehicles[{i}]'s at the same "
-                                  "altitude; move a base station or separate the altitudes by "
-                                  ">= 0.5 m")
 
 
 def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig) -> MissionSettings:

@@ -281,5 +281,47 @@ def segments_cross(p1: Sequence[float], p2: Sequence[float], q1: Sequence[float]
     if ((d1 > tol_m and d2 < -tol_m) or (d1 < -tol_m and d2 > tol_m)) and \
             ((d3 > tol_m and d4 < -tol_m) or (d3 < -tol_m and d4 > tol_m)):
         return True
-    return any(_point_segment_distance_m(tuple(p), a, b) <= tol_m for p, a, b in
+    return any(_point_segment_distance_m((float(p[0]), float(p[1])), a, b) <= tol_m for p, a, b in
                ((p1, q1, q2), (p2, q1, q2), (q1, p1, p2), (q2, p1, p2)))
+
+
+# --- cross-field checks on parsed vehicles (duck-typed: gcs.config.VehicleConfig) --------------
+
+def check_v_crit(vehicle: Any, model: Any, control: Any, path: str) -> None:
+    """v_crit at the access point (t_E = 0, t_B = travel time x_E -> x_B, eq 24) must be below
+    v_s, else the vehicle would be on the fail-safe law as soon as it enters Q."""
+    from gcs.battery import critical_voltage_v, travel_time_s
+    from gcs.errors import BatteryModelError
+
+    field = join(path, "battery_model")
+    dist_m = math.dist(vehicle.base_ned_m, vehicle.access_ned_m)
+    try:
+        t_b = travel_time_s(dist_m, control.kappa, vehicle.speed_limit_m_s,
+                            control.arrive_radius_m)
+        v_crit = float(critical_voltage_v(model, control.v_empty_v, 0.0, t_b, control.margin_s))
+    except BatteryModelError as exc:
+        raise ConfigError(field, f"cannot compute v_crit at the access point: {exc}") from exc
+    if v_crit >= control.v_s_v:
+        raise ConfigError(field, f"v_crit at the access point is {v_crit:.3f} V >= control.v_s_v "
+                                 f"({control.v_s_v:g} V): the battery model leaves no time to "
+                                 "cover; lower margin_s or v_empty_v, move the base closer, or "
+                                 "raise v_s_v")
+
+
+def check_fleet_geometry(vehicles: Sequence[Any], arrive_radius_m: float) -> None:
+    """Distinct access points and base stations (>= 2 arrive radii apart); no two x_B -> x_E
+    paths cross at altitudes closer than 0.5 m."""
+    sep = 2.0 * arrive_radius_m
+    for j, b in enumerate(vehicles):
+        for i, a in enumerate(vehicles[:j]):
+            for key in ("access_ned_m", "base_ned_m"):
+                if math.dist(getattr(a, key), getattr(b, key)) < sep:
+                    raise ConfigError(f"vehicles[{j}].{key}",
+                                      f"is within {sep:g} m of vehicles[{i}].{key}; each vehicle "
+                                      "needs its own")
+            if abs(a.altitude_m - b.altitude_m) < 0.5 and segments_cross(
+                    a.base_ned_m, a.access_ned_m, b.base_ned_m, b.access_ned_m):
+                raise ConfigError(f"vehicles[{j}].base_ned_m",
+                                  f"path base -> access crosses vehicles[{i}]'s at the same "
+                                  "altitude; move a base station or separate the altitudes by "
+                                  ">= 0.5 m")

@@ -247,3 +247,17 @@ def test_segments_cross() -> None:
     assert segments_cross((0, 0), (2, 2), (0, 2), (2, 0))
     assert not segments_cross((0, 0), (1, 0), (0, 1), (1, 1))
     assert segments_cross((0, 0), (1, 0), (1, 0), (1, 1))  # touching counts
+
+
+def test_crossing_paths_at_one_altitude_rejected() -> None:
+    from types import SimpleNamespace
+
+    from gcs.config_checks import check_fleet_geometry
+
+    a = SimpleNamespace(base_ned_m=(-1.0, 0.0), access_ned_m=(1.0, 2.0), altitude_m=2.0)
+    b = SimpleNamespace(base_ned_m=(-1.0, 2.0), access_ned_m=(1.0, 0.0), altitude_m=2.0)
+    with pytest.raises(ConfigError, match=r"path base -> access crosses vehicles\[0\]'s") as info:
+        check_fleet_geometry([a, b], 0.1)
+    assert info.value.field == "vehicles[1].base_ned_m"
+    b.altitude_m = 3.0  # separated in altitude: fine
+    check_fleet_geometry([a, b], 0.1)
