@@ -1,0 +1,12 @@
+"""Sans-I/O MAVLink layer of the ground station.
+
+- ``codec``: datagrams / byte streams -> typed messages (``messages``), counted skipping of bad
+  input, and the encoders the ground side sends (heartbeat, setpoints, commands, stream requests);
+- ``autopilots``: ArduPilot vs PX4 mode tables, mode/takeoff/arm parameters, setpoint timeouts;
+- ``commands``: ``CommandTracker``, acknowledged commands with timeouts and retries;
+- ``streams``: ``StreamManager``, telemetry stream requests with fallback and re-requests;
+- ``tlog``: ``TlogWriter``, the .tlog telemetry log pymavlink reads.
+
+Nothing here opens a socket or reads a clock: callers pass bytes in, take bytes out, and hand
+every state machine the current time.
+"""

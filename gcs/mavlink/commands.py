@@ -28,7 +28,7 @@ from typing import Callable, Sequence
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.errors import CommandError, CommandTimeout
-from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID
+from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, MAV_CMD_DO_SET_MODE, AutopilotProfile
 from gcs.mavlink.codec import MAV_COMP_ID_AUTOPILOT1, MavlinkCodec
 from gcs.mavlink.messages import CommandAck, Heartbeat, MavResult, Message
 
@@ -146,6 +146,19 @@ class CommandTracker:
         )
         self._enqueue(handle, now_s)
         return handle
+
+    def submit_set_mode(
+        self, system_id: int, profile: AutopilotProfile, mode: str, now_s: float,
+        use_set_mode_message: bool = False, timeout_s: float = 1.0, retries: int = 3,
+        on_done: Callable[[CommandHandle], None] | None = None,
+    ) -> CommandHandle:
+        """Switch mode by name: MAV_CMD_DO_SET_MODE (default) or the SET_MODE message."""
+        if use_set_mode_message:
+            return self.submit_set_mode_message(
+                system_id, profile.mode_number(mode), now_s, timeout_s, retries, on_done=on_done
+            )
+        return self.submit(system_id, MAV_CMD_DO_SET_MODE, profile.set_mode_params(mode), now_s,
+                           timeout_s, retries, on_done=on_done)
 
     def _key(self, handle: CommandHandle) -> tuple[int, int, int]:
         if handle.custom_mode is not None:

@@ -80,6 +80,7 @@ class VehicleStreams:
     requested_s: dict[int, float] = field(default_factory=dict)
     last_heartbeat_s: float | None = None
     last_time_boot_ms: int | None = None
+    fallback_reason: str = ""
     requests: int = 0
     reboots: int = 0
 
@@ -171,7 +172,7 @@ class StreamManager:
         self._cancel_all(vehicle, now_s)
         vehicle.requested_s.clear()
         vehicle.last_arrival_s.clear()
-        vehicle.method = StreamMethod.MESSAGE_INTERVAL  # the firmware may have changed
+        vehicle.method, vehicle.fallback_reason = StreamMethod.MESSAGE_INTERVAL, ""  # firmware may have changed
         vehicle.needs_request = True
 
     def _is_stale(self, vehicle: VehicleStreams, msg_id: int, now_s: float) -> bool:
@@ -188,9 +189,13 @@ class StreamManager:
     def _request(self, vehicle: VehicleStreams, msg_ids: list[int], now_s: float) -> None:
         for msg_id in msg_ids:
             vehicle.requested_s[msg_id] = now_s
-        if vehicle.method is StreamMethod.DATA_STREAM:
+        fallen_back = vehicle.method is StreamMethod.DATA_STREAM
+        if fallen_back:
             self._request_data_streams(vehicle, msg_ids)
-            return
+            if vehicle.fallback_reason != "timeout":
+                return
+            # The interval commands went unanswered (a lossy link, not a refusal), and some stacks
+            # (PX4) ignore REQUEST_DATA_STREAM: keep offering both while streams stay missing.
         for msg_id in msg_ids:
             old = vehicle.handles.get(msg_id)
             if old is not None and not old.done:
@@ -203,7 +208,13 @@ class StreamManager:
             )
 
     def _on_interval_done(self, vehicle: VehicleStreams, handle: CommandHandle) -> None:
-        if vehicle.method is StreamMethod.DATA_STREAM or handle.state is CommandState.CANCELLED:
+        if handle.state is CommandState.CANCELLED:
+            return
+        if handle.state is CommandState.ACCEPTED and vehicle.fallback_reason == "timeout":
+            vehicle.method, vehicle.fallback_reason = StreamMethod.MESSAGE_INTERVAL, ""
+            self.counters["interval_recovered"] += 1
+            return
+        if vehicle.method is StreamMethod.DATA_STREAM:
             return
         unsupported = handle.state is CommandState.FAILED and handle.result is MavResult.UNSUPPORTED
         if not (unsupported or handle.state is CommandState.TIMED_OUT):
@@ -212,6 +223,7 @@ class StreamManager:
             return
         self.counters["fallbacks"] += 1
         vehicle.method = StreamMethod.DATA_STREAM
+        vehicle.fallback_reason = "unsupported" if unsupported else "timeout"
         now_s = handle.completed_s if handle.completed_s is not None else handle.submitted_s
         self._cancel_all(vehicle, now_s, keep=handle)
         msg_ids = list(self.rates_hz)

@@ -177,3 +177,14 @@ def test_bad_submit_arguments() -> None:
     tracker, _, _ = setup()
     with pytest.raises(ValueError, match="timeout_s"):
         tracker.submit(2, ARM, (), now_s=0.0, timeout_s=0.0)
+
+
+def test_submit_set_mode_both_paths() -> None:
+    from gcs.mavlink.autopilots import PX4_PROFILE
+
+    tracker, _, _ = setup()
+    tracker.submit_set_mode(2, PX4_PROFILE, "OFFBOARD", now_s=0.0)
+    tracker.submit_set_mode(3, PX4_PROFILE, "OFFBOARD", now_s=0.0, use_set_mode_message=True)
+    cmd, msg = sent(tracker)
+    assert (cmd.command, cmd.param1, cmd.param2, cmd.param3) == (176, 1.0, 6.0, 0.0)
+    assert (msg.get_type(), msg.custom_mode, msg.target_system) == ("SET_MODE", 6 << 16, 3)

@@ -119,3 +119,20 @@ def test_is_reboot_tolerates_reordering() -> None:
     assert not is_reboot(None, 0)
     assert not is_reboot(10_000, 9_500)
     assert is_reboot(10_000, 100)
+
+
+def test_timeout_fallback_keeps_offering_intervals_and_recovers() -> None:
+    rig = Rig({33: 10.0})
+    for t in (0.0, 1.0, 2.0):
+        rig.feed(rig.vehicle.heartbeat(), t)
+        rig.step(t)
+    assert rig.streams.method(4) is StreamMethod.DATA_STREAM
+    out: list[object] = []
+    for t in (3.0, 5.0, 7.0):
+        rig.feed(rig.vehicle.heartbeat(), t)
+        out += rig.step(t)
+    types = sorted(m.get_type() for m in out)
+    assert types == ["COMMAND_LONG", "REQUEST_DATA_STREAM"]  # both offered once the stream is stale
+    rig.feed(rig.vehicle.ack(511, 0), 7.1)
+    assert rig.streams.method(4) is StreamMethod.MESSAGE_INTERVAL
+    assert rig.streams.counters["interval_recovered"] == 1
