@@ -99,8 +99,9 @@ class VehicleMission:
         self.start_program(steps, now_s)
         if phase == Phase.STANDBY:
             self.standby_since_s = now_s
-        if phase == Phase.SWAP:
-            self.swap_saw_low = False
+        if phase == Phase.SWAP:  # landed on a depleted pack: a high voltage later is a fresh one
+            v = self.obs.voltage_v
+            self.swap_saw_low = v is not None and v < plan.settings.charged_voltage_v
 
     def start_program(self, steps: tuple[str, ...], now_s: float) -> None:
         self.steps, self.step, self.step_since_s = steps, 0, now_s
@@ -196,8 +197,11 @@ class VehicleMission:
         if prev in GROUND_PHASES:
             if self.obs.armed:
                 self.set_phase(Phase.FAULTED, now_s, "armed while lost though it was docked", plan)
-            else:
-                self.set_phase(prev, now_s, "link back", plan)
+            else:  # keep the swap timer and the standby queue position (a swap may reboot it)
+                plan.event(now_s, "phase", self.system_id, {"from": Phase.LOST.value,
+                                                            "to": prev.value,
+                                                            "reason": "link back"})
+                self.phase, self.resume_phase, self.reason = prev, None, "link back"
         elif prev in FLYING_PHASES and not self.airborne(tol):
             if near_base:
                 self.go_land(now_s, "landed at base while lost", plan)
@@ -329,7 +333,7 @@ class VehicleMission:
                        {"voltage_v": o.voltage_v, "v_crit_v": o.v_crit_v})
             self.set_phase(Phase.FAILSAFE, now_s, "v <= v_crit", plan)
             return
-        alpha = o.alpha if o.alpha is not None else (
+        alpha = o.alpha if o.alpha is not None and math.isfinite(o.alpha) else (
             1.0 if o.voltage_v is None else alpha_of(o.voltage_v, ctl.v_s_v, ctl.gamma_alpha))
         if (alpha < 0.5) != self.returning:
             self.returning = alpha < 0.5

@@ -322,3 +322,30 @@ def test_mission_modules_are_pure() -> None:
 
 def test_unused_action_types_are_constructible() -> None:
     assert Land(1, 5).action_id == 5 and Disarm(2, 6).system_id == 2
+
+
+def test_lost_during_swap_keeps_the_swap_timer() -> None:
+    fleet = _start(field_count=1, duration_s=10_000, swap_s=5)
+    v = fleet.vehicles[1]
+    t = _until(fleet, 0.0, lambda: fleet.phase(1) == "cover")
+    v.voltage_v = 10.9
+    t = _until(fleet, t, lambda: fleet.phase(1) == "swap")
+    since = fleet.planner.vehicle(1).phase_since_s
+    v.alive = False  # the pack swap power-cycles the vehicle
+    t = fleet.run(t, t + 3.0)
+    v.alive, v.voltage_v = True, 12.5
+    fleet.step(t + 1.0)
+    vm = fleet.planner.vehicle(1)
+    assert vm.phase == Phase.STANDBY and fleet.kinds("swap", 1)
+    assert fleet.kinds("swap", 1)[0]["t_s"] - since < 5.0  # low at landing, high after: fresh
+
+
+def test_nan_alpha_falls_back_to_the_voltage() -> None:
+    import dataclasses
+
+    fleet = _start(field_count=1, duration_s=10_000)
+    t = _until(fleet, 0.0, lambda: fleet.phase(1) == "cover")
+    fleet.vehicles[1].voltage_v = 10.9
+    obs = [dataclasses.replace(v.observe(), alpha=float("nan")) for v in fleet.vehicles.values()]
+    fleet.planner.update(t + 1.0, obs)
+    assert fleet.phase(1) == "exit"
