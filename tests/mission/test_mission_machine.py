@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ast
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -317,7 +316,6 @@ def test_mission_modules_are_pure() -> None:
                 [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             for n in names:
                 assert n.split(".")[0] not in forbidden, f"{name} imports {n}"
-    assert math.isfinite(1.0)
 
 
 def test_unused_action_types_are_constructible() -> None:
