@@ -1,0 +1,344 @@
+"""The ground station, sans-I/O: bytes and time in, bytes out. Wiring only.
+
+``GroundStation`` joins the MAVLink layer (codec, command tracker, stream manager), the fleet
+telemetry, the mission state machine and the control core. The edge (``gcs.service`` over real
+sockets, ``gcs.simharness`` in virtual time) calls:
+
+- ``handle_bytes(data, source, now_s)`` for every datagram or stream chunk received;
+- ``tick(now_s)`` at the control rate: watchdog, heartbeat, stream requests, command timeouts,
+  snapshot -> control step -> mission update -> actions -> setpoints (nothing waits for an ack);
+- ``take_outbox()`` -> ``[(datagram, system_id | None)]`` to send (None: every endpoint's peers),
+  routed with ``route(system_id)``;
+- ``take_events()`` / ``take_metrics()`` for the events log and the metrics file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Hashable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.battery import VoltageModel, vehicle_critical_voltage_v
+from gcs.battery_io import load_voltage_model
+from gcs.config import MissionConfig, build_density, build_region
+from gcs.control import ControlInputs, ControlParams, ControlStep, compute_step, coverage_quality, goto_velocity
+from gcs.fleet import Fleet, FleetSnapshot, VehicleSpec
+from gcs.geo import GeoOrigin
+from gcs.mavlink.autopilots import AutopilotKind, arm_params, profile_for
+from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
+from gcs.mavlink.commands import CommandHandle, CommandTracker
+from gcs.mavlink.messages import CommandAck, Heartbeat
+from gcs.mavlink.streams import StreamManager
+from gcs.mission import ActionResult, Arm, Disarm, Land, MissionPlanner, Observation, SetMode, Takeoff
+from gcs.mission_types import Action, FLYING_PHASES
+
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+
+HEARTBEAT_PERIOD_S = 1.0
+ALTITUDE_GAIN_1_S = 1.0
+"""Proportional gain of the altitude hold: climb rate (m/s) per metre of altitude error."""
+MAX_CLIMB_M_S = 0.5
+DEFAULT_ORIGIN = GeoOrigin(0.0, 0.0, 0.0)
+
+
+class TlogSink(Protocol):
+    def write_datagram(self, datagram: bytes, timestamp_s: float) -> None: ...
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """One commanded velocity, kept for the invariants and the latency figures."""
+
+    system_id: int
+    t_s: float
+    vel_ned_m_s: tuple[float, float, float]
+
+
+class GroundStation:
+    """The whole ground side for one mission; see the module docstring for the call pattern."""
+
+    def __init__(self, cfg: MissionConfig, tlog: TlogSink | None = None, tlog_offset_s: float = 0.0,
+                 metrics_period_s: float = 1.0) -> None:
+        self.cfg = cfg
+        self.codec = MavlinkCodec(src_system=cfg.link.gcs_system_id)
+        self.tlog, self.tlog_offset_s = tlog, tlog_offset_s
+        self.region = build_region(cfg)
+        self.density = build_density(cfg)
+        ctl = cfg.control
+        self.params = ControlParams(law=ctl.law, gamma=ctl.gamma, kappa=ctl.kappa,  # type: ignore[arg-type]
+                                    gamma_alpha=ctl.gamma_alpha, v_s_v=ctl.v_s_v, eps=ctl.eps)
+        origin = cfg.origin
+        self.origin = DEFAULT_ORIGIN if origin is None else GeoOrigin(origin.lat_deg, origin.lon_deg, origin.alt_m)
+        # Without a geodetic origin, each vehicle's EKF origin is taken to be its base station.
+        specs = [VehicleSpec(v.system_id, None if origin is not None else (v.base_ned_m[0], v.base_ned_m[1], 0.0))
+                 for v in cfg.vehicles]
+        self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s)
+        self.commands = CommandTracker(self.codec)
+        rate = cfg.link.telemetry_rate_hz
+        self.streams = StreamManager(self.codec, self.commands, rates_hz={33: rate, 32: rate, 147: 2.0, 1: 1.0, 245: 1.0},
+                                     heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
+                                     command_timeout_s=cfg.link.command_timeout_s)
+        self.planner = MissionPlanner(cfg)
+
+        self.system_ids = np.array([v.system_id for v in cfg.vehicles], dtype=np.int64)
+        self.access_ned_m = np.array([v.access_ned_m for v in cfg.vehicles], dtype=float)
+        self.base_ned_m = np.array([v.base_ned_m for v in cfg.vehicles], dtype=float)
+        self.speed_limit_m_s = np.array([v.speed_limit_m_s for v in cfg.vehicles], dtype=float)
+        models: dict[Path, VoltageModel] = {}
+        for v in cfg.vehicles:
+            if v.battery_model not in models:
+                models[v.battery_model] = load_voltage_model(v.battery_model)
+        self.models = [models[v.battery_model] for v in cfg.vehicles]
+        self._model_groups = [(m, np.array([i for i, mv in enumerate(self.models) if mv is m]))
+                              for m in models.values()]
+
+        self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
+        self._outbox: list[tuple[bytes, int | None]] = []
+        self._actions: dict[int, tuple[Action, CommandHandle]] = {}
+        self._events: list[dict[str, Any]] = []
+        self._metrics: list[dict[str, Any]] = []
+        self.metrics_period_s = metrics_period_s
+        self._next_heartbeat_s = -math.inf
+        self._next_metrics_s = -math.inf
+        self.started = False
+        self.last_step: ControlStep | None = None
+        self.last_metrics: dict[str, Any] | None = None
+        self.last_snapshot: FleetSnapshot | None = None
+        self.last_setpoint_s: dict[int, float] = {}
+        self.counters: Counter[str] = Counter()
+        self.min_air_voltage_v = math.inf
+        self.max_setpoint_speed_m_s = 0.0
+
+    # ----------------------------------------------------------------- input
+    def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> None:
+        """Decode a datagram (or, with ``stream``, a chunk of a byte stream) and fold it in."""
+        if stream:
+            decoder = self._decoders.setdefault(source, MavlinkStreamDecoder(self.codec))
+            frames = decoder.feed(data)
+        else:
+            frames = self.codec.decode_frames(data)
+        self.counters["datagrams_in"] += 1
+        for frame in frames:
+            if self.tlog is not None:
+                self.tlog.write_datagram(frame.raw, self.tlog_offset_s + now_s)
+            message = frame.message
+            if not self.fleet.apply(message, source, now_s):
+                continue
+            if isinstance(message, (CommandAck, Heartbeat)):
+                self.commands.handle_message(message, now_s)
+            self.streams.handle_message(message, now_s)
+
+    # ----------------------------------------------------------------- the tick
+    def start(self, now_s: float) -> None:
+        """Start the mission clock (the first launch becomes due)."""
+        self.planner.start(now_s)
+        self.started = True
+
+    def tick(self, now_s: float) -> None:
+        """One control tick at mission time ``now_s``."""
+        for event in self.fleet.watchdog(now_s) + self.fleet.take_events():
+            self._event(event.t_s, f"link_{event.kind}", event.system_id, {"detail": event.detail} if event.detail else {})
+        if now_s >= self._next_heartbeat_s:
+            self._outbox.append((self.codec.encode_heartbeat(), None))
+            self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+        self.streams.poll(now_s)
+        self.commands.poll(now_s)
+
+        snap = self.fleet.snapshot(now_s)
+        self.last_snapshot = snap
+        rows = np.array([snap.index_of(int(s)) for s in self.system_ids], dtype=np.intp)
+        view = self.planner.control_view()
+        alive = snap.alive[rows] & snap.has_position[rows]
+        pos = np.where(np.isfinite(snap.positions_ned_m[rows]), snap.positions_ned_m[rows], self.base_ned_m)
+        volts = snap.voltages_v[rows]
+        volts_ok = np.where(np.isfinite(volts), volts, self.cfg.control.v_s_v + 10.0)
+        v_crit = self._critical_voltages(pos)
+        slopes = self._voltage_slopes(volts_ok, snap.voltage_slopes_v_s[rows])
+        covering = view.covering & alive & np.isfinite(volts)
+        docking = view.docking & alive
+        step = compute_step(ControlInputs(
+            positions_ned_m=pos, voltages_v=volts_ok, voltage_slopes_v_s=slopes,
+            access_points_ned_m=self.access_ned_m, covering=covering, docking=docking,
+            v_crit_v=np.nan_to_num(v_crit, nan=-1.0),  # unknown position: not covering anyway
+            speed_limit_m_s=self.speed_limit_m_s, region=self.region, density=self.density), self.params)
+        self.last_step = step
+
+        if self.started:
+            observations = [self._observation(i, snap, int(r), step, v_crit) for i, r in enumerate(rows)]
+            for action in self.planner.update(now_s, observations):
+                self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
+        for event in self.planner.drain_events():
+            self._events.append(event)
+
+        view = self.planner.control_view()
+        self._send_setpoints(now_s, view, step, pos, snap, rows, alive)
+        if now_s >= self._next_metrics_s:
+            self._next_metrics_s = now_s + self.metrics_period_s
+            self.last_metrics = self._metrics_row(now_s, snap, rows, step, v_crit)
+            self._metrics.append(self.last_metrics)
+
+    # ----------------------------------------------------------------- pieces of the tick
+    def _index(self, system_id: int) -> int:
+        return int(np.flatnonzero(self.system_ids == system_id)[0])
+
+    def _critical_voltages(self, pos: NDArray[np.float64]) -> NDArray[np.float64]:
+        ctl = self.cfg.control
+        v_crit = np.empty(len(self.system_ids))
+        for model, idx in self._model_groups:
+            v_crit[idx] = vehicle_critical_voltage_v(
+                model, ctl.v_empty_v, pos[idx], self.access_ned_m[idx], self.base_ned_m[idx],
+                ctl.kappa, self.speed_limit_m_s[idx], ctl.arrive_radius_m, ctl.margin_s)
+        return v_crit
+
+    def _voltage_slopes(self, volts: NDArray[np.float64], filtered: NDArray[np.float64]) -> NDArray[np.float64]:
+        """dv/dt from the battery model, F'(F^-1(v)); the filtered estimate where the model has none."""
+        slopes = np.zeros(len(volts))
+        for model, idx in self._model_groups:
+            slopes[idx] = model.slope_v_s(volts[idx])
+        return np.where(np.isfinite(slopes), slopes, np.nan_to_num(filtered, nan=0.0))
+
+    def _observation(self, i: int, snap: FleetSnapshot, r: int, step: ControlStep,
+                     v_crit: NDArray[np.float64]) -> Observation:
+        has_pos = bool(snap.has_position[r])
+        volt = float(snap.voltages_v[r])
+        return Observation(
+            system_id=int(self.system_ids[i]), alive=bool(snap.alive[r]),
+            position_ned_m=tuple(map(float, snap.positions_ned_m[r])) if has_pos else None,  # type: ignore[arg-type]
+            altitude_m=float(snap.altitude_m[r]) if math.isfinite(snap.altitude_m[r]) else None,
+            armed=bool(snap.armed[r]) if snap.heartbeat_age_s[r] < math.inf else None,
+            landed=bool(snap.landed[r]) if snap.heartbeat_age_s[r] < math.inf else None,
+            voltage_v=volt if math.isfinite(volt) else None,
+            v_crit_v=float(v_crit[i]) if math.isfinite(v_crit[i]) else None,
+            alpha=float(step.alpha[i]) if math.isfinite(volt) else None,
+            switched_to_docking=bool(step.switched_to_docking[i]))
+
+    def _execute(self, action: Action, snap: FleetSnapshot, r: int, now_s: float) -> None:
+        """Turn a mission action into an acknowledged command."""
+        kind = snap.autopilot_kinds[r]
+        if kind is AutopilotKind.UNKNOWN:
+            kind = AutopilotKind.PX4 if self.cfg.vehicle(action.system_id).autopilot == "px4" else AutopilotKind.ARDUPILOT
+        profile = profile_for(kind)
+        if isinstance(action, Arm):
+            cmd, params = MAV_CMD_COMPONENT_ARM_DISARM, arm_params(True)
+        elif isinstance(action, Disarm):
+            cmd, params = MAV_CMD_COMPONENT_ARM_DISARM, arm_params(False)
+        elif isinstance(action, SetMode):
+            cmd, params = MAV_CMD_DO_SET_MODE, profile.set_mode_params(profile.guided_mode)
+        elif isinstance(action, Takeoff):
+            home_amsl = self.origin.alt_m
+            cmd, params = MAV_CMD_NAV_TAKEOFF, profile.takeoff_params(action.altitude_m, home_amsl)
+        elif isinstance(action, Land):
+            cmd, params = MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0)
+        else:  # pragma: no cover - the action union is closed
+            raise TypeError(f"unknown action {action!r}")
+
+        def done(handle: CommandHandle, action: Action = action) -> None:
+            self._actions.pop(action.action_id, None)
+            reason = "" if handle.error is None else str(handle.error)
+            self.planner.handle_result(ActionResult(action.action_id, action.system_id, handle.accepted, reason),
+                                       handle.completed_s if handle.completed_s is not None else now_s)
+            if handle.error is not None:
+                self._event(now_s, "command_failed", action.system_id, {"command": handle.name, "error": reason})
+
+        handle = self.commands.submit(action.system_id, cmd, params, now_s, timeout_s=self.cfg.link.command_timeout_s,
+                                      retries=self.cfg.link.command_retries, on_done=done)
+        if not handle.done:
+            self._actions[action.action_id] = (action, handle)
+
+    def _send_setpoints(self, now_s: float, view: Any, step: ControlStep, pos: NDArray[np.float64],
+                        snap: FleetSnapshot, rows: NDArray[np.intp], alive: NDArray[np.bool_]) -> None:
+        ctl = self.cfg.control
+        law_active = view.covering | view.docking
+        goals = np.where(np.isfinite(view.goal_ned_m), view.goal_ned_m, pos)
+        transit = goto_velocity(pos, goals, ctl.kappa, self.speed_limit_m_s)
+        horizontal = np.where(law_active[:, None] & alive[:, None], step.velocities_ned_m_s, transit)
+        horizontal = np.where(alive[:, None], horizontal, 0.0)
+        alt = snap.altitude_m[rows]
+        climb = np.clip(ALTITUDE_GAIN_1_S * (view.altitude_m - np.nan_to_num(alt, nan=view.altitude_m)),
+                        -MAX_CLIMB_M_S, MAX_CLIMB_M_S)
+        time_boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
+        for i in np.flatnonzero(view.streaming & snap.alive[rows]):
+            sysid = int(self.system_ids[i])
+            vel = (float(horizontal[i, 0]), float(horizontal[i, 1]), float(-climb[i]))
+            self._outbox.append((self.codec.encode_velocity_setpoint(sysid, vel, time_boot_ms), sysid))
+            self.last_setpoint_s[sysid] = now_s
+            self.max_setpoint_speed_m_s = max(self.max_setpoint_speed_m_s, math.hypot(vel[0], vel[1]))
+            self.counters["setpoints"] += 1
+
+    def _metrics_row(self, now_s: float, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
+                     v_crit: NDArray[np.float64]) -> dict[str, Any]:
+        phases = [vm.phase for vm in self.planner.vehicles]
+        flying = np.array([p in FLYING_PHASES for p in phases]) & snap.has_position[rows]
+        centres = snap.positions_ned_m[rows][flying]
+        cq = coverage_quality(centres, self.cfg.control.sensor_radius_m, self.region) if len(centres) else 0.0
+        volts = snap.voltages_v[rows]
+        airborne = flying & np.isfinite(volts)
+        if np.any(airborne):
+            self.min_air_voltage_v = min(self.min_air_voltage_v, float(np.min(volts[airborne])))
+        return {
+            "t_s": round(now_s, 3), "coverage": cq, "e_c": step.e_c, "e_d": step.e_d,
+            "vehicles": [
+                {"system_id": int(s), "phase": p.value, "voltage_v": _num(volts[i]), "v_crit_v": _num(v_crit[i]),
+                 "alpha": _num(step.alpha[i]), "north_m": _num(snap.positions_ned_m[rows[i], 0]),
+                 "east_m": _num(snap.positions_ned_m[rows[i], 1]), "alive": bool(snap.alive[rows[i]])}
+                for i, (s, p) in enumerate(zip(self.system_ids, phases))],
+        }
+
+    # ----------------------------------------------------------------- output
+    def route(self, system_id: int) -> Hashable | None:
+        """Where a vehicle last spoke from (None: not heard yet)."""
+        record = self.fleet.records.get(system_id)
+        return None if record is None else record.source
+
+    def take_outbox(self) -> list[tuple[bytes, int | None]]:
+        """Datagrams to send, each with its vehicle's system id (None: broadcast)."""
+        out = self._outbox
+        out += [(data, sysid) for sysid, data in self.commands.take_outbox()]
+        out += [(data, sysid) for sysid, data in self.streams.take_outbox()]
+        self._outbox = []
+        return out
+
+    def take_events(self) -> list[dict[str, Any]]:
+        out, self._events = self._events, []
+        return out
+
+    def take_metrics(self) -> list[dict[str, Any]]:
+        out, self._metrics = self._metrics, []
+        return out
+
+    def request_shutdown(self, now_s: float, mode: str | None = None) -> None:
+        """Land or return every airborne vehicle (mission.shutdown by default)."""
+        self.planner.request_shutdown(now_s, mode)
+
+    @property
+    def finished(self) -> bool:
+        return self.planner.finished
+
+    def status_rows(self) -> list[dict[str, Any]]:
+        """One row per vehicle for the live status view."""
+        rows = self.planner.status()
+        for row in rows:
+            rec = self.fleet.records[row["system_id"]]
+            row["mode"] = rec.heartbeat.mode_name if rec.heartbeat is not None else ""
+            row["armed"] = bool(rec.heartbeat.armed) if rec.heartbeat is not None else False
+        return rows
+
+    def _event(self, t_s: float, kind: str, system_id: int | None, detail: dict[str, Any]) -> None:
+        record: dict[str, Any] = {"t_s": t_s, "event": kind}
+        if system_id is not None:
+            record["system_id"] = system_id
+        record.update(detail)
+        self._events.append(record)
+
+
+def _num(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
