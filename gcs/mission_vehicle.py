@@ -174,10 +174,7 @@ class VehicleMission:
             self.seen = self.seen or obs.alive
         if not self.obs.alive:
             if self.phase != Phase.LOST and (self.seen or self.phase not in GROUND_PHASES):
-                plan.event(now_s, "lost", self.system_id, {"phase": self.phase.value})
-                prev = self.phase
-                self.set_phase(Phase.LOST, now_s, "link down", plan)
-                self.resume_phase = prev
+                self._enter_lost(now_s, plan)
             return []
         if self.phase == Phase.LOST:
             self._recover(now_s, plan)
@@ -187,6 +184,14 @@ class VehicleMission:
         if self.pending is None and self.step >= len(self.steps):
             self._advance(now_s, plan)
         return actions
+
+    def _enter_lost(self, now_s: float, plan: MissionPlanner) -> None:
+        """Overlay LOST: the phase's timers stay (a swap goes on), actions in flight are void."""
+        plan.event(now_s, "lost", self.system_id, {"phase": self.phase.value})
+        plan.event(now_s, "phase", self.system_id, {"from": self.phase.value,
+                                                    "to": Phase.LOST.value, "reason": "link down"})
+        self.resume_phase, self.phase, self.reason = self.phase, Phase.LOST, "link down"
+        self.pending, self.retry_at_s = None, now_s
 
     def _recover(self, now_s: float, plan: MissionPlanner) -> None:
         """Back from LOST: resume the previous phase unless the vehicle changed meanwhile."""
@@ -284,7 +289,9 @@ class VehicleMission:
                 self.flew = True
                 self.set_phase(Phase.TRANSIT_IN, now_s, "at altitude", plan)
         elif self.phase == Phase.TRANSIT_IN:
-            if plan.ending or low:
+            if plan.ending and plan.end_mode == "land":
+                self.go_land(now_s, "shutdown: land in place", plan)
+            elif plan.ending or low:
                 self.go_exit(now_s, "mission ending" if plan.ending else "low voltage", plan,
                              "to_base")
             elif self._dist_m(self.cfg.access_ned_m) <= arrive:

@@ -331,6 +331,7 @@ def test_lost_during_swap_keeps_the_swap_timer() -> None:
     since = fleet.planner.vehicle(1).phase_since_s
     v.alive = False  # the pack swap power-cycles the vehicle
     t = fleet.run(t, t + 3.0)
+    assert fleet.planner.vehicle(1).phase_since_s == since  # the swap timer runs on
     v.alive, v.voltage_v = True, 12.5
     fleet.step(t + 1.0)
     vm = fleet.planner.vehicle(1)
