@@ -117,6 +117,9 @@ class VehicleMission:
         if leg == "to_base":
             plan.dockings_attempted += 1
             plan.event(now_s, "docking_attempted", self.system_id, {"reason": reason})
+        if self.phase == Phase.EXIT:  # x_E reached on the way home: only the leg changes
+            plan.event(now_s, "exit_leg", self.system_id, {"leg": leg, "reason": reason})
+            return
         self.set_phase(Phase.EXIT, now_s, reason, plan)
 
     def go_land(self, now_s: float, reason: str, plan: MissionPlanner) -> None:

@@ -237,6 +237,9 @@ def test_duration_end_sends_everyone_home() -> None:
     assert [fleet.phase(s) for s in (1, 2, 3)] == ["swap", "swap", "standby"]
     assert len(fleet.kinds("launch")) == 2 and not fleet.vehicles[1].armed
     assert fleet.kinds("mission_end")[0]["reason"] == "duration"
+    after = [e["to"] for e in fleet.kinds("phase", 1) if e["t_s"] >= 30.0]
+    assert after == ["exit", "land", "swap"]  # home via x_E: two legs, one phase
+    assert [e["leg"] for e in fleet.kinds("exit_leg", 1)] == ["to_base"]
 
 
 @pytest.mark.parametrize("mode, via", [("return", "exit"), ("land", "land")])
