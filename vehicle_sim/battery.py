@@ -60,16 +60,19 @@ def no_load_cell_voltage_v(x: float, params: BatteryParams) -> float:
 
 def solve_pack(used_as: float, power_w: float, params: BatteryParams) -> tuple[float, float] | None:
     """Terminal pack voltage and current delivering power_w at charge used_as; None if impossible."""
-    q_as = params.capacity_as
+    return _solve(used_as, power_w, params, params.capacity_ah * params.capacity_scale * 3600.0)
+
+
+def _solve(used_as: float, power_w: float, p: BatteryParams, q_as: float) -> tuple[float, float] | None:
     x = used_as / q_as
     if x >= 1.0:
         return None
-    n = params.cells
-    e = n * no_load_cell_voltage_v(x, params)
+    n = p.cells
+    g = p.soc_full / (p.soc_full - x)
+    e = n * (p.e0_v - p.k_v * g * x + p.a_v * math.exp(-p.b * x))
     if power_w <= 0.0:
         return e, 0.0
-    r_eff = params.cell_resistance_ohm + params.k_v * params.soc_full / (params.soc_full - x) / q_as
-    disc = e * e - 4.0 * n * r_eff * power_w
+    disc = e * e - 4.0 * n * (p.cell_resistance_ohm + p.k_v * g / q_as) * power_w
     if disc < 0.0:
         return None
     v = 0.5 * (e + math.sqrt(disc))
@@ -107,22 +110,21 @@ def step(state: BatteryState, power_w: float, dt_s: float, params: BatteryParams
 
     A depleted pack stays depleted and delivers nothing; its voltage relaxes to the no-load value.
     """
-    if state.depleted:
+    if state.depleted or dt_s <= 0.0:
         return state
-    if dt_s <= 0.0:
-        return state
-    first = solve_pack(state.used_as, power_w, params)
+    q_as = params.capacity_ah * params.capacity_scale * 3600.0
+    first = _solve(state.used_as, power_w, params, q_as)
     if first is None:
         return _depleted(state, params)
-    mid = solve_pack(state.used_as + 0.5 * first[1] * dt_s, power_w, params)
+    mid = _solve(state.used_as + 0.5 * first[1] * dt_s, power_w, params, q_as)
     if mid is None:
         return _depleted(state, params)
     used_as = state.used_as + mid[1] * dt_s
-    end = solve_pack(used_as, power_w, params)
+    energy_j = state.energy_j + power_w * dt_s
+    end = _solve(used_as, power_w, params, q_as)
     if end is None:
-        return _depleted(BatteryState(min(used_as, params.capacity_as), state.voltage_v, 0.0,
-                                      state.energy_j + power_w * dt_s, False), params)
-    return BatteryState(used_as, end[0], end[1], state.energy_j + power_w * dt_s, False)
+        return _depleted(BatteryState(min(used_as, q_as), state.voltage_v, 0.0, energy_j, False), params)
+    return BatteryState(used_as, end[0], end[1], energy_j, False)
 
 
 def _depleted(state: BatteryState, params: BatteryParams) -> BatteryState:

@@ -17,7 +17,6 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 __all__ = ["mavlink", "FrameEncoder", "new_parser"]
 
-_HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _crc_fn: Callable[[bytes], int]
 
@@ -33,20 +32,37 @@ except ImportError:  # pragma: no cover - fallback to pymavlink's implementation
         return mavlink.x25crc(data).crc
 
 
+def _as_bytes(v: Any) -> bytes:
+    return v.encode("utf-8") if isinstance(v, str) else v
+
+
 class _Plan:
-    __slots__ = ("msg_id", "crc_extra", "packer", "order", "arrays", "chars")
+    """Per message type: a generated function packing declaration-order fields into the payload."""
+
+    __slots__ = ("msg_id", "crc_extra", "pack_fields", "id_bytes")
 
     def __init__(self, cls: Any) -> None:
         self.msg_id: int = cls.id
-        self.crc_extra: int = cls.crc_extra
-        self.packer: struct.Struct = cls.unpacker
+        self.crc_extra = bytes((cls.crc_extra,))
         names = list(cls.fieldnames)
-        wire = list(cls.ordered_fieldnames)
-        self.order = tuple(names.index(n) for n in wire)
         lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
         types = dict(zip(cls.fieldnames, cls.fieldtypes))
-        self.chars = tuple(types[n] == "char" for n in wire)
-        self.arrays = tuple(lengths[n] > 0 and types[n] != "char" for n in wire)
+        args = []
+        for name in cls.ordered_fieldnames:
+            i = names.index(name)
+            if types[name] == "char":
+                args.append(f"_b(f[{i}])")
+            elif lengths[name] > 0:
+                args.append(f"*f[{i}]")
+            else:
+                args.append(f"f[{i}]")
+        namespace: dict[str, Any] = {"_pack": cls.unpacker.pack, "_b": _as_bytes}
+        exec(f"def pack_fields(f):\n    return _pack({', '.join(args)})\n", namespace)  # noqa: S102
+        self.pack_fields: Callable[[tuple[Any, ...]], bytes] = namespace["pack_fields"]
+        self.id_bytes = struct.pack("<I", cls.id)[:3]
+
+
+_PLANS: dict[Any, _Plan] = {}
 
 
 class FrameEncoder:
@@ -56,33 +72,18 @@ class FrameEncoder:
         self.system_id = system_id
         self.component_id = component_id
         self.seq = 0
-        self._plans: dict[Any, _Plan] = {}
 
     def encode(self, cls: Any, *fields: Any) -> bytes:
         """One frame of message class cls (e.g. mavlink.MAVLink_heartbeat_message)."""
-        plan = self._plans.get(cls)
+        plan = _PLANS.get(cls)
         if plan is None:
-            plan = self._plans[cls] = _Plan(cls)
-        values: list[Any] = []
-        for wire_pos, idx in enumerate(plan.order):
-            v = fields[idx]
-            if plan.arrays[wire_pos]:
-                values.extend(v)
-            elif plan.chars[wire_pos] and isinstance(v, str):
-                values.append(v.encode("utf-8"))
-            else:
-                values.append(v)
-        payload = plan.packer.pack(*values)
-        n = len(payload)
-        while n > 1 and payload[n - 1] == 0:
-            n -= 1
-        msg_id = plan.msg_id
-        header = _HEADER.pack(0xFD, n, 0, 0, self.seq, self.system_id, self.component_id,
-                              msg_id & 0xFFFF, msg_id >> 16)
-        self.seq = (self.seq + 1) & 0xFF
-        body = header[1:] + payload[:n]
-        crc = _crc_fn(body + bytes((plan.crc_extra,)))
-        return header[:1] + body + _CRC.pack(crc)
+            plan = _PLANS[cls] = _Plan(cls)
+        payload = plan.pack_fields(fields)
+        payload = payload.rstrip(b"\x00") or b"\x00"
+        seq = self.seq
+        self.seq = (seq + 1) & 0xFF
+        body = bytes((len(payload), 0, 0, seq, self.system_id, self.component_id)) + plan.id_bytes + payload
+        return b"\xfd" + body + _CRC.pack(_crc_fn(body + plan.crc_extra))
 
 
 def new_parser(system_id: int = 0, component_id: int = 0) -> Any:

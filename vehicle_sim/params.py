@@ -116,7 +116,7 @@ class VehicleParams:
     swap_s: float = 25.0
     swap_radius_m: float = 0.5
     stream_rates_hz: Mapping[int, float] | None = None
-    physics_step_s: float = 0.05
+    physics_step_s: float = 0.1
     takeoff_alt_m: float = 2.5
     land_speed_m_s: float = 0.5
     rtl_alt_m: float = 15.0

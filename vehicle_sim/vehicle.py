@@ -28,6 +28,8 @@ __all__ = ["SimVehicle", "SimCounters", "SimEvent", "STREAMABLE_MESSAGES"]
 
 M = mavlink
 UINT16_MAX = 65535
+_UNUSED_CELLS = (UINT16_MAX,) * 10
+_NO_EXT_CELLS = (0, 0, 0, 0)
 _US = 1_000_000
 
 # Message ids the vehicle can stream (SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM / REQUEST_MESSAGE).
@@ -138,6 +140,8 @@ class SimVehicle:
         self.state = dyn.DynState()
         self._bparams = params.battery
         self.battery = bat.fresh_state(self._bparams, bat.power_demand_w(0.0, 0.0, False, False, self._bparams))
+        self._cells_t_us = -1
+        self._cells: tuple[int, ...] = ()
         self._pack_used = False
         self._swap_since_s: float | None = None
         self._low_since_s: float | None = None
@@ -203,40 +207,23 @@ class SimVehicle:
             self.counters.garbage_bytes += garbage
 
     def advance(self, now_s: float) -> list[bytes]:
-        """Step physics and battery to now_s, handle received messages in time order; frames out."""
-        target = self._to_us(now_s)
-        step_us = self._step_us
-        inbox = self._inbox
-        while True:
-            t = self._t_us
-            if inbox:
-                keep = []
-                for item in inbox:
-                    if item.t_us <= t:
-                        self._handle(item.msg)
-                    else:
-                        keep.append(item)
-                inbox[:] = keep
-            if self._next_any_us <= t:
-                self._emit_due(t)
-            if t >= target:
-                break
-            t_next = min(target, self._next_any_us, t + step_us)
-            if inbox:
-                t_next = min(t_next, min(i.t_us for i in inbox))
-            if t_next <= t:
-                t_next = t + 1
-            self._physics(t_next - t)
-            self._t_us = t_next
+        """Step physics and battery to now_s, handle received messages in time order; frames out.
+
+        Physics runs on a fixed grid of `physics_step_s` (plus stream due times), so the vehicle's
+        own time is the last grid point <= now_s; a message received after it is handled at once
+        (at most one step early), its reply goes out in this call.
+        """
+        self._run_to(self._to_us(now_s))
         out = self._out
         self._out = []
         self.counters.sent_frames += len(out)
         return out
 
     def reboot(self, now_s: float) -> None:
-        """Autopilot reboot: time_boot_ms restarts, stream rates return to defaults, the parser and
-        sequence reset; the airframe (and a flying vehicle's motion) is unchanged."""
-        self.advance(now_s)
+        """Autopilot reboot at now_s: time_boot_ms restarts, stream rates return to defaults, the
+        parser and sequence reset, SYSID/MAV_SYS_ID changes take effect; the airframe (and a flying
+        vehicle's motion) is unchanged. Frames due before now_s come with the next advance()."""
+        self._run_to(self._to_us(now_s))
         self._boot_us = self._t_us
         self._system_id = int(self.autopilot.settings["system_id"])
         self._enc = FrameEncoder(self._system_id, self.params.component_id)
@@ -246,6 +233,34 @@ class SimVehicle:
         self._reset_streams()
         self.counters.reboots += 1
         self._event("reboot", "Rebooted", send=False)
+
+    def _run_to(self, target: int) -> None:
+        step_us = self._step_us
+        while True:
+            t = self._t_us
+            if self._inbox:
+                self._handle_inbox(t)
+            if self._next_any_us <= t:
+                self._emit_due(t)
+            t_next = (t // step_us + 1) * step_us
+            if self._next_any_us < t_next:
+                t_next = self._next_any_us
+            if t_next > target:
+                break
+            self._physics(t_next - t)
+            self._t_us = t_next
+        if self._inbox:
+            self._handle_inbox(target)
+
+    def _handle_inbox(self, t_us: int) -> None:
+        """Handle the received messages stamped <= t_us, in arrival order."""
+        inbox = self._inbox
+        ready = [item for item in inbox if item.t_us <= t_us]
+        if not ready:
+            return
+        self._inbox = [item for item in inbox if item.t_us > t_us]
+        for item in ready:
+            self._handle(item.msg)
 
     def set_stream_rate(self, msg_id: int, rate_hz: float) -> bool:
         """Stream msg_id at rate_hz (<= 0 stops it). False if the message cannot be streamed."""
@@ -644,8 +659,15 @@ class SimVehicle:
                                 ap.personality.autopilot_id, ap.base_mode(), ap.custom_mode(),
                                 self._system_status(), 3)
 
+    def _cells_mv(self) -> tuple[int, ...]:
+        """Measured cell voltages, sampled once per vehicle time instant."""
+        if self._cells_t_us != self._t_us:
+            self._cells_t_us = self._t_us
+            self._cells = bat.measure_cells_mv(self.battery, self._bparams, self._rng_bat)
+        return self._cells
+
     def _build_sys_status(self) -> bytes:
-        cells = bat.measure_cells_mv(self.battery, self._bparams, self._rng_bat)
+        cells = self._cells_mv()
         health = _SENSORS if not self.battery.depleted else _SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY
         return self._enc.encode(M.MAVLink_sys_status_message, _SENSORS, _SENSORS, health, 200,
                                 min(sum(cells), UINT16_MAX - 1),
@@ -653,9 +675,10 @@ class SimVehicle:
                                 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
     def _build_battery_status(self) -> bytes:
-        cells = bat.measure_cells_mv(self.battery, self._bparams, self._rng_bat)
-        voltages = list(cells[:10]) + [UINT16_MAX] * (10 - min(len(cells), 10))
-        ext = list(cells[10:14]) + [0] * (4 - len(cells[10:14]))
+        cells = self._cells_mv()
+        n = len(cells)
+        voltages = cells[:10] + _UNUSED_CELLS[:10 - n] if n < 10 else cells[:10]
+        ext = (cells[10:14] + (0, 0, 0, 0))[:4] if n > 10 else _NO_EXT_CELLS
         b = self.battery
         if b.depleted:
             charge_state = M.MAV_BATTERY_CHARGE_STATE_FAILED
