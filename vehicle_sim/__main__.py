@@ -72,8 +72,9 @@ def status_line(fleet: SimFleet) -> str:
     return " ".join(pieces)
 
 
-async def serve(args: argparse.Namespace, out: TextIO = sys.stdout) -> None:
+async def serve(args: argparse.Namespace, out: TextIO | None = None) -> None:
     """Run the fleet the arguments describe until --duration or cancellation."""
+    out = sys.stdout if out is None else out
     config = load_fleet_config(args.fleet)
     gcs = args.gcs if args.gcs is not None else ([] if args.shared_port is not None else [("127.0.0.1", 14550)])
     fleet = SimFleet(

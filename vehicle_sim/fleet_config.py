@@ -5,13 +5,13 @@ origin: {lat_deg: 47.3977, lon_deg: 8.5456, alt_m: 0.0}
 seed: 1                      # optional, default 1
 defaults:                    # optional; merged under every vehicle (vehicle keys win)
   personality: arducopter
-  battery: {capacity_scale: 1.0, voltage_bias_v: 0.0, noise_v: 0.002}
+  battery: {capacity_scale: 1.0, voltage_bias_v: 0.0, cell_noise_v: 0.002}
 vehicles:
   - system_id: 1             # 1..254, unique
     personality: arducopter  # arducopter | px4
     home: {ned_m: [-1.0, 0.8]}           # or {lat_deg: .., lon_deg: ..}; optional alt_m (default origin's)
     port: 14561              # optional fixed local UDP port (per-vehicle mode); default ephemeral
-    battery: {capacity_scale: 0.75, voltage_bias_v: 0.05, noise_v: 0.002}
+    battery: {capacity_scale: 0.75, voltage_bias_v: 0.05, cell_noise_v: 0.002}
     faults:
       loss_prob: 0.1
       delay_s: 0.05
@@ -22,11 +22,13 @@ vehicles:
       blackout_windows_s: [[100.0, 110.0]]   # vehicle time; outgoing telemetry lost
       silent_after_s: null                   # crash / dead radio from then on
       directions: [uplink, downlink]         # which way the random knobs act
-    params: {}               # optional extra VehicleParams fields, passed through by name
+    params:                  # optional: any other VehicleParams field, by name; nested dynamics/battery
+      takeoff_alt_m: 2.0
+      dynamics: {max_speed_xy_m_s: 2.0}
 ```
 Every error is a `FleetConfigError` (a ValueError) whose `field` is the path of the offending key,
-e.g. ``vehicles[2].faults.loss_prob``. Geodetic conversion is the equirectangular tangent plane of
-docs/DESIGN.md (R = 6378137 m), the same formula as the ground station's (no import of `gcs`).
+e.g. ``vehicles[2].faults.loss_prob``. Homes given in metres are placed by `vehicle_sim.geo` (the
+equirectangular tangent plane of docs/DESIGN.md, the ground station's formula; no import of `gcs`).
 """
 
 from __future__ import annotations
@@ -38,10 +40,11 @@ from typing import Any, Mapping
 
 import yaml
 
+from vehicle_sim import geo
 from vehicle_sim.faults import Direction, Faults
+from vehicle_sim.params import PERSONALITIES, BatteryParams, DynamicsParams, VehicleParams
 
-EARTH_RADIUS_M = 6378137.0
-PERSONALITIES = ("arducopter", "px4")
+EARTH_RADIUS_M = geo.EARTH_RADIUS_M
 
 
 class FleetConfigError(ValueError):
@@ -63,11 +66,11 @@ class Origin:
 
 @dataclass(frozen=True)
 class BatterySpec:
-    """Per-vehicle battery knobs: a worn pack, a biased sensor, measurement noise."""
+    """Per-vehicle battery knobs: a worn pack, a biased sensor, measurement noise (per cell)."""
 
     capacity_scale: float = 1.0
     voltage_bias_v: float = 0.0
-    noise_v: float | None = None  # None: the vehicle's default
+    cell_noise_v: float | None = None  # None: the vehicle's default
 
 
 @dataclass(frozen=True)
@@ -83,7 +86,7 @@ class VehicleSpec:
     battery: BatterySpec = field(default_factory=BatterySpec)
     faults: Faults = field(default_factory=Faults)
     port: int | None = None
-    params: Mapping[str, Any] = field(default_factory=dict)
+    vehicle_params: VehicleParams = field(default_factory=VehicleParams)
 
 
 @dataclass(frozen=True)
@@ -97,19 +100,13 @@ class FleetConfig:
 
 
 def ned_to_latlon(north_m: float, east_m: float, origin: Origin) -> tuple[float, float]:
-    """Tangent-plane (north, east) in metres -> (lat_deg, lon_deg)."""
-    lat_deg = origin.lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
-    lon_deg = origin.lon_deg + math.degrees(
-        east_m / (EARTH_RADIUS_M * math.cos(math.radians(origin.lat_deg)))
-    )
-    return lat_deg, lon_deg
+    """Tangent-plane (north, east) in metres from `origin` -> (lat_deg, lon_deg)."""
+    return geo.ned_to_latlon(origin.lat_deg, origin.lon_deg, north_m, east_m)
 
 
 def latlon_to_ned(lat_deg: float, lon_deg: float, origin: Origin) -> tuple[float, float]:
-    """(lat_deg, lon_deg) -> tangent-plane (north, east) in metres."""
-    north_m = math.radians(lat_deg - origin.lat_deg) * EARTH_RADIUS_M
-    east_m = math.radians(lon_deg - origin.lon_deg) * EARTH_RADIUS_M * math.cos(math.radians(origin.lat_deg))
-    return north_m, east_m
+    """(lat_deg, lon_deg) -> tangent-plane (north, east) in metres from `origin`."""
+    return geo.latlon_to_ned(origin.lat_deg, origin.lon_deg, lat_deg, lon_deg)
 
 
 # --------------------------------------------------------------------------- field readers
@@ -190,14 +187,14 @@ def parse_origin(value: Any, path: str = "origin") -> Origin:
 def parse_battery(value: Any, path: str) -> BatterySpec:
     """Validate a `battery` section."""
     section = _mapping(value, path)
-    _no_unknown(section, {"capacity_scale", "voltage_bias_v", "noise_v"}, path)
-    noise = section.get("noise_v")
+    _no_unknown(section, {"capacity_scale", "voltage_bias_v", "cell_noise_v"}, path)
+    noise = section.get("cell_noise_v")
     return BatterySpec(
         capacity_scale=_number(section.get("capacity_scale", 1.0), f"{path}.capacity_scale",
                                low=0.0, high=2.0, low_open=True),
         voltage_bias_v=_number(section.get("voltage_bias_v", 0.0), f"{path}.voltage_bias_v",
                                low=-2.0, high=2.0),
-        noise_v=None if noise is None else _number(noise, f"{path}.noise_v", low=0.0, high=1.0),
+        cell_noise_v=None if noise is None else _number(noise, f"{path}.cell_noise_v", low=0.0, high=1.0),
     )
 
 
@@ -287,7 +284,10 @@ def parse_vehicle(value: Any, path: str, origin: Origin) -> VehicleSpec:
     port = section.get("port")
     if port is not None:
         port = _integer(port, f"{path}.port", low=1, high=65535)
-    params = dict(_mapping(section.get("params", {}), f"{path}.params"))
+    battery = parse_battery(section.get("battery", {}), f"{path}.battery")
+    vehicle_params = build_vehicle_params(
+        system_id, personality, (lat_deg, lon_deg, alt_m), battery,
+        _mapping(section.get("params", {}), f"{path}.params"), f"{path}.params")
     return VehicleSpec(
         system_id=system_id,
         personality=personality,
@@ -295,11 +295,57 @@ def parse_vehicle(value: Any, path: str, origin: Origin) -> VehicleSpec:
         home_lon_deg=lon_deg,
         home_alt_m=alt_m,
         home_ned_m=ned,
-        battery=parse_battery(section.get("battery", {}), f"{path}.battery"),
+        battery=battery,
         faults=parse_faults(section.get("faults", {}), f"{path}.faults"),
         port=port,
-        params=params,
+        vehicle_params=vehicle_params,
     )
+
+
+_OWN_FIELDS = {"system_id", "personality", "home_lat_deg", "home_lon_deg", "home_alt_m"}
+
+
+def _dataclass_fields(cls: type) -> set[str]:
+    return set(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+
+
+def build_vehicle_params(system_id: int, personality: str, home: tuple[float, float, float],
+                         battery: BatterySpec, extra: Mapping[str, Any], path: str) -> VehicleParams:
+    """`VehicleParams` from the validated fleet fields plus the `params` pass-through mapping."""
+    allowed = _dataclass_fields(VehicleParams) - _OWN_FIELDS
+    _no_unknown(extra, allowed, path)
+    kwargs = dict(extra)
+    try:
+        dynamics = kwargs.pop("dynamics", None)
+        if dynamics is not None:
+            dyn = _mapping(dynamics, f"{path}.dynamics")
+            _no_unknown(dyn, _dataclass_fields(DynamicsParams), f"{path}.dynamics")
+            if "wind_ned_m_s" in dyn:
+                dyn = {**dyn, "wind_ned_m_s": tuple(dyn["wind_ned_m_s"])}
+            kwargs["dynamics"] = DynamicsParams(**dyn)
+        battery_extra = dict(_mapping(kwargs.pop("battery", {}), f"{path}.battery"))
+        _no_unknown(battery_extra, _dataclass_fields(BatteryParams), f"{path}.battery")
+        battery_kwargs: dict[str, Any] = {"capacity_scale": battery.capacity_scale,
+                                          "voltage_bias_v": battery.voltage_bias_v}
+        if battery.cell_noise_v is not None:
+            battery_kwargs["cell_noise_v"] = battery.cell_noise_v
+        battery_kwargs.update(battery_extra)
+        kwargs["battery"] = BatteryParams(**battery_kwargs)
+        if "stream_rates_hz" in kwargs and kwargs["stream_rates_hz"] is not None:
+            kwargs["stream_rates_hz"] = {int(k): float(v) for k, v in
+                                         _mapping_any(kwargs["stream_rates_hz"], f"{path}.stream_rates_hz").items()}
+        return VehicleParams(system_id=system_id, personality=personality, home_lat_deg=home[0],
+                             home_lon_deg=home[1], home_alt_m=home[2], **kwargs)
+    except FleetConfigError:
+        raise
+    except (TypeError, ValueError) as exc:
+        raise FleetConfigError(path, str(exc)) from exc
+
+
+def _mapping_any(value: Any, path: str) -> Mapping[Any, Any]:
+    if not isinstance(value, Mapping):
+        raise FleetConfigError(path, f"expected a mapping, got {type(value).__name__}")
+    return value
 
 
 def parse_fleet_config(document: Any, source: str = "<memory>") -> FleetConfig:

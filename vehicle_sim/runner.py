@@ -74,12 +74,7 @@ class VehicleSetup:
 
 def setups_from_config(config: FleetConfig) -> list[VehicleSetup]:
     """The fleet YAML's vehicles as `VehicleSetup`s."""
-    from vehicle_sim.fleet_config import build_vehicle_params
-
-    return [
-        VehicleSetup(params=build_vehicle_params(spec, config.origin), faults=spec.faults, port=spec.port)
-        for spec in config.vehicles
-    ]
+    return [VehicleSetup(params=spec.vehicle_params, faults=spec.faults, port=spec.port) for spec in config.vehicles]
 
 
 def _channel_rng(seed: int, system_id: int, direction: Direction) -> random.Random:
@@ -99,9 +94,11 @@ class SimLink:
     vehicle: "SimVehicle"
     uplink: FaultyChannel
     downlink: FaultyChannel
+    receive_errors: int = 0  # datagrams the vehicle raised on (logged; the fleet goes on)
 
-    def counters(self) -> dict[str, dict[str, int]]:
-        return {"uplink": self.uplink.counters.as_dict(), "downlink": self.downlink.counters.as_dict()}
+    def counters(self) -> dict[str, Any]:
+        return {"uplink": self.uplink.counters.as_dict(), "downlink": self.downlink.counters.as_dict(),
+                "receive_errors": self.receive_errors}
 
 
 class FleetStepper:
@@ -145,7 +142,11 @@ class FleetStepper:
         for link in self._links:
             vehicle = link.vehicle
             for datagram in link.uplink.pop_ready(now_s):
-                vehicle.receive(datagram, now_s)
+                try:
+                    vehicle.receive(datagram, now_s)
+                except Exception:  # one bad datagram must not stop the fleet
+                    link.receive_errors += 1
+                    log.exception("vehicle %d: receive failed on %r", link.system_id, datagram[:32])
             push = link.downlink.push
             for datagram in vehicle.advance(now_s):
                 push(datagram, now_s)
@@ -153,8 +154,8 @@ class FleetStepper:
             out.extend((sid, datagram) for datagram in link.downlink.pop_ready(now_s))
         return out
 
-    def counters(self) -> dict[int, dict[str, dict[str, int]]]:
-        """Per vehicle, per direction, what the fault channels did."""
+    def counters(self) -> dict[int, dict[str, Any]]:
+        """Per vehicle, per direction, what the fault channels did (plus receive errors)."""
         return {sid: link.counters() for sid, link in self.links.items()}
 
 
@@ -222,7 +223,7 @@ class VirtualFleet:
                         self.send(datagram, system_id)
         return delivered
 
-    def counters(self) -> dict[int, dict[str, dict[str, int]]]:
+    def counters(self) -> dict[int, dict[str, Any]]:
         return self.stepper.counters()
 
 
@@ -260,6 +261,7 @@ class _Endpoint(asyncio.DatagramProtocol):
         self._peers: dict[Address, None] = dict.fromkeys(targets)
         self._learn = learn_peers
         self.transport: asyncio.DatagramTransport | None = None
+        self.closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         self.rx_datagrams = 0
         self.tx_datagrams = 0
         self.errors = 0
@@ -288,6 +290,10 @@ class _Endpoint(asyncio.DatagramProtocol):
         except Exception:  # a bad datagram must not stop the endpoint
             log.exception("%s: datagram handler failed", self.name)
 
+    def connection_lost(self, exc: Exception | None) -> None:
+        if not self.closed.done():
+            self.closed.set_result(None)
+
     def error_received(self, exc: Exception) -> None:
         # Typically ICMP port unreachable while the ground station is not up yet.
         self.errors += 1
@@ -311,6 +317,7 @@ class PacingStats:
     late_ticks: int = 0  # started more than one tick after their due time
     skipped_s: float = 0.0  # vehicle time jumped over when too far behind
     max_lag_s: float = 0.0
+    total_lag_s: float = 0.0  # sum over ticks of (start - due); / ticks = mean lag
     busy_real_s: float = 0.0  # wall time spent stepping and sending
     started_real_s: float = field(default_factory=time.monotonic)
 
@@ -451,13 +458,18 @@ class SimFleet:
                 await task
             except asyncio.CancelledError:
                 pass
-        self._close_sockets()
+        closing = self._close_sockets()
+        if closing:
+            await asyncio.wait(closing, timeout=1.0)  # the port is free once this returns
 
-    def _close_sockets(self) -> None:
+    def _close_sockets(self) -> list[asyncio.Future[None]]:
+        closing = []
         for endpoint in set(self._endpoints.values()):
             if endpoint.transport is not None:
                 endpoint.transport.close()
+                closing.append(endpoint.closed)
         self._endpoints.clear()
+        return closing
 
     async def run(self, duration_s: float | None = None) -> None:
         """Start (if needed) and run for `duration_s` vehicle seconds, or until cancelled; then stop."""
@@ -498,7 +510,9 @@ class SimFleet:
             stats.busy_real_s += time.perf_counter() - started
             stats.ticks += 1
             lag_s = now_s - next_s
-            stats.max_lag_s = max(stats.max_lag_s, lag_s)
+            stats.total_lag_s += max(0.0, lag_s)
+            if lag_s > stats.max_lag_s:
+                stats.max_lag_s = lag_s
             if lag_s > tick_s:
                 stats.late_ticks += 1
             next_s += tick_s

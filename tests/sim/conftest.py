@@ -17,6 +17,9 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from vehicle_sim.fleet_config import parse_fleet_config
+from vehicle_sim.runner import VehicleSetup, setups_from_config
+
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190
 VELOCITY_ONLY_MASK = 0x0DC7  # SPEC §7: velocity only, yaw and yaw rate ignored
@@ -27,6 +30,24 @@ PX4_OFFBOARD = 6 << 16
 PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 PX4_AUTO_LAND = (4 << 16) | (6 << 24)
 PX4_AUTO_TAKEOFF = (4 << 16) | (2 << 24)
+
+
+ORIGIN = {"lat_deg": 47.3977, "lon_deg": 8.5456, "alt_m": 0.0}
+
+
+def fleet_setups(personalities: list[str], faults: list[dict] | None = None,
+                 params: dict | None = None, seed: int = 1) -> list[VehicleSetup]:
+    """Vehicles 1..N with the given personalities, homes 2 m apart, built through the fleet YAML path."""
+    vehicles = []
+    for index, personality in enumerate(personalities):
+        vehicle: dict[str, Any] = {"system_id": index + 1, "personality": personality,
+                                   "home": {"ned_m": [0.0, 2.0 * index]}}
+        if faults is not None and faults[index]:
+            vehicle["faults"] = faults[index]
+        if params:
+            vehicle["params"] = params
+        vehicles.append(vehicle)
+    return setups_from_config(parse_fleet_config({"origin": ORIGIN, "seed": seed, "vehicles": vehicles}))
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:

@@ -222,3 +222,29 @@ def test_unreadable_and_invalid_yaml_files(tmp_path: Path) -> None:
     bad.write_text("origin: [unclosed\n")
     with pytest.raises(FleetConfigError, match="not valid YAML"):
         load_fleet_config(bad)
+
+
+def test_params_pass_through_to_vehicle_params() -> None:
+    doc = _doc(battery={"capacity_scale": 0.75, "voltage_bias_v": 0.05, "cell_noise_v": 0.003},
+               params={"takeoff_alt_m": 2.0, "dynamics": {"max_speed_xy_m_s": 2.0}, "battery": {"quantum_v": 0.0}})
+    params = parse_fleet_config(doc).vehicles[0].vehicle_params
+    assert params.takeoff_alt_m == 2.0 and params.dynamics.max_speed_xy_m_s == 2.0
+    assert params.battery.capacity_scale == 0.75 and params.battery.voltage_bias_v == 0.05
+    assert params.battery.cell_noise_v == 0.003 and params.battery.quantum_v == 0.0
+    assert params.home_lat_deg == parse_fleet_config(doc).vehicles[0].home_lat_deg
+
+
+@pytest.mark.parametrize(
+    ("params", "field"),
+    [
+        ({"warp_factor": 9}, "vehicles[0].params.warp_factor"),
+        ({"system_id": 3}, "vehicles[0].params.system_id"),
+        ({"dynamics": {"max_speed_xy_m_s": -1.0}}, "vehicles[0].params"),
+        ({"dynamics": {"gravity": 1.0}}, "vehicles[0].params.dynamics.gravity"),
+        ({"low_battery_action": "explode"}, "vehicles[0].params"),
+    ],
+)
+def test_bad_params_name_the_field(params: dict, field: str) -> None:
+    with pytest.raises(FleetConfigError) as info:
+        parse_fleet_config(_doc(params=params))
+    assert info.value.field == field

@@ -1,0 +1,150 @@
+"""MAVSDK (the native `mavsdk` 4.x binding, asyncio API) flies the simulated vehicles over UDP.
+
+MAVSDK cannot bind port 0 (`udpin://127.0.0.1:0` is CONNECTION_URL_INVALID), so each test picks a
+free port by binding port 0, reading it and closing the socket, then hands that port to MAVSDK
+(`udpin://127.0.0.1:PORT`) and to the simulator as the ground station address. The simulator's own
+sockets stay on port 0.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import AsyncIterator, Callable
+from typing import Any, TypeVar
+
+import pytest
+from conftest import fleet_setups, free_udp_port
+from mavsdk.asyncio import Autopilot, ComponentType, Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from vehicle_sim.fleet_config import EARTH_RADIUS_M
+from vehicle_sim.runner import SimFleet
+
+T = TypeVar("T")
+SPEEDUP = 2.0  # MAVSDK streams offboard setpoints at 20 Hz real: 10 Hz vehicle time, above PX4's 2 Hz
+
+
+async def first(stream: AsyncIterator[T], condition: Callable[[T], bool], timeout_s: float = 15.0) -> T:
+    """The first item of a MAVSDK subscription that satisfies `condition`."""
+
+    async def scan() -> T:
+        async for item in stream:
+            if condition(item):
+                return item
+        raise AssertionError("stream ended")
+
+    try:
+        return await asyncio.wait_for(scan(), timeout_s)
+    finally:
+        await stream.aclose()  # type: ignore[attr-defined]
+
+
+def _north_east_m(lat_deg: float, lon_deg: float, lat0_deg: float, lon0_deg: float) -> tuple[float, float]:
+    north = math.radians(lat_deg - lat0_deg) * EARTH_RADIUS_M
+    east = math.radians(lon_deg - lon0_deg) * EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))
+    return north, east
+
+
+def _mavsdk() -> Mavsdk:
+    return Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+
+
+async def _fly_offboard(system: Any, personality: str) -> None:
+    telemetry, action, offboard = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+    await telemetry.set_rate_position(10.0)
+    await telemetry.set_rate_battery(5.0)
+    start = await first(telemetry.subscribe_position(), lambda p: not math.isnan(p.latitude_deg))
+    assert start.relative_altitude_m == pytest.approx(0.0, abs=0.2)
+    battery = await first(telemetry.subscribe_battery(), lambda b: not math.isnan(b.voltage_v))
+    assert 12.0 < battery.voltage_v < 12.7
+    assert 90.0 <= battery.remaining_percent <= 100.0
+
+    await action.set_takeoff_altitude(2.0)
+    await action.arm()
+    await first(telemetry.subscribe_armed(), bool)
+    await action.takeoff()
+    await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m >= 1.6, timeout_s=20.0)
+
+    await offboard.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
+    await offboard.start()
+    assert await offboard.is_active()
+    origin = await first(telemetry.subscribe_position(), lambda p: True)
+    moved = await first(
+        telemetry.subscribe_position(),
+        lambda p: _north_east_m(p.latitude_deg, p.longitude_deg, origin.latitude_deg, origin.longitude_deg)[0] >= 2.0,
+        timeout_s=20.0)
+    north_m, east_m = _north_east_m(moved.latitude_deg, moved.longitude_deg, origin.latitude_deg, origin.longitude_deg)
+    assert abs(east_m) < 0.3 and moved.relative_altitude_m == pytest.approx(2.0, abs=0.4)
+
+    await offboard.set_velocity_ned(VelocityNedYaw(0.0, -1.0, 0.0, 0.0))
+    turn = await first(telemetry.subscribe_position(), lambda p: True)
+    await first(
+        telemetry.subscribe_position(),
+        lambda p: _north_east_m(p.latitude_deg, p.longitude_deg, turn.latitude_deg, turn.longitude_deg)[1] <= -1.5,
+        timeout_s=20.0)
+
+    await offboard.stop()
+    await action.land()
+    await first(telemetry.subscribe_armed(), lambda armed: not armed, timeout_s=30.0)
+    landed = await telemetry.position()
+    assert landed.relative_altitude_m < 0.2
+
+
+@pytest.mark.parametrize("personality", ["arducopter", "px4"])
+def test_mavsdk_reads_telemetry_arms_and_flies_offboard(personality: str) -> None:
+    async def body() -> None:
+        port = free_udp_port()  # MAVSDK needs a fixed port: bind 0, read it, close, pass it on
+        async with _mavsdk() as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            fleet = SimFleet(fleet_setups([personality]), gcs=("127.0.0.1", port), speedup=SPEEDUP)
+            async with fleet:
+                system = await mavsdk.first_autopilot(timeout_s=10.0)
+                assert system is not None, "MAVSDK did not discover the simulated autopilot"
+                assert await system.get_system_id() == 1
+                expected = Autopilot.ARDUPILOT if personality == "arducopter" else Autopilot.PX4
+                assert await system.autopilot_type() == expected
+                await _fly_offboard(system, personality)
+
+    asyncio.run(asyncio.wait_for(body(), 80.0))
+
+
+def test_mavsdk_tells_vehicles_on_one_port_apart_by_system_id() -> None:
+    async def body() -> None:
+        port = free_udp_port()  # see the module docstring
+        async with _mavsdk() as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            fleet = SimFleet(fleet_setups(["arducopter", "px4", "arducopter"]), gcs=("127.0.0.1", port),
+                             shared_port=0, speedup=SPEEDUP)
+            async with fleet:
+                systems: dict[int, Any] = {}
+
+                async def discover() -> None:
+                    while len(systems) < 3:
+                        for system in await mavsdk.get_systems():
+                            if await system.has_autopilot():
+                                systems[await system.get_system_id()] = system
+                        if len(systems) < 3:
+                            await first(mavsdk.on_new_system(), lambda _: True, timeout_s=10.0)
+
+                await asyncio.wait_for(discover(), 15.0)
+                assert set(systems) == {1, 2, 3}
+                telemetry = {sid: TelemetryAsync(s) for sid, s in systems.items()}
+                for t in telemetry.values():
+                    await t.set_rate_position(5.0)  # ArduCopter streams nothing unless asked
+                await ActionAsync(systems[2]).arm()
+                await first(telemetry[2].subscribe_armed(), bool)
+                # The others received the same datagram on the shared port and ignored it.
+                for sid in (1, 3):
+                    assert not await first(telemetry[sid].subscribe_armed(), lambda _: True)
+                assert fleet.vehicles[2] is not fleet.vehicles[1]
+                positions = {sid: await first(t.subscribe_position(), lambda p: not math.isnan(p.longitude_deg))
+                             for sid, t in telemetry.items()}
+                # Homes are 2 m apart eastwards (fleet_setups): MAVSDK sees three different vehicles.
+                east_1 = _north_east_m(positions[1].latitude_deg, positions[1].longitude_deg,
+                                       positions[2].latitude_deg, positions[2].longitude_deg)[1]
+                assert east_1 == pytest.approx(-2.0, abs=0.3)
+
+    asyncio.run(asyncio.wait_for(body(), 60.0))

@@ -1,0 +1,196 @@
+"""SimFleet over real UDP on 127.0.0.1, port 0 everywhere: per-vehicle sockets and one shared port,
+addressing by system id, learned peers, vehicle-time stamps at a speedup, faults on the wire."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from pathlib import Path
+
+import pytest
+from conftest import MavClient, fleet_setups
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from vehicle_sim.runner import SimFleet, parse_address
+
+REPO = Path(__file__).resolve().parents[2]
+ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+ARM = mavlink2.MAV_CMD_COMPONENT_ARM_DISARM
+
+
+def _armed(client: MavClient, sysid: int) -> bool:
+    hb = client.last(sysid, "HEARTBEAT")
+    return hb is not None and bool(hb.base_mode & ARMED)
+
+
+def _run(body, timeout_s: float = 30.0) -> None:
+    asyncio.run(asyncio.wait_for(body(), timeout_s))
+
+
+def test_per_vehicle_sockets_from_the_fleet_yaml_send_to_the_gcs() -> None:
+    async def body() -> None:
+        client = await MavClient.open()
+        fleet = SimFleet.from_config(REPO / "config" / "fleet-3.yaml", gcs=client.address, speedup=5.0)
+        async with fleet:
+            addresses = fleet.addresses
+            assert len(set(addresses.values())) == 3
+            assert all(host == "127.0.0.1" and port > 0 for host, port in addresses.values())
+            await client.wait_for(lambda: set(client.messages) >= {1, 2, 3}, what="heartbeats from 1, 2, 3")
+            # Each vehicle's datagrams come from its own socket ...
+            assert client.sources == addresses
+            assert client.last(2, "HEARTBEAT").autopilot == mavlink2.MAV_AUTOPILOT_PX4
+            assert client.last(1, "HEARTBEAT").autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
+            # ... and a command sent there reaches that vehicle only.
+            assert await client.command(addresses[3], 3, ARM, 1) == mavlink2.MAV_RESULT_ACCEPTED
+            await client.wait_for(lambda: _armed(client, 3), what="vehicle 3 armed")
+            mark = len(client.history)
+            await client.wait_message(1, "HEARTBEAT", after=mark)
+            await client.wait_message(2, "HEARTBEAT", after=mark)
+            assert not _armed(client, 1) and not _armed(client, 2)
+        client.close()
+
+    _run(body)
+
+
+def test_shared_port_fans_out_and_vehicles_filter_by_target_system() -> None:
+    async def body() -> None:
+        client = await MavClient.open()
+        fleet = SimFleet(fleet_setups(["arducopter", "px4", "arducopter"]), gcs=client.address,
+                         shared_port=0, speedup=5.0)
+        async with fleet:
+            shared = fleet.addresses[1]
+            assert set(fleet.addresses.values()) == {shared}
+            await client.wait_for(lambda: set(client.messages) >= {1, 2, 3}, what="heartbeats from 1, 2, 3")
+            assert set(client.sources.values()) == {shared}
+            assert await client.command(shared, 2, ARM, 1) == mavlink2.MAV_RESULT_ACCEPTED
+            await client.wait_for(lambda: _armed(client, 2), what="vehicle 2 armed")
+            mark = len(client.history)
+            await client.wait_message(1, "HEARTBEAT", after=mark)
+            await client.wait_message(3, "HEARTBEAT", after=mark)
+            assert not _armed(client, 1) and not _armed(client, 3)
+            assert not [m for m in client.of_type(1, "COMMAND_ACK") + client.of_type(3, "COMMAND_ACK")]
+            # Every vehicle saw the datagram; two of them ignored it.
+            counters = fleet.counters()
+            assert all(counters[sid]["uplink"]["delivered"] >= 1 for sid in (1, 2, 3))
+        client.close()
+
+    _run(body)
+
+
+@pytest.mark.parametrize("shared", [False, True])
+def test_without_a_configured_gcs_vehicles_answer_whoever_sends(shared: bool) -> None:
+    async def body() -> None:
+        client = await MavClient.open()
+        fleet = SimFleet(fleet_setups(["arducopter", "px4"]), gcs=None, shared_port=0 if shared else None,
+                         speedup=5.0)
+        async with fleet:
+            for sysid, address in fleet.addresses.items():
+                assert fleet.peers(sysid) == [] or shared
+                client.heartbeat(address)  # like MAVSDK's udpout:// or mavproxy --master=udpout:
+            await client.wait_for(lambda: set(client.messages) >= {1, 2}, what="heartbeats after contact")
+            assert fleet.peers(1) == [client.address]
+        client.close()
+
+    _run(body)
+
+
+def test_time_boot_ms_is_vehicle_time_at_a_speedup() -> None:
+    async def body() -> None:
+        client = await MavClient.open()
+        fleet = SimFleet(fleet_setups(["arducopter"]), gcs=client.address, speedup=20.0)
+        async with fleet:
+            started = time.monotonic()
+            to = fleet.addresses[1]
+            await client.wait_message(1, "HEARTBEAT")
+            client.request_telemetry(to, 1, rate_hz=10.0)
+            msg = await client.wait_message(1, "GLOBAL_POSITION_INT", lambda m: m.time_boot_ms >= 10_000,
+                                            timeout_s=5.0)
+            real_elapsed_s = time.monotonic() - started
+            assert msg.time_boot_ms / 1000.0 > 5.0 * real_elapsed_s  # far ahead of real time
+            assert msg.time_boot_ms / 1000.0 == pytest.approx(fleet.now_s(), abs=1.0)
+        client.close()
+
+    _run(body)
+
+
+def test_silent_vehicle_stops_talking_and_its_teammate_does_not() -> None:
+    silent_after_s = 4.0
+
+    async def body() -> None:
+        client = await MavClient.open()
+        fleet = SimFleet(fleet_setups(["arducopter", "arducopter"], faults=[{}, {"silent_after_s": silent_after_s}]),
+                         gcs=client.address, speedup=10.0)
+        async with fleet:
+            for sysid in (1, 2):
+                await client.wait_message(sysid, "HEARTBEAT")
+                client.request_telemetry(fleet.addresses[sysid], sysid, rate_hz=10.0)
+            await client.wait_message(1, "GLOBAL_POSITION_INT", lambda m: m.time_boot_ms >= 2_000 + 1000 * silent_after_s,
+                                      timeout_s=10.0)
+            last_2 = max(m.time_boot_ms for m in client.of_type(2, "GLOBAL_POSITION_INT"))
+            assert last_2 < 1000 * silent_after_s
+            assert fleet.counters()[2]["downlink"]["silenced"] > 0
+        client.close()
+
+    _run(body)
+
+
+def test_uplink_loss_leaves_commands_unanswered() -> None:
+    async def body() -> None:
+        client = await MavClient.open()
+        fleet = SimFleet(fleet_setups(["arducopter"], faults=[{"loss_prob": 1.0, "directions": ["uplink"]}]),
+                         gcs=client.address, speedup=5.0)
+        async with fleet:
+            to = fleet.addresses[1]
+            await client.wait_message(1, "HEARTBEAT")
+            for _ in range(5):
+                client.command_long(to, 1, ARM, 1)
+            await client.wait_for(lambda: fleet.counters()[1]["uplink"]["dropped"] >= 5, what="5 drops")
+            mark = len(client.history)
+            await client.wait_message(1, "HEARTBEAT", after=mark)  # the vehicle went on ticking
+            assert not client.of_type(1, "COMMAND_ACK") and not _armed(client, 1)
+        client.close()
+
+    _run(body)
+
+
+def test_a_garbage_datagram_does_not_stop_the_vehicle() -> None:
+    async def body() -> None:
+        client = await MavClient.open()
+        fleet = SimFleet(fleet_setups(["arducopter"]), gcs=client.address, speedup=5.0)
+        async with fleet:
+            to = fleet.addresses[1]
+            await client.wait_message(1, "HEARTBEAT")
+            assert client.transport is not None
+            client.transport.sendto(b"\x00garbage\xfd\x09not mavlink", to)
+            assert await client.command(to, 1, ARM, 1) == mavlink2.MAV_RESULT_ACCEPTED
+            assert fleet.running
+        client.close()
+
+    _run(body)
+
+
+def test_stop_closes_sockets_and_is_idempotent() -> None:
+    async def body() -> None:
+        fleet = SimFleet(fleet_setups(["arducopter"]), gcs=("127.0.0.1", 9), speedup=5.0)
+        await fleet.start()
+        address = fleet.addresses[1]
+        assert fleet.running
+        await fleet.stop()
+        await fleet.stop()
+        assert not fleet.running and fleet.addresses == {}
+        # The port is free again.
+        loop = asyncio.get_running_loop()
+        transport, _ = await loop.create_datagram_endpoint(asyncio.DatagramProtocol, local_addr=address)
+        transport.close()
+
+    _run(body)
+
+
+@pytest.mark.parametrize("text", ["localhost", "host:", ":14550", "h:0", "h:70000", "h:x"])
+def test_parse_address_rejects_bad_text(text: str) -> None:
+    with pytest.raises(ValueError, match="host:port"):
+        parse_address(text)
+
+
+def test_parse_address() -> None:
+    assert parse_address("127.0.0.1:14550") == ("127.0.0.1", 14550)
