@@ -519,8 +519,9 @@ class SimVehicle:
     def _arm_voltage_ok(self) -> bool:
         s = self.autopilot.settings
         if self.autopilot.personality is ARDUCOPTER:
-            crit = s["critical_voltage_v"]
-            return crit <= 0.0 or self.battery.voltage_v + self._bparams.voltage_bias_v > crit
+            # ArduPilot refuses to arm with a battery failsafe pending: below BATT_LOW_VOLT.
+            low = s["low_voltage_v"]
+            return low <= 0.0 or self.battery.voltage_v + self._bparams.voltage_bias_v > low
         return bat.remaining_frac(self.battery, s["capacity_mah"] / 1000.0) > s["critical_remaining_frac"]
 
     def _set_message_interval(self, msg_id: int, interval_us: float) -> int:
