@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
-from mission_helpers import FakeFleet, make_config
+from mission_helpers import CONFIG_DIR, FakeFleet, make_config
 
+from gcs.config import load_config
 from gcs.mission import (ActionResult, Arm, Disarm, Land, MissionPlanner, Phase, SetMode,
                          Takeoff)
 
@@ -343,11 +345,42 @@ def test_lost_during_swap_keeps_the_swap_timer() -> None:
 
 
 def test_nan_alpha_falls_back_to_the_voltage() -> None:
-    import dataclasses
-
     fleet = _start(field_count=1, duration_s=10_000)
     t = _until(fleet, 0.0, lambda: fleet.phase(1) == "cover")
     fleet.vehicles[1].voltage_v = 10.9
     obs = [dataclasses.replace(v.observe(), alpha=float("nan")) for v in fleet.vehicles.values()]
     fleet.planner.update(t + 1.0, obs)
     assert fleet.phase(1) == "exit"
+
+
+def test_persistent_rotation_with_drain_and_swaps() -> None:
+    """persistent-7 shape (7 vehicles, 6 in the field, staggered) with a fake pack that drains
+    in the air and is swapped after swap_s at the base: every sortie docks, nobody fails safe."""
+    base = load_config(CONFIG_DIR / "persistent-7.yaml")
+    cfg = dataclasses.replace(base, mission=dataclasses.replace(
+        base.mission, cycles=2, launch_interval_s=10.0, swap_s=5.0))
+    fleet = FakeFleet.build(cfg)
+    fleet.planner.start(0.0)
+    landed_since: dict[int, float] = {}
+    t = 0.0
+    while not fleet.planner.finished:
+        assert t < 2000.0, fleet.planner.status()
+        t += 1.0
+        for v in fleet.vehicles.values():
+            if not v.landed:
+                v.voltage_v -= 0.01
+                landed_since.pop(v.system_id, None)
+            elif not v.armed:
+                since = landed_since.setdefault(v.system_id, t)
+                if t - since >= 5.0 and v.voltage_v < 12.0:
+                    v.voltage_v = 12.5  # the operator's fresh pack
+        fleet.step(t)
+        covering = sum(fleet.phase(s) == "cover" for s in fleet.vehicles)
+        assert covering <= 6
+    c = fleet.planner.counters()
+    assert c["launches"] == 14 and c["dockings_attempted"] == 14
+    assert c["dockings_succeeded"] == 14 and c["failsafe_activations"] == 0
+    assert all(fleet.phase(s) == "done" for s in fleet.vehicles)
+    starts = [e["t_s"] for e in fleet.kinds("launch")[:6]]
+    assert starts == [1.0, 10.0, 20.0, 30.0, 40.0, 50.0]
+    assert fleet.kinds("launch")[6]["system_id"] == 7  # the docked spare goes first
