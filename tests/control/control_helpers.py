@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -132,6 +133,7 @@ class Trace:
     ratio: list[float] = field(default_factory=list)
     max_unbounded_m_s: list[float] = field(default_factory=list)
     max_speed_m_s: list[float] = field(default_factory=list)
+    max_cover_unbounded_m_s: list[float] = field(default_factory=list)
     positions: list[FloatArray] = field(default_factory=list)
 
 
@@ -141,8 +143,12 @@ def run(
     dt_s: float,
     duration_s: float,
     stop_unbounded_m_s: float = np.inf,
+    stop: Callable[[FloatArray], bool] | None = None,
 ) -> Trace:
-    """Integrate x' = u (RK4), v' = slope (exact) for ``duration_s``; sample every step."""
+    """Integrate x' = u (RK4), v' = slope (exact) for ``duration_s``; sample every step.
+
+    Stops early once any unbounded speed exceeds ``stop_unbounded_m_s`` or ``stop(x)`` is true.
+    """
     x = team.positions_ned_m.astype(np.float64).copy()
     v = team.voltages_v.astype(np.float64).copy()
     vd = team.voltage_slopes_v_s
@@ -167,7 +173,13 @@ def run(
             tr.ratio.append(np.inf)
         tr.max_unbounded_m_s.append(float(s1.unbounded_speeds_m_s.max()))
         tr.max_speed_m_s.append(float(np.linalg.norm(s1.velocities_ned_m_s, axis=1).max()))
+        gen = s1.generator_indices
+        tr.max_cover_unbounded_m_s.append(
+            float(s1.unbounded_speeds_m_s[gen].max()) if len(gen) else 0.0
+        )
         if tr.max_unbounded_m_s[-1] > stop_unbounded_m_s or len(tr.t_s) > steps:
+            break
+        if stop is not None and stop(x):
             break
         k1 = s1.velocities_ned_m_s
         k2 = team.step_at(x + 0.5 * dt_s * k1, v + 0.5 * dt_s * vd, params).velocities_ned_m_s
