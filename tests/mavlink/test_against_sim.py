@@ -6,6 +6,7 @@ and every frame ``SimVehicle.advance`` returns goes through the codec.
 
 from __future__ import annotations
 
+import random
 from typing import Callable
 
 import numpy as np
@@ -23,6 +24,7 @@ from gcs.mavlink.autopilots import (
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandTracker
 from gcs.mavlink.streams import StreamManager, StreamMethod
+from vehicle_sim.faults import PERFECT_LINK, Direction, FaultyChannel, Faults
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.vehicle import SimVehicle
 
@@ -35,7 +37,8 @@ SOURCE = ("sim", 1)
 class GroundRig:
     """The ground side wired to one simulated vehicle, stepped in virtual time."""
 
-    def __init__(self, personality: str, system_id: int = 3, seed: int = 11) -> None:
+    def __init__(self, personality: str, system_id: int = 3, seed: int = 11, faults: Faults = PERFECT_LINK,
+                 garbage_prob: float = 0.0) -> None:
         self.vehicle = SimVehicle(VehicleParams(system_id=system_id, personality=personality,
                                                 home_lat_deg=HOME.lat_deg, home_lon_deg=HOME.lon_deg), seed=seed)
         self.system_id = system_id
@@ -46,10 +49,19 @@ class GroundRig:
         self.now_s = 0.0
         self.setpoint: tuple[float, float, float] | None = None
         self.received: dict[str, int] = {}
+        self.up = FaultyChannel(faults, random.Random(seed + 1), Direction.UPLINK)
+        self.down = FaultyChannel(faults, random.Random(seed + 2), Direction.DOWNLINK)
+        self.garbage_prob = garbage_prob
+        self.rng = random.Random(seed + 3)
 
     def step(self) -> None:
         self.now_s = round(self.now_s + DT_S, 6)
         for datagram in self.vehicle.advance(self.now_s):
+            self.down.push(datagram, self.now_s)
+        incoming = self.down.pop_ready(self.now_s)
+        if self.rng.random() < self.garbage_prob:
+            incoming.insert(0, self.rng.randbytes(self.rng.randrange(1, 80)))
+        for datagram in incoming:
             for message in self.codec.decode(datagram):
                 name = type(message).__name__
                 self.received[name] = self.received.get(name, 0) + 1
@@ -65,6 +77,8 @@ class GroundRig:
         if self.setpoint is not None and round(self.now_s / DT_S) % 2 == 0:  # 10 Hz setpoints
             out.append(self.codec.encode_velocity_setpoint(self.system_id, self.setpoint, int(self.now_s * 1000)))
         for data in out:
+            self.up.push(data, self.now_s)
+        for data in self.up.pop_ready(self.now_s):
             self.vehicle.receive(data, self.now_s)
 
     def run_until(self, done: Callable[[], bool], timeout_s: float) -> None:
@@ -151,3 +165,22 @@ def test_denied_command_and_lost_vehicle_back() -> None:
     kinds = [e.kind for e in rig.fleet.take_events()]
     assert "lost" in kinds and kinds[-1] == "back"
     assert rig.streams.counters["heartbeat_returned"] == 1
+
+
+def test_lossy_link_with_garbage_still_flies() -> None:
+    faults = Faults(loss_prob=0.3, duplicate_prob=0.05, reorder_prob=0.05, delay_s=0.02, jitter_s=0.03)
+    rig = GroundRig("arducopter", faults=faults, garbage_prob=0.2)
+    rig.run_until(lambda: rig.now_s > 10.0, 12.0)
+    snap = rig.snap()
+    assert snap.alive[0] and snap.has_position[0] and np.isfinite(snap.voltages_v[0])
+    profile = profile_for(AutopilotKind.ARDUPILOT)
+    handle = rig.tracker.submit_set_mode(rig.system_id, profile, "GUIDED", rig.now_s, retries=8)
+    rig.run_until(lambda: handle.done, 15.0)
+    handle.raise_for_error()
+    arm = rig.tracker.submit(rig.system_id, MAV_CMD_COMPONENT_ARM_DISARM, arm_params(True), rig.now_s, retries=8)
+    rig.run_until(lambda: arm.done, 15.0)
+    arm.raise_for_error()
+    rig.run_until(lambda: bool(rig.snap().armed[0]), 3.0)  # the heartbeat confirms it
+    assert rig.tracker.counters["retries"] > 0  # 30 % loss each way: some commands needed a resend
+    assert rig.codec.counters["not_mavlink"] + rig.codec.counters["bad_crc"] + rig.codec.counters["truncated"] > 0
+    assert rig.down.counters.dropped > 0 and rig.up.counters.dropped > 0
