@@ -16,10 +16,11 @@ import contextlib
 import sys
 import time
 from collections.abc import Sequence
-from typing import Any, TextIO
+from typing import TextIO
 
 from vehicle_sim.fleet_config import FleetConfigError, load_fleet_config
 from vehicle_sim.runner import SimFleet, parse_address, setups_from_config
+from vehicle_sim.vehicle import SimVehicle
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,23 +42,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _vehicle_brief(vehicle: Any) -> str:
-    """A few words on a vehicle's state, from whatever status the vehicle exposes."""
-    status = getattr(vehicle, "status", None)
-    if callable(status):
-        status = status()
-    if isinstance(status, dict):
-        parts = []
-        if "mode" in status:
-            parts.append(str(status["mode"]))
-        if "armed" in status:
-            parts.append("armed" if status["armed"] else "disarmed")
-        if "altitude_m" in status:
-            parts.append(f"alt {status['altitude_m']:.1f}m")
-        if "voltage_v" in status:
-            parts.append(f"{status['voltage_v']:.2f}V")
-        return " ".join(parts)
-    return ""
+def _vehicle_brief(vehicle: SimVehicle) -> str:
+    """Mode, armed, altitude and true pack voltage of one vehicle."""
+    altitude_m = -vehicle.state.pos_ned_m[2] + 0.0  # no "-0.0"
+    armed = "armed" if vehicle.armed else "disarmed"
+    return f"{vehicle.mode_name} {armed} alt {altitude_m:.1f}m {vehicle.voltage_v:.2f}V"
 
 
 def status_line(fleet: SimFleet) -> str:
@@ -67,8 +56,7 @@ def status_line(fleet: SimFleet) -> str:
     for sid, vehicle in fleet.vehicles.items():
         down = counters[sid]["downlink"]
         up = counters[sid]["uplink"]
-        brief = _vehicle_brief(vehicle)
-        pieces.append(f"[{sid}{' ' + brief if brief else ''} tx {down['delivered']} rx {up['delivered']}]")
+        pieces.append(f"[{sid} {_vehicle_brief(vehicle)} tx {down['delivered']} rx {up['delivered']}]")
     return " ".join(pieces)
 
 

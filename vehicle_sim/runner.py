@@ -40,6 +40,7 @@ log = logging.getLogger(__name__)
 
 Address = tuple[str, int]
 MAX_LEARNED_PEERS = 8
+MIN_REAL_TICK_S = 0.002  # at a high speedup the tick grows so that the loop runs <= 500 Hz real
 
 
 class VehicleLike(Protocol):
@@ -332,7 +333,8 @@ class SimFleet:
 
     `gcs`: ground station address(es) the vehicles send to. Without `shared_port` each vehicle has
     its own socket on `bind_host` (port from its setup, else ephemeral); with it all share one.
-    `tick_s` is the physics/telemetry step in vehicle time.
+    `tick_s` is the pacing step in vehicle time (at least `MIN_REAL_TICK_S` x speedup); vehicles
+    stamp every frame at its own due time inside a tick, so a longer tick only makes bursts.
     """
 
     def __init__(
@@ -356,12 +358,13 @@ class SimFleet:
         elif isinstance(gcs, tuple) and len(gcs) == 2 and isinstance(gcs[1], int):
             self.gcs = [(str(gcs[0]), int(gcs[1]))]
         else:
-            self.gcs = [(str(host), int(port)) for host, port in gcs]  # type: ignore[misc]
+            self.gcs = [(str(host), int(port)) for host, port in gcs]
         self.shared_port = shared_port
         self.bind_host = bind_host
         self._own_clock = clock is None
         self.clock: Clock = clock if clock is not None else ScaledClock(speedup)
-        self.tick_s = float(tick_s)
+        speedup_now = self.clock.speedup
+        self.tick_s = max(float(tick_s), MIN_REAL_TICK_S * speedup_now) if math.isfinite(speedup_now) else float(tick_s)
         self.learn_peers = learn_peers
         self.stepper = FleetStepper(setups, seed, vehicle_factory)
         self._setups = {setup.system_id: setup for setup in setups}

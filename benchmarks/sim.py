@@ -1,0 +1,156 @@
+"""Simulator benchmark: vehicles one process keeps in real time, and the virtual clock's speed.
+
+1. Real time, one core: N vehicles stream 10 Hz telemetry (SYS_STATUS, LOCAL_POSITION_NED,
+   GLOBAL_POSITION_INT, BATTERY_STATUS, EXTENDED_SYS_STATE; HEARTBEAT 1 Hz) over UDP to a sink
+   socket on 127.0.0.1, paced by SimFleet at a 0.1 s tick (= the telemetry period). N keeps up when
+   the pacing loop is busy <= 90% of the wall time, its mean lag is < 10% of a tick and no vehicle
+   time had to be skipped. N is grown by doubling, then bisected. Fleets of up to 250 vehicles share
+   the event loop (system ids are 1..254 per fleet). The process is pinned to one CPU.
+2. Virtual clock: 7 vehicles, same telemetry, lockstep at 0.1 s, no ground station in the loop.
+   By default the full 4 simulated hours are run; a shorter --virtual-span-s is extrapolated
+   linearly (and the output says so).
+
+The last line is JSON: {"realtime_vehicles_one_core": int, "virtual_4h_7_vehicles_wall_s": float}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import socket
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from vehicle_sim.params import VehicleParams  # noqa: E402
+from vehicle_sim.runner import SimFleet, VehicleSetup, VirtualFleet  # noqa: E402
+
+TELEMETRY_HZ = 10.0
+TELEMETRY_IDS = (1, 32, 33, 147, 245)
+FLEET_MAX = 250
+FOUR_HOURS_S = 4 * 3600.0
+
+
+def _setups(count: int, first_id: int = 1) -> list[VehicleSetup]:
+    rates = {msg_id: TELEMETRY_HZ for msg_id in TELEMETRY_IDS}
+    return [
+        VehicleSetup(VehicleParams(system_id=first_id + i, personality="arducopter" if i % 2 == 0 else "px4",
+                                   home_lat_deg=47.3977 + 1e-5 * i, stream_rates_hz=rates))
+        for i in range(count)
+    ]
+
+
+async def _realtime_run(count: int, duration_real_s: float, tick_s: float) -> dict[str, float]:
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.setblocking(False)
+    fleets: list[SimFleet] = []
+    remaining = count
+    while remaining > 0:
+        size = min(FLEET_MAX, remaining)
+        fleets.append(SimFleet(_setups(size), gcs=sink.getsockname(), tick_s=tick_s, seed=len(fleets) + 1))
+        remaining -= size
+    received = 0
+    try:
+        for fleet in fleets:
+            await fleet.start()
+        started = time.monotonic()
+        while time.monotonic() - started < duration_real_s:
+            await asyncio.sleep(0.05)
+            # Drain the sink so the kernel does not drop (cheap: recv only, no parsing).
+            try:
+                while True:
+                    sink.recv(4096)
+                    received += 1
+            except BlockingIOError:
+                pass
+        wall_s = time.monotonic() - started
+        busy_s = sum(f.pacing.busy_real_s for f in fleets)
+        ticks = sum(f.pacing.ticks for f in fleets)
+        mean_lag_s = sum(f.pacing.total_lag_s for f in fleets) / max(1, ticks)
+        skipped_s = sum(f.pacing.skipped_s for f in fleets)
+        sent = sum(sum(c["downlink"]["delivered"] for c in f.counters().values()) for f in fleets)
+        vehicle_s = min(f.now_s() for f in fleets)
+    finally:
+        for fleet in fleets:
+            await fleet.stop()
+        sink.close()
+    return {"vehicles": count, "wall_s": wall_s, "busy_fraction": busy_s / wall_s,
+            "mean_lag_tick_fraction": mean_lag_s / tick_s, "skipped_s": skipped_s,
+            "datagrams_per_s": sent / wall_s, "sink_received_per_s": received / wall_s,
+            "vehicle_s": vehicle_s}
+
+
+def keeps_up(result: dict[str, float]) -> bool:
+    return (result["busy_fraction"] <= 0.9 and result["mean_lag_tick_fraction"] < 0.1
+            and result["skipped_s"] == 0.0)
+
+
+def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: int) -> int:
+    def trial(count: int) -> bool:
+        result = asyncio.run(_realtime_run(count, duration_real_s, tick_s))
+        ok = keeps_up(result)
+        print(f"realtime N={count:5d}: busy {100 * result['busy_fraction']:5.1f}%  "
+              f"lag {100 * result['mean_lag_tick_fraction']:5.1f}% of tick  "
+              f"skipped {result['skipped_s']:.2f}s  {result['datagrams_per_s']:8.0f} datagrams/s  "
+              f"-> {'keeps up' if ok else 'falls behind'}", flush=True)
+        return ok
+
+    good, bad = 0, None
+    count = start
+    while count <= limit:
+        if trial(count):
+            good = count
+            count *= 2
+        else:
+            bad = count
+            break
+    if bad is None:
+        return good
+    low, high = good, bad
+    while high - low > max(5, low // 20):
+        middle = (low + high) // 2
+        if trial(middle):
+            low = middle
+        else:
+            high = middle
+    return low
+
+
+def virtual_wall_s(span_s: float, dt_s: float) -> float:
+    fleet = VirtualFleet(_setups(7), seed=1, dt_s=dt_s)
+    started = time.perf_counter()
+    delivered = fleet.run(span_s)
+    wall_s = time.perf_counter() - started
+    print(f"virtual: 7 vehicles, {span_s:.0f} simulated s at dt {dt_s} s in {wall_s:.2f} s wall "
+          f"({delivered} datagrams, {span_s / wall_s:.0f}x real time)", flush=True)
+    return wall_s
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--trial-s", type=float, default=3.0, help="real seconds per real-time trial")
+    parser.add_argument("--tick", type=float, default=0.1, help="pacing tick in the real-time trials (s)")
+    parser.add_argument("--start", type=int, default=50, help="first N tried")
+    parser.add_argument("--limit", type=int, default=3200, help="largest N tried")
+    parser.add_argument("--virtual-span-s", type=float, default=FOUR_HOURS_S,
+                        help="simulated seconds timed for the virtual run (extrapolated to 4 h)")
+    parser.add_argument("--virtual-dt", type=float, default=0.1, help="lockstep step of the virtual run (s)")
+    args = parser.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    capacity = realtime_capacity(args.trial_s, args.tick, args.start, args.limit)
+    wall_s = virtual_wall_s(args.virtual_span_s, args.virtual_dt)
+    four_hours_s = wall_s * FOUR_HOURS_S / args.virtual_span_s
+    how = "measured" if args.virtual_span_s >= FOUR_HOURS_S else f"extrapolated from {args.virtual_span_s:.0f} s"
+    print(f"virtual 4 h for 7 vehicles: {four_hours_s:.1f} s wall ({how})")
+    print(json.dumps({"realtime_vehicles_one_core": capacity,
+                      "virtual_4h_7_vehicles_wall_s": round(four_hours_s, 2)}))
+
+
+if __name__ == "__main__":
+    main()
