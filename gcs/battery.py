@@ -32,6 +32,8 @@ MONOTONE_GRID_POINTS = 4097
 #: The inverse: bisection steps (bracket 2**-24 of the window), then Newton steps inside it.
 _BISECTION_STEPS = 24
 _NEWTON_STEPS = 3
+_TABLE_S = np.linspace(-1.0, 1.0, 2049)
+"""Scaled-time grid of the tabulated inverse that brackets the Newton steps."""
 
 
 def _as_float_array(x: ArrayLike, name: str) -> FloatArray:
@@ -63,6 +65,9 @@ class VoltageModel:
     window_s: tuple[float, float]
     _poly: Polynomial = field(init=False, repr=False, compare=False)
     _dpoly: Polynomial = field(init=False, repr=False, compare=False)
+    _c: FloatArray = field(init=False, repr=False, compare=False)
+    _dc: FloatArray = field(init=False, repr=False, compare=False)
+    _table_v: FloatArray | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         coeffs = tuple(float(c) for c in self.coefficients)
@@ -80,6 +85,12 @@ class VoltageModel:
         poly = Polynomial(coeffs, domain=[t0, t1], window=[-1.0, 1.0])
         object.__setattr__(self, "_poly", poly)
         object.__setattr__(self, "_dpoly", poly.deriv())
+        c = np.asarray(coeffs)
+        object.__setattr__(self, "_c", c)
+        object.__setattr__(self, "_dc", P.polyder(c))
+        table_v = P.polyval(_TABLE_S[::-1], c)
+        monotone = bool(np.all(np.diff(table_v) > 0.0))
+        object.__setattr__(self, "_table_v", table_v if monotone else None)
 
     @property
     def degree(self) -> int:
@@ -122,17 +133,27 @@ class VoltageModel:
                     f"[{v_lo:.4f}, {v_hi:.4f}] V (window {t0:g}..{t1:g} s)"
                 )
         target = np.clip(np.where(finite, v, v_lo), v_lo, v_hi)
-        c = np.asarray(self.coefficients)
-        dc = P.polyder(c)
-        # Bisection in the scaled variable s in [-1, 1], then safeguarded Newton steps.
-        lo = np.full(target.shape, -1.0)
-        hi = np.full(target.shape, 1.0)
-        for _ in range(_BISECTION_STEPS):
-            mid = 0.5 * (lo + hi)
-            above = P.polyval(mid, c) > target  # F decreasing: still above the target -> go right
-            lo = np.where(above, mid, lo)
-            hi = np.where(above, hi, mid)
-        s = 0.5 * (lo + hi)
+        c, dc = self._c, self._dc
+        table_v = self._table_v
+        if table_v is not None:
+            # Bracket from the tabulated inverse (F is strictly decreasing on the window).
+            k = np.clip(np.searchsorted(table_v, target), 1, len(table_v) - 1)
+            grid = _TABLE_S
+            hi = grid[len(grid) - k]  # table_v is F on the reversed grid (ascending voltage)
+            lo = grid[len(grid) - 1 - k]
+            span_v = table_v[k] - table_v[k - 1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                frac = np.where(span_v > 0.0, (table_v[k] - target) / span_v, 0.5)
+            s = lo + (hi - lo) * frac
+        else:  # not monotone on the grid: plain bisection in the scaled variable
+            lo = np.full(target.shape, -1.0)
+            hi = np.full(target.shape, 1.0)
+            for _ in range(_BISECTION_STEPS):
+                mid = 0.5 * (lo + hi)
+                above = P.polyval(mid, c) > target  # F decreasing: still above the target -> go right
+                lo = np.where(above, mid, lo)
+                hi = np.where(above, hi, mid)
+            s = 0.5 * (lo + hi)
         for _ in range(_NEWTON_STEPS):
             f = P.polyval(s, c) - target
             df = P.polyval(s, dc)
