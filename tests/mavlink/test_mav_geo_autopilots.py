@@ -91,3 +91,12 @@ def test_set_mode_and_takeoff_params() -> None:
     with pytest.raises(KeyError, match="FLYAWAY"):
         PX4_PROFILE.set_mode_params("FLYAWAY")
     assert mode_name(AutopilotKind.ARDUPILOT, 99) == "MODE(99)"
+
+
+def test_projection_agrees_with_the_simulator_formula() -> None:
+    from vehicle_sim.geo import ned_to_latlon
+
+    rng = np.random.default_rng(8)
+    for north, east in rng.uniform(-300.0, 300.0, size=(20, 2)):
+        lat, lon = ned_to_latlon(ORIGIN.lat_deg, ORIGIN.lon_deg, float(north), float(east))
+        np.testing.assert_allclose(latlon_to_ned_m(lat, lon, ORIGIN), [north, east], atol=1e-6)
