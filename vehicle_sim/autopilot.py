@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import struct
-from collections import deque
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Callable
@@ -272,6 +271,7 @@ class Autopilot:
                 {"none": 0, "land": 1, "rtl": 2}[p.low_battery_action]]),
         }
         self.offboard_min_rate_hz = p.offboard_min_rate_hz
+        self._tau = dyn.time_constant_s
         self.land_detect_s = p.land_detect_s
         self.armed = False
         self.mode = self.personality.default_mode
@@ -282,11 +282,11 @@ class Autopilot:
         self._hold_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._target_alt_m = 0.0
         self._setpoint: Setpoint | None = None
-        self._sp_times: deque[float] = deque(maxlen=8)
         self._last_sp_s = -math.inf
         self._command = Command()
         self._dirty = True
         self.motors_failed = False
+        self._has_flown = False
 
     # ---- queries -------------------------------------------------------------------------
     def setting(self, key: str) -> float:
@@ -343,6 +343,7 @@ class Autopilot:
 
     def disarm(self) -> None:
         self.armed = False
+        self._has_flown = False
         self._phase = _Phase.NONE
         self._armed_ground_since_s = None
         self._dirty = True
@@ -381,16 +382,13 @@ class Autopilot:
         return ACCEPTED
 
     def offboard_available(self, now_s: float) -> bool:
-        """PX4: a setpoint stream faster than offboard_min_rate_hz is present."""
-        if len(self._sp_times) < 2:
-            return False
-        window = 1.0 / self.offboard_min_rate_hz
-        return now_s - self._sp_times[-1] <= window and self._sp_times[-1] - self._sp_times[-2] <= window
+        """PX4: the setpoint signal is present, i.e. the last setpoint is younger than one period of
+        the minimum stream rate (2 Hz: 0.5 s), as PX4's commander checks offboard_control_mode."""
+        return now_s - self._last_sp_s <= 1.0 / self.offboard_min_rate_hz
 
     def handle_setpoint(self, sp: Setpoint) -> bool:
         """SET_POSITION_TARGET_*: returns whether it was taken (flown now or counted for OFFBOARD)."""
         if self.personality is PX4:
-            self._sp_times.append(sp.t_s)
             self._last_sp_s = sp.t_s
             self._setpoint = sp
             if self.mode == FlightMode.OFFBOARD:
@@ -417,7 +415,6 @@ class Autopilot:
     def reboot(self) -> None:
         self.mode = self.personality.default_mode if self.landed else self.personality.hold_mode
         self._setpoint = None
-        self._sp_times.clear()
         self._last_sp_s = -math.inf
         if self.landed:
             self.disarm()
@@ -442,7 +439,7 @@ class Autopilot:
             self._setpoint = None
 
     def _hold_at_stopping_point(self, dyn: DynState) -> None:
-        tau = 0.4
+        tau = self._tau
         p, v = dyn.pos_ned_m, dyn.vel_ned_m_s
         self._hold_ned_m = (p[0] + v[0] * tau, p[1] + v[1] * tau, min(0.0, p[2] + v[2] * tau))
 
@@ -466,6 +463,8 @@ class Autopilot:
                         self.notify("landed", "Land complete: disarmed")
         else:
             self._ground_since_s = None
+            if self.armed:
+                self._has_flown = True
             if self.landed:
                 self.landed = False
                 self._armed_ground_since_s = None
@@ -475,10 +474,9 @@ class Autopilot:
             t0 = self._armed_ground_since_s
             if t0 is None:
                 self._armed_ground_since_s = t0 = now_s
-            took_off_before = self.mode in (FlightMode.LAND, FlightMode.RTL)
-            delay = s["disarm_land_s"] if (self.personality is PX4 and took_off_before) else s["disarm_delay_s"]
-            if self.personality is PX4 and self.mode in (FlightMode.LAND, FlightMode.RTL):
-                delay = s["disarm_land_s"]
+            # PX4: COM_DISARM_LAND after a landing, COM_DISARM_PRFLT if it never took off;
+            # ArduCopter: DISARM_DELAY either way (LAND/RTL disarm at touchdown above).
+            delay = s["disarm_land_s"] if (self.personality is PX4 and self._has_flown) else s["disarm_delay_s"]
             if delay > 0.0 and now_s - t0 >= delay:
                 self.disarm()
                 self.notify("disarmed", "Auto disarmed")

@@ -113,10 +113,14 @@ def step(state: BatteryState, power_w: float, dt_s: float, params: BatteryParams
     if state.depleted or dt_s <= 0.0:
         return state
     q_as = params.capacity_ah * params.capacity_scale * 3600.0
-    first = _solve(state.used_as, power_w, params, q_as)
-    if first is None:
-        return _depleted(state, params)
-    mid = _solve(state.used_as + 0.5 * first[1] * dt_s, power_w, params, q_as)
+    # Midpoint rule; the predictor current is the last step's scaled to this step's power.
+    i0 = state.current_a * power_w / (state.current_a * state.voltage_v) if state.current_a > 0.0 else 0.0
+    if i0 <= 0.0:
+        first = _solve(state.used_as, power_w, params, q_as)
+        if first is None:
+            return _depleted(state, params)
+        i0 = first[1]
+    mid = _solve(state.used_as + 0.5 * i0 * dt_s, power_w, params, q_as)
     if mid is None:
         return _depleted(state, params)
     used_as = state.used_as + mid[1] * dt_s
@@ -142,14 +146,16 @@ def measure_cells_mv(state: BatteryState, params: BatteryParams,
                      rng: random.Random | None) -> tuple[int, ...]:
     """Cell voltages as the sensor reports them: bias (split over the cells), noise, quantisation (mV)."""
     n = params.cells
-    cell_v = state.voltage_v / n + params.voltage_bias_v / n
+    cell_v = (state.voltage_v + params.voltage_bias_v) / n
     q = params.quantum_v
+    noisy = params.cell_noise_v > 0.0 and rng is not None
+    if not noisy:
+        v = round(cell_v / q) * q if q > 0.0 else cell_v
+        return (max(0, min(65534, round(v * 1000.0))),) * n
     out = []
     for _ in range(n):
-        v = cell_v
-        if params.cell_noise_v > 0.0 and rng is not None:
-            v += rng.gauss(0.0, params.cell_noise_v)
+        v = cell_v + rng.gauss(0.0, params.cell_noise_v)  # type: ignore[union-attr]
         if q > 0.0:
             v = round(v / q) * q
-        out.append(max(0, min(65534, int(round(v * 1000.0)))))
+        out.append(max(0, min(65534, round(v * 1000.0))))
     return tuple(out)

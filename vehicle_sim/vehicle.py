@@ -126,7 +126,7 @@ class SimVehicle:
         self._start_s = boot_s
         self._boot_us = 0
         self._t_us = 0
-        self._step_us = int(round(params.physics_step_s * _US))
+        self._step_us = round(params.physics_step_s * _US)
         self._rng_dyn = random.Random(f"{seed}:dynamics")
         self._rng_bat = random.Random(f"{seed}:battery")
         self.counters = SimCounters()
@@ -141,6 +141,8 @@ class SimVehicle:
         self._bparams = params.battery
         self.battery = bat.fresh_state(self._bparams, bat.power_demand_w(0.0, 0.0, False, False, self._bparams))
         self._cells_t_us = -1
+        self._latlon_t_us = -1
+        self._latlon = (0, 0)
         self._cells: tuple[int, ...] = ()
         self._pack_used = False
         self._swap_since_s: float | None = None
@@ -270,7 +272,7 @@ class SimVehicle:
             self._streams.pop(msg_id, None)
             self._next_due.pop(msg_id, None)
         else:
-            interval = max(1, int(round(_US / rate_hz)))
+            interval = max(1, round(_US / rate_hz))
             self._streams[msg_id] = interval
             # Aligned to multiples of the interval in vehicle time: streams of one rate share ticks.
             self._next_due[msg_id] = (self._t_us // interval + 1) * interval
@@ -282,7 +284,7 @@ class SimVehicle:
 
     # ---- time and streams ------------------------------------------------------------------
     def _to_us(self, now_s: float) -> int:
-        return int(round((now_s - self._start_s) * _US))
+        return round((now_s - self._start_s) * _US)
 
     def _reset_streams(self) -> None:
         self._streams.clear()
@@ -299,14 +301,21 @@ class SimVehicle:
 
     def _emit_due(self, t: int) -> None:
         due = self._next_due
-        for msg_id in sorted(m for m, d in due.items() if d <= t):
-            self._out.append(self._build(msg_id))
-            iv = self._streams[msg_id]
-            nd = due[msg_id] + iv
-            if nd <= t:
-                nd = (t // iv + 1) * iv
-            due[msg_id] = nd
-        self._next_any_us = min(due.values()) if due else 1 << 62
+        streams = self._streams
+        out = self._out
+        next_any = 1 << 62
+        for msg_id in sorted(due) if len(due) > 1 else due:
+            d = due[msg_id]
+            if d <= t:
+                out.append(_BUILDERS[msg_id](self))
+                iv = streams[msg_id]
+                d += iv
+                if d <= t:
+                    d = (t // iv + 1) * iv
+                due[msg_id] = d
+            if d < next_any:
+                next_any = d
+        self._next_any_us = next_any
 
     # ---- physics -------------------------------------------------------------------------
     def _physics(self, dt_us: int) -> None:
@@ -635,10 +644,14 @@ class SimVehicle:
         return ((self._t_us - self._boot_us) // 1000) & 0xFFFFFFFF
 
     def _latlon_e7(self) -> tuple[int, int]:
-        p = self.params
-        lat, lon = ned_to_latlon(p.home_lat_deg, p.home_lon_deg, self.state.pos_ned_m[0],
-                                 self.state.pos_ned_m[1], self._cos_lat)
-        return int(round(lat * 1e7)), int(round(lon * 1e7))
+        """Position as lat/lon degE7 (equirectangular from home), computed once per time instant."""
+        if self._latlon_t_us != self._t_us:
+            p = self.params
+            lat, lon = ned_to_latlon(p.home_lat_deg, p.home_lon_deg, self.state.pos_ned_m[0],
+                                     self.state.pos_ned_m[1], self._cos_lat)
+            self._latlon_t_us = self._t_us
+            self._latlon = (round(lat * 1e7), round(lon * 1e7))
+        return self._latlon
 
     def _system_status(self) -> int:
         if self.battery.depleted or self._crashed:
@@ -649,7 +662,7 @@ class SimVehicle:
 
     def _remaining_pct(self) -> int:
         frac = bat.remaining_frac(self.battery, self.autopilot.settings["capacity_mah"] / 1000.0)
-        return int(round(100.0 * frac))
+        return round(100.0 * frac)
 
     def _build(self, msg_id: int) -> bytes:
         return _BUILDERS[msg_id](self)
@@ -672,7 +685,7 @@ class SimVehicle:
         health = _SENSORS if not self.battery.depleted else _SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY
         return self._enc.encode(M.MAVLink_sys_status_message, _SENSORS, _SENSORS, health, 200,
                                 min(sum(cells), UINT16_MAX - 1),
-                                int(round(self.battery.current_a * 100.0)), self._remaining_pct(),
+                                round(self.battery.current_a * 100.0), self._remaining_pct(),
                                 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
     def _build_battery_status(self) -> bytes:
@@ -691,18 +704,18 @@ class SimVehicle:
             charge_state = M.MAV_BATTERY_CHARGE_STATE_OK
         return self._enc.encode(M.MAVLink_battery_status_message, 0, M.MAV_BATTERY_FUNCTION_ALL,
                                 M.MAV_BATTERY_TYPE_LIPO, 2500, voltages,
-                                int(round(b.current_a * 100.0)), int(round(b.consumed_mah)),
+                                round(b.current_a * 100.0), round(b.consumed_mah),
                                 int(b.energy_j / 100.0), self._remaining_pct(), 0, charge_state,
                                 ext, 0, 0)
 
     def _build_global_position_int(self) -> bytes:
         lat, lon = self._latlon_e7()
         p, v = self.state.pos_ned_m, self.state.vel_ned_m_s
-        hdg = int(round(math.degrees(self.state.yaw_rad) * 100.0)) % 36000
+        hdg = round(math.degrees(self.state.yaw_rad) * 100.0) % 36000
         return self._enc.encode(M.MAVLink_global_position_int_message, self._time_boot_ms(), lat, lon,
-                                int(round((self.params.home_alt_m - p[2]) * 1000.0)),
-                                int(round(-p[2] * 1000.0)), int(round(v[0] * 100.0)),
-                                int(round(v[1] * 100.0)), int(round(v[2] * 100.0)), hdg)
+                                round((self.params.home_alt_m - p[2]) * 1000.0),
+                                round(-p[2] * 1000.0), round(v[0] * 100.0),
+                                round(v[1] * 100.0), round(v[2] * 100.0), hdg)
 
     def _build_local_position_ned(self) -> bytes:
         p, v = self.state.pos_ned_m, self.state.vel_ned_m_s
@@ -713,11 +726,11 @@ class SimVehicle:
         lat, lon = self._latlon_e7()
         p, v = self.state.pos_ned_m, self.state.vel_ned_m_s
         speed = math.hypot(v[0], v[1])
-        cog = int(round(math.degrees(math.atan2(v[1], v[0])) * 100.0)) % 36000 if speed > 0.1 else UINT16_MAX
-        alt_mm = int(round((self.params.home_alt_m - p[2]) * 1000.0))
+        cog = round(math.degrees(math.atan2(v[1], v[0])) * 100.0) % 36000 if speed > 0.1 else UINT16_MAX
+        alt_mm = round((self.params.home_alt_m - p[2]) * 1000.0)
         return self._enc.encode(M.MAVLink_gps_raw_int_message, (self._t_us - self._boot_us),
                                 M.GPS_FIX_TYPE_3D_FIX, lat, lon, alt_mm, 80, 120,
-                                int(round(speed * 100.0)), cog, 12, alt_mm, 800, 1200, 300, 0, 0)
+                                round(speed * 100.0), cog, 12, alt_mm, 800, 1200, 300, 0, 0)
 
     def _build_attitude(self) -> bytes:
         st = self.state
@@ -733,7 +746,7 @@ class SimVehicle:
     def _build_vfr_hud(self) -> bytes:
         v = self.state.vel_ned_m_s
         w = self.params.dynamics.wind_ned_m_s
-        hdg = int(round(math.degrees(self.state.yaw_rad))) % 360
+        hdg = round(math.degrees(self.state.yaw_rad)) % 360
         throttle = 50 if (self.autopilot.armed and not self.state.on_ground) else 0
         return self._enc.encode(M.MAVLink_vfr_hud_message, math.hypot(v[0] - w[0], v[1] - w[1]),
                                 math.hypot(v[0], v[1]), hdg, throttle,
@@ -741,8 +754,8 @@ class SimVehicle:
 
     def _build_home_position(self) -> bytes:
         p = self.params
-        return self._enc.encode(M.MAVLink_home_position_message, int(round(p.home_lat_deg * 1e7)),
-                                int(round(p.home_lon_deg * 1e7)), int(round(p.home_alt_m * 1000.0)),
+        return self._enc.encode(M.MAVLink_home_position_message, round(p.home_lat_deg * 1e7),
+                                round(p.home_lon_deg * 1e7), round(p.home_alt_m * 1000.0),
                                 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                                 self._t_us - self._boot_us)
 

@@ -133,12 +133,13 @@ def test_px4_offboard_needs_setpoint_stream_and_falls_back_to_hold() -> None:
     d.run_for(0.2)
     assert d.acks(M.MAV_CMD_DO_SET_MODE)[-1][1] == M.MAV_RESULT_TEMPORARILY_REJECTED
     assert _mode(d) == "LOITER"
-    # A single setpoint is not a stream.
+    # A setpoint older than one period of the 2 Hz minimum stream rate is no signal.
     d.velocity(0.0, 0.0, 0.0)
-    d.run_for(0.1)
+    d.run_for(0.6)
     d.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
     d.run_for(0.1)
     assert d.acks(M.MAV_CMD_DO_SET_MODE)[-1][1] == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert d.vehicle.mode_name == "AUTO.LOITER"
     _offboard(d)
     assert d.acks(M.MAV_CMD_DO_SET_MODE)[-1][1] == M.MAV_RESULT_ACCEPTED
     assert _mode(d) == "OFFBOARD"
