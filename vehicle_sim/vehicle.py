@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 import random
+import re
+import struct
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -75,6 +77,27 @@ _IGNORE_YAW = 0x400
 _IGNORE_YAW_RATE = 0x800
 _FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
            M.MAV_FRAME_BODY_OFFSET_NED)
+
+
+def _target_offsets() -> dict[int, int]:
+    """Byte offset of target_system in the MAVLink 2 payload, per message id that has one."""
+    table: dict[int, int] = {}
+    for msg_id, cls in M.mavlink_map.items():
+        if "target_system" not in cls.fieldnames:
+            continue
+        tokens = re.findall(r"(\d*)([a-zA-Z?])", cls.unpacker.format)
+        if len(tokens) != len(cls.ordered_fieldnames):
+            continue
+        offset = 0
+        for name, (count, code) in zip(cls.ordered_fieldnames, tokens):
+            if name == "target_system":
+                table[msg_id] = offset
+                break
+            offset += struct.calcsize("<" + count + code)
+    return table
+
+
+_TARGET_OFFSET = _target_offsets()
 
 
 @dataclass
@@ -186,10 +209,16 @@ class SimVehicle:
         return self.battery.voltage_v
 
     def receive(self, datagram: bytes, now_s: float) -> None:
-        """Parse a datagram (any bytes: garbage is skipped and counted); handled at now_s by advance()."""
+        """Parse a datagram (MAVLink 1 or 2 frames; garbage is skipped and counted, a partial frame
+        at its end too); the messages are handled at now_s by advance(). Never raises."""
         t_us = self._to_us(now_s)
         mav = self._parser
         before = mav.buf_len()
+        if self._for_another_system(datagram):
+            # Shared port: every vehicle sees every datagram; skip the full parse of other's traffic.
+            self.counters.received_messages += 1
+            self.counters.ignored_messages += 1
+            return
         try:
             msgs = mav.parse_buffer(bytes(datagram)) or []
         except Exception:  # a malformed frame must never stop the vehicle
@@ -203,10 +232,27 @@ class SimVehicle:
             framed += len(msg.get_msgbuf())
             self.counters.received_messages += 1
             self._inbox.append(_Incoming(t_us, msg))
-        after = mav.buf_len()
-        garbage = before + len(datagram) - framed - after
+        # A UDP datagram carries whole frames: a partial frame left at its end is garbage, and is
+        # dropped so that it cannot swallow the next datagram's first frame.
+        garbage = before + len(datagram) - framed
+        if mav.buf_len() > 0:
+            self._parser = new_parser()
         if garbage > 0:
             self.counters.garbage_bytes += garbage
+
+    def _for_another_system(self, data: bytes) -> bool:
+        """True if data is exactly one MAVLink 2 frame addressed to a system other than this one."""
+        n = len(data)
+        if n < 12 or data[0] != 0xFD:
+            return False
+        plen = data[1]
+        if n != 12 + plen + (13 if data[2] & 0x01 else 0):
+            return False
+        offset = _TARGET_OFFSET.get(data[7] | (data[8] << 8) | (data[9] << 16))
+        if offset is None or offset >= plen:
+            return False  # no target field, or truncated to 0 (broadcast)
+        target = data[10 + offset]
+        return target != 0 and target != self._system_id
 
     def advance(self, now_s: float) -> list[bytes]:
         """Step physics and battery to now_s, handle received messages in time order; frames out.

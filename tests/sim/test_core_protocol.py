@@ -259,3 +259,29 @@ def test_frame_encoder_matches_pymavlink_bytes() -> None:
             theirs = getattr(ref, f"{name}_encode")(*fields).pack(ref)
             ref.seq = (ref.seq + 1) % 256
             assert ours == theirs
+
+
+def test_shared_port_each_vehicle_takes_only_its_own_traffic() -> None:
+    fleet = {sid: SimVehicle(VehicleParams(system_id=sid, personality=p), seed=sid)
+             for sid, p in [(1, "arducopter"), (2, "px4")]}
+    gcs = new_parser(255, 190)
+    rx = new_parser()
+    datagrams = [gcs.command_long_encode(2, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(gcs),
+                 gcs.set_position_target_local_ned_encode(0, 1, 1, 1, 0x0DC7, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0).pack(gcs),
+                 gcs.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0).pack(gcs)]
+    half = datagrams[0][:7]
+    acks: dict[int, list[int]] = {1: [], 2: []}
+    for sid, vehicle in fleet.items():
+        vehicle.receive(half, 0.0)                     # a cut frame: garbage, the next datagram is whole
+        for data in datagrams:
+            vehicle.receive(data, 0.0)
+        for frame in vehicle.advance(0.5):
+            for m in rx.parse_buffer(frame) or []:
+                if m.get_type() == "COMMAND_ACK":
+                    acks[sid].append(m.command)
+    assert not fleet[1].armed and fleet[2].armed
+    assert acks == {1: [M.MAV_CMD_REQUEST_MESSAGE], 2: [M.MAV_CMD_COMPONENT_ARM_DISARM]}
+    assert fleet[1].counters.ignored_messages == 1      # the arm for system 2
+    assert fleet[2].counters.ignored_messages == 2      # the setpoint and REQUEST_MESSAGE for system 1
+    assert fleet[1].counters.rejected_commands == 1     # a setpoint outside GUIDED
+    assert all(v.counters.garbage_bytes == len(half) for v in fleet.values())
