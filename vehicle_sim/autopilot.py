@@ -100,6 +100,7 @@ class Personality:
     flight_sw_version: int
     default_streams_hz: dict[int, float]
     bytewise_int_params: bool
+    data_streams: bool                           # honours REQUEST_DATA_STREAM (ArduPilot; PX4 ignores it)
 
     def custom_mode(self, mode: FlightMode) -> int:
         return self.modes[mode]
@@ -181,6 +182,7 @@ ARDUCOPTER = Personality(
     flight_sw_version=(4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL,
     default_streams_hz={},
     bytewise_int_params=False,
+    data_streams=True,
 )
 
 _PX4_AUTO = F_CUSTOM | F_AUTO | F_STAB | F_GUIDED
@@ -228,6 +230,7 @@ PX4 = Personality(
         mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
     },
     bytewise_int_params=True,
+    data_streams=False,
 )
 
 
@@ -378,6 +381,26 @@ class Autopilot:
         self._target_alt_m = alt_m
         self._hold_ned_m = (dyn.pos_ned_m[0], dyn.pos_ned_m[1], -alt_m)
         self._setpoint = None
+        self._dirty = True
+        return ACCEPTED
+
+    def set_setting(self, key: str, value: float) -> None:
+        """Change a setting (from PARAM_SET or a command); it takes effect at the next tick."""
+        self.settings[key] = value
+        self._dirty = True
+
+    def request_reposition(self, pos_ned_m: tuple[float, float, float], dyn: DynState) -> int:
+        """MAV_CMD_DO_REPOSITION: ArduCopter flies there in GUIDED; PX4 holds there (AUTO.LOITER)."""
+        if not self.armed or self.landed:
+            return self.personality.refuse_result
+        if self.personality is ARDUCOPTER:
+            if self.mode != FlightMode.GUIDED:
+                return FAILED
+            self._phase = _Phase.NONE
+            self._setpoint = Setpoint(pos_ned_m, None, None, None, self._last_sp_s)
+        else:
+            self._enter(FlightMode.LOITER, dyn)
+            self._hold_ned_m = pos_ned_m
         self._dirty = True
         return ACCEPTED
 

@@ -22,7 +22,7 @@ from vehicle_sim import battery as bat
 from vehicle_sim import dynamics as dyn
 from vehicle_sim.autopilot import (ACCEPTED, ARDUCOPTER, DENIED, FAILED, PX4, UNSUPPORTED,
                                    Autopilot, FlightMode, Setpoint)
-from vehicle_sim.geo import ned_to_latlon
+from vehicle_sim.geo import latlon_to_ned, ned_to_latlon
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
 from vehicle_sim.params import VehicleParams
 
@@ -115,6 +115,9 @@ class SimCounters:
     low_battery_warnings: int = 0
     failsafes: int = 0
     reboots: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(vars(self))
 
 
 @dataclass(frozen=True, slots=True)
@@ -506,15 +509,38 @@ class SimVehicle:
         if msg.get_srcSystem() == int(self.autopilot.settings["gcs_system_id"]) or msg.type == M.MAV_TYPE_GCS:
             self.last_gcs_heartbeat_s = self.time_s
 
+    def _handle_timesync(self, msg: Any) -> None:
+        if msg.tc1 == 0:  # a request: answer with our time (ns) and echo theirs
+            self._out.append(self._enc.encode(M.MAVLink_timesync_message,
+                                              max(1, (self._t_us - self._boot_us) * 1000), msg.ts1))
+
     def _handle_command_long(self, msg: Any) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        self._command(msg, msg.command, params)
+        self._command(msg, msg.command, params, M.MAV_FRAME_GLOBAL)
 
     def _handle_command_int(self, msg: Any) -> None:
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-        self._command(msg, msg.command, params)
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
+        self._command(msg, msg.command, params, msg.frame)
 
-    def _command(self, msg: Any, command: int, p: tuple[float, ...]) -> None:
+    def _reposition_target(self, p: tuple[float, ...], frame: int) -> tuple[float, float, float] | None:
+        """DO_REPOSITION params (p5 lat deg, p6 lon deg, p7 alt) -> local NED; None if invalid."""
+        lat, lon, alt = p[4], p[5], p[6]
+        here = self.state.pos_ned_m
+        if math.isfinite(lat) and math.isfinite(lon) and not (lat == 0.0 and lon == 0.0):
+            north, east = latlon_to_ned(self.params.home_lat_deg, self.params.home_lon_deg, lat, lon)
+        else:
+            north, east = here[0], here[1]
+        if not math.isfinite(alt):
+            down = here[2]
+        elif frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            down = -alt
+        else:
+            down = self.params.home_alt_m - alt
+        if down > 0.0 or math.hypot(north - here[0], east - here[1]) > 10_000.0:
+            return None
+        return north, east, down
+
+    def _command(self, msg: Any, command: int, p: tuple[float, ...], frame: int) -> None:
         ap = self.autopilot
         now = self._now_s()
         after: list[int] = []
@@ -552,10 +578,12 @@ class SimVehicle:
         elif command == M.MAV_CMD_GET_HOME_POSITION:
             result = ACCEPTED
             after.append(M.MAVLINK_MSG_ID_HOME_POSITION)
+        elif command == M.MAV_CMD_DO_REPOSITION:
+            target = self._reposition_target(p, frame)
+            result = DENIED if target is None else ap.request_reposition(target, self.state)
         elif command == M.MAV_CMD_DO_CHANGE_SPEED:
             if p[1] > 0.0:
-                ap.settings["speed_xy_m_s"] = min(p[1], self.params.dynamics.max_speed_xy_m_s)
-                ap._dirty = True
+                ap.set_setting("speed_xy_m_s", min(p[1], self.params.dynamics.max_speed_xy_m_s))
                 result = ACCEPTED
             else:
                 result = DENIED
@@ -593,6 +621,8 @@ class SimVehicle:
         return ACCEPTED
 
     def _handle_request_data_stream(self, msg: Any) -> None:
+        if not self.autopilot.personality.data_streams:
+            return  # PX4 ignores the legacy request
         group = _DATA_STREAMS.get(msg.req_stream_id)
         if group is None:
             return
@@ -662,8 +692,7 @@ class SimVehicle:
         spec = ap.personality.params[idx]
         value = ap.personality.decode_param(spec, msg.param_value)
         if math.isfinite(value):
-            ap.settings[spec.key] = value
-            ap._dirty = True
+            ap.set_setting(spec.key, value)
         self._out.append(self._param_value(idx))
 
     def _param_index(self, param_id: Any, index: int) -> int | None:
@@ -819,6 +848,7 @@ class SimVehicle:
 
 _HANDLERS = {
     M.MAVLINK_MSG_ID_HEARTBEAT: SimVehicle._handle_heartbeat,
+    M.MAVLINK_MSG_ID_TIMESYNC: SimVehicle._handle_timesync,
     M.MAVLINK_MSG_ID_COMMAND_LONG: SimVehicle._handle_command_long,
     M.MAVLINK_MSG_ID_COMMAND_INT: SimVehicle._handle_command_int,
     M.MAVLINK_MSG_ID_SET_MODE: SimVehicle._handle_set_mode,

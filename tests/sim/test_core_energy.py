@@ -157,3 +157,12 @@ def test_voltage_bias_shows_in_telemetry_only() -> None:
     d, t0 = _flying(battery=base)
     d.run_for(20.0)
     assert _pack_v(d.last("BATTERY_STATUS")) == pytest.approx(d.vehicle.voltage_v - 0.3, abs=0.004)
+
+
+def test_hovering_in_wind_costs_energy() -> None:
+    calm, t0 = _flying()
+    windy, _ = _flying(dynamics=replace(VehicleParams().dynamics, wind_ned_m_s=(4.0, 0.0, 0.0)))
+    calm.run_for(300.0)
+    windy.run_for(300.0)
+    assert windy.vehicle.battery.used_as > 1.05 * calm.vehicle.battery.used_as
+    assert windy.vehicle.state.pos_ned_m == pytest.approx(calm.vehicle.state.pos_ned_m, abs=1e-6)

@@ -224,3 +224,27 @@ def test_arducopter_auto_disarms_when_left_armed_on_the_ground() -> None:
     d.run_for(2.0)
     assert not d.vehicle.armed
     assert not d.last("HEARTBEAT").base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+@pytest.mark.parametrize("personality", ["arducopter", "px4"])
+def test_reposition_flies_to_a_global_point(personality: str) -> None:
+    d = _driver(personality)
+    _takeoff(d, 2.0)
+    north, east = 4.0, -3.0
+    lat = HOME[0] + math.degrees(north / R_EARTH_M)
+    lon = HOME[1] + math.degrees(east / (R_EARTH_M * math.cos(math.radians(HOME[0]))))
+    d.send(d.enc.command_int_encode(1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                                    -1, 0, 0, math.nan, round(lat * 1e7), round(lon * 1e7), 3.0))
+    d.run_for(15.0)
+    assert d.acks(M.MAV_CMD_DO_REPOSITION) == [(M.MAV_CMD_DO_REPOSITION, M.MAV_RESULT_ACCEPTED)]
+    assert _local(d) == pytest.approx((north, east, -3.0), abs=0.05)
+    assert _mode(d) == ("GUIDED" if personality == "arducopter" else "LOITER")
+
+
+def test_local_offset_frame_moves_relative_to_the_vehicle() -> None:
+    d = _driver("arducopter")
+    _takeoff(d, 2.0)
+    start = _local(d)
+    d.position(1.0, 1.0, 0.0, frame=M.MAV_FRAME_LOCAL_OFFSET_NED)
+    d.run_for(10.0)
+    assert _local(d) == pytest.approx((start[0] + 1.0, start[1] + 1.0, start[2]), abs=0.05)

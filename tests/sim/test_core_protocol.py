@@ -285,3 +285,13 @@ def test_shared_port_each_vehicle_takes_only_its_own_traffic() -> None:
     assert fleet[2].counters.ignored_messages == 2      # the setpoint and REQUEST_MESSAGE for system 1
     assert fleet[1].counters.rejected_commands == 1     # a setpoint outside GUIDED
     assert all(v.counters.garbage_bytes == len(half) for v in fleet.values())
+
+
+def test_timesync_is_answered_and_px4_ignores_request_data_stream() -> None:
+    d = _driver("px4", stream_rates_hz={})
+    d.send(d.enc.timesync_encode(0, 123456789))
+    d.send(d.enc.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 10, 1))
+    d.run_for(2.0)
+    reply = d.last("TIMESYNC")
+    assert reply.ts1 == 123456789 and reply.tc1 > 0
+    assert set(d.by_type) == {"HEARTBEAT", "TIMESYNC"}
