@@ -114,6 +114,7 @@ class GroundStation:
         self.last_metrics: dict[str, Any] | None = None
         self.last_snapshot: FleetSnapshot | None = None
         self.last_setpoint_s: dict[int, float] = {}
+        self.first_setpoint_s: dict[int, float] = {}
         self.counters: Counter[str] = Counter()
         self.min_air_voltage_v = math.inf
         self.max_setpoint_speed_m_s = 0.0
@@ -145,7 +146,8 @@ class GroundStation:
 
     def tick(self, now_s: float) -> None:
         """One control tick at mission time ``now_s``."""
-        for event in self.fleet.watchdog(now_s) + self.fleet.take_events():
+        self.fleet.watchdog(now_s)  # its events come out of take_events() with the others
+        for event in self.fleet.take_events():
             self._event(event.t_s, f"link_{event.kind}", event.system_id, {"detail": event.detail} if event.detail else {})
         if now_s >= self._next_heartbeat_s:
             self._outbox.append((self.codec.encode_heartbeat(), None))
@@ -271,6 +273,7 @@ class GroundStation:
             vel = (float(horizontal[i, 0]), float(horizontal[i, 1]), float(-climb[i]))
             self._outbox.append((self.codec.encode_velocity_setpoint(sysid, vel, time_boot_ms), sysid))
             self.last_setpoint_s[sysid] = now_s
+            self.first_setpoint_s.setdefault(sysid, now_s)
             self.max_setpoint_speed_m_s = max(self.max_setpoint_speed_m_s, math.hypot(vel[0], vel[1]))
             self.counters["setpoints"] += 1
 

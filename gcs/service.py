@@ -53,7 +53,11 @@ async def run_service(
     endpoints: list[Endpoint] = []
     for index, conn in enumerate(connections):
         def on_bytes(data: bytes, source: tuple[int, object], index: int = index) -> None:
-            station.handle_bytes(data, source, clock.now_s(), stream=isinstance(endpoints[index], StreamEndpoint))
+            try:
+                station.handle_bytes(data, source, clock.now_s(), stream=isinstance(endpoints[index], StreamEndpoint))
+            except Exception:  # a bad datagram must never stop the reader
+                station.counters["handler_errors"] += 1
+                log.exception("handling %d bytes from %r failed", len(data), source)
         endpoints.append(await open_endpoint(index, conn, on_bytes))
     if on_endpoints is not None:
         on_endpoints(endpoints)
