@@ -25,18 +25,18 @@ __all__ = ["FlightMode", "Setpoint", "ParamSpec", "Personality", "ARDUCOPTER", "
            "personality_for", "Autopilot", "MAV_RESULT"]
 
 MAV_RESULT = mavlink  # namespace for MAV_RESULT_* constants
-ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
-TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-DENIED = mavlink.MAV_RESULT_DENIED
-UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
-FAILED = mavlink.MAV_RESULT_FAILED
+ACCEPTED: int = mavlink.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED: int = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED: int = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED: int = mavlink.MAV_RESULT_UNSUPPORTED
+FAILED: int = mavlink.MAV_RESULT_FAILED
 
-F_CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-F_STAB = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-F_GUIDED = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-F_AUTO = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-F_MANUAL = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-F_ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+F_CUSTOM: int = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+F_STAB: int = mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+F_GUIDED: int = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+F_AUTO: int = mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+F_MANUAL: int = mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+F_ARMED: int = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 
 
 class FlightMode(IntEnum):
@@ -128,7 +128,7 @@ class Personality:
         if spec.integer:
             iv = int(round(v))
             if self.bytewise_int_params:
-                return struct.unpack("<f", struct.pack("<i", iv))[0]
+                return float(struct.unpack("<f", struct.pack("<i", iv))[0])
             return float(iv)
         return float(v)
 
@@ -307,12 +307,12 @@ class Autopilot:
 
     def landed_state(self, dyn: DynState) -> int:
         if self.landed:
-            return mavlink.MAV_LANDED_STATE_ON_GROUND
+            return int(mavlink.MAV_LANDED_STATE_ON_GROUND)
         if self._phase == _Phase.TAKEOFF:
-            return mavlink.MAV_LANDED_STATE_TAKEOFF
+            return int(mavlink.MAV_LANDED_STATE_TAKEOFF)
         if self.mode == FlightMode.LAND or self._phase == _Phase.DESCEND:
-            return mavlink.MAV_LANDED_STATE_LANDING
-        return mavlink.MAV_LANDED_STATE_IN_AIR
+            return int(mavlink.MAV_LANDED_STATE_LANDING)
+        return int(mavlink.MAV_LANDED_STATE_IN_AIR)
 
     def failsafe_action(self) -> str:
         native = int(self.settings["low_battery_action"])

@@ -41,7 +41,7 @@ class VehicleDriver:
 
     def send(self, msg: Any) -> bytes:
         """Pack a pymavlink message object and hand the bytes to the vehicle now."""
-        data = msg.pack(self.enc)
+        data: bytes = msg.pack(self.enc)
         self.enc.seq = (self.enc.seq + 1) % 256
         self.vehicle.receive(data, self.now_s)
         return data

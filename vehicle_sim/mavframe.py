@@ -26,10 +26,10 @@ try:  # pymavlink's own fast path (fastcrc is a pymavlink dependency)
     _mcrf4xx = _fastcrc.crc16.mcrf4xx
 
     def _crc_fn(data: bytes) -> int:
-        return _mcrf4xx(data)
+        return int(_mcrf4xx(data))
 except ImportError:  # pragma: no cover - fallback to pymavlink's implementation
     def _crc_fn(data: bytes) -> int:
-        return mavlink.x25crc(data).crc
+        return int(mavlink.x25crc(data).crc)
 
 
 def _as_bytes(v: Any) -> bytes:

@@ -730,10 +730,10 @@ class SimVehicle:
 
     def _system_status(self) -> int:
         if self.battery.depleted or self._crashed:
-            return M.MAV_STATE_EMERGENCY
+            return int(M.MAV_STATE_EMERGENCY)
         if self._crit_warned or self._failsafe_done:
-            return M.MAV_STATE_CRITICAL
-        return M.MAV_STATE_ACTIVE if self.autopilot.armed else M.MAV_STATE_STANDBY
+            return int(M.MAV_STATE_CRITICAL)
+        return int(M.MAV_STATE_ACTIVE if self.autopilot.armed else M.MAV_STATE_STANDBY)
 
     def _remaining_pct(self) -> int:
         frac = bat.remaining_frac(self.battery, self.autopilot.settings["capacity_mah"] / 1000.0)

@@ -6,6 +6,7 @@ import csv
 import dataclasses
 import random
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -133,6 +134,6 @@ def test_step_does_not_mutate_its_input() -> None:
 
 @pytest.mark.parametrize("kwargs", [{"cells": 0}, {"capacity_scale": 0.0}, {"soc_full": 1.0},
                                     {"cell_noise_v": -1.0}])
-def test_invalid_battery_params_rejected(kwargs: dict[str, float]) -> None:
+def test_invalid_battery_params_rejected(kwargs: dict[str, Any]) -> None:
     with pytest.raises(ValueError):
         BatteryParams(**kwargs)

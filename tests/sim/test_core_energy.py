@@ -6,6 +6,7 @@ import csv
 import math
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -26,7 +27,7 @@ def _pack_v(msg: object) -> float:
     return sum(c for c in msg.voltages if c != 65535) / 1000.0  # type: ignore[attr-defined]
 
 
-def _flying(personality: str = "arducopter", dt_s: float = 0.5, **kwargs: object) -> tuple[VehicleDriver, float]:
+def _flying(personality: str = "arducopter", dt_s: float = 0.5, **kwargs: Any) -> tuple[VehicleDriver, float]:
     """A vehicle hovering at 2 m over home with BATTERY_STATUS at 1 Hz; returns (driver, takeoff time)."""
     d = VehicleDriver(SimVehicle(VehicleParams(personality=personality, **kwargs), seed=2), dt_s=dt_s)
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_BATTERY_STATUS, 1_000_000)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import pytest
 from pymavlink import mavutil
@@ -16,7 +17,7 @@ R_EARTH_M = 6378137.0
 HOME = (47.3977, 8.5456)
 
 
-def _driver(personality: str, **kwargs: object) -> VehicleDriver:
+def _driver(personality: str, **kwargs: Any) -> VehicleDriver:
     params = VehicleParams(personality=personality, home_lat_deg=HOME[0], home_lon_deg=HOME[1], **kwargs)
     d = VehicleDriver(SimVehicle(params, seed=3))
     for msg_id in (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,

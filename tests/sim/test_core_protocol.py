@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import math
 import struct
+from typing import Any
 
 import pytest
 from pymavlink import mavutil
 
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.mavframe import FrameEncoder, mavlink as M, new_parser
-from vehicle_sim.params import VehicleParams
+from vehicle_sim.params import BatteryParams, DynamicsParams, VehicleParams
 from vehicle_sim.vehicle import SimVehicle
 
 ACCEPTED = M.MAV_RESULT_ACCEPTED
 
 
-def _driver(personality: str = "arducopter", seed: int = 5, **kwargs: object) -> VehicleDriver:
+def _driver(personality: str = "arducopter", seed: int = 5, **kwargs: Any) -> VehicleDriver:
     return VehicleDriver(SimVehicle(VehicleParams(personality=personality, **kwargs), seed=seed))
 
 
@@ -219,9 +220,8 @@ def test_reboot_resets_boot_time_and_streams() -> None:
 
 
 def _scripted_run(seed: int) -> list[bytes]:
-    params = VehicleParams(personality="px4", battery=VehicleParams().battery.__class__(cell_noise_v=0.004))
-    from dataclasses import replace
-    params = replace(params, dynamics=replace(params.dynamics, gust_std_m_s=0.3, position_noise_m_sqrt_s=0.02))
+    params = VehicleParams(personality="px4", battery=BatteryParams(cell_noise_v=0.004),
+                           dynamics=DynamicsParams(gust_std_m_s=0.3, position_noise_m_sqrt_s=0.02))
     d = VehicleDriver(SimVehicle(params, seed=seed))
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_BATTERY_STATUS, 100_000)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
