@@ -43,6 +43,10 @@ class Density(Protocol):
         """phi at points (M, 2) -> (M,)."""
         ...
 
+    def evaluate_xy(self, north_m: FloatArray, east_m: FloatArray) -> FloatArray:
+        """phi at points given as two same-shape coordinate arrays -> that shape."""
+        ...
+
 
 class UniformDensity:
     """phi(q) = 1 on Q. Cell moments are exact polygon moments."""
@@ -53,6 +57,10 @@ class UniformDensity:
         """(M,) ones for points (M, 2)."""
         p = np.asarray(points_ned_m, dtype=np.float64)
         return np.ones(p.shape[:-1])
+
+    def evaluate_xy(self, north_m: FloatArray, east_m: FloatArray) -> FloatArray:
+        """Ones shaped like the coordinate arrays."""
+        return np.ones(np.shape(north_m))
 
     def __repr__(self) -> str:
         return "UniformDensity()"
@@ -102,7 +110,7 @@ class GaussianMixtureDensity:
         self.sigmas_m = s
         self.weights = w
         self.floor = float(floor)
-        self._inv2s2 = 1.0 / (2.0 * s * s)
+        self._neg_inv2s2: list[float] = (-1.0 / (2.0 * s * s)).tolist()
 
     @property
     def length_scale_m(self) -> float:
@@ -112,11 +120,21 @@ class GaussianMixtureDensity:
     def evaluate(self, points_ned_m: ArrayLike) -> FloatArray:
         """phi at points (..., 2) -> (...)."""
         p = np.asarray(points_ned_m, dtype=np.float64)
-        out = np.full(p.shape[:-1], self.floor)
-        for (cn, ce), a, w in zip(self.centres_ned_m, self._inv2s2, self.weights):
-            dn = p[..., 0] - cn
-            de = p[..., 1] - ce
-            out += w * np.exp(-a * (dn * dn + de * de))
+        return self.evaluate_xy(np.ascontiguousarray(p[..., 0]), np.ascontiguousarray(p[..., 1]))
+
+    def evaluate_xy(self, north_m: FloatArray, east_m: FloatArray) -> FloatArray:
+        """phi at points given as two same-shape coordinate arrays -> that shape."""
+        out = np.full(np.shape(north_m), self.floor)
+        for (cn, ce), a, w in zip(self.centres_ned_m.tolist(), self._neg_inv2s2, self.weights.tolist()):
+            dn = north_m - cn
+            de = east_m - ce
+            dn *= dn
+            de *= de
+            dn += de
+            dn *= a
+            np.exp(dn, out=dn)
+            dn *= w
+            out += dn
         return out
 
     def __repr__(self) -> str:
@@ -209,9 +227,13 @@ class GridDensity:
     def evaluate(self, points_ned_m: ArrayLike) -> FloatArray:
         """Bilinear phi at points (..., 2) -> (...)."""
         p = np.asarray(points_ned_m, dtype=np.float64)
+        return self.evaluate_xy(p[..., 0], p[..., 1])
+
+    def evaluate_xy(self, north_m: FloatArray, east_m: FloatArray) -> FloatArray:
+        """Bilinear phi at points given as two same-shape coordinate arrays -> that shape."""
         h, w = self.values.shape
-        fr = np.clip((p[..., 0] - self.origin_ned_m[0]) / self.cell_m - 0.5, 0.0, h - 1.0)
-        fc = np.clip((p[..., 1] - self.origin_ned_m[1]) / self.cell_m - 0.5, 0.0, w - 1.0)
+        fr = np.clip((north_m - self.origin_ned_m[0]) / self.cell_m - 0.5, 0.0, h - 1.0)
+        fc = np.clip((east_m - self.origin_ned_m[1]) / self.cell_m - 0.5, 0.0, w - 1.0)
         r0 = np.minimum(np.floor(fr).astype(np.intp), max(h - 2, 0))
         c0 = np.minimum(np.floor(fc).astype(np.intp), max(w - 2, 0))
         r1 = np.minimum(r0 + 1, h - 1)
@@ -261,3 +283,12 @@ def triangle_rule(n: int, level: int) -> tuple[FloatArray, FloatArray]:
     coef.setflags(write=False)
     w.setflags(write=False)
     return coef, w
+
+
+@lru_cache(maxsize=None)
+def triangle_rule_t(n: int, level: int) -> tuple[FloatArray, FloatArray]:
+    """``triangle_rule`` with the coefficients transposed and contiguous: (3, P), weights (P,)."""
+    coef, w = triangle_rule(n, level)
+    coef_t = np.ascontiguousarray(coef.T)
+    coef_t.setflags(write=False)
+    return coef_t, w

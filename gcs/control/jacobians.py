@@ -7,8 +7,8 @@ For Voronoi neighbours i, j sharing edge l_ij (d_ij = |x_j - x_i|):
     dC_i/dx_j = (dL_i/dx_j - C_i dM_i/dx_j) / M_i
 
 Edges of Q and split edges between coincident generators contribute nothing. Line integrals are
-Gauss-Legendre on each shared edge: 2 points (exact) for the uniform density, otherwise 8 points
-on each of ``ceil(length / length_scale)`` pieces of the edge.
+closed form (exact) for the uniform density, otherwise Gauss-Legendre with 6 points on each of
+``2**ceil(log2(length / length_scale))`` pieces of each shared edge.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from gcs.control.partition import Partition
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
-_LINE_POINTS = 8
+_LINE_POINTS = 6
 _MAX_PIECES = 64
 
 
@@ -59,22 +59,55 @@ class CentroidJacobians:
         return out.reshape(2 * n, 2 * n)
 
 
-def _edge_rule(
+def _edge_moments(
     a: FloatArray, b: FloatArray, density: Density
-) -> tuple[FloatArray, FloatArray]:
-    """Quadrature points (P, G, 2) and weights (P, G) (length included) on segments a->b (P, 2)."""
-    length = np.linalg.norm(b - a, axis=1)
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """int phi, int phi q, int phi q q^T over segments a -> b (P, 2): (P,), (P, 2), (P, 2, 2)."""
+    p = len(a)
+    d = b - a
+    length = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
     if isinstance(density, UniformDensity):
-        t, w = gauss_legendre_01(2)
+        # exact: the integrands are polynomials of degree <= 2 along the segment
+        mid = 0.5 * (a + b)
+        m1 = length[:, None] * mid
+        m2 = (length / 6.0)[:, None, None] * (
+            2.0 * a[:, :, None] * a[:, None, :]
+            + 2.0 * b[:, :, None] * b[:, None, :]
+            + a[:, :, None] * b[:, None, :]
+            + b[:, :, None] * a[:, None, :]
+        )
+        return length, m1, m2
     else:
         scale = density.length_scale_m
-        longest = float(length.max()) if len(length) else 0.0
-        pieces = 1 if not math.isfinite(scale) else min(_MAX_PIECES, max(1, math.ceil(longest / scale)))
-        t0, w0 = gauss_legendre_01(_LINE_POINTS)
-        t = ((np.arange(pieces)[:, None] + t0[None, :]) / pieces).ravel()
-        w = np.tile(w0, pieces) / pieces
-    pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]
-    return pts, w[None, :] * length[:, None]
+        if math.isfinite(scale):
+            # powers of two: few distinct buckets, each vectorised
+            raw = np.maximum(length / scale, 1.0)
+            pieces = np.minimum(2 ** np.ceil(np.log2(raw)), _MAX_PIECES).astype(np.intp)
+        else:
+            pieces = np.ones(p, dtype=np.intp)
+        npts = _LINE_POINTS
+    m0 = np.zeros(p)
+    m1 = np.zeros((p, 2))
+    m2 = np.zeros((p, 2, 2))
+    t0, w0 = gauss_legendre_01(npts)
+    for m in np.unique(pieces).tolist():
+        sel = np.nonzero(pieces == m)[0]
+        t = ((np.arange(m)[:, None] + t0[None, :]) / m).ravel()
+        w = np.tile(w0, m) / m
+        xs = a[sel, 0, None] + d[sel, 0, None] * t[None, :]  # (S, G)
+        ys = a[sel, 1, None] + d[sel, 1, None] * t[None, :]
+        f = density.evaluate_xy(xs, ys)
+        f *= w
+        f *= length[sel, None]
+        fx = f * xs
+        fy = f * ys
+        m0[sel] = f.sum(axis=1)
+        m1[sel, 0] = fx.sum(axis=1)
+        m1[sel, 1] = fy.sum(axis=1)
+        m2[sel, 0, 0] = np.einsum("sg,sg->s", fx, xs)
+        m2[sel, 0, 1] = m2[sel, 1, 0] = np.einsum("sg,sg->s", fx, ys)
+        m2[sel, 1, 1] = np.einsum("sg,sg->s", fy, ys)
+    return m0, m1, m2
 
 
 def centroid_jacobians(part: Partition, density: Density | None = None) -> CentroidJacobians:
@@ -86,25 +119,22 @@ def centroid_jacobians(part: Partition, density: Density | None = None) -> Centr
     diag = np.zeros((n, 2, 2))
     if len(pi) == 0:
         return CentroidJacobians(diag, np.zeros((0, 2, 2)), pi, pj)
-    pts, w = _edge_rule(part.edge_a_ned_m, part.edge_b_ned_m, dens)
-    fw = dens.evaluate(pts) * w  # (P, G)
+    # int phi dq, int phi q dq, int phi q q^T dq over each shared edge
+    m0, m1, m2 = _edge_moments(part.edge_a_ned_m, part.edge_b_ned_m, dens)
     xi = x[pi]
     xj = x[pj]
-    inv_d = 1.0 / np.linalg.norm(xj - xi, axis=1)
-    # int phi dq, int phi q dq, int phi q q^T dq over each edge
-    m0 = fw.sum(axis=1)
-    m1 = np.einsum("pg,pgk->pk", fw, pts)
-    m2 = np.einsum("pg,pgk,pgl->pkl", fw, pts, pts)
+    dx = xj - xi
+    inv_d = 1.0 / np.sqrt(dx[:, 0] * dx[:, 0] + dx[:, 1] * dx[:, 1])
     # off-diagonal: dM_i/dx_j = (m0 x_j - m1)/d ; dL_i/dx_j = (m1 x_j^T - m2)/d
     dm_off = (m0[:, None] * xj - m1) * inv_d[:, None]
     dl_off = (m1[:, :, None] * xj[:, None, :] - m2) * inv_d[:, None, None]
     # diagonal contributions: dM_i/dx_i += (m1 - m0 x_i)/d ; dL_i/dx_i += (m2 - m1 x_i^T)/d
     dm_diag_p = (m1 - m0[:, None] * xi) * inv_d[:, None]
     dl_diag_p = (m2 - m1[:, :, None] * xi[:, None, :]) * inv_d[:, None, None]
-    dm_diag = np.zeros((n, 2))
-    dl_diag = np.zeros((n, 2, 2))
-    np.add.at(dm_diag, pi, dm_diag_p)
-    np.add.at(dl_diag, pi, dl_diag_p)
+    dm_diag = np.stack([np.bincount(pi, weights=dm_diag_p[:, k], minlength=n) for k in range(2)], axis=1)
+    dl_diag = np.bincount(
+        np.repeat(pi * 4, 4) + np.tile(np.arange(4), len(pi)), weights=dl_diag_p.ravel(), minlength=4 * n
+    ).reshape(n, 2, 2)
     mass = part.masses
     safe = np.where(mass > 0.0, mass, 1.0)
     c = part.centroids_ned_m

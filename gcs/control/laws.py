@@ -23,13 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.control.density import Density
-from gcs.control.energy import (
-    CoverageTerms,
-    alpha,
-    alpha_prime,
-    coverage_terms,
-    predicted_e_c_rate,
-)
+from gcs.control.energy import CoverageTerms, alpha, coverage_terms, predicted_e_c_rate
 from gcs.control.jacobians import CentroidJacobians, centroid_jacobians
 from gcs.control.partition import Partition, compute_partition
 from gcs.control.region import ConvexRegion
@@ -220,7 +214,7 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
             part.centroids_ned_m,
             jac,
             a[gen],
-            alpha_prime(v[gen], params.gamma_alpha, params.v_s_v),
+            params.gamma_alpha * a[gen] * (1.0 - a[gen]),  # alpha'(v) = gamma_alpha alpha (1 - alpha)
             vdot[gen],
             xe[gen],
             params.gamma,
@@ -230,8 +224,9 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
         targets[gen] = terms.targets_ned_m
         d_out[gen] = terms.d_ned_m
         e_c = terms.e_c
+        verts, counts = part.vertices_ned_m, part.counts.tolist()
         for k, i in enumerate(gen.tolist()):
-            cells[i] = part.cell(k)
+            cells[i] = verts[k, : counts[k]]  # read-only views
     u[dock] = 0.5 * params.kappa * (xe[dock] - x[dock])
     unbounded = np.linalg.norm(u, axis=1)
     u = saturate(u, limit)

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
-from gcs.control.density import Density, UniformDensity, triangle_rule
+from gcs.control.density import Density, UniformDensity, triangle_rule_t
 from gcs.control.region import ConvexRegion
 from gcs.errors import GeometryError
 
@@ -320,17 +320,25 @@ def enumerate_cells(
     rows = np.arange(n)[:, None]
     sx, sy = vx[rows, order], vy[rows, order]
     valid = np.arange(w)[None, :] < cnt0[:, None]
-    # merge corners closer than tol to the previous kept one (cyclically: last vs first)
-    prev = np.roll(np.arange(w), 1)[None, :]
-    prev = np.where(np.arange(w)[None, :] == 0, np.maximum(cnt0 - 1, 0)[:, None], prev)
-    dup = valid & (np.hypot(sx - sx[rows, prev], sy - sy[rows, prev]) <= tol)
-    dup[:, 0] = False
-    keep = valid & ~dup
-    cnt = keep.sum(axis=1)
-    order2 = np.argsort(~keep, axis=1, kind="stable")
-    w2 = max(int(cnt.max()), 1)
-    order2 = order2[:, :w2]
-    px, py = sx[rows, order2], sy[rows, order2]
+    # merge corners closer than tol to their predecessor in angle order, and the last to the first
+    # (duplicates sit at the +-pi wrap of the angle)
+    kk = np.arange(w)[None, :]
+    dup = np.zeros((n, w), dtype=bool)
+    if w > 1:
+        dup[:, 1:] = np.hypot(sx[:, 1:] - sx[:, :-1], sy[:, 1:] - sy[:, :-1]) <= tol
+        last = np.maximum(cnt0 - 1, 0)
+        wrap = np.hypot(sx[:, 0] - sx[rows[:, 0], last], sy[:, 0] - sy[rows[:, 0], last]) <= tol
+        dup |= (kk == last[:, None]) & (wrap & (cnt0 > 1))[:, None]
+    dup &= valid
+    if dup.any():
+        keep = valid & ~dup
+        cnt = keep.sum(axis=1)
+        order2 = np.argsort(~keep, axis=1, kind="stable")
+        w2 = max(int(cnt.max()), 1)
+        order2 = order2[:, :w2]
+        px, py = sx[rows, order2], sy[rows, order2]
+    else:
+        cnt, w2, px, py = cnt0, w, sx, sy
     poly = np.stack([px, py], axis=2)
     k = np.arange(w2)[None, :]
     nxt = np.where(k + 1 < cnt[:, None], k + 1, 0)
@@ -373,8 +381,35 @@ def clip_cells(
             lab[rows] = BOUNDARY
             lab[rows, : l2.shape[1]] = l2
             cnt[rows] = c2
+    poly, cnt, lab = _drop_short_edges(poly, cnt, lab, 1e-9 * region.diameter_m)
     cnt = np.where(cnt >= 3, cnt, 0)
     return poly, cnt, lab
+
+
+def _drop_short_edges(
+    poly: FloatArray, cnt: IntArray, lab: IntArray, tol: float
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """Remove corner k where edge k (to corner k+1) is shorter than tol (clipping duplicates)."""
+    n, w = poly.shape[:2]
+    k = np.arange(w)[None, :]
+    valid = k < cnt[:, None]
+    nxt = np.where(k + 1 < cnt[:, None], k + 1, 0)
+    rows = np.arange(n)[:, None]
+    d = poly[rows, nxt] - poly
+    short = valid & (np.hypot(d[..., 0], d[..., 1]) <= tol) & (cnt[:, None] > 1)
+    if not short.any():
+        return poly, cnt, lab
+    keep = valid & ~short
+    order = np.argsort(~keep, axis=1, kind="stable")
+    new_cnt = keep.sum(axis=1).astype(np.intp)
+    w2 = max(int(new_cnt.max()), 1)
+    order = order[:, :w2]
+    out = poly[rows, order]
+    out_lab = lab[rows, order]
+    pad = np.arange(w2)[None, :] >= new_cnt[:, None]
+    out[pad] = 0.0
+    out_lab[pad] = BOUNDARY
+    return out, new_cnt, out_lab
 
 
 # --------------------------------------------------------------------------- moments
@@ -407,19 +442,20 @@ def polygon_moments(
         return mass, moment
     size = np.sqrt(np.maximum.reduce([(e1**2).sum(1), (e2**2).sum(1), ((p2 - p1) ** 2).sum(1)]))
     level, order = _rule_choice(size / density.length_scale_m)
-    for key in np.unique(level * 100 + order):
+    keys = level * 100 + order
+    for key in np.unique(keys).tolist():
         lv, nq = divmod(int(key), 100)
-        sel = np.nonzero((level == lv) & (order == nq))[0]
-        coef, wts = triangle_rule(nq, lv)
-        pts = (
-            coef[None, :, 0, None] * p0[sel, None, :]
-            + coef[None, :, 1, None] * p1[sel, None, :]
-            + coef[None, :, 2, None] * p2[sel, None, :]
-        )
-        f = density.evaluate(pts) * wts[None, :] * area[sel, None]
-        mass += np.bincount(ci[sel], weights=f.sum(axis=1), minlength=n)
-        moment[:, 0] += np.bincount(ci[sel], weights=(f * pts[..., 0]).sum(axis=1), minlength=n)
-        moment[:, 1] += np.bincount(ci[sel], weights=(f * pts[..., 1]).sum(axis=1), minlength=n)
+        sel = np.nonzero(keys == key)[0]
+        coef_t, wts = triangle_rule_t(nq, lv)  # (3, P), (P,)
+        xs = np.stack([p0[sel, 0], p1[sel, 0], p2[sel, 0]], axis=1) @ coef_t  # (T, P)
+        ys = np.stack([p0[sel, 1], p1[sel, 1], p2[sel, 1]], axis=1) @ coef_t
+        f = density.evaluate_xy(xs, ys)
+        f *= wts
+        owner = ci[sel]
+        a_sel = area[sel]
+        mass += np.bincount(owner, weights=f.sum(axis=1) * a_sel, minlength=n)
+        moment[:, 0] += np.bincount(owner, weights=np.einsum("tp,tp->t", f, xs) * a_sel, minlength=n)
+        moment[:, 1] += np.bincount(owner, weights=np.einsum("tp,tp->t", f, ys) * a_sel, minlength=n)
     return mass, moment
 
 
@@ -467,5 +503,6 @@ def compute_partition(
     centroid = np.where(ok[:, None], moment / safe[:, None], x)
     mass = np.where(ok, mass, 0.0)
     pi, pj, ea, eb = _shared_edges(poly, cnt, lab, _EDGE_REL * region.diameter_m)
-    x.setflags(write=False)
+    for arr in (x, poly, cnt, lab, mass, moment, centroid):
+        arr.setflags(write=False)
     return Partition(x, poly, cnt, lab, mass, moment, centroid, pi, pj, ea, eb)

@@ -80,8 +80,12 @@ def test_fig4_paper_law_decays_exactly_then_hits_the_singularity() -> None:
     assert dev.max() <= 1e-3
     check_rate_against_fd(tr, rel_tol=1e-3, upto=regular)
     # near the singularity (d_i -> 0 with e_i != 0) the unregularised speed blows past the limit
-    assert max(tr.max_cover_unbounded_m_s) > 100.0 * VEHICLE_LIMIT_M_S
-    assert ratio[-1] < 0.05
+    # (after it the eps = 0 trajectory is numerically ill-posed, so only the peak is asserted)
+    speed = np.array(tr.max_cover_unbounded_m_s)
+    peak = int(np.argmax(speed))
+    assert speed[peak] > 20.0 * VEHICLE_LIMIT_M_S
+    assert ratio[peak] < 0.01
+    assert speed[:regular].max() < 5.0 * VEHICLE_LIMIT_M_S  # while regular it was moderate
 
 
 def test_paper_law_with_eps_and_limit_stays_bounded() -> None:

@@ -197,3 +197,24 @@ def test_generator_outside_region_gets_finite_outputs() -> None:
 def test_bad_generators_raise(x: object, match: str) -> None:
     with pytest.raises(GeometryError, match=match):
         compute_partition(x, RECT)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(("rows", "cols"), [(2, 2), (2, 3), (3, 4), (4, 5)])
+def test_cocircular_lattice_cells_and_point_contacts(rows: int, cols: int) -> None:
+    # a lattice: 4 generators about every interior Voronoi vertex (degenerate corners)
+    hn, he = 3.236 / rows, 4.854 / cols
+    x = np.array([[(r + 0.5) * hn, (c + 0.5) * he] for r in range(rows) for c in range(cols)])
+    part = compute_partition(x, RECT)
+    np.testing.assert_allclose(part.masses, hn * he, rtol=1e-12)
+    np.testing.assert_allclose(part.centroids_ned_m, x, atol=1e-12)
+    assert np.all(part.counts == 4)
+    expect = set()
+    for r in range(rows):
+        for c in range(cols):
+            k = r * cols + c
+            if c + 1 < cols:
+                expect |= {(k, k + 1), (k + 1, k)}
+            if r + 1 < rows:
+                expect |= {(k, k + cols), (k + cols, k)}
+    # diagonal generators touch at a point only: not neighbours
+    assert set(zip(part.pair_i.tolist(), part.pair_j.tolist())) == expect
