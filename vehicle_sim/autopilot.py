@@ -449,7 +449,10 @@ class Autopilot:
         self._phase = _Phase.NONE
         self._dirty = True
         p = dyn.pos_ned_m
-        if mode == FlightMode.RTL:
+        if mode == FlightMode.RTL and self.landed:
+            self._phase = _Phase.DESCEND          # already home and down: nothing to fly
+            self._hold_ned_m = (p[0], p[1], 0.0)
+        elif mode == FlightMode.RTL:
             self._phase = _Phase.RTL_CLIMB
             self._target_alt_m = max(-p[2], self.settings["rtl_alt_m"])
             self._hold_ned_m = (p[0], p[1], -self._target_alt_m)

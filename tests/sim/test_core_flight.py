@@ -249,3 +249,12 @@ def test_local_offset_frame_moves_relative_to_the_vehicle() -> None:
     d.position(1.0, 1.0, 0.0, frame=M.MAV_FRAME_LOCAL_OFFSET_NED)
     d.run_for(10.0)
     assert _local(d) == pytest.approx((start[0] + 1.0, start[1] + 1.0, start[2]), abs=0.05)
+
+
+def test_rtl_on_the_ground_stays_down() -> None:
+    d = _driver("arducopter")
+    d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    d.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    d.run_for(3.0)
+    assert d.acks(M.MAV_CMD_NAV_RETURN_TO_LAUNCH)[-1][1] == M.MAV_RESULT_ACCEPTED
+    assert _local(d) == (0.0, 0.0, 0.0)
