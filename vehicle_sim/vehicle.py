@@ -7,6 +7,16 @@
 `now_s` is the caller's clock (real, scaled or virtual); the vehicle boots at `boot_s` and stamps
 time_boot_ms in that clock minus the boot time. Nothing here reads a clock, sleeps or touches a
 socket; the same seed and the same inputs give the same bytes.
+
+Public surface: `receive`, `advance`, `reboot(now_s)`, `set_stream_rate(msg_id, hz)`,
+`stream_rates_hz()`; read-only views `system_id`, `time_s`, `mode_name`, `armed`, `landed`,
+`voltage_v` (true pack voltage), `state` (`dynamics.DynState`), `battery` (`battery.BatteryState`),
+`autopilot` (`autopilot.Autopilot`: settings, mode), `counters` (`SimCounters`), `events`
+(`SimEvent` list) and `last_gcs_heartbeat_s`.
+Sent from component 1: HEARTBEAT at 1 Hz; SYS_STATUS, GPS_RAW_INT, ATTITUDE, LOCAL_POSITION_NED,
+GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION, EXTENDED_SYS_STATE at requested rates
+(SET_MESSAGE_INTERVAL; REQUEST_DATA_STREAM on ArduCopter; REQUEST_MESSAGE once); AUTOPILOT_VERSION
+on request; COMMAND_ACK, PARAM_VALUE, TIMESYNC replies; STATUSTEXT for events.
 """
 
 from __future__ import annotations
