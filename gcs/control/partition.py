@@ -40,7 +40,7 @@ IntArray = NDArray[np.intp]
 BOUNDARY = -1
 SPLIT = -2
 _ALL_PAIRS_MAX = 10
-_ENUMERATE_MAX = 12
+_ENUMERATE_MAX = 40
 _COINCIDENT_REL = 1e-10
 _EDGE_REL = 1e-12
 
@@ -278,28 +278,32 @@ def _pair_index(m: int) -> tuple[IntArray, IntArray]:
 def enumerate_cells(
     positions_ned_m: FloatArray, region: ConvexRegion
 ) -> tuple[FloatArray, IntArray, IntArray]:
-    """Clipped Voronoi cells by vertex enumeration (all pairs; for small N, distinct generators).
+    """Clipped Voronoi cells by vertex enumeration, vectorised over all cells at once.
 
-    Each cell is {q : a_c . q <= b_c} over Q's edges and every other generator's bisector; its
+    Each cell is {q : a_c . q <= b_c} over Q's edges and its candidate constraints (bisectors with
+    Delaunay neighbours, or all others for small N; split lines of coincident generators); its
     corners are the feasible pairwise intersections of the constraint lines, sorted by angle,
-    with corners closer than 1e-9 of Q's diameter merged. A fixed number of array operations, so
-    faster than sequential clipping for small N. Same outputs as ``clip_cells``.
+    with corners closer than 1e-9 of Q's diameter merged. A fixed number of array operations
+    (cost ~ N * C^3 for C constraints per cell), so faster than sequential clipping up to a few
+    hundred generators. Same outputs as ``clip_cells``.
     """
     x = positions_ned_m
     n = len(x)
     tol = 1e-9 * region.diameter_m
     k_q = len(region.vertices_ned_m)
-    m = k_q + n - 1
-    ii, jj = np.nonzero(~np.eye(n, dtype=bool))
-    a_bis = (x[jj] - x[ii]).reshape(n, n - 1, 2)
-    inv = 1.0 / np.sqrt((a_bis * a_bis).sum(axis=2))
-    a_bis *= inv[..., None]
-    b_bis = 0.5 * np.einsum("ijk,ijk->ij", a_bis, (x[jj] + x[ii]).reshape(n, n - 1, 2))
-    a = np.concatenate([np.broadcast_to(region.normals, (n, k_q, 2)), a_bis], axis=1)
-    b = np.concatenate([np.broadcast_to(region.offsets_m, (n, k_q)), b_bis], axis=1)
-    labels = np.concatenate(
-        [np.full((n, k_q), BOUNDARY, dtype=np.intp), jj.reshape(n, n - 1).astype(np.intp)], axis=1
-    )
+    if n == 1:
+        q = region.vertices_ned_m
+        return q[None].copy(), np.array([k_q], dtype=np.intp), np.full((1, k_q), BOUNDARY, dtype=np.intp)
+    a_c, b_c, lab_c, valid_c = _constraints(x, _COINCIDENT_REL * region.diameter_m)
+    norm = np.sqrt(a_c[..., 0] * a_c[..., 0] + a_c[..., 1] * a_c[..., 1])
+    valid_c &= norm > 0.0
+    scale = np.where(valid_c, 1.0 / np.where(valid_c, norm, 1.0), 0.0)
+    a_c = a_c * scale[..., None]
+    b_c = np.where(valid_c, b_c * scale, 1.0)  # inactive rows: 0 . q <= 1, never tight
+    a = np.concatenate([np.broadcast_to(region.normals, (n, k_q, 2)), a_c], axis=1)
+    b = np.concatenate([np.broadcast_to(region.offsets_m, (n, k_q)), b_c], axis=1)
+    labels = np.concatenate([np.full((n, k_q), BOUNDARY, dtype=np.intp), lab_c], axis=1)
+    m = a.shape[1]
     pi, qi = _pair_index(m)
     a1, a2, b1, b2 = a[:, pi], a[:, qi], b[:, pi], b[:, qi]
     det = a1[..., 0] * a2[..., 1] - a1[..., 1] * a2[..., 0]
@@ -362,7 +366,7 @@ def clip_cells(
     lab = np.full((n, len(q)), BOUNDARY, dtype=np.intp)
     if n == 1:
         return poly, cnt, lab
-    if n <= _ENUMERATE_MAX and not _coincident_groups(x, tol):
+    if n <= _ENUMERATE_MAX:
         return enumerate_cells(x, region)
     a, b, clab, valid = _constraints(x, tol)
     n_active = valid.sum(axis=0)
