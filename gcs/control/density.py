@@ -265,9 +265,9 @@ def triangle_rule(n: int, level: int) -> tuple[FloatArray, FloatArray]:
     ``n`` x ``n`` collapsed-square Gauss-Legendre on each of ``4**level`` sub-triangles.
     """
     t, wt = gauss_legendre_01(n)
-    u, v = np.meshgrid(t, t, indexing="ij")
-    u = u.ravel()
-    v = v.ravel()
+    uu, vv = np.meshgrid(t, t, indexing="ij")
+    u = uu.ravel()
+    v = vv.ravel()
     base_w = (np.outer(wt, wt).ravel() * u) * 2.0
     base = np.stack([1.0 - u, u * (1.0 - v), u * v], axis=1)
     tris = [np.eye(3)]

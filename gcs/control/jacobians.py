@@ -55,7 +55,8 @@ class CentroidJacobians:
         n = self.diagonal.shape[0]
         out = np.zeros((n, 2, n, 2))
         out[np.arange(n), :, np.arange(n), :] = self.diagonal
-        np.add.at(out, (self.pair_i, slice(None), self.pair_j, slice(None)), self.off_diagonal)
+        for p in range(len(self.pair_i)):
+            out[self.pair_i[p], :, self.pair_j[p], :] += self.off_diagonal[p]
         return out.reshape(2 * n, 2 * n)
 
 

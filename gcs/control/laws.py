@@ -132,12 +132,19 @@ class ControlStep:
     terms: CoverageTerms | None = field(default=None, repr=False)
 
 
-def _vec(name: str, value: ArrayLike, n: int, dtype: type = np.float64) -> NDArray[np.generic]:
-    a = np.asarray(value, dtype=dtype)
+def _vec(name: str, value: ArrayLike, n: int) -> FloatArray:
+    a: FloatArray = np.asarray(value, dtype=np.float64)
     if a.shape != (n,):
         raise GeometryError(f"{name} must have shape ({n},), got {a.shape}")
-    if dtype is np.float64 and not np.all(np.isfinite(a)):
+    if not np.all(np.isfinite(a)):
         raise GeometryError(f"{name} must be finite")
+    return a
+
+
+def _mask(name: str, value: ArrayLike, n: int) -> BoolArray:
+    a: BoolArray = np.asarray(value, dtype=bool)
+    if a.shape != (n,):
+        raise GeometryError(f"{name} must have shape ({n},), got {a.shape}")
     return a
 
 
@@ -181,8 +188,8 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
     xe = _points("access_points_ned_m", inputs.access_points_ned_m)
     if xe.shape != (n, 2):
         raise GeometryError(f"access_points_ned_m must have shape ({n}, 2), got {xe.shape}")
-    covering = _vec("covering", inputs.covering, n, bool).astype(bool)
-    docking = _vec("docking", inputs.docking, n, bool).astype(bool)
+    covering = _mask("covering", inputs.covering, n)
+    docking = _mask("docking", inputs.docking, n)
     v_crit = _vec("v_crit_v", inputs.v_crit_v, n)
     limit = _vec("speed_limit_m_s", inputs.speed_limit_m_s, n)
     if np.any(limit < 0.0):

@@ -131,7 +131,7 @@ def test_grid_bilinear_reproduces_linear_field_and_moments() -> None:
     grid = GridDensity(origin, cell, 1.0 + 0.2 * north + 0.1 * east)
     pts = np.array([[0.3, 0.7], [2.0, 3.3], [4.1, 5.2]])
     np.testing.assert_allclose(grid.evaluate(pts), 1 + 0.2 * pts[:, 0] + 0.1 * pts[:, 1], rtol=1e-12)
-    q = ConvexRegion([[0, 0], [4, 0], [5, 3], [2, 5.5], [0, 4]])
+    q = ConvexRegion(np.array([[0, 0], [4, 0], [5, 3], [2, 5.5], [0, 4]], dtype=float))
     x = np.array([[1.0, 1.0], [3.0, 2.0], [2.0, 4.0]])
     part = compute_partition(x, q, grid)
     unif = compute_partition(x, q, UniformDensity())

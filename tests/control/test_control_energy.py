@@ -77,6 +77,7 @@ def test_gradient_of_e_c_is_minus_2_gamma_d(region: ConvexRegion, density: Densi
                 fd[i, k] = (ep - em) / (2 * h)
         np.testing.assert_allclose(grad, fd, atol=1e-5 * np.abs(fd).max())
         # and S is not trivially zero: the neighbour terms matter
+        assert step.terms is not None
         assert np.abs(step.terms.s_ned_m).max() > 1e-3 * np.abs(step.terms.errors_ned_m).max()
 
 
@@ -89,6 +90,7 @@ def test_voltage_term_g_is_de_c_dv_times_slope(region: ConvexRegion, density: De
     v = rng.uniform(10.6, 11.4, n)
     vdot = rng.uniform(-0.01, -0.001, n)
     step = compute_step(_inputs(x, v, vdot, region, density), params)
+    assert step.terms is not None
     h = 1e-6
     for i in range(n):
         vp, vm = v.copy(), v.copy()

@@ -18,6 +18,7 @@ from gcs.battery import travel_time_s
 from gcs.control import (
     ControlInputs,
     ControlParams,
+    ControlStep,
     UniformDensity,
     compute_partition,
     compute_step,
@@ -204,7 +205,9 @@ def test_docking_time_with_speed_limit_matches_closed_form(kappa: float, limit: 
     assert got > 1.1 * 2.0 / kappa * np.log(d0 / tol)  # the limit matters here
 
 
-def _one_step(law: str, covering: list[bool], docking: list[bool], v: list[float]) -> tuple[object, ...]:
+def _one_step(
+    law: str, covering: list[bool], docking: list[bool], v: list[float]
+) -> tuple[ControlStep, np.ndarray, np.ndarray]:
     x = np.array([[0.5, 0.5], [2.5, 4.0], [1.6, 2.5], [2.9, 1.0]])
     xe = boundary_access_points(RECT, 4)
     inp = ControlInputs(

@@ -66,7 +66,7 @@ def test_masses_sum_to_integral_and_centroids_in_cells(region: ConvexRegion, den
         for k in range(n):
             cell = Polygon(part.cell(k))
             assert cell.buffer(1e-9).contains(Point(part.centroids_ned_m[k]))
-            assert region.contains(part.cell(k), tol_m=1e-9).all()
+            assert np.all(region.contains(part.cell(k), tol_m=1e-9))
 
 
 @pytest.mark.parametrize(("region", "density"), CASES)

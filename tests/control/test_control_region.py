@@ -32,7 +32,9 @@ def test_outward_normals_point_out_and_edge_lookup() -> None:
         assert q.edge_containing(mid, 1e-6) == i
     assert q.edge_containing([1.5, 2.0], 1e-6) is None
     assert q.edge_containing([0.0, 0.8], 1e-6) is not None
-    np.testing.assert_allclose(q.outward_normal(q.edge_containing([0.0, 0.8], 1e-6)), [-1.0, 0.0])
+    west = q.edge_containing([0.0, 0.8], 1e-6)
+    assert west is not None
+    np.testing.assert_allclose(q.outward_normal(west), np.array([-1.0, 0.0]))
     assert q.edge_containing([-1e-7, 2.0], 1e-6) is not None
     with pytest.raises(GeometryError, match="out of range"):
         q.outward_normal(7)
@@ -41,7 +43,7 @@ def test_outward_normals_point_out_and_edge_lookup() -> None:
 def test_contains_points_and_tolerance() -> None:
     q = ConvexRegion([[0, 0], [2, 0], [0, 2]])
     inside = q.contains(np.array([[0.5, 0.5], [1.0, 1.0], [1.2, 1.2], [-1e-7, 0.5]]), tol_m=1e-6)
-    assert inside.tolist() == [True, True, False, True]
+    assert np.asarray(inside).tolist() == [True, True, False, True]
     assert not q.contains([-1e-3, 0.5], tol_m=1e-6)
 
 
