@@ -18,6 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 __all__ = ["mavlink", "FrameEncoder", "new_parser"]
 
 _CRC = struct.Struct("<H")
+_HEAD = struct.Struct("<BxxB")  # len, incompat 0, compat 0, seq
 _crc_fn: Callable[[bytes], int]
 
 try:  # pymavlink's own fast path (fastcrc is a pymavlink dependency)
@@ -72,17 +73,21 @@ class FrameEncoder:
         self.system_id = system_id
         self.component_id = component_id
         self.seq = 0
+        self._tails: dict[Any, tuple[_Plan, bytes]] = {}
 
     def encode(self, cls: Any, *fields: Any) -> bytes:
         """One frame of message class cls (e.g. mavlink.MAVLink_heartbeat_message)."""
-        plan = _PLANS.get(cls)
-        if plan is None:
-            plan = _PLANS[cls] = _Plan(cls)
-        payload = plan.pack_fields(fields)
-        payload = payload.rstrip(b"\x00") or b"\x00"
+        entry = self._tails.get(cls)
+        if entry is None:
+            plan = _PLANS.get(cls)
+            if plan is None:
+                plan = _PLANS[cls] = _Plan(cls)
+            entry = self._tails[cls] = (plan, bytes((self.system_id, self.component_id)) + plan.id_bytes)
+        plan, tail = entry
+        payload = plan.pack_fields(fields).rstrip(b"\x00") or b"\x00"
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
-        body = bytes((len(payload), 0, 0, seq, self.system_id, self.component_id)) + plan.id_bytes + payload
+        body = _HEAD.pack(len(payload), seq) + tail + payload
         return b"\xfd" + body + _CRC.pack(_crc_fn(body + plan.crc_extra))
 
 
