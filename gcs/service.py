@@ -15,6 +15,7 @@ import contextlib
 import logging
 import signal
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -40,8 +41,13 @@ async def run_service(
     outputs: RunOutputs | None = None, stop: asyncio.Event | None = None, status: Callable[[float], None] | None = None,
     status_period_s: float = 0.5, shutdown_grace_s: float = 600.0, install_signal_handlers: bool = True,
     on_endpoints: Callable[[list[Endpoint]], None] | None = None,
+    on_tick: Callable[[float, float], None] | None = None,
 ) -> ServiceResult:
-    """Fly the mission until it finishes, ``duration_s`` (mission seconds) passes, or a stop."""
+    """Fly the mission until it finishes, ``duration_s`` (mission seconds) passes, or a stop.
+
+    ``on_tick(now_s, tick_wall_s)`` is called after every tick with the wall time the tick and
+    its sends took (benchmarks use it).
+    """
     cfg = station.cfg
     stop = stop if stop is not None else asyncio.Event()
     connections: list[str] = []
@@ -99,8 +105,11 @@ async def run_service(
             if duration_s is not None and shutdown_at_s is None and now_s - start_s >= duration_s:
                 shutdown_at_s, reason = now_s, "duration"
                 station.request_shutdown(now_s, "return")
+            started = time.perf_counter()
             station.tick(now_s)
             flush(now_s)
+            if on_tick is not None:
+                on_tick(now_s, time.perf_counter() - started)
             if status is not None and now_s >= next_status_s:
                 status(now_s)
                 next_status_s = now_s + status_period_s
