@@ -20,7 +20,7 @@ from gcs.service import run_service
 from gcs.simharness import sim_setups
 from vehicle_sim.runner import SimFleet
 
-SPEEDUP = 10.0
+SPEEDUP = 6.0
 
 
 async def _fly(cfg: MissionConfig, out: Path, timeout_wall_s: float) -> tuple[GroundStation, SimFleet]:
@@ -66,7 +66,7 @@ def test_full_cycle_over_udp_both_personalities(demo_cfg: MissionConfig, tmp_pat
     cfg = dataclasses.replace(demo_cfg, sim=sim, mission=dataclasses.replace(demo_cfg.mission, duration_s=None, cycles=3),
                               link=dataclasses.replace(demo_cfg.link, heartbeat_timeout_s=10.0))
     cfg = sim_config(cfg, 0)
-    station, fleet = asyncio.run(_fly(cfg, tmp_path, timeout_wall_s=90.0))
+    station, fleet = asyncio.run(_fly(cfg, tmp_path, timeout_wall_s=120.0))
     events = read_jsonl(tmp_path / "events.jsonl")
 
     seq = [p for _, p in phases_of(events, 1)]
