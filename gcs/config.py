@@ -25,12 +25,17 @@ LAWS = ("paper", "shared-gain", "lloyd")
 AUTOPILOTS = ("arducopter", "px4")
 DENSITY_KINDS = ("uniform", "gaussian", "grid")
 SHUTDOWN_MODES = ("return", "land")
+HANDOVER_MODES = ("reactive", "predictive")
 Point = tuple[float, float]
 
 
 @dataclass(frozen=True)
 class MissionSettings:
-    """Mission timing and the scheduler: at most ``field_count`` vehicles in the field."""
+    """Mission timing and the scheduler: at most ``field_count`` vehicles in the field.
+
+    ``handover``: 'reactive' (the paper: a standby vehicle is released when a returning one
+    reaches its access point) or 'predictive' (released early, from the battery model, so that it
+    enters Q as the returning one starts to leave; see ``gcs.mission``)."""
     duration_s: float | None
     cycles: int | None
     field_count: int
@@ -43,6 +48,7 @@ class MissionSettings:
     action_backoff_s: float = 2.0
     action_timeout_s: float = 30.0
     shutdown: str = "return"
+    handover: str = "reactive"
 
 
 @dataclass(frozen=True)
@@ -450,7 +456,8 @@ def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig) -> 
         action_retries=_i(sec.integer("action_retries", d.action_retries, ge=0)),
         action_backoff_s=_f(sec.number("action_backoff_s", d.action_backoff_s, ge=0.0)),
         action_timeout_s=_f(sec.number("action_timeout_s", d.action_timeout_s, gt=0.0)),
-        shutdown=str(sec.string("shutdown", d.shutdown, choices=SHUTDOWN_MODES)))
+        shutdown=str(sec.string("shutdown", d.shutdown, choices=SHUTDOWN_MODES)),
+        handover=str(sec.string("handover", d.handover, choices=HANDOVER_MODES)))
 
 
 def _parse_sim(root: cc.Section, system_ids: set[int]) -> SimConfig:

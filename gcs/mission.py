@@ -12,15 +12,27 @@ a vehicle leaving the field (a return that reaches x_E, a fail-safe docking, a l
 one slot, taken by the charged standby vehicle that has waited longest. The mission ends when
 every vehicle has flown its cycles, when ``duration_s`` has elapsed (airborne vehicles return
 home), or on ``request_shutdown`` (return home, or land in place).
+
+Predictive hand-over (``mission.handover: predictive``, beyond the paper): the scheduler does not
+wait for the returning vehicle to reach x_E. For each covering vehicle it predicts the time left
+until its voltage reaches v_s (where alpha = 1/2 and it turns for home) from the battery model,
+t = F^-1(v_s) - F^-1(v), scaled by the vehicle's own discharge rate measured since it entered Q
+(model seconds per mission second); once that time is no more than the standby vehicle's
+launch-to-entry time (measured on earlier sorties; estimated from the climb and the x_B -> x_E
+leg before any), it releases the standby vehicle, which then enters Q as the other one leaves.
+The returning vehicle's slot, when freed, is already taken, so the field briefly holds
+``field_count + 1`` vehicles and never fewer than ``field_count`` in steady state.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from gcs.battery import VoltageModel, travel_time_s
 from gcs.config import MissionConfig
 from gcs.mission_types import (ACTION_TYPES, FIELD_PHASES, FLYING_PHASES, GROUND_PHASES, Action,
                                ActionResult, Arm, ControlView, Disarm, Land, MissionEvent,
@@ -32,6 +44,11 @@ __all__ = ["MissionPlanner", "VehicleMission", "Phase", "Observation", "ActionRe
            "ACTION_TYPES", "action_kind", "FIELD_PHASES", "FLYING_PHASES", "GROUND_PHASES"]
 
 STATE_VERSION = 1
+RATE_BASELINE_S = 60.0
+"""Seconds in COVER before a vehicle's own discharge rate replaces the hover model's."""
+ENTRY_OVERHEAD_S = 5.0
+ESTIMATED_CLIMB_M_S = 0.5
+"""Launch-to-entry estimate before any is measured: commands + climb + the x_B -> x_E leg."""
 _COUNTERS = ("launches", "dockings_attempted", "dockings_succeeded", "failsafe_activations",
              "swaps")
 
@@ -39,9 +56,16 @@ _COUNTERS = ("launches", "dockings_attempted", "dockings_succeeded", "failsafe_a
 class MissionPlanner:
     """The whole fleet's mission: per-vehicle machines plus launch/release/end scheduling."""
 
-    def __init__(self, cfg: MissionConfig) -> None:
+    def __init__(self, cfg: MissionConfig, models: Mapping[int, VoltageModel] | None = None) -> None:
+        """``models``: each vehicle's voltage model by system id, used by the predictive
+        hand-over; when it is needed and not given, the config's model files are read once."""
         self.cfg = cfg
         self.settings = cfg.mission
+        if models is None and self.settings.handover == "predictive":
+            models = _load_models(cfg)
+        self.models: Mapping[int, VoltageModel] = models or {}
+        self.entry_s: dict[int, float] = {}
+        """Per vehicle, its last measured launch-to-COVER time (s)."""
         self.vehicles = [VehicleMission(v) for v in cfg.vehicles]
         self._by_id = {vm.system_id: vm for vm in self.vehicles}
         self.swap_radius_m = max(0.5, 5.0 * cfg.control.arrive_radius_m)
@@ -96,6 +120,8 @@ class MissionPlanner:
         for vm in self.vehicles:
             actions += vm.update(now_s, by_id.get(vm.system_id), self)
             self._collect_slots(now_s, vm)
+        if self.started and not self.ending and self.settings.handover == "predictive":
+            self._predictive_release(now_s)
         if self.started and not self.ending:
             for vm in self._schedule(now_s):
                 actions += vm.update(now_s, None, self)
@@ -163,11 +189,60 @@ class MissionPlanner:
 
     # ----------------------------------------------------------------- scheduling
     def _collect_slots(self, now_s: float, vm: VehicleMission) -> None:
-        if vm.slots_freed:
-            self.pending_releases += vm.slots_freed
+        freed, vm.slots_freed = vm.slots_freed, 0
+        if freed and vm.replaced:  # its successor was released early: the slot is taken
+            vm.replaced, freed = False, freed - 1
+            self.event(now_s, "slot_prefilled", vm.system_id, {})
+        if freed:
+            self.pending_releases += freed
             self.event(now_s, "slot_freed", vm.system_id, {"pending_releases":
                                                            self.pending_releases})
-            vm.slots_freed = 0
+
+    # ----------------------------------------------------------------- predictive hand-over
+    def time_to_v_s_s(self, vm: VehicleMission, now_s: float) -> float | None:
+        """Predicted mission seconds until ``vm``'s voltage reaches v_s (None: unknown)."""
+        model, v = self.models.get(vm.system_id), vm.obs.voltage_v
+        if model is None or v is None:
+            return None
+        t_now = float(model.time_at_voltage_s(v))
+        left = float(model.time_at_voltage_s(self.cfg.control.v_s_v)) - t_now
+        rate = 1.0  # model seconds per mission second: > 1 for a pack drained faster than hover
+        if vm.cover_ref is not None and now_s - vm.cover_ref[0] >= RATE_BASELINE_S:
+            spent = t_now - float(model.time_at_voltage_s(vm.cover_ref[1]))
+            rate = min(max(spent / (now_s - vm.cover_ref[0]), 0.1), 10.0)
+        return left / rate
+
+    def entry_time_s(self, vm: VehicleMission) -> float:
+        """How long ``vm`` takes from launch to COVER: measured, else the fleet's, else estimated."""
+        if vm.system_id in self.entry_s:
+            return self.entry_s[vm.system_id]
+        if self.entry_s:
+            return max(self.entry_s.values())
+        c, v = self.cfg.control, vm.cfg
+        leg_m = float(np.hypot(v.base_ned_m[0] - v.access_ned_m[0], v.base_ned_m[1] - v.access_ned_m[1]))
+        return (ENTRY_OVERHEAD_S + v.altitude_m / ESTIMATED_CLIMB_M_S
+                + float(travel_time_s(leg_m, c.kappa, v.speed_limit_m_s, c.arrive_radius_m)))
+
+    def _predictive_release(self, now_s: float) -> None:
+        """Release the standby vehicle once a covering one is due to turn within its entry time."""
+        if self.initial_left > 0 or self.pending_releases > 0:
+            return
+        ready = sorted((vm for vm in self.vehicles if self._launchable(vm)),
+                       key=lambda vm: vm.standby_since_s)
+        if not ready:
+            return
+        lead_s = self.entry_time_s(ready[0])
+        for vm in self.vehicles:
+            if vm.phase != Phase.COVER or vm.replaced:
+                continue
+            left_s = self.time_to_v_s_s(vm, now_s)
+            if left_s is not None and left_s <= lead_s:
+                vm.replaced = True
+                self.pending_releases += 1
+                self.event(now_s, "predictive_release", vm.system_id,
+                           {"successor": ready[0].system_id, "time_to_v_s_s": left_s,
+                            "lead_s": lead_s, "voltage_v": vm.obs.voltage_v})
+                return
 
     def _launchable(self, vm: VehicleMission) -> bool:
         s, o = self.settings, vm.obs
@@ -223,6 +298,7 @@ class MissionPlanner:
                 "pending_releases": self.pending_releases, "ending": self.ending,
                 "end_reason": self.end_reason, "end_mode": self.end_mode,
                 "finished": self.finished, "next_action_id": self._next_id,
+                "entry_s": {str(k): v for k, v in self.entry_s.items()},
                 "counters": self.counters(),
                 "vehicles": [vm.to_dict() for vm in self.vehicles]}
 
@@ -241,9 +317,23 @@ class MissionPlanner:
                     "ending", "end_reason", "end_mode", "finished"):
             setattr(plan, key, data[key])
         plan._next_id = data["next_action_id"]
+        plan.entry_s = {int(k): float(v) for k, v in data.get("entry_s", {}).items()}
         for name in _COUNTERS:
             setattr(plan, name, data["counters"][name])
         plan.vehicles = [VehicleMission.from_dict(v, d) for v, d in
                          zip(cfg.vehicles, data["vehicles"])]
         plan._by_id = {vm.system_id: vm for vm in plan.vehicles}
         return plan
+
+
+def _load_models(cfg: MissionConfig) -> dict[int, VoltageModel]:
+    """Each vehicle's voltage model, reading every model file once."""
+    from gcs.battery_io import load_voltage_model
+
+    by_path: dict[Any, VoltageModel] = {}
+    out: dict[int, VoltageModel] = {}
+    for v in cfg.vehicles:
+        if v.battery_model not in by_path:
+            by_path[v.battery_model] = load_voltage_model(v.battery_model)
+        out[v.system_id] = by_path[v.battery_model]
+    return out

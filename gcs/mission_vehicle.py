@@ -49,6 +49,11 @@ class VehicleMission:
         self.slots_freed = 0
         self.seen = False
         self.flew = False
+        self.launch_s = 0.0
+        self.replaced = False
+        """A standby vehicle was released early (predictive hand-over) to take this one's slot."""
+        self.cover_ref: tuple[float, float] | None = None
+        """(t_s, voltage_v) when this sortie entered COVER: the baseline of its discharge rate."""
         self.obs = Observation(system_id=cfg.system_id, alive=False)
 
     @property
@@ -99,6 +104,10 @@ class VehicleMission:
         self.start_program(steps, now_s)
         if phase == Phase.STANDBY:
             self.standby_since_s = now_s
+        if phase == Phase.COVER and old == Phase.TRANSIT_IN:
+            plan.entry_s[self.system_id] = now_s - self.launch_s
+            v = self.obs.voltage_v
+            self.cover_ref = None if v is None else (now_s, v)
         if phase == Phase.SWAP:  # landed on a depleted pack: a high voltage later is a fresh one
             v = self.obs.voltage_v
             self.swap_saw_low = v is not None and v < plan.settings.charged_voltage_v
@@ -109,6 +118,7 @@ class VehicleMission:
 
     def launch(self, now_s: float, plan: MissionPlanner, why: str) -> None:
         plan.launches += 1
+        self.launch_s, self.replaced, self.cover_ref = now_s, False, None
         plan.event(now_s, "launch", self.system_id, {"why": why, "cycle": self.cycles_done + 1})
         self.set_phase(Phase.LAUNCH, now_s, why, plan, LAUNCH_STEPS[self.cfg.autopilot])
 
@@ -378,6 +388,8 @@ class VehicleMission:
             "cycles_done": self.cycles_done, "standby_since_s": self.standby_since_s,
             "swap_saw_low": self.swap_saw_low, "reason": self.reason,
             "slots_freed": self.slots_freed, "seen": self.seen, "flew": self.flew,
+            "launch_s": self.launch_s, "replaced": self.replaced,
+            "cover_ref": None if self.cover_ref is None else list(self.cover_ref),
             "obs": {"alive": o.alive, "position_ned_m": None if o.position_ned_m is None
                     else list(o.position_ned_m), "altitude_m": o.altitude_m, "armed": o.armed,
                     "landed": o.landed, "voltage_v": o.voltage_v, "v_crit_v": o.v_crit_v,
@@ -393,6 +405,9 @@ class VehicleMission:
                     "exit_leg", "returning", "cycles_done", "standby_since_s", "swap_saw_low",
                     "reason", "slots_freed", "seen", "flew"):
             setattr(vm, key, data[key])
+        vm.launch_s, vm.replaced = data.get("launch_s", 0.0), data.get("replaced", False)
+        ref = data.get("cover_ref")
+        vm.cover_ref = None if ref is None else (float(ref[0]), float(ref[1]))
         vm.steps = tuple(data["steps"])
         vm.pending = None if data["pending"] is None else PendingAction(**data["pending"])
         o = dict(data["obs"])
