@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import math
 import random
-import re
-import struct
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -35,79 +33,15 @@ from vehicle_sim.autopilot import (ACCEPTED, ARDUCOPTER, DENIED, FAILED, PX4, UN
 from vehicle_sim.geo import latlon_to_ned, ned_to_latlon
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
 from vehicle_sim.params import VehicleParams
+from vehicle_sim.protocol import (CAPABILITIES, DATA_STREAMS, IGNORE_POS, IGNORE_VEL, IGNORE_YAW,
+                                  IGNORE_YAW_RATE, NO_EXT_CELLS, ON_REQUEST_ONLY, SENSORS, SETPOINT_FRAMES,
+                                  SEVERITY, STREAMABLE_MESSAGES, UINT16_MAX, UNUSED_CELLS,
+                                  addressed_elsewhere)
 
 __all__ = ["SimVehicle", "SimCounters", "SimEvent", "STREAMABLE_MESSAGES"]
 
 M = mavlink
-UINT16_MAX = 65535
-_UNUSED_CELLS = (UINT16_MAX,) * 10
-_NO_EXT_CELLS = (0, 0, 0, 0)
 _US = 1_000_000
-
-# Message ids the vehicle can stream (SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM / REQUEST_MESSAGE).
-STREAMABLE_MESSAGES: tuple[int, ...] = (
-    M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
-    M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_VFR_HUD,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-)
-_ON_REQUEST_ONLY = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,)
-
-# REQUEST_DATA_STREAM groups (ArduPilot's assignment, reduced to what is simulated).
-_DATA_STREAMS: dict[int, tuple[int, ...]] = {
-    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
-                                        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
-    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-                                 M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
-    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
-    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
-    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION),
-}
-_DATA_STREAMS[M.MAV_DATA_STREAM_ALL] = tuple(
-    sorted({m for group in _DATA_STREAMS.values() for m in group}))
-
-_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-            | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-            | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS
-            | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
-
-_CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
-
-# SET_POSITION_TARGET_LOCAL_NED type_mask bits.
-_IGNORE_POS = 0x007
-_IGNORE_VEL = 0x038
-_IGNORE_YAW = 0x400
-_IGNORE_YAW_RATE = 0x800
-_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
-           M.MAV_FRAME_BODY_OFFSET_NED)
-
-
-def _target_offsets() -> dict[int, int]:
-    """Byte offset of target_system in the MAVLink 2 payload, per message id that has one."""
-    table: dict[int, int] = {}
-    for msg_id, cls in M.mavlink_map.items():
-        if "target_system" not in cls.fieldnames:
-            continue
-        tokens = re.findall(r"(\d*)([a-zA-Z?])", cls.unpacker.format)
-        if len(tokens) != len(cls.ordered_fieldnames):
-            continue
-        offset = 0
-        for name, (count, code) in zip(cls.ordered_fieldnames, tokens):
-            if name == "target_system":
-                table[msg_id] = offset
-                break
-            offset += struct.calcsize("<" + count + code)
-    return table
-
-
-_TARGET_OFFSET = _target_offsets()
 
 
 @dataclass
@@ -138,13 +72,6 @@ class SimEvent:
     t_s: float
     kind: str
     text: str
-
-
-_SEVERITY = {"swap": M.MAV_SEVERITY_INFO, "depleted": M.MAV_SEVERITY_EMERGENCY,
-             "crash": M.MAV_SEVERITY_EMERGENCY, "low_battery": M.MAV_SEVERITY_WARNING,
-             "critical_battery": M.MAV_SEVERITY_CRITICAL, "failsafe": M.MAV_SEVERITY_WARNING,
-             "rejected": M.MAV_SEVERITY_CRITICAL, "landed": M.MAV_SEVERITY_INFO,
-             "disarmed": M.MAV_SEVERITY_INFO, "reboot": M.MAV_SEVERITY_INFO}
 
 
 @dataclass
@@ -227,7 +154,7 @@ class SimVehicle:
         t_us = self._to_us(now_s)
         mav = self._parser
         before = mav.buf_len()
-        if self._for_another_system(datagram):
+        if addressed_elsewhere(datagram, self._system_id):
             # Shared port: every vehicle sees every datagram; skip the full parse of other's traffic.
             self.counters.received_messages += 1
             self.counters.ignored_messages += 1
@@ -252,20 +179,6 @@ class SimVehicle:
             self._parser = new_parser()
         if garbage > 0:
             self.counters.garbage_bytes += garbage
-
-    def _for_another_system(self, data: bytes) -> bool:
-        """True if data is exactly one MAVLink 2 frame addressed to a system other than this one."""
-        n = len(data)
-        if n < 12 or data[0] != 0xFD:
-            return False
-        plen = data[1]
-        if n != 12 + plen + (13 if data[2] & 0x01 else 0):
-            return False
-        offset = _TARGET_OFFSET.get(data[7] | (data[8] << 8) | (data[9] << 16))
-        if offset is None or offset >= plen:
-            return False  # no target field, or truncated to 0 (broadcast)
-        target = data[10 + offset]
-        return target != 0 and target != self._system_id
 
     def advance(self, now_s: float) -> list[bytes]:
         """Step physics and battery to now_s, handle received messages in time order; frames out.
@@ -486,7 +399,7 @@ class SimVehicle:
         self.events.append(SimEvent(self.time_s, kind, text))
         if send:
             self._out.append(self._enc.encode(M.MAVLink_statustext_message,
-                                              _SEVERITY.get(kind, M.MAV_SEVERITY_INFO),
+                                              SEVERITY.get(kind, M.MAV_SEVERITY_INFO),
                                               text[:50].encode("ascii", "replace"), 0, 0))
 
     # ---- incoming ------------------------------------------------------------------------
@@ -577,7 +490,7 @@ class SimVehicle:
             result = self._set_message_interval(int(p[0]), p[1])
         elif command == M.MAV_CMD_REQUEST_MESSAGE:
             mid = int(p[0])
-            if mid in STREAMABLE_MESSAGES or mid in _ON_REQUEST_ONLY:
+            if mid in STREAMABLE_MESSAGES or mid in ON_REQUEST_ONLY:
                 result = ACCEPTED
                 after.append(mid)
             else:
@@ -633,7 +546,7 @@ class SimVehicle:
     def _handle_request_data_stream(self, msg: Any) -> None:
         if not self.autopilot.personality.data_streams:
             return  # PX4 ignores the legacy request
-        group = _DATA_STREAMS.get(msg.req_stream_id)
+        group = DATA_STREAMS.get(msg.req_stream_id)
         if group is None:
             return
         rate = float(msg.req_message_rate) if msg.start_stop else 0.0
@@ -652,9 +565,9 @@ class SimVehicle:
     def _handle_set_position_target_local_ned(self, msg: Any) -> None:
         mask = msg.type_mask
         frame = msg.coordinate_frame
-        use_pos = (mask & _IGNORE_POS) != _IGNORE_POS
-        use_vel = (mask & _IGNORE_VEL) != _IGNORE_VEL
-        if frame not in _FRAMES or not (use_pos or use_vel):
+        use_pos = (mask & IGNORE_POS) != IGNORE_POS
+        use_vel = (mask & IGNORE_VEL) != IGNORE_VEL
+        if frame not in SETPOINT_FRAMES or not (use_pos or use_vel):
             self.counters.rejected_commands += 1
             return
         px, py, pz = self.state.pos_ned_m
@@ -675,8 +588,8 @@ class SimVehicle:
             vy = msg.vy if not mask & 16 else 0.0
             vz = msg.vz if not mask & 32 else 0.0
             vel = (c * vx - s * vy, s * vx + c * vy, vz)
-        yaw = None if mask & _IGNORE_YAW else float(msg.yaw) + (yaw_now if body else 0.0)
-        yaw_rate = None if mask & _IGNORE_YAW_RATE else float(msg.yaw_rate)
+        yaw = None if mask & IGNORE_YAW else float(msg.yaw) + (yaw_now if body else 0.0)
+        yaw_rate = None if mask & IGNORE_YAW_RATE else float(msg.yaw_rate)
         if not all(math.isfinite(v) for v in (pos or ()) + (vel or ())):
             self.counters.rejected_commands += 1
             return
@@ -767,8 +680,8 @@ class SimVehicle:
 
     def _build_sys_status(self) -> bytes:
         cells = self._cells_mv()
-        health = _SENSORS if not self.battery.depleted else _SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY
-        return self._enc.encode(M.MAVLink_sys_status_message, _SENSORS, _SENSORS, health, 200,
+        health = SENSORS if not self.battery.depleted else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY
+        return self._enc.encode(M.MAVLink_sys_status_message, SENSORS, SENSORS, health, 200,
                                 min(sum(cells), UINT16_MAX - 1),
                                 round(self.battery.current_a * 100.0), self._remaining_pct(),
                                 0, 0, 0, 0, 0, 0, 0, 0, 0)
@@ -776,8 +689,8 @@ class SimVehicle:
     def _build_battery_status(self) -> bytes:
         cells = self._cells_mv()
         n = len(cells)
-        voltages = cells[:10] + _UNUSED_CELLS[:10 - n] if n < 10 else cells[:10]
-        ext = (cells[10:14] + (0, 0, 0, 0))[:4] if n > 10 else _NO_EXT_CELLS
+        voltages = cells[:10] + UNUSED_CELLS[:10 - n] if n < 10 else cells[:10]
+        ext = (cells[10:14] + (0, 0, 0, 0))[:4] if n > 10 else NO_EXT_CELLS
         b = self.battery
         if b.depleted:
             charge_state = M.MAV_BATTERY_CHARGE_STATE_FAILED
@@ -851,7 +764,7 @@ class SimVehicle:
     def _build_autopilot_version(self) -> bytes:
         ap = self.autopilot
         uid = 0x53494D0000000000 | self._system_id
-        return self._enc.encode(M.MAVLink_autopilot_version_message, _CAPABILITIES,
+        return self._enc.encode(M.MAVLink_autopilot_version_message, CAPABILITIES,
                                 ap.personality.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                 0x1209, 0x5741, uid, [0] * 18)
 

@@ -1,0 +1,104 @@
+"""MAVLink tables of the simulated autopilot: what it streams, the REQUEST_DATA_STREAM groups,
+SYS_STATUS sensor bits, capabilities, SET_POSITION_TARGET bits, and a raw-frame addressing check."""
+
+from __future__ import annotations
+
+import re
+import struct
+
+from vehicle_sim.mavframe import mavlink
+
+M = mavlink
+UINT16_MAX = 65535
+UNUSED_CELLS = (UINT16_MAX,) * 10
+NO_EXT_CELLS = (0, 0, 0, 0)
+
+# Message ids the vehicle can stream (SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM / REQUEST_MESSAGE).
+STREAMABLE_MESSAGES: tuple[int, ...] = (
+    M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+    M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_VFR_HUD,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+)
+ON_REQUEST_ONLY = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,)
+
+# REQUEST_DATA_STREAM groups (ArduPilot's assignment, reduced to what is simulated).
+DATA_STREAMS: dict[int, tuple[int, ...]] = {
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                 M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_HOME_POSITION),
+}
+DATA_STREAMS[M.MAV_DATA_STREAM_ALL] = tuple(
+    sorted({m for group in DATA_STREAMS.values() for m in group}))
+
+SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS
+            | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
+
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT)
+
+# SET_POSITION_TARGET_LOCAL_NED type_mask bits.
+IGNORE_POS = 0x007
+IGNORE_VEL = 0x038
+IGNORE_YAW = 0x400
+IGNORE_YAW_RATE = 0x800
+SETPOINT_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_NED,
+           M.MAV_FRAME_BODY_OFFSET_NED)
+
+
+def _target_offsets() -> dict[int, int]:
+    """Byte offset of target_system in the MAVLink 2 payload, per message id that has one."""
+    table: dict[int, int] = {}
+    for msg_id, cls in M.mavlink_map.items():
+        if "target_system" not in cls.fieldnames:
+            continue
+        tokens = re.findall(r"(\d*)([a-zA-Z?])", cls.unpacker.format)
+        if len(tokens) != len(cls.ordered_fieldnames):
+            continue
+        offset = 0
+        for name, (count, code) in zip(cls.ordered_fieldnames, tokens):
+            if name == "target_system":
+                table[msg_id] = offset
+                break
+            offset += struct.calcsize("<" + count + code)
+    return table
+
+
+TARGET_OFFSET = _target_offsets()
+
+
+
+SEVERITY = {"swap": M.MAV_SEVERITY_INFO, "depleted": M.MAV_SEVERITY_EMERGENCY,
+             "crash": M.MAV_SEVERITY_EMERGENCY, "low_battery": M.MAV_SEVERITY_WARNING,
+             "critical_battery": M.MAV_SEVERITY_CRITICAL, "failsafe": M.MAV_SEVERITY_WARNING,
+             "rejected": M.MAV_SEVERITY_CRITICAL, "landed": M.MAV_SEVERITY_INFO,
+             "disarmed": M.MAV_SEVERITY_INFO, "reboot": M.MAV_SEVERITY_INFO}
+
+
+
+def addressed_elsewhere(data: bytes, system_id: int) -> bool:
+    """True if data is exactly one MAVLink 2 frame whose target_system is neither 0 nor system_id
+    (read from the raw payload, without a full parse; the CRC is not checked)."""
+    n = len(data)
+    if n < 12 or data[0] != 0xFD:
+        return False
+    plen = data[1]
+    if n != 12 + plen + (13 if data[2] & 0x01 else 0):
+        return False
+    offset = TARGET_OFFSET.get(data[7] | (data[8] << 8) | (data[9] << 16))
+    if offset is None or offset >= plen:
+        return False  # no target field, or truncated to 0 (broadcast)
+    target = data[10 + offset]
+    return target != 0 and target != system_id
