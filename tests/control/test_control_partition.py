@@ -113,7 +113,7 @@ def test_enumeration_and_clipping_agree() -> None:
     for n in (2, 4, 8, 12):
         x = random_inside(PENTAGON, n, rng)
         pe, ce, le = enumerate_cells(x, PENTAGON)
-        from gcs.control import partition as mod
+        from gcs.control import cells as mod
 
         saved = mod._ENUMERATE_MAX
         mod._ENUMERATE_MAX = 0
