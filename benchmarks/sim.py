@@ -3,8 +3,9 @@
 1. Real time, one core: N vehicles stream 10 Hz telemetry (SYS_STATUS, LOCAL_POSITION_NED,
    GLOBAL_POSITION_INT, BATTERY_STATUS, EXTENDED_SYS_STATE; HEARTBEAT 1 Hz) over UDP to a sink
    socket on 127.0.0.1, paced by SimFleet at a 0.1 s tick (= the telemetry period). N keeps up when
-   the pacing loop is busy <= 90% of the wall time, its mean lag is < 10% of a tick and no vehicle
-   time had to be skipped. N is grown by doubling, then bisected. Fleets of up to 250 vehicles share
+   the pacing loop is busy <= 90% of the wall time, its mean lag is < 10% of a tick and vehicle
+   time is less than a tick behind the clock at the end (an overloaded SimFleet runs slower than
+   real time rather than bursting). N is grown by doubling, then bisected. Fleets of up to 250 vehicles share
    the event loop (system ids are 1..254 per fleet). The process is pinned to one CPU.
 2. Virtual clock: 7 vehicles, same telemetry, lockstep at 0.1 s, no ground station in the loop.
    By default the full 4 simulated hours are run; a shorter --virtual-span-s is extrapolated
@@ -56,8 +57,7 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float) -> di
         remaining -= size
     received = 0
     try:
-        for fleet in fleets:
-            await fleet.start()
+        await asyncio.gather(*(fleet.start() for fleet in fleets))
         started = time.monotonic()
         while time.monotonic() - started < duration_real_s:
             await asyncio.sleep(0.05)
@@ -72,22 +72,21 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float) -> di
         busy_s = sum(f.pacing.busy_real_s for f in fleets)
         ticks = sum(f.pacing.ticks for f in fleets)
         mean_lag_s = sum(f.pacing.total_lag_s for f in fleets) / max(1, ticks)
-        skipped_s = sum(f.pacing.skipped_s for f in fleets)
+        behind_s = max(f.pacing.behind_s for f in fleets)
         sent = sum(sum(c["downlink"]["delivered"] for c in f.counters().values()) for f in fleets)
         vehicle_s = min(f.now_s() for f in fleets)
     finally:
-        for fleet in fleets:
-            await fleet.stop()
+        await asyncio.gather(*(fleet.stop() for fleet in fleets))
         sink.close()
     return {"vehicles": count, "wall_s": wall_s, "busy_fraction": busy_s / wall_s,
-            "mean_lag_tick_fraction": mean_lag_s / tick_s, "skipped_s": skipped_s,
+            "mean_lag_tick_fraction": mean_lag_s / tick_s, "behind_tick_fraction": behind_s / tick_s,
             "datagrams_per_s": sent / wall_s, "sink_received_per_s": received / wall_s,
             "vehicle_s": vehicle_s}
 
 
 def keeps_up(result: dict[str, float]) -> bool:
     return (result["busy_fraction"] <= 0.9 and result["mean_lag_tick_fraction"] < 0.1
-            and result["skipped_s"] == 0.0)
+            and result["behind_tick_fraction"] < 1.0)
 
 
 def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: int) -> int:
@@ -96,7 +95,8 @@ def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: 
         ok = keeps_up(result)
         print(f"realtime N={count:5d}: busy {100 * result['busy_fraction']:5.1f}%  "
               f"lag {100 * result['mean_lag_tick_fraction']:5.1f}% of tick  "
-              f"skipped {result['skipped_s']:.2f}s  {result['datagrams_per_s']:8.0f} datagrams/s  "
+              f"behind {100 * result['behind_tick_fraction']:5.1f}% of tick  "
+              f"{result['datagrams_per_s']:8.0f} datagrams/s  "
               f"-> {'keeps up' if ok else 'falls behind'}", flush=True)
         return ok
 

@@ -41,6 +41,7 @@ log = logging.getLogger(__name__)
 Address = tuple[str, int]
 MAX_LEARNED_PEERS = 8
 MIN_REAL_TICK_S = 0.002  # at a high speedup the tick grows so that the loop runs <= 500 Hz real
+MAX_CATCHUP_TICKS = 5  # vehicle time one tick may advance, in ticks, when the loop runs late
 
 
 class VehicleLike(Protocol):
@@ -316,7 +317,8 @@ class PacingStats:
     tick_s: float
     ticks: int = 0
     late_ticks: int = 0  # started more than one tick after their due time
-    skipped_s: float = 0.0  # vehicle time jumped over when too far behind
+    behind_s: float = 0.0  # clock minus vehicle time after the last tick (> tick_s: overloaded)
+    max_behind_s: float = 0.0
     max_lag_s: float = 0.0
     total_lag_s: float = 0.0  # sum over ticks of (start - due); / ticks = mean lag
     busy_real_s: float = 0.0  # wall time spent stepping and sending
@@ -372,6 +374,7 @@ class SimFleet:
         self._task: asyncio.Task[None] | None = None
         self._stopping = False
         self._ever_started = False
+        self._sim_s = 0.0  # vehicle time the pacing loop has advanced the fleet to
         self.pacing = PacingStats(tick_s=self.tick_s)
 
     @classmethod
@@ -398,7 +401,8 @@ class SimFleet:
         return self._task is not None and not self._task.done()
 
     def now_s(self) -> float:
-        return self.clock.now_s()
+        """Vehicle time the fleet has been advanced to (the clock's, unless the CPU cannot keep up)."""
+        return self._sim_s
 
     def counters(self) -> dict[int, dict[str, Any]]:
         """Per vehicle: fault-channel counters per direction and its socket's datagram counts."""
@@ -424,8 +428,10 @@ class SimFleet:
         loop = asyncio.get_running_loop()
         if self._own_clock and not self._ever_started and isinstance(self.clock, ScaledClock):
             self.clock.restart()  # vehicle time 0 = first start, not construction
+        if not self._ever_started:
+            self._sim_s = self.clock.now_s()
         self._ever_started = True
-        now = self.clock.now_s
+        now = self.now_s
         stepper = self.stepper
         try:
             if self.shared_port is not None:
@@ -435,11 +441,19 @@ class SimFleet:
                 for sid in self._setups:
                     self._endpoints[sid] = shared
             else:
-                for sid, setup in self._setups.items():
-                    endpoint = _Endpoint(f"vehicle {sid}", self._deliver_to(sid), self.gcs, self.learn_peers)
-                    await loop.create_datagram_endpoint(lambda e=endpoint: e,  # type: ignore[misc]
-                                                        local_addr=(self.bind_host, setup.port or 0))
-                    self._endpoints[sid] = endpoint
+                for sid in self._setups:
+                    self._endpoints[sid] = _Endpoint(f"vehicle {sid}", self._deliver_to(sid), self.gcs,
+                                                     self.learn_peers)
+                # All at once: a few loop iterations however many vehicles (other fleets' pacing
+                # loops may be busy in the same event loop).
+                results = await asyncio.gather(
+                    *(loop.create_datagram_endpoint(lambda e=self._endpoints[sid]: e,  # type: ignore[misc]
+                                                    local_addr=(self.bind_host, setup.port or 0))
+                      for sid, setup in self._setups.items()),
+                    return_exceptions=True)
+                errors = [r for r in results if isinstance(r, BaseException)]
+                if errors:
+                    raise errors[0]
         except OSError:
             self._close_sockets()
             raise
@@ -448,7 +462,7 @@ class SimFleet:
         self._task = asyncio.create_task(self._pace(), name="vehicle_sim pacing")
 
     def _deliver_to(self, system_id: int) -> Callable[[bytes], None]:
-        stepper, now = self.stepper, self.clock.now_s
+        stepper, now = self.stepper, self.now_s
         return lambda data: stepper.deliver(data, now(), system_id)
 
     async def stop(self) -> None:
@@ -483,7 +497,9 @@ class SimFleet:
                 assert self._task is not None
                 await self._task
             else:
-                await self.clock.sleep_until(self.clock.now_s() + duration_s)
+                end_s = self.now_s() + duration_s
+                while self.now_s() < end_s and self.running:
+                    await self.clock.sleep_until(min(end_s, self.clock.now_s() + self.tick_s))
         finally:
             await self.stop()
 
@@ -497,31 +513,34 @@ class SimFleet:
     # -- pacing
 
     async def _pace(self) -> None:
+        """Advance the vehicles to the clock every tick, by at most MAX_CATCHUP_TICKS ticks at once.
+
+        When the CPU cannot keep up, vehicle time falls behind the clock (the fleet runs slower
+        than real time, as SITL does) instead of each late tick making the next one longer.
+        """
         clock, stats, tick_s = self.clock, self.pacing, self.tick_s
         step, endpoints = self.stepper.step, self._endpoints
-        max_behind_s = 10 * tick_s
-        next_s = clock.now_s()
+        max_step_s = MAX_CATCHUP_TICKS * tick_s
+        due_s = self._sim_s
         while not self._stopping:
-            now_s = clock.now_s()
+            clock_s = clock.now_s()
+            target_s = min(clock_s, self._sim_s + max_step_s)
             started = time.perf_counter()
             try:
-                for sid, datagram in step(now_s):
+                for sid, datagram in step(target_s):
                     endpoints[sid].send(datagram)
             except Exception:
-                log.exception("vehicle step failed at t=%.3f s", now_s)
+                log.exception("vehicle step failed at t=%.3f s", target_s)
                 raise
+            self._sim_s = target_s
             stats.busy_real_s += time.perf_counter() - started
             stats.ticks += 1
-            lag_s = now_s - next_s
+            lag_s = clock_s - due_s
             stats.total_lag_s += max(0.0, lag_s)
-            if lag_s > stats.max_lag_s:
-                stats.max_lag_s = lag_s
+            stats.max_lag_s = max(stats.max_lag_s, lag_s)
             if lag_s > tick_s:
                 stats.late_ticks += 1
-            next_s += tick_s
-            behind_s = clock.now_s() - next_s
-            if behind_s > max_behind_s:
-                # Too far behind to catch up: jump rather than burst.
-                stats.skipped_s += behind_s
-                next_s = clock.now_s()
-            await clock.sleep_until(next_s)
+            stats.behind_s = clock.now_s() - target_s
+            stats.max_behind_s = max(stats.max_behind_s, stats.behind_s)
+            due_s = target_s + tick_s
+            await clock.sleep_until(due_s)
