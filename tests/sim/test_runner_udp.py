@@ -6,12 +6,13 @@ from __future__ import annotations
 import asyncio
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from conftest import MavClient, fleet_setups
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from vehicle_sim.runner import SimFleet, parse_address
+from vehicle_sim.runner import MAX_CATCHUP_TICKS, SimFleet, VehicleSetup, parse_address
 
 REPO = Path(__file__).resolve().parents[2]
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
@@ -194,3 +195,43 @@ def test_parse_address_rejects_bad_text(text: str) -> None:
 
 def test_parse_address() -> None:
     assert parse_address("127.0.0.1:14550") == ("127.0.0.1", 14550)
+
+
+class _SlowVehicle:
+    """Stand-in vehicle whose every advance costs 20 ms of CPU: a fleet the machine cannot keep up with."""
+
+    def __init__(self, params: object, seed: int) -> None:
+        self.times_s: list[float] = []
+
+    def receive(self, datagram: bytes, now_s: float) -> None:
+        pass
+
+    def advance(self, now_s: float) -> list[bytes]:
+        self.times_s.append(now_s)
+        end = time.perf_counter() + 0.02
+        while time.perf_counter() < end:
+            pass
+        return []
+
+
+class _Params:
+    system_id = 1
+
+
+def test_an_overloaded_fleet_falls_behind_the_clock_in_bounded_steps() -> None:
+    async def body() -> None:
+        fleet = SimFleet([VehicleSetup(_Params())], tick_s=0.005, vehicle_factory=_SlowVehicle)  # type: ignore[arg-type]
+        await fleet.start()
+        deadline = time.monotonic() + 10.0
+        while fleet.pacing.ticks < 30 and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)
+        vehicle: Any = fleet.vehicles[1]
+        steps = [b - a for a, b in zip(vehicle.times_s, vehicle.times_s[1:])]
+        assert max(steps) <= MAX_CATCHUP_TICKS * fleet.tick_s + 1e-9
+        assert fleet.pacing.behind_s > fleet.tick_s  # vehicle time lags the clock ...
+        assert fleet.now_s() < fleet.clock.now_s() - fleet.tick_s
+        stopping = time.monotonic()
+        await fleet.stop()
+        assert time.monotonic() - stopping < 1.0  # ... and the fleet still stops at once
+
+    _run(body)
