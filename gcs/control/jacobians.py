@@ -87,27 +87,30 @@ def _edge_moments(
         else:
             pieces = np.ones(p, dtype=np.intp)
         npts = _LINE_POINTS
-    m0 = np.zeros(p)
-    m1 = np.zeros((p, 2))
-    m2 = np.zeros((p, 2, 2))
     t0, w0 = gauss_legendre_01(npts)
-    for m in np.unique(pieces).tolist():
-        sel = np.nonzero(pieces == m)[0]
-        t = ((np.arange(m)[:, None] + t0[None, :]) / m).ravel()
-        w = np.tile(w0, m) / m
-        xs = a[sel, 0, None] + d[sel, 0, None] * t[None, :]  # (S, G)
-        ys = a[sel, 1, None] + d[sel, 1, None] * t[None, :]
-        f = density.evaluate_xy(xs, ys)
-        f *= w
-        f *= length[sel, None]
-        fx = f * xs
-        fy = f * ys
-        m0[sel] = f.sum(axis=1)
-        m1[sel, 0] = fx.sum(axis=1)
-        m1[sel, 1] = fy.sum(axis=1)
-        m2[sel, 0, 0] = np.einsum("sg,sg->s", fx, xs)
-        m2[sel, 0, 1] = m2[sel, 1, 0] = np.einsum("sg,sg->s", fx, ys)
-        m2[sel, 1, 1] = np.einsum("sg,sg->s", fy, ys)
+    # all edges' points in one flat pass: edge e has pieces[e] * npts nodes
+    per_edge = pieces * npts
+    edge = np.repeat(np.arange(p), per_edge)
+    start = np.cumsum(per_edge) - per_edge
+    local = np.arange(len(edge)) - start[edge]
+    piece, node = np.divmod(local, npts)
+    inv_m = 1.0 / pieces[edge]
+    t = (piece + t0[node]) * inv_m
+    xs = a[edge, 0] + d[edge, 0] * t
+    ys = a[edge, 1] + d[edge, 1] * t
+    f = density.evaluate_xy(xs, ys)
+    f *= w0[node] * inv_m * length[edge]
+    fx = f * xs
+    fy = f * ys
+    m0 = np.bincount(edge, weights=f, minlength=p)
+    m1 = np.stack(
+        [np.bincount(edge, weights=fx, minlength=p), np.bincount(edge, weights=fy, minlength=p)],
+        axis=1,
+    )
+    mxx = np.bincount(edge, weights=fx * xs, minlength=p)
+    mxy = np.bincount(edge, weights=fx * ys, minlength=p)
+    myy = np.bincount(edge, weights=fy * ys, minlength=p)
+    m2 = np.stack([np.stack([mxx, mxy], axis=1), np.stack([mxy, myy], axis=1)], axis=1)
     return m0, m1, m2
 
 
