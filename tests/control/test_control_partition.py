@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from control_helpers import PENT_GAUSS, PENTAGON, RECT, RECT_GAUSS, random_inside
 from shapely.geometry import MultiPoint, Point, Polygon
 
@@ -218,3 +220,26 @@ def test_cocircular_lattice_cells_and_point_contacts(rows: int, cols: int) -> No
                 expect |= {(k, k + cols), (k + cols, k)}
     # diagonal generators touch at a point only: not neighbours
     assert set(zip(part.pair_i.tolist(), part.pair_j.tolist())) == expect
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from([0.0, 0.5, 1.0, 1.618, 3.236]) | st.floats(0.0, 3.236),
+            st.sampled_from([0.0, 1.2, 2.427, 4.854]) | st.floats(0.0, 4.854),
+        ),
+        min_size=1,
+        max_size=60,
+    )
+)
+def test_property_partition_of_arbitrary_generators(points: list[tuple[float, float]]) -> None:
+    # lattice values make duplicates, boundary points and collinear sets likely
+    x = np.array(points, dtype=float)
+    part = compute_partition(x, RECT)
+    assert np.all(np.isfinite(part.centroids_ned_m)) and np.all(np.isfinite(part.masses))
+    assert part.masses.sum() == pytest.approx(RECT.area_m2, rel=1e-9)
+    assert np.all(part.masses >= 0.0)
+    for k in range(len(x)):
+        if part.counts[k]:
+            assert Polygon(part.cell(k)).buffer(1e-9).contains(Point(part.centroids_ned_m[k]))
