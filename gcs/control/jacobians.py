@@ -102,7 +102,7 @@ def _edge_moments(
     f *= w0[node] * inv_m * length[edge]
     fx = f * xs
     fy = f * ys
-    m0 = np.bincount(edge, weights=f, minlength=p)
+    m0: FloatArray = np.asarray(np.bincount(edge, weights=f, minlength=p), dtype=np.float64)
     m1 = np.stack(
         [np.bincount(edge, weights=fx, minlength=p), np.bincount(edge, weights=fy, minlength=p)],
         axis=1,
