@@ -80,7 +80,7 @@ async def serve(args: argparse.Namespace, out: TextIO | None = None) -> None:
         for sid, (host, port) in fleet.addresses.items():
             spec = next(v for v in config.vehicles if v.system_id == sid)
             print(f"vehicle {sid} ({spec.personality}) listening on {host}:{port} -> {targets}", file=out)
-        print(f"speedup {args.speedup:g}, tick {args.tick:g} s; Ctrl-C to stop", file=out, flush=True)
+        print(f"speedup {args.speedup:g}, tick {fleet.tick_s:g} s vehicle time; Ctrl-C to stop", file=out, flush=True)
         end_s = None if args.duration is None else args.duration
         next_status = time.monotonic() + args.status_interval
         while fleet.running:

@@ -177,6 +177,17 @@ class FaultyChannel:
             if deliver_s > now_s:
                 counters.delayed += 1
 
+    def push_many(self, datagrams: list[bytes], now_s: float) -> None:
+        """`push` each datagram at `now_s` (one call for a vehicle's whole tick)."""
+        faults = self.faults
+        if (not self._random and not self._blackouts
+                and (faults.silent_after_s is None or now_s < faults.silent_after_s)):
+            self.counters.pushed += len(datagrams)
+            self._ready.extend(datagrams)
+            return
+        for datagram in datagrams:
+            self.push(datagram, now_s)
+
     def pop_ready(self, now_s: float) -> list[bytes]:
         """Every datagram due by `now_s`, in delivery order (ties in push order)."""
         faults = self.faults

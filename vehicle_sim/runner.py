@@ -149,9 +149,7 @@ class FleetStepper:
                 except Exception:  # one bad datagram must not stop the fleet
                     link.receive_errors += 1
                     log.exception("vehicle %d: receive failed on %r", link.system_id, datagram[:32])
-            push = link.downlink.push
-            for datagram in vehicle.advance(now_s):
-                push(datagram, now_s)
+            link.downlink.push_many(vehicle.advance(now_s), now_s)
             sid = link.system_id
             out.extend((sid, datagram) for datagram in link.downlink.pop_ready(now_s))
         return out

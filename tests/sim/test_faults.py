@@ -248,3 +248,21 @@ def test_bad_params_name_the_field(params: dict, field: str) -> None:
     with pytest.raises(FleetConfigError) as info:
         parse_fleet_config(_doc(params=params))
     assert info.value.field == field
+
+
+@pytest.mark.parametrize("faults", [Faults(), Faults(loss_prob=0.2, delay_s=0.03, reorder_prob=0.1),
+                                    Faults(blackout_windows_s=((0.2, 0.4),)), Faults(silent_after_s=0.5)])
+def test_push_many_equals_pushing_one_by_one(faults: Faults) -> None:
+    one = FaultyChannel(faults, random.Random(4))
+    many = FaultyChannel(faults, random.Random(4))
+    out_one: list[bytes] = []
+    out_many: list[bytes] = []
+    for step in range(100):
+        now_s = step * DT_S
+        batch = [bytes([step, k]) for k in range(3)]
+        for datagram in batch:
+            one.push(datagram, now_s)
+        many.push_many(batch, now_s)
+        out_one += one.pop_ready(now_s)
+        out_many += many.pop_ready(now_s)
+    assert out_one == out_many and one.counters == many.counters
