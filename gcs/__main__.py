@@ -17,6 +17,7 @@ from gcs.errors import GcsError
 _COMMAND_MODULES = (
     "gcs.battery_cli",
     "gcs.cli_mission",
+    "gcs.cli_demo",
 )
 
 
