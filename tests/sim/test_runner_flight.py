@@ -26,7 +26,8 @@ from vehicle_sim.runner import SimFleet
 
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 CUSTOM = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-SPEEDUP = 4.0
+SPEEDUP = 4.0  # ArduCopter's 3 s velocity timeout is 0.75 s real at this speedup
+PX4_SPEEDUP = 2.0  # PX4 drops offboard after 1 s without a setpoint: keep 0.5 s real of slack
 TAKEOFF_ALT_M = 2.0
 
 
@@ -139,7 +140,7 @@ def test_arducopter_arm_takeoff_velocity_legs_land() -> None:
 def test_px4_arm_takeoff_offboard_velocity_legs_land() -> None:
     async def body() -> None:
         client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["px4"]), gcs=client.address, speedup=SPEEDUP)
+        fleet = SimFleet(fleet_setups(["px4"]), gcs=client.address, speedup=PX4_SPEEDUP)
         await fleet.start()
         try:
             sysid = 1
