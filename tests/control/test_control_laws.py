@@ -155,6 +155,7 @@ def test_alpha_to_zero_sends_every_vehicle_to_its_access_point(law: str) -> None
     # a small eps lets it arrive within the test's horizon
     params = ControlParams(law=law, kappa=2.0, eps=1e-8)  # type: ignore[arg-type]
     tr = run(team, params, dt_s=0.1, duration_s=12.0)
+    check_rate_against_fd(tr, rel_tol=2e-2)  # coarse steps: O(dt^2) central differences
     assert not team.docking.any()
     assert np.linalg.norm(tr.positions[-1] - xe, axis=1).max() < 1e-3
     assert max(tr.max_speed_m_s) <= 1.0 + 1e-12
