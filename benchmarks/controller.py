@@ -76,24 +76,35 @@ def median_ms(fn: Callable[[], Any], repeats: int) -> float:
 
 
 def coverage_control_timer(positions: np.ndarray, density_kind: str) -> Callable[[], Any] | None:
-    """A plain Lloyd step of the ``coverage-control`` package on these positions, if importable."""
+    """A plain Lloyd step of the ``coverage-control`` package on these positions, if importable.
+
+    Its world is ``pWorldMapSize`` (default 1024) units square: positions and Gaussians are scaled
+    from the 100 m square. Returns None if the package is missing.
+    """
     try:
         cc = importlib.import_module("coverage_control")
     except ImportError:
         return None
     params = cc.Parameters()
+    scale = float(params.pWorldMapSize) / SIDE_M
     n = len(positions)
-    pts = cc.PointVector([cc.Point2(float(p[1]), float(p[0])) for p in positions])
+    pts = cc.PointVector()
+    for p in positions:
+        pts.append(cc.Point2(float(p[1]) * scale, float(p[0]) * scale))
     world = cc.WorldIDF(params)
     if density_kind == "gaussian":
         for (cn, ce), s, w in zip(GAUSSIAN.centres_ned_m, GAUSSIAN.sigmas_m, GAUSSIAN.weights):
-            world.AddNormalDistribution(cc.BivariateNormalDistribution(cc.Point2(ce, cn), s, w))
+            world.AddNormalDistribution(
+                cc.BivariateNormalDistribution(cc.Point2(ce * scale, cn * scale), s * scale, w)
+            )
     env = cc.CoverageSystem(params, world, pts)
 
     def step() -> None:
         env.ComputeVoronoiCells()
         cells = env.GetVoronoiCells()
-        actions = cc.PointVector([cells[i].centroid() - env.GetRobotPosition(i) for i in range(n)])
+        actions = cc.PointVector()
+        for i in range(n):
+            actions.append(cells[i].centroid() - env.GetRobotPosition(i))
         env.StepActions(actions)
 
     return step
@@ -119,10 +130,13 @@ def main(argv: list[str] | None = None) -> int:
             results[kind][str(n)] = round(ms, 4)
             line = f"{kind:<9} {n:>5} {ms:>9.3f}"
             if have_cc:
-                timer = coverage_control_timer(np.asarray(inputs.positions_ned_m), kind)
-                if timer is not None:
-                    cc_ms = median_ms(timer, repeats)
-                    line += f" {cc_ms:>12.3f} {cc_ms / ms:>7.1f}"
+                try:
+                    timer = coverage_control_timer(np.asarray(inputs.positions_ned_m), kind)
+                    if timer is not None:
+                        cc_ms = median_ms(timer, repeats)
+                        line += f" {cc_ms:>12.3f} {cc_ms / ms:>7.1f}"
+                except Exception as exc:  # an API we could not drive: say so, keep our column
+                    line += f"  (coverage-control failed: {type(exc).__name__}: {exc})"
             print(line)
     if not have_cc:
         print("coverage-control is not importable: skipped the comparison column")
