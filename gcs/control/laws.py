@@ -111,7 +111,8 @@ class ControlStep:
     partition: the generators' Partition (None without generators), rows = ``generator_indices``;
     targets_ned_m (N, 2) T_i (NaN for non-generators); d_ned_m (N, 2) d_i (NaN for
     non-generators); de_c_dt_predicted: dE_C/dt of eq 13-16 for the commanded velocities;
-    unbounded_speeds_m_s (N,): |u_i| before saturation; v_crit_v (N,) as given.
+    unbounded_speeds_m_s (N,): |u_i| before saturation; v_crit_v (N,) as given;
+    jacobians: the generators' dC_i/dx_j blocks; terms: e_i, S_i, d_i, H_i, G_i (generator rows).
     """
 
     velocities_ned_m_s: FloatArray
