@@ -30,6 +30,7 @@ from gcs.config import MissionConfig, build_density, build_region
 from gcs.control import ControlInputs, ControlParams, ControlStep, compute_step, coverage_quality, goto_velocity
 from gcs.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.geo import GeoOrigin
+from gcs.invariants import SETPOINT_TIMEOUT_S, InvariantMonitor
 from gcs.mavlink.autopilots import AutopilotKind, arm_params, profile_for
 from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
 from gcs.mavlink.commands import CommandHandle, CommandTracker
@@ -118,6 +119,11 @@ class GroundStation:
         self.counters: Counter[str] = Counter()
         self.min_air_voltage_v = math.inf
         self.max_setpoint_speed_m_s = 0.0
+        self.invariants = InvariantMonitor(self.system_ids, self.speed_limit_m_s,
+                                           [SETPOINT_TIMEOUT_S[v.autopilot] for v in cfg.vehicles],
+                                           cfg.control.v_empty_v)
+        self._tick_s = 0.0
+        """Mission time of the latest tick (when its outbox leaves)."""
 
     # ----------------------------------------------------------------- input
     def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> None:
@@ -179,13 +185,21 @@ class GroundStation:
             for action in self.planner.update(now_s, observations):
                 self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
         for event in self.planner.drain_events():
+            if event["event"] == "mission_end":
+                event["invariants"] = self.invariants.summary()
             self._events.append(event)
 
         view = self.planner.control_view()
         self._send_setpoints(now_s, view, step, pos, snap, rows, alive)
+        self._tick_s = now_s
+        airborne = ~snap.landed[rows] & (snap.heartbeat_age_s[rows] < math.inf)
+        for violation in self.invariants.check_tick(now_s, snap.alive[rows], airborne, snap.voltages_v[rows],
+                                                    view.streaming):
+            self._events.append(violation.to_event())
         if now_s >= self._next_metrics_s:
             self._next_metrics_s = now_s + self.metrics_period_s
             self.last_metrics = self._metrics_row(now_s, snap, rows, step, v_crit)
+            self.last_metrics["violations"] = self.invariants.total
             self._metrics.append(self.last_metrics)
 
     # ----------------------------------------------------------------- pieces of the tick
@@ -308,6 +322,8 @@ class GroundStation:
         out += [(data, sysid) for sysid, data in self.commands.take_outbox()]
         out += [(data, sysid) for sysid, data in self.streams.take_outbox()]
         self._outbox = []
+        for violation in self.invariants.check_outgoing(self._tick_s, out):
+            self._events.append(violation.to_event())
         return out
 
     def take_events(self) -> list[dict[str, Any]]:

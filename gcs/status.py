@@ -1,5 +1,6 @@
 """The live status view: one table row per vehicle (phase, mode, voltage, v_crit, alpha, cycles,
-link) under a header line with mission time, coverage quality, E_C and the link's drop counters.
+link) under a header line with mission time, coverage quality, E_C, the link's drop counters and
+the invariant violations (``gcs.invariants``).
 
 ``render_status(station, now_s)`` builds a rich renderable from the station's state; the service
 shows it in a ``rich.live.Live`` on a terminal and prints a one-line summary otherwise.
@@ -32,7 +33,8 @@ def summary_line(station: GroundStation, now_s: float) -> str:
     drops = sum(v for k, v in station.codec.counters.items() if k not in ("frames", "encoded", "mavlink1", "skipped_bytes"))
     return (f"t={now_s:8.1f}s  coverage={_fmt(m.get('coverage'), '.3f')}  E_C={_fmt(m.get('e_c'), '.3g')}  "
             f"dockings={counters['dockings_succeeded']}/{counters['dockings_attempted']}  "
-            f"failsafe={counters['failsafe_activations']}  dropped={drops}")
+            f"failsafe={counters['failsafe_activations']}  dropped={drops}  "
+            f"violations={station.invariants.total}")
 
 
 def render_status(station: GroundStation, now_s: float) -> Group:

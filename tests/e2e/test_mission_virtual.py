@@ -96,3 +96,13 @@ def test_a_silent_vehicle_leaves_the_partition_and_the_rest_keep_flying(demo_cfg
     pos = np.array([v1[-1]["north_m"], v1[-1]["east_m"]])
     assert np.linalg.norm(pos - centroid) < 0.3
     assert math.isfinite(metrics[-1]["coverage"]) and metrics[-1]["coverage"] > 0.15
+
+
+def test_invariants_hold_in_a_normal_run(cycle_run: Any) -> None:
+    vm, events, metrics = cycle_run
+    station = vm.station
+    assert station.invariants.summary()["total"] == 0
+    assert not [e for e in events if e["event"] == "invariant_violation"]
+    assert all(m["violations"] == 0 for m in metrics)
+    # The monitor did see every vehicle's setpoint stream (each flew in this run).
+    assert np.all(np.isfinite(station.invariants.last_setpoint_s))

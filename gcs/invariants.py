@@ -1,0 +1,206 @@
+"""Mission invariants, checked on every control tick and on every outgoing datagram. Pure: no I/O,
+no clock (handed ``now_s``).
+
+- ``air_voltage``: no vehicle in the air (from telemetry: alive, not landed) reports a voltage
+  below v_empty;
+- ``setpoint_speed``: every velocity setpoint sent is within its vehicle's horizontal speed limit;
+- ``foreign_target``: every command or setpoint is addressed to a system id of the fleet (a
+  broadcast, target 0, counts as foreign) and to the vehicle it is routed to;
+- ``setpoint_gap``: while a vehicle is airborne, streaming and not lost, its setpoint stream has
+  no gap longer than its autopilot's timeout (ArduPilot GUID_TIMEOUT 3 s, PX4 COM_OF_LOSS_T 1 s),
+  after which the autopilot would brake / fall back to hold on its own.
+
+Each violation is counted (``InvariantMonitor.counts``) and returned as a :class:`Violation`
+for the events log. The state invariants (voltage, gap) are reported once per excursion: a
+vehicle below v_empty counts once until it is back above or down; a gap once until the next
+setpoint.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import struct
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+INVARIANTS = ("air_voltage", "setpoint_speed", "foreign_target", "setpoint_gap")
+SETPOINT_TIMEOUT_S = {"arducopter": 3.0, "px4": 1.0}
+"""Setpoint-loss timeout (s) of each autopilot personality: ArduPilot's GUIDED velocity timeout
+(then it brakes), PX4's COM_OF_LOSS_T (then it leaves OFFBOARD for hold)."""
+SPEED_TOLERANCE_M_S = 1e-6
+"""Float slack on the speed limit (setpoints travel as float32)."""
+
+MSG_ID_SET_POSITION_TARGET_LOCAL_NED = 84
+_STX_V2, _STX_V1 = 0xFD, 0xFE
+_VXVY = struct.Struct("<ff")
+_VXVY_OFFSET = 16
+"""SET_POSITION_TARGET_LOCAL_NED payload: time_boot_ms (4), x, y, z (12), then vx, vy."""
+_TARGET_OFFSETS: dict[int, int | None] = {}
+
+
+def _target_offset(msg_id: int) -> int | None:
+    """Byte offset of ``target_system`` in a message's wire payload (None: it has none)."""
+    if msg_id in _TARGET_OFFSETS:
+        return _TARGET_OFFSETS[msg_id]
+    offset: int | None = None
+    cls = mavlink2.mavlink_map.get(msg_id)
+    if cls is not None and "target_system" in cls.ordered_fieldnames:
+        tokens = re.findall(r"\d*[a-zA-Z?]", cls.unpacker.format.lstrip("<"))
+        k = cls.ordered_fieldnames.index("target_system")
+        offset = struct.calcsize("<" + "".join(tokens[:k]))
+    _TARGET_OFFSETS[msg_id] = offset
+    return offset
+
+
+@dataclass(frozen=True)
+class OutgoingFrame:
+    """What the invariants need of one outgoing MAVLink frame."""
+
+    msg_id: int
+    target_system: int | None
+    """None: the message has no target (HEARTBEAT, TIMESYNC...)."""
+    vel_xy_m_s: tuple[float, float] | None = None
+    """Horizontal velocity of a SET_POSITION_TARGET_LOCAL_NED setpoint."""
+
+
+def decode_outgoing(datagram: bytes) -> OutgoingFrame | None:
+    """Header, target and (for setpoints) velocity of a MAVLink 1 or 2 frame; None if not one.
+
+    MAVLink 2 drops trailing zero bytes of a payload; they are restored before reading."""
+    if len(datagram) < 8:
+        return None
+    if datagram[0] == _STX_V2 and len(datagram) >= 10:
+        length, msg_id, start = datagram[1], datagram[7] | datagram[8] << 8 | datagram[9] << 16, 10
+    elif datagram[0] == _STX_V1:
+        length, msg_id, start = datagram[1], datagram[5], 6
+    else:
+        return None
+    payload = datagram[start:start + length]
+    offset = _target_offset(msg_id)
+    target = None
+    if offset is not None:
+        target = payload[offset] if offset < len(payload) else 0
+    vel = None
+    if msg_id == MSG_ID_SET_POSITION_TARGET_LOCAL_NED:
+        raw = payload[_VXVY_OFFSET:_VXVY_OFFSET + 8].ljust(8, b"\0")
+        vel = _VXVY.unpack(raw)
+    return OutgoingFrame(msg_id, target, vel)
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One broken invariant at ``t_s`` (``system_id`` None: not about one fleet vehicle)."""
+
+    invariant: str
+    t_s: float
+    system_id: int | None
+    detail: dict[str, Any] = field(default_factory=dict)
+
+    def to_event(self) -> dict[str, Any]:
+        record: dict[str, Any] = {"t_s": self.t_s, "event": "invariant_violation",
+                                  "invariant": self.invariant}
+        if self.system_id is not None:
+            record["system_id"] = self.system_id
+        record.update(self.detail)
+        return record
+
+
+class InvariantMonitor:
+    """The four invariants over one fleet, in config order.
+
+    system_ids : (N,) int. speed_limits_m_s : (N,) float. setpoint_timeouts_s : (N,) float, each
+    vehicle's autopilot setpoint timeout (see :data:`SETPOINT_TIMEOUT_S`).
+    """
+
+    def __init__(self, system_ids: Sequence[int], speed_limits_m_s: Sequence[float],
+                 setpoint_timeouts_s: Sequence[float], v_empty_v: float) -> None:
+        self.system_ids = [int(s) for s in system_ids]
+        self._index = {s: i for i, s in enumerate(self.system_ids)}
+        self.speed_limits_m_s = np.asarray(speed_limits_m_s, dtype=float)
+        self.setpoint_timeouts_s = np.asarray(setpoint_timeouts_s, dtype=float)
+        self.v_empty_v = float(v_empty_v)
+        n = len(self.system_ids)
+        self.counts: dict[str, int] = {name: 0 for name in INVARIANTS}
+        self.last_setpoint_s = np.full(n, -math.inf)
+        self._watch_since_s = np.full(n, math.nan)
+        """Since when each vehicle has been airborne, streaming and alive (NaN: it is not)."""
+        self._gap_reported = np.zeros(n, dtype=bool)
+        self._below_empty = np.zeros(n, dtype=bool)
+
+    @property
+    def total(self) -> int:
+        """Violations of every invariant so far."""
+        return sum(self.counts.values())
+
+    def summary(self) -> dict[str, int]:
+        """Per-invariant counts plus ``total`` (JSON-ready)."""
+        return {**self.counts, "total": self.total}
+
+    def restore(self, counts: dict[str, int]) -> None:
+        """Continue the counts of an earlier run (a resumed mission)."""
+        for name in INVARIANTS:
+            self.counts[name] = int(counts.get(name, 0))
+
+    def _violation(self, invariant: str, t_s: float, system_id: int | None,
+                   detail: dict[str, Any]) -> Violation:
+        self.counts[invariant] += 1
+        return Violation(invariant, t_s, system_id, detail)
+
+    # ----------------------------------------------------------------- per tick
+    def check_tick(self, now_s: float, alive: NDArray[np.bool_], airborne: NDArray[np.bool_],
+                   voltages_v: NDArray[np.float64], streaming: NDArray[np.bool_]) -> list[Violation]:
+        """Voltage and setpoint-gap invariants from this tick's telemetry and mission view.
+
+        alive, airborne, streaming : (N,) bool; voltages_v : (N,) float (NaN: unknown)."""
+        out: list[Violation] = []
+        flying = alive & airborne
+        with np.errstate(invalid="ignore"):
+            low = flying & (voltages_v < self.v_empty_v)
+        for i in np.flatnonzero(low & ~self._below_empty):
+            out.append(self._violation("air_voltage", now_s, self.system_ids[i], {
+                "voltage_v": float(voltages_v[i]), "v_empty_v": self.v_empty_v}))
+        self._below_empty = low
+
+        watched = flying & streaming
+        since = self._watch_since_s
+        since[~watched] = math.nan
+        since[watched & np.isnan(since)] = now_s
+        self._gap_reported &= watched
+        ref = np.maximum(self.last_setpoint_s, np.where(watched, since, math.inf))
+        gap = np.where(watched, now_s - ref, 0.0)
+        for i in np.flatnonzero((gap > self.setpoint_timeouts_s) & ~self._gap_reported):
+            self._gap_reported[i] = True
+            out.append(self._violation("setpoint_gap", now_s, self.system_ids[i], {
+                "gap_s": float(gap[i]), "timeout_s": float(self.setpoint_timeouts_s[i])}))
+        return out
+
+    # ----------------------------------------------------------------- per datagram
+    def check_outgoing(self, now_s: float,
+                       datagrams: Iterable[tuple[bytes, int | None]]) -> list[Violation]:
+        """Targets and setpoint speeds of datagrams about to be sent, each with the system id it
+        is routed to (None: broadcast to every endpoint)."""
+        out: list[Violation] = []
+        for data, routed_to in datagrams:
+            frame = decode_outgoing(data)
+            if frame is None or frame.target_system is None:
+                continue
+            target = frame.target_system
+            i = self._index.get(target)
+            if i is None or (routed_to is not None and routed_to != target):
+                out.append(self._violation("foreign_target", now_s, None, {
+                    "target_system": target, "routed_to": routed_to, "msg_id": frame.msg_id}))
+                continue
+            if frame.vel_xy_m_s is not None:
+                self.last_setpoint_s[i] = now_s
+                self._gap_reported[i] = False
+                speed = math.hypot(*frame.vel_xy_m_s)
+                if speed > self.speed_limits_m_s[i] + SPEED_TOLERANCE_M_S:
+                    out.append(self._violation("setpoint_speed", now_s, target, {
+                        "speed_m_s": speed, "limit_m_s": float(self.speed_limits_m_s[i])}))
+        return out
