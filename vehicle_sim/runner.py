@@ -74,6 +74,11 @@ class VehicleSetup:
         return int(self.params.system_id)
 
 
+def as_setups(items: Sequence[VehicleSetup | VehicleParams]) -> list[VehicleSetup]:
+    """Bare `VehicleParams` become setups on a perfect link with an ephemeral port."""
+    return [item if isinstance(item, VehicleSetup) else VehicleSetup(item) for item in items]
+
+
 def setups_from_config(config: FleetConfig) -> list[VehicleSetup]:
     """The fleet YAML's vehicles as `VehicleSetup`s."""
     return [VehicleSetup(params=spec.vehicle_params, faults=spec.faults, port=spec.port) for spec in config.vehicles]
@@ -106,8 +111,9 @@ class SimLink:
 class FleetStepper:
     """Vehicles plus fault channels, stepped by the caller's time. Sans-I/O."""
 
-    def __init__(self, setups: Sequence[VehicleSetup], seed: int = 1,
+    def __init__(self, setups: Sequence[VehicleSetup | VehicleParams], seed: int = 1,
                  vehicle_factory: VehicleFactory | None = None) -> None:
+        setups = as_setups(setups)
         ids = [setup.system_id for setup in setups]
         if len(set(ids)) != len(ids):
             raise ValueError(f"system ids must be unique, got {ids}")
@@ -171,7 +177,7 @@ class VirtualFleet:
     side; `send()` offers ground-side datagrams, which vehicles receive at the next step.
     """
 
-    def __init__(self, setups: Sequence[VehicleSetup], *, seed: int = 1, dt_s: float = 0.02,
+    def __init__(self, setups: Sequence[VehicleSetup | VehicleParams], *, seed: int = 1, dt_s: float = 0.02,
                  vehicle_factory: VehicleFactory | None = None) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
@@ -228,7 +234,7 @@ class VirtualFleet:
 
 
 def run_virtual(
-    setups: Sequence[VehicleSetup],
+    setups: Sequence[VehicleSetup | VehicleParams],
     duration_s: float,
     dt_s: float = 0.02,
     on_datagrams: OnDatagrams | None = None,
@@ -339,7 +345,7 @@ class SimFleet:
 
     def __init__(
         self,
-        setups: Sequence[VehicleSetup],
+        setups: Sequence[VehicleSetup | VehicleParams],
         *,
         gcs: Address | Sequence[Address] | None = None,
         shared_port: int | None = None,
@@ -367,7 +373,7 @@ class SimFleet:
         self.tick_s = max(float(tick_s), MIN_REAL_TICK_S * speedup_now) if math.isfinite(speedup_now) else float(tick_s)
         self.learn_peers = learn_peers
         self.stepper = FleetStepper(setups, seed, vehicle_factory)
-        self._setups = {setup.system_id: setup for setup in setups}
+        self._setups = {setup.system_id: setup for setup in as_setups(setups)}
         self._endpoints: dict[int, _Endpoint] = {}  # by system id (all the same one if shared)
         self._task: asyncio.Task[None] | None = None
         self._stopping = False
