@@ -177,3 +177,12 @@ def test_worn_pack_from_the_fleet_yaml_sags_sooner_in_a_hover() -> None:
         return sum(v for v in msg.voltages[:10] if v != 65535) / 1000.0
 
     assert hover_voltage_v(0.75) < hover_voltage_v(1.0) - 0.05
+
+
+def test_bare_vehicle_params_fly_on_a_perfect_link() -> None:
+    from vehicle_sim.params import VehicleParams
+
+    fleet = VirtualFleet([VehicleParams(system_id=3, personality="px4")], dt_s=0.1)
+    gcs = ScriptedGcs([3], fly=False)
+    fleet.run(3.0, gcs)
+    assert gcs.of(3, "HEARTBEAT") and fleet.counters()[3]["downlink"]["dropped"] == 0
