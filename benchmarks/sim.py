@@ -5,7 +5,8 @@
    socket on 127.0.0.1, paced by SimFleet at a 0.1 s tick (= the telemetry period). N keeps up when
    the pacing loop is busy <= 90% of the wall time, its mean lag is < 10% of a tick and vehicle
    time is less than a tick behind the clock at the end (an overloaded SimFleet runs slower than
-   real time rather than bursting). N is grown by doubling, then bisected. Fleets of up to 250 vehicles share
+   real time rather than bursting). The process's CPU share is printed too: on a machine shared with
+   other work, "busy" (wall time in the loop) exceeds "cpu" (time actually on the core). N is grown by doubling, then bisected. Fleets of up to 250 vehicles share
    the event loop (system ids are 1..254 per fleet). The process is pinned to one CPU.
 2. Virtual clock: 7 vehicles, same telemetry, lockstep at 0.1 s, no ground station in the loop.
    By default the full 4 simulated hours are run; a shorter --virtual-span-s is extrapolated
@@ -59,6 +60,7 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float) -> di
     try:
         await asyncio.gather(*(fleet.start() for fleet in fleets))
         started = time.monotonic()
+        cpu_started = time.process_time()
         while time.monotonic() - started < duration_real_s:
             await asyncio.sleep(0.05)
             # Drain the sink so the kernel does not drop (cheap: recv only, no parsing).
@@ -69,6 +71,7 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float) -> di
             except BlockingIOError:
                 pass
         wall_s = time.monotonic() - started
+        cpu_s = time.process_time() - cpu_started
         busy_s = sum(f.pacing.busy_real_s for f in fleets)
         ticks = sum(f.pacing.ticks for f in fleets)
         mean_lag_s = sum(f.pacing.total_lag_s for f in fleets) / max(1, ticks)
@@ -80,7 +83,7 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float) -> di
         sink.close()
     return {"vehicles": count, "wall_s": wall_s, "busy_fraction": busy_s / wall_s,
             "mean_lag_tick_fraction": mean_lag_s / tick_s, "behind_tick_fraction": behind_s / tick_s,
-            "datagrams_per_s": sent / wall_s, "sink_received_per_s": received / wall_s,
+            "cpu_fraction": cpu_s / wall_s, "datagrams_per_s": sent / wall_s, "sink_received_per_s": received / wall_s,
             "vehicle_s": vehicle_s}
 
 
@@ -94,6 +97,7 @@ def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: 
         result = asyncio.run(_realtime_run(count, duration_real_s, tick_s))
         ok = keeps_up(result)
         print(f"realtime N={count:5d}: busy {100 * result['busy_fraction']:5.1f}%  "
+              f"cpu {100 * result['cpu_fraction']:5.1f}%  "
               f"lag {100 * result['mean_lag_tick_fraction']:5.1f}% of tick  "
               f"behind {100 * result['behind_tick_fraction']:5.1f}% of tick  "
               f"{result['datagrams_per_s']:8.0f} datagrams/s  "
