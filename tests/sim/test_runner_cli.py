@@ -75,3 +75,11 @@ def test_ctrl_c_stops_cleanly() -> None:
     assert proc.returncode == 0, err
     assert "Traceback" not in err
     assert out.rstrip().endswith("stopped")
+
+
+def test_vehicle_sim_does_not_import_gcs() -> None:
+    code = ("import sys, vehicle_sim.runner, vehicle_sim.__main__, vehicle_sim.faults, vehicle_sim.clock, "
+            "vehicle_sim.fleet_config; bad = sorted(m for m in sys.modules if m == 'gcs' or m.startswith('gcs.')); "
+            "print(bad); sys.exit(1 if bad else 0)")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
