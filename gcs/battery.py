@@ -361,6 +361,60 @@ def vehicle_critical_voltage_v(
     return np.atleast_1d(np.asarray(critical_voltage_v(model, v_empty_v, t_e, t_b, margin_s)))
 
 
+class FleetCriticalVoltage:
+    """``vehicle_critical_voltage_v`` for a fixed fleet sharing one model, for the control tick.
+
+    What does not move is computed once: F^-1(v_empty), the leg times t_B = travel_time(|x_B - x_E|)
+    and the law's saturation distances. ``__call__(pos_ned_m (N, 2)) -> (N,)`` then does only the
+    per-tick part (t_E from the distance to x_E, then F), with the same operations in the same
+    order, so the values are bit for bit those of ``vehicle_critical_voltage_v``. Positions that
+    are not all finite take that function itself (its checks and errors).
+    """
+
+    def __init__(self, model: VoltageModel, v_empty_v: float, access_ned_m: ArrayLike, base_ned_m: ArrayLike,
+                 kappa: float, speed_limit_m_s: ArrayLike, tolerance_m: float, margin_s: float) -> None:
+        self.model = model
+        self.v_empty_v = v_empty_v
+        self.access = np.atleast_2d(_as_float_array(access_ned_m, "access_ned_m"))
+        self.base = np.atleast_2d(_as_float_array(base_ned_m, "base_ned_m"))
+        self.kappa, self.tolerance_m, self.margin_s = kappa, tolerance_m, margin_s
+        self.speed_limit_m_s = speed_limit_m_s
+        # a probe through the reference keeps the argument checks (and raises like it would)
+        vehicle_critical_voltage_v(model, v_empty_v, self.access, self.access, self.base, kappa, speed_limit_m_s,
+                                   tolerance_m, margin_s)
+        # travel_time_s's broadcast operands for (N,) distances, and its constant parts
+        k, vmax, tol = np.broadcast_arrays(_as_float_array(kappa, "kappa"), _as_float_array(speed_limit_m_s, "speed"),
+                                           _as_float_array(tolerance_m, "tolerance_m"), np.empty(len(self.access)))[:3]
+        self._vmax, self._tol = vmax, tol
+        self._d_sat = 2.0 * vmax / k
+        self._two_over_k = 2.0 / k
+        self._vmax_inf = np.isinf(vmax)
+        self._t_empty = np.asarray(model.time_at_voltage_s(v_empty_v, clip=False))
+        self._t_b = np.asarray(travel_time_s(np.linalg.norm(self.base - self.access, axis=1), kappa,
+                                             speed_limit_m_s, tolerance_m))
+        self._margin = _as_float_array(margin_s, "margin_s")
+
+    def _travel_time_s(self, d: FloatArray) -> FloatArray:
+        """travel_time_s(d, kappa, v_max, tol) for finite d >= 0 (N,)."""
+        d_knee = np.maximum(np.minimum(d, self._d_sat), self._tol)
+        with np.errstate(invalid="ignore"):
+            t_const = np.where(self._vmax_inf, 0.0, (d - d_knee) / self._vmax)
+        t = t_const + self._two_over_k * np.log(d_knee / self._tol)
+        t = np.where(d <= self._tol, 0.0, t)
+        return np.where(np.isnan(d), np.nan, t)
+
+    def __call__(self, pos_ned_m: FloatArray) -> FloatArray:
+        pos = np.asarray(pos_ned_m, dtype=np.float64)
+        if pos.shape != self.access.shape or not np.isfinite(pos).all():
+            return vehicle_critical_voltage_v(self.model, self.v_empty_v, pos, self.access, self.base, self.kappa,
+                                              self.speed_limit_m_s, self.tolerance_m, self.margin_s)
+        t_e = self._travel_time_s(np.linalg.norm(pos - self.access, axis=1))
+        t_arg = self._t_empty - t_e - self._t_b - self._margin
+        t0 = self.model.window_s[0]
+        v = np.asarray(self.model.voltage_v(np.where(np.isnan(t_arg), t0, np.maximum(t_arg, t0))))
+        return np.atleast_1d(np.where(np.isnan(t_arg), np.nan, v))
+
+
 @dataclass(frozen=True)
 class SlopeState:
     """Exponentially weighted least-squares sums, with time measured relative to ``t_last_s``.

@@ -24,7 +24,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.battery import VoltageModel, vehicle_critical_voltage_v
+from gcs.battery import FleetCriticalVoltage, VoltageModel
 from gcs.battery_io import load_voltage_model
 from gcs.config import MissionConfig, build_density, build_region
 from gcs.control import ControlInputs, ControlParams, ControlStep, compute_step, coverage_quality, goto_velocity
@@ -101,6 +101,13 @@ class GroundStation:
         self.models = [models[v.battery_model] for v in cfg.vehicles]
         self._model_groups = [(m, np.array([i for i, mv in enumerate(self.models) if mv is m]))
                               for m in models.values()]
+        ctl = cfg.control
+        self._v_crit_groups = [(idx, FleetCriticalVoltage(
+            model, ctl.v_empty_v, self.access_ned_m[idx], self.base_ned_m[idx], ctl.kappa,
+            self.speed_limit_m_s[idx], ctl.arrive_radius_m, ctl.margin_s)) for model, idx in self._model_groups]
+        self._slope_volts = np.full(len(self.models), np.nan)
+        """The voltages the cached model slopes ``_slopes`` are of (NaN: none yet)."""
+        self._slopes = np.zeros(len(self.models))
 
         self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
         self._outbox: list[tuple[bytes, int | None]] = []
@@ -207,19 +214,28 @@ class GroundStation:
         return int(np.flatnonzero(self.system_ids == system_id)[0])
 
     def _critical_voltages(self, pos: NDArray[np.float64]) -> NDArray[np.float64]:
-        ctl = self.cfg.control
+        """v_crit (eq 24) per vehicle from its position (``gcs.battery.vehicle_critical_voltage_v``)."""
+        if len(self._v_crit_groups) == 1:
+            return self._v_crit_groups[0][1](pos)
         v_crit = np.empty(len(self.system_ids))
-        for model, idx in self._model_groups:
-            v_crit[idx] = vehicle_critical_voltage_v(
-                model, ctl.v_empty_v, pos[idx], self.access_ned_m[idx], self.base_ned_m[idx],
-                ctl.kappa, self.speed_limit_m_s[idx], ctl.arrive_radius_m, ctl.margin_s)
+        for idx, v_crit_of in self._v_crit_groups:
+            v_crit[idx] = v_crit_of(pos[idx])
         return v_crit
 
     def _voltage_slopes(self, volts: NDArray[np.float64], filtered: NDArray[np.float64]) -> NDArray[np.float64]:
-        """dv/dt from the battery model, F'(F^-1(v)); the filtered estimate where the model has none."""
-        slopes = np.zeros(len(volts))
-        for model, idx in self._model_groups:
-            slopes[idx] = model.slope_v_s(volts[idx])
+        """dv/dt from the battery model, F'(F^-1(v)); the filtered estimate where the model has none.
+
+        The model slope is elementwise in v, so it is recomputed only for the vehicles whose voltage
+        changed since the last tick (telemetry is 2 Hz, the tick 10 Hz)."""
+        changed = volts != self._slope_volts
+        if changed.any():
+            slopes = self._slopes
+            for model, idx in self._model_groups:
+                sel = idx[changed[idx]]
+                if sel.size:
+                    slopes[sel] = model.slope_v_s(volts[sel])
+            self._slope_volts = volts.copy()
+        slopes = self._slopes
         return np.where(np.isfinite(slopes), slopes, np.nan_to_num(filtered, nan=0.0))
 
     def _observation(self, i: int, snap: FleetSnapshot, r: int, step: ControlStep,

@@ -36,6 +36,7 @@ from gcs.mavlink.autopilots import (
     detect_autopilot,
     mode_name,
 )
+from gcs.mavlink.fastwire import FAST_DECODERS, encode_frame, frame_crc
 from gcs.mavlink.messages import (
     UINT16_MAX,
     AutopilotVersion,
@@ -92,9 +93,19 @@ class Frame:
     message: Message
 
 
+_CRC_EXTRA: dict[int, bytes] = {msg_id: bytes((t.crc_extra,)) for msg_id, t in _MAP.items()}
+_FAST_SIZES: dict[int, tuple[int, bytes, Callable[[bytes, int], Message]]] = {
+    msg_id: (_MAP[msg_id].unpacker.size, _CRC_EXTRA[msg_id], decode) for msg_id, decode in FAST_DECODERS.items()
+}
+"""msg_id -> (full payload size, CRC_EXTRA byte, fast decoder) of the hot messages."""
+_SET_POSITION_TARGET_LOCAL_NED = _MAP[mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED]
+_HEARTBEAT = _MAP[mavlink2.MAVLINK_MSG_ID_HEARTBEAT]
+_COMMAND_LONG = _MAP[mavlink2.MAVLINK_MSG_ID_COMMAND_LONG]
+
+
 def _crc_ok(frame: bytes, crc_extra: int) -> bool:
     body_end = len(frame) - CHECKSUM_LEN
-    crc: int = mavlink2.x25crc(frame[1:body_end] + bytes((crc_extra,))).crc
+    crc = frame_crc(frame[1:body_end] + bytes((crc_extra,)))
     return crc == frame[body_end] | frame[body_end + 1] << 8
 
 
@@ -200,6 +211,8 @@ class MavlinkCodec:
         self.src_system = src_system
         self.src_component = src_component
         self.counters: Counter[str] = Counter()
+        self._fast_decoders = _FAST_SIZES
+        """msg_id -> (payload size, CRC_EXTRA, decoder) taken without pymavlink ({}: pymavlink only)."""
 
     # ----------------------------------------------------------------- decoding
     def decode(self, datagram: bytes) -> list[Message]:
@@ -208,7 +221,27 @@ class MavlinkCodec:
 
     def decode_frames(self, datagram: bytes) -> list[Frame]:
         """Like :meth:`decode`, keeping each frame's exact bytes (for the .tlog)."""
-        frames, _ = self._scan(bytes(datagram), keep_tail=False)
+        data = bytes(datagram)
+        n = len(data)
+        # Fast path: the datagram is exactly one valid frame of a hot message (a vehicle sends one
+        # frame per datagram). Anything else, or any doubt, takes the scan, which counts it.
+        if n >= MIN_V2_FRAME_LEN and data[0] == MAGIC_V2:
+            plen, incompat = data[1], data[2]
+            end = HEADER_V2_LEN + plen
+            if (n == end + CHECKSUM_LEN or (incompat == IFLAG_SIGNED and n == end + CHECKSUM_LEN + SIGNATURE_LEN)) \
+                    and incompat <= IFLAG_SIGNED:
+                msg_id = data[7] | data[8] << 8 | data[9] << 16
+                fast = self._fast_decoders.get(msg_id)
+                if fast is not None and plen <= fast[0] \
+                        and frame_crc(data[1:end] + fast[1]) == data[end] | data[end + 1] << 8:
+                    try:
+                        message = fast[2](data, plen)
+                    except Exception:  # noqa: BLE001 - let the scan (pymavlink) decide and count
+                        pass
+                    else:
+                        self.counters["frames"] += 1
+                        return [Frame(data, msg_id, message)]
+        frames, _ = self._scan(data, keep_tail=False)
         return frames
 
     def _scan(self, data: bytes, keep_tail: bool) -> tuple[list[Frame], bytes]:
@@ -302,6 +335,13 @@ class MavlinkCodec:
 
     def _build(self, raw: bytes) -> Frame | str:
         """A typed frame from checked bytes, or the reason it failed."""
+        msg_id = raw[7] | raw[8] << 8 | raw[9] << 16
+        fast = self._fast_decoders.get(msg_id)
+        if fast is not None:
+            try:
+                return Frame(raw, msg_id, fast[2](raw, raw[1]))
+            except Exception:  # noqa: BLE001 - pymavlink below decides
+                pass
         try:
             m = self._mav.decode(bytearray(raw))
             header = m.get_header()
@@ -323,9 +363,17 @@ class MavlinkCodec:
         self.counters["encoded"] += 1
         return data
 
+    def _frame(self, msg_type: Any, *wire_fields: Any) -> bytes:
+        """Like :meth:`_pack` without a pymavlink message object (fields in wire order)."""
+        mav = self._mav
+        data = encode_frame(mav, msg_type, *wire_fields)
+        mav.seq = (mav.seq + 1) % 256
+        self.counters["encoded"] += 1
+        return data
+
     def encode_heartbeat(self) -> bytes:
         """GCS HEARTBEAT (type GCS 6, autopilot INVALID 8), to send at 1 Hz."""
-        return self._pack(self._mav.heartbeat_encode(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, MAV_STATE_ACTIVE))
+        return self._frame(_HEARTBEAT, 0, MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, MAV_STATE_ACTIVE, 3)
 
     def encode_velocity_setpoint(
         self, target_system: int, vel_ned_m_s: ArrayLike, time_boot_ms: int,
@@ -336,10 +384,9 @@ class MavlinkCodec:
         vel_ned_m_s : (3,) float (north, east, down) m/s. ``time_boot_ms``: our time.
         """
         vel = _vector3(vel_ned_m_s, "vel_ned_m_s")
-        return self._pack(self._mav.set_position_target_local_ned_encode(
-            _u32(time_boot_ms), target_system, target_component, MAV_FRAME_LOCAL_NED,
-            TYPE_MASK_VELOCITY_ONLY, 0.0, 0.0, 0.0, vel[0], vel[1], vel[2], 0.0, 0.0, 0.0, 0.0, 0.0,
-        ))
+        return self._frame(_SET_POSITION_TARGET_LOCAL_NED,
+                           _u32(time_boot_ms), 0.0, 0.0, 0.0, vel[0], vel[1], vel[2], 0.0, 0.0, 0.0, 0.0, 0.0,
+                           TYPE_MASK_VELOCITY_ONLY, target_system, target_component, MAV_FRAME_LOCAL_NED)
 
     def encode_position_velocity_setpoint(
         self, target_system: int, pos_ned_m: ArrayLike, vel_ned_m_s: ArrayLike, time_boot_ms: int,
@@ -365,9 +412,7 @@ class MavlinkCodec:
     ) -> bytes:
         """COMMAND_LONG (76); ``params`` up to 7 floats, the rest zero."""
         p = _params7(params)
-        return self._pack(self._mav.command_long_encode(
-            target_system, target_component, command, confirmation & 0xFF, *p
-        ))
+        return self._frame(_COMMAND_LONG, *p, command, target_system, target_component, confirmation & 0xFF)
 
     def encode_set_message_interval(
         self, target_system: int, msg_id: int, rate_hz: float, confirmation: int = 0,
@@ -430,10 +475,18 @@ def _params7(params: Sequence[float]) -> Params7:
 
 
 def _vector3(value: ArrayLike, name: str) -> tuple[float, float, float]:
+    if type(value) is tuple and len(value) == 3:
+        x, y, z = value
+        if type(x) is float and type(y) is float and type(z) is float and _finite(x) and _finite(y) and _finite(z):
+            return x, y, z
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be a finite (3,) vector, got {arr!r}")
     return float(arr[0]), float(arr[1]), float(arr[2])
+
+
+def _finite(x: float) -> bool:
+    return x - x == 0.0  # False for inf and NaN
 
 
 def _u32(value: int) -> int:
