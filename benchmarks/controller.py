@@ -7,7 +7,7 @@ the last line, one JSON object ``{"uniform": {"7": ms, ...}, "gaussian": {...}}`
 Where the C++/CGAL package ``coverage-control`` is importable, its plain Lloyd step is timed on the
 same positions in the same process and the ratio is printed; otherwise that column is skipped.
 
-Usage: ``.venv/bin/python benchmarks/controller.py [--repeats 30] [--seed 7]``
+Usage: ``.venv/bin/python benchmarks/controller.py [--repeats 30] [--seed 7] [--clock wall|cpu]``
 """
 
 from __future__ import annotations
@@ -63,15 +63,17 @@ def make_inputs(n: int, density: Density, rng: np.random.Generator) -> ControlIn
     )
 
 
-def median_ms(fn: Callable[[], Any], repeats: int) -> float:
-    """Median wall time of fn() in ms over ``repeats`` calls (after 3 warm-up calls)."""
+def median_ms(
+    fn: Callable[[], Any], repeats: int, clock: Callable[[], float] = time.perf_counter
+) -> float:
+    """Median time of fn() in ms over ``repeats`` calls (after 3 warm-up calls) on ``clock``."""
     for _ in range(3):
         fn()
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append((time.perf_counter() - t0) * 1e3)
+        times.append((clock() - t0) * 1e3)
     return statistics.median(times)
 
 
@@ -114,7 +116,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=30, help="timed steps per case (>= 20)")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument(
+        "--clock",
+        choices=("wall", "cpu"),
+        default="wall",
+        help="wall time (default) or this process's CPU time (steadier on a loaded machine)",
+    )
     args = ap.parse_args(argv)
+    clock = time.perf_counter if args.clock == "wall" else time.process_time
     repeats = max(20, args.repeats)
     params = ControlParams(law="paper", eps=1e-3)
     results: dict[str, dict[str, float]] = {"uniform": {}, "gaussian": {}}
@@ -126,14 +135,14 @@ def main(argv: list[str] | None = None) -> int:
         for n in SIZES:
             rng = np.random.default_rng(args.seed + n)
             inputs = make_inputs(n, density, rng)
-            ms = median_ms(lambda: compute_step(inputs, params), repeats)
+            ms = median_ms(lambda: compute_step(inputs, params), repeats, clock)
             results[kind][str(n)] = round(ms, 4)
             line = f"{kind:<9} {n:>5} {ms:>9.3f}"
             if have_cc:
                 try:
                     timer = coverage_control_timer(np.asarray(inputs.positions_ned_m), kind)
                     if timer is not None:
-                        cc_ms = median_ms(timer, repeats)
+                        cc_ms = median_ms(timer, repeats, clock)
                         line += f" {cc_ms:>12.3f} {cc_ms / ms:>7.1f}"
                 except Exception as exc:  # an API we could not drive: say so, keep our column
                     line += f"  (coverage-control failed: {type(exc).__name__}: {exc})"
