@@ -52,8 +52,23 @@ def _mavsdk() -> Mavsdk:
     return Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
 
 
+def _destroy(*plugins: Any) -> None:
+    """Release plugins here, before Mavsdk is destroyed. Left to the GC, a plugin's __del__ can run
+    in an executor thread (its last reference is a run_in_executor lambda) while Mavsdk.destroy()
+    runs in this one, and libmavsdk aborts the process."""
+    for plugin in plugins:
+        plugin.destroy()
+
+
 async def _fly_offboard(system: Any, personality: str) -> None:
     telemetry, action, offboard = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+    try:
+        await _fly_offboard_with(telemetry, action, offboard)
+    finally:
+        _destroy(telemetry, action, offboard)
+
+
+async def _fly_offboard_with(telemetry: Any, action: Any, offboard: Any) -> None:
     await telemetry.set_rate_position(10.0)
     await telemetry.set_rate_battery(5.0)
     start = await first(telemetry.subscribe_position(), lambda p: not math.isnan(p.latitude_deg))
@@ -132,19 +147,28 @@ def test_mavsdk_tells_vehicles_on_one_port_apart_by_system_id() -> None:
                 await asyncio.wait_for(discover(), 15.0)
                 assert set(systems) == {1, 2, 3}
                 telemetry = {sid: TelemetryAsync(s) for sid, s in systems.items()}
-                for t in telemetry.values():
-                    await t.set_rate_position(5.0)  # ArduCopter streams nothing unless asked
-                await ActionAsync(systems[2]).arm()
-                await first(telemetry[2].subscribe_armed(), bool)
-                # The others received the same datagram on the shared port and ignored it.
-                for sid in (1, 3):
-                    assert not await first(telemetry[sid].subscribe_armed(), lambda _: True)
-                assert fleet.vehicles[2] is not fleet.vehicles[1]
-                positions = {sid: await first(t.subscribe_position(), lambda p: not math.isnan(p.longitude_deg))
-                             for sid, t in telemetry.items()}
-                # Homes are 2 m apart eastwards (fleet_setups): MAVSDK sees three different vehicles.
-                east_1 = _north_east_m(positions[1].latitude_deg, positions[1].longitude_deg,
-                                       positions[2].latitude_deg, positions[2].longitude_deg)[1]
-                assert east_1 == pytest.approx(-2.0, abs=0.3)
+                action = ActionAsync(systems[2])
+                try:
+                    await _check_three_apart(fleet, telemetry, action)
+                finally:
+                    _destroy(action, *telemetry.values())
 
     asyncio.run(asyncio.wait_for(body(), 60.0))
+
+
+async def _check_three_apart(fleet: SimFleet, telemetry: dict[int, Any], action: Any) -> None:
+    """Vehicle 2 arms on the shared port; 1 and 3 ignore it; MAVSDK sees three vehicles apart."""
+    for t in telemetry.values():
+        await t.set_rate_position(5.0)  # ArduCopter streams nothing unless asked
+    await action.arm()
+    await first(telemetry[2].subscribe_armed(), bool)
+    # The others received the same datagram on the shared port and ignored it.
+    for sid in (1, 3):
+        assert not await first(telemetry[sid].subscribe_armed(), lambda _: True)
+    assert fleet.vehicles[2] is not fleet.vehicles[1]
+    positions = {sid: await first(t.subscribe_position(), lambda p: not math.isnan(p.longitude_deg))
+                 for sid, t in telemetry.items()}
+    # Homes are 2 m apart eastwards (fleet_setups): MAVSDK sees three different vehicles.
+    east_1 = _north_east_m(positions[1].latitude_deg, positions[1].longitude_deg,
+                           positions[2].latitude_deg, positions[2].longitude_deg)[1]
+    assert east_1 == pytest.approx(-2.0, abs=0.3)
