@@ -20,6 +20,7 @@ from gcs.errors import ConfigError, GcsError, GeometryError
 if TYPE_CHECKING:
     from gcs.control.density import Density
     from gcs.control.region import ConvexRegion
+    from gcs.mavlink.signing import SigningKey
 
 LAWS = ("paper", "shared-gain", "lloyd")
 AUTOPILOTS = ("arducopter", "px4")
@@ -98,14 +99,26 @@ class ControlConfig:
 
 
 @dataclass(frozen=True)
+class SigningConfig:
+    """MAVLink 2 signing (``link.signing``): the key file (never a key inline; see
+    ``gcs.mavlink.signing`` for its formats and the permission check), whether unsigned telemetry
+    is refused, and the link id we sign with. ``key`` is loaded from the file at validation."""
+    key_file: Path
+    key: SigningKey = field(repr=False, compare=False)
+    require: bool = True
+    link_id: int = 0
+
+
+@dataclass(frozen=True)
 class LinkConfig:
-    """The shared MAVLink endpoint and link timing."""
+    """The shared MAVLink endpoint and link timing; ``signing`` None: frames are not signed."""
     connection: str | None = None
     gcs_system_id: int = 255
     heartbeat_timeout_s: float = 3.0
     telemetry_rate_hz: float = 10.0
     command_timeout_s: float = 1.0
     command_retries: int = 3
+    signing: SigningConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -179,7 +192,7 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
     base = Path(base_dir)
     root = cc.Section(mapping, "", TOP_KEYS)
     control = _parse_control(cc.Section(root.raw("control", {}), "control", _fields(ControlConfig)))
-    link = _parse_link(cc.Section(root.raw("link", {}), "link", _fields(LinkConfig)))
+    link = _parse_link(cc.Section(root.raw("link", {}), "link", _fields(LinkConfig)), base)
     origin = None
     if root.has("origin"):
         sec = cc.Section(root.raw("origin"), "origin", _fields(OriginConfig))
@@ -276,10 +289,34 @@ def _parse_control(sec: cc.Section) -> ControlConfig:
         arrive_radius_m=_f(sec.number("arrive_radius_m", d.arrive_radius_m, gt=0.0)))
 
 
-def _parse_link(sec: cc.Section) -> LinkConfig:
+def _parse_signing(raw: object, base: Path) -> SigningConfig | None:
+    from gcs.mavlink.signing import SigningKey, SigningKeyError
+
+    if raw is None:
+        return None
+    if isinstance(raw, dict) and "key" in raw:
+        raise ConfigError("link.signing.key", "a signing key is never given inline in the config: put "
+                                              "it in a file readable only by you (chmod 600) and set "
+                                              "link.signing.key_file")
+    sec = cc.Section(raw, "link.signing", ("key_file", "require", "link_id"))
+    key_file = _path(sec, "key_file", base)
+    assert key_file is not None
+    try:
+        key = SigningKey.from_file(key_file)
+    except SigningKeyError as exc:
+        raise ConfigError("link.signing.key_file", str(exc)) from None
+    require = sec.raw("require", True)
+    if not isinstance(require, bool):
+        raise ConfigError("link.signing.require", f"expected true or false, got {cc.type_name(require)}")
+    return SigningConfig(key_file=key_file, key=key, require=require,
+                         link_id=_i(sec.integer("link_id", 0, ge=0, le=255)))
+
+
+def _parse_link(sec: cc.Section, base: Path) -> LinkConfig:
     d = LinkConfig()
     conn = sec.raw("connection", None)
     return LinkConfig(
+        signing=_parse_signing(sec.raw("signing", None), base),
         connection=None if conn is None else cc.check_connection(conn, "link.connection"),
         gcs_system_id=_i(sec.integer("gcs_system_id", d.gcs_system_id, ge=1, le=255)),
         heartbeat_timeout_s=_f(sec.number("heartbeat_timeout_s", d.heartbeat_timeout_s, gt=0.0)),

@@ -35,6 +35,7 @@ from gcs.mavlink.autopilots import AutopilotKind, arm_params, profile_for
 from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
 from gcs.mavlink.commands import CommandHandle, CommandTracker
 from gcs.mavlink.messages import CommandAck, Heartbeat
+from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
 from gcs.mission import ActionResult, Arm, Disarm, Land, MissionPlanner, Observation, SetMode, Takeoff
 from gcs.mission_types import Action, FLYING_PHASES
@@ -45,6 +46,9 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 
 HEARTBEAT_PERIOD_S = 1.0
+DEFAULT_SIGNING_EPOCH_UNIX_S = 1_767_225_600.0
+"""Unix time at mission time 0 for signing timestamps in virtual runs (2026-01-01T00:00:00Z, as
+``vehicle_sim.signing``); ``gcs.service`` sets the wall clock's with ``signing_epoch_unix_s``."""
 ALTITUDE_GAIN_1_S = 1.0
 """Proportional gain of the altitude hold: climb rate (m/s) per metre of altitude error."""
 MAX_CLIMB_M_S = 0.5
@@ -71,6 +75,10 @@ class GroundStation:
                  metrics_period_s: float = 1.0) -> None:
         self.cfg = cfg
         self.codec = MavlinkCodec(src_system=cfg.link.gcs_system_id)
+        sig = cfg.link.signing
+        self.signing = None if sig is None else LinkSigner(sig.key, link_id=sig.link_id, require=sig.require)
+        """MAVLink 2 signing of everything sent and received (None: off, and no cost)."""
+        self.signing_epoch_unix_s = DEFAULT_SIGNING_EPOCH_UNIX_S
         self.tlog, self.tlog_offset_s = tlog, tlog_offset_s
         self.region = build_region(cfg)
         self.density = build_density(cfg)
@@ -141,6 +149,8 @@ class GroundStation:
         else:
             frames = self.codec.decode_frames(data)
         self.counters["datagrams_in"] += 1
+        if self.signing is not None:
+            frames = self._authenticated(frames, source, now_s)
         for frame in frames:
             if self.tlog is not None:
                 self.tlog.write_datagram(frame.raw, self.tlog_offset_s + now_s)
@@ -340,11 +350,38 @@ class GroundStation:
         self._outbox = []
         for violation in self.invariants.check_outgoing(self._tick_s, out):
             self._events.append(violation.to_event())
+        if self.signing is not None:
+            out = self._sign_outbox(out)
         return out
 
     def take_events(self) -> list[dict[str, Any]]:
         out, self._events = self._events, []
         return out
+
+    def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
+        """The frames that pass signing; each rejection is counted and recorded as an event."""
+        signing = self.signing
+        assert signing is not None
+        unix_s = self.signing_epoch_unix_s + now_s
+        kept = []
+        for frame in frames:
+            reason = signing.authenticate(frame.raw, unix_s)
+            if reason is None:
+                kept.append(frame)
+                continue
+            self.counters["signing_rejected"] += 1
+            self.counters[f"signing_{reason}"] += 1
+            self._event(now_s, "signing_rejected", frame.message.system_id,
+                        {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
+                         "count": self.counters[f"signing_{reason}"]})
+        return kept
+
+    def _sign_outbox(self, out: list[tuple[bytes, int | None]]) -> list[tuple[bytes, int | None]]:
+        """Every datagram (one frame each) signed, stamped at the latest tick's time."""
+        signing = self.signing
+        assert signing is not None
+        unix_s = self.signing_epoch_unix_s + self._tick_s
+        return [(signing.sign(data, unix_s), sysid) for data, sysid in out]
 
     def take_metrics(self) -> list[dict[str, Any]]:
         out, self._metrics = self._metrics, []

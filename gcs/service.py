@@ -49,6 +49,7 @@ async def run_service(
     its sends took (benchmarks use it).
     """
     cfg = station.cfg
+    station.signing_epoch_unix_s = time.time() - clock.now_s()  # signing timestamps: the wall clock's date
     stop = stop if stop is not None else asyncio.Event()
     connections: list[str] = []
     for conn in [cfg.link.connection] + [v.connection for v in cfg.vehicles]:

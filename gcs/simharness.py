@@ -3,6 +3,7 @@
 ``sim_setups(cfg)`` turns a mission config into ``vehicle_sim`` setups: one simulated vehicle per
 configured vehicle, with its home (the base station x_B) projected from the mission origin, its
 personality, and the ``sim:`` section's battery knobs (worn pack, sensor bias) and link faults.
+With ``link.signing`` the vehicles hold the mission's key and require signed input as it does.
 
 ``VirtualMission`` runs a ``GroundStation`` and those vehicles in lockstep on a virtual clock:
 every step the vehicles advance, their datagrams (real MAVLink bytes) go through their fault
@@ -22,7 +23,7 @@ from gcs.config import MissionConfig
 from gcs.core import GroundStation, TlogSink
 from gcs.geo import GeoOrigin, ned_m_to_latlon
 from vehicle_sim.faults import PERFECT_LINK, Faults
-from vehicle_sim.params import BatteryParams, VehicleParams
+from vehicle_sim.params import BatteryParams, SigningParams, VehicleParams
 from vehicle_sim.runner import FleetStepper, VehicleSetup
 
 DEFAULT_SIM_ORIGIN = GeoOrigin(47.3977, 8.5456, 0.0)
@@ -33,6 +34,8 @@ def sim_setups(cfg: MissionConfig, faults: Mapping[int, Faults] | None = None,
                telemetry_rate_hz: float | None = None) -> list[VehicleSetup]:
     """One simulated vehicle per configured vehicle, homed at its base station."""
     origin = DEFAULT_SIM_ORIGIN if cfg.origin is None else GeoOrigin(cfg.origin.lat_deg, cfg.origin.lon_deg, cfg.origin.alt_m)
+    sig = cfg.link.signing
+    signing = None if sig is None else SigningParams(key=sig.key.secret, require=sig.require)
     setups = []
     for v in cfg.vehicles:
         lat, lon = ned_m_to_latlon(v.base_ned_m, origin)
@@ -42,7 +45,8 @@ def sim_setups(cfg: MissionConfig, faults: Mapping[int, Faults] | None = None,
             battery = replace(battery, capacity_scale=knobs.capacity_scale, voltage_bias_v=knobs.voltage_bias_v)
         params = VehicleParams(system_id=v.system_id, personality=v.autopilot, home_lat_deg=float(lat),
                                home_lon_deg=float(lon), home_alt_m=origin.alt_m, battery=battery,
-                               swap_s=cfg.mission.swap_s, gcs_system_id=cfg.link.gcs_system_id)
+                               swap_s=cfg.mission.swap_s, gcs_system_id=cfg.link.gcs_system_id,
+                               signing=signing)
         setups.append(VehicleSetup(params=params, faults=(faults or {}).get(v.system_id, PERFECT_LINK)))
     return setups
 

@@ -3,6 +3,7 @@
 ```yaml
 origin: {lat_deg: 47.3977, lon_deg: 8.5456, alt_m: 0.0}
 seed: 1                      # optional, default 1
+signing: {key_file: fleet.key, require: true, link_id: 0}   # optional MAVLink 2 signing, all vehicles
 defaults:                    # optional; merged under every vehicle (vehicle keys win)
   personality: arducopter
   battery: {capacity_scale: 1.0, voltage_bias_v: 0.0, cell_noise_v: 0.002}
@@ -26,7 +27,9 @@ vehicles:
       takeoff_alt_m: 2.0
       dynamics: {max_speed_xy_m_s: 2.0}
 ```
-Every error is a `FleetConfigError` (a ValueError) whose `field` is the path of the offending key,
+`signing` (top level, or per vehicle to override): the key file is relative to the YAML's directory
+(32 raw bytes, 64 hex digits or a passphrase; refused if group/world readable); a key inline is
+refused. Every error is a `FleetConfigError` (a ValueError) whose `field` is the path of the offending key,
 e.g. ``vehicles[2].faults.loss_prob``. Homes given in metres are placed by `vehicle_sim.geo` (the
 equirectangular tangent plane of docs/DESIGN.md, the ground station's formula; no import of `gcs`).
 """
@@ -34,7 +37,7 @@ equirectangular tangent plane of docs/DESIGN.md, the ground station's formula; n
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -42,7 +45,8 @@ import yaml
 
 from vehicle_sim import geo
 from vehicle_sim.faults import Direction, Faults
-from vehicle_sim.params import PERSONALITIES, BatteryParams, DynamicsParams, VehicleParams
+from vehicle_sim.params import PERSONALITIES, BatteryParams, DynamicsParams, SigningParams, VehicleParams
+from vehicle_sim.signing import load_key_file
 
 EARTH_RADIUS_M = geo.EARTH_RADIUS_M
 
@@ -244,7 +248,31 @@ def parse_faults(value: Any, path: str) -> Faults:
     return Faults(**kwargs)
 
 
-_VEHICLE_KEYS = {"system_id", "personality", "home", "port", "battery", "faults", "params"}
+_VEHICLE_KEYS = {"system_id", "personality", "home", "port", "battery", "faults", "params", "signing"}
+
+
+def parse_signing(value: Any, path: str, base_dir: Path) -> SigningParams | None:
+    """Validate a `signing` section (null: no signing) and load its key file."""
+    if value is None:
+        return None
+    section = _mapping(value, path)
+    if "key" in section:
+        raise FleetConfigError(f"{path}.key", "a key is never given inline; put it in a file "
+                                              "(chmod 600) and name it with key_file")
+    _no_unknown(section, {"key_file", "require", "link_id"}, path)
+    key_file = section.get("key_file")
+    if not isinstance(key_file, str) or not key_file:
+        raise FleetConfigError(f"{path}.key_file", f"required: the path of the key file, got {key_file!r}")
+    require = section.get("require", True)
+    if not isinstance(require, bool):
+        raise FleetConfigError(f"{path}.require", f"expected true or false, got {require!r}")
+    link_id = _integer(section.get("link_id", 0), f"{path}.link_id", low=0, high=255)
+    file = Path(key_file) if Path(key_file).is_absolute() else base_dir / key_file
+    try:
+        key = load_key_file(file)
+    except ValueError as exc:
+        raise FleetConfigError(f"{path}.key_file", str(exc)) from None
+    return SigningParams(key=key, require=require, link_id=link_id)
 
 
 def parse_home(value: Any, path: str, origin: Origin) -> tuple[float, float, float, tuple[float, float]]:
@@ -268,7 +296,7 @@ def parse_home(value: Any, path: str, origin: Origin) -> tuple[float, float, flo
     return lat_deg, lon_deg, alt_m, latlon_to_ned(lat_deg, lon_deg, origin)
 
 
-def parse_vehicle(value: Any, path: str, origin: Origin) -> VehicleSpec:
+def parse_vehicle(value: Any, path: str, origin: Origin, base_dir: Path = Path(".")) -> VehicleSpec:
     """Validate one entry of `vehicles` (defaults already merged in)."""
     section = _mapping(value, path)
     _no_unknown(section, _VEHICLE_KEYS, path)
@@ -288,6 +316,8 @@ def parse_vehicle(value: Any, path: str, origin: Origin) -> VehicleSpec:
     vehicle_params = build_vehicle_params(
         system_id, personality, (lat_deg, lon_deg, alt_m), battery,
         _mapping(section.get("params", {}), f"{path}.params"), f"{path}.params")
+    if section.get("signing") is not None:
+        vehicle_params = replace(vehicle_params, signing=parse_signing(section["signing"], f"{path}.signing", base_dir))
     return VehicleSpec(
         system_id=system_id,
         personality=personality,
@@ -302,7 +332,7 @@ def parse_vehicle(value: Any, path: str, origin: Origin) -> VehicleSpec:
     )
 
 
-_OWN_FIELDS = {"system_id", "personality", "home_lat_deg", "home_lon_deg", "home_alt_m"}
+_OWN_FIELDS = {"system_id", "personality", "home_lat_deg", "home_lon_deg", "home_alt_m", "signing"}
 
 
 def _dataclass_fields(cls: type) -> set[str]:
@@ -351,12 +381,16 @@ def _mapping_any(value: Any, path: str) -> Mapping[Any, Any]:
 def parse_fleet_config(document: Any, source: str = "<memory>") -> FleetConfig:
     """Validate a parsed fleet document (the YAML's top-level mapping)."""
     top = _mapping(document, "<top level>")
-    _no_unknown(top, {"origin", "seed", "defaults", "vehicles"}, "")
+    _no_unknown(top, {"origin", "seed", "defaults", "vehicles", "signing"}, "")
     if "origin" not in top:
         raise FleetConfigError("origin", "required")
     origin = parse_origin(top["origin"])
     seed = _integer(top.get("seed", 1), "seed", low=0, high=2**63 - 1)
     defaults = _mapping(top.get("defaults", {}), "defaults")
+    base_dir = Path(source).parent if source != "<memory>" else Path(".")
+    if top.get("signing") is not None:
+        parse_signing(top["signing"], "signing", base_dir)  # errors name the top-level field
+        defaults = {**defaults, "signing": top["signing"]}
     _no_unknown(defaults, _VEHICLE_KEYS - {"system_id", "port", "home"}, "defaults")
     raw_vehicles = top.get("vehicles")
     if not isinstance(raw_vehicles, list) or not raw_vehicles:
@@ -366,7 +400,7 @@ def parse_fleet_config(document: Any, source: str = "<memory>") -> FleetConfig:
     seen_ports: dict[int, int] = {}
     for index, raw in enumerate(raw_vehicles):
         path = f"vehicles[{index}]"
-        vehicle = parse_vehicle(_merge(defaults, _mapping(raw, path)), path, origin)
+        vehicle = parse_vehicle(_merge(defaults, _mapping(raw, path)), path, origin, base_dir)
         if vehicle.system_id in seen_ids:
             raise FleetConfigError(f"{path}.system_id",
                                    f"{vehicle.system_id} already used by vehicles[{seen_ids[vehicle.system_id]}]")

@@ -94,6 +94,22 @@ class BatteryParams:
 
 
 @dataclass(frozen=True, slots=True)
+class SigningParams:
+    """MAVLink 2 signing of one vehicle (`vehicle_sim.signing`): the 32-byte secret (never shown
+    in a repr), whether unsigned input is refused (`require`), and the link id it signs with."""
+
+    key: bytes = field(repr=False)
+    require: bool = True
+    link_id: int = 0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.key, bytes) or len(self.key) != 32:
+            raise ValueError("SigningParams.key must be 32 bytes")
+        if not 0 <= self.link_id <= 255:
+            raise ValueError("SigningParams.link_id must be in 0..255")
+
+
+@dataclass(frozen=True, slots=True)
 class VehicleParams:
     """Everything one `SimVehicle` needs. Units in the names; angles in degrees at the edges.
 
@@ -103,6 +119,8 @@ class VehicleParams:
     Failsafe: `low_battery_action` is "none" (default: the ground station decides), "land" or
     "rtl"; the ArduPilot trigger is `low_voltage_v` held for `low_battery_timer_s`, the PX4 one is
     the remaining charge below `low_remaining_frac`.
+    `signing`: None (no signing) or the vehicle's key and policy; with it every frame sent is
+    signed and, with `require`, unsigned or wrongly signed input and replays are rejected.
     """
 
     system_id: int = 1
@@ -132,6 +150,7 @@ class VehicleParams:
     low_battery_timer_s: float = 10.0
     low_battery_action: str = "none"
     gcs_system_id: int = 255
+    signing: SigningParams | None = None
 
     def __post_init__(self) -> None:
         if self.personality not in PERSONALITIES:

@@ -434,6 +434,10 @@ class SimFleet:
             self.clock.restart()  # vehicle time 0 = first start, not construction
         if not self._ever_started:
             self._sim_s = self.clock.now_s()
+            epoch_unix_s = time.time() - self._sim_s  # signing timestamps: the wall clock's date
+            for vehicle in self.stepper.vehicles.values():
+                if getattr(vehicle, "signer", None) is not None:
+                    vehicle.signer.epoch_unix_s = epoch_unix_s
         self._ever_started = True
         now = self.now_s
         stepper = self.stepper

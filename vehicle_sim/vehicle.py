@@ -12,7 +12,7 @@ Public surface: `receive`, `advance`, `reboot(now_s)`, `set_stream_rate(msg_id, 
 `stream_rates_hz()`; read-only views `system_id`, `time_s`, `mode_name`, `armed`, `landed`,
 `voltage_v` (true pack voltage), `state` (`dynamics.DynState`), `battery` (`battery.BatteryState`),
 `autopilot` (`autopilot.Autopilot`: settings, mode), `counters` (`SimCounters`), `events`
-(`SimEvent` list) and `last_gcs_heartbeat_s`.
+(`SimEvent` list), `last_gcs_heartbeat_s` and `signer` (`signing.VehicleSigner`, None unsigned).
 Sent from component 1: HEARTBEAT at 1 Hz; SYS_STATUS, GPS_RAW_INT, ATTITUDE, LOCAL_POSITION_NED,
 GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION, EXTENDED_SYS_STATE at requested rates
 (SET_MESSAGE_INTERVAL; REQUEST_DATA_STREAM on ArduCopter; REQUEST_MESSAGE once); AUTOPILOT_VERSION
@@ -37,6 +37,7 @@ from vehicle_sim.protocol import (CAPABILITIES, DATA_STREAMS, IGNORE_POS, IGNORE
                                   IGNORE_YAW_RATE, NO_EXT_CELLS, ON_REQUEST_ONLY, SENSORS, SETPOINT_FRAMES,
                                   SEVERITY, STREAMABLE_MESSAGES, UINT16_MAX, UNUSED_CELLS,
                                   addressed_elsewhere)
+from vehicle_sim.signing import VehicleSigner
 
 __all__ = ["SimVehicle", "SimCounters", "SimEvent", "STREAMABLE_MESSAGES"]
 
@@ -59,6 +60,7 @@ class SimCounters:
     low_battery_warnings: int = 0
     failsafes: int = 0
     reboots: int = 0
+    signing_rejected: int = 0          # dropped by signing (per reason: signer.counters)
 
     def as_dict(self) -> dict[str, int]:
         return dict(vars(self))
@@ -67,7 +69,8 @@ class SimCounters:
 @dataclass(frozen=True, slots=True)
 class SimEvent:
     """t_s: caller's clock; kind: 'swap' | 'depleted' | 'low_battery' | 'critical_battery' |
-    'failsafe' | 'rejected' | 'landed' | 'disarmed' | 'crash' | 'reboot'; text as in STATUSTEXT."""
+    'failsafe' | 'rejected' | 'landed' | 'disarmed' | 'crash' | 'reboot' | 'signing_rejected'
+    (not sent; text: the reason); text as in STATUSTEXT."""
 
     t_s: float
     kind: str
@@ -120,6 +123,7 @@ class SimVehicle:
         self._next_any_us = 0
         self._reset_streams()
         self.last_gcs_heartbeat_s: float | None = None
+        self.signer = VehicleSigner(params.signing) if params.signing is not None else None
 
     # ---- public API ----------------------------------------------------------------------
     @property
@@ -171,6 +175,8 @@ class SimVehicle:
                 continue
             framed += len(msg.get_msgbuf())
             self.counters.received_messages += 1
+            if self.signer is not None and self._signing_rejected(msg, now_s):
+                continue
             self._inbox.append(_Incoming(t_us, msg))
         # A UDP datagram carries whole frames: a partial frame left at its end is garbage, and is
         # dropped so that it cannot swallow the next datagram's first frame.
@@ -191,7 +197,16 @@ class SimVehicle:
         out = self._out
         self._out = []
         self.counters.sent_frames += len(out)
+        if self.signer is not None:
+            out = self.signer.sign_all(out, now_s)
         return out
+
+    def _signing_rejected(self, msg: Any, now_s: float) -> bool:
+        reason = self.signer.check(bytes(msg.get_msgbuf()), now_s)  # type: ignore[union-attr]
+        if reason is not None:
+            self.counters.signing_rejected += 1
+            self.events.append(SimEvent(now_s, "signing_rejected", reason))
+        return reason is not None
 
     def reboot(self, now_s: float) -> None:
         """Autopilot reboot at now_s: time_boot_ms restarts, stream rates return to defaults, the

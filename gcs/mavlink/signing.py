@@ -1,0 +1,273 @@
+"""MAVLink 2 message signing, pure: keys, sign/verify one frame, replay protection, timestamps.
+
+The MAVLink 2 signing spec (mavlink.io, "Message Signing"): a signed frame has incompatibility flag
+0x01 and 13 bytes after its CRC::
+
+    link_id (1) | timestamp (6, little endian, 10 us units since 2015-01-01 UTC) | signature (6)
+    signature = SHA-256(secret_key (32) + header + payload + CRC + link_id + timestamp)[:6]
+
+The CRC is computed over the header *with* the signed flag set, so signing an unsigned frame
+rewrites byte 2 and the CRC. Replay protection is per stream (system id, component id, link id):
+a timestamp must be strictly greater than the last accepted one of its stream, and a stream seen
+for the first time must not be more than one minute older than the receiver's own timestamp.
+Unlike pymavlink, a stream's timestamp advances only once the signature has been checked, so a
+forged frame cannot push a genuine stream into "replay".
+
+Key files (``SigningKey.from_file``), the formats MAVProxy, QGroundControl and Mission Planner
+produce or accept:
+
+- exactly 32 bytes: the raw secret key;
+- 64 hexadecimal digits (surrounding whitespace and a trailing newline allowed): the key in hex;
+- anything else: a passphrase (UTF-8, the trailing line ending removed), the key being
+  SHA-256(passphrase) as MAVProxy's ``signing setup PASSPHRASE`` and QGC derive it. A passphrase
+  of exactly 32 bytes with no newline reads as a raw key: end the file with a newline.
+
+A key file readable by group or others (``mode & 0o077``) is refused. Nothing here reads a clock:
+timestamps come from ``timestamp_from_unix_s(now)`` with the caller's time.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import os
+import stat
+import string
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as _mavlink2
+
+from gcs.errors import GcsError
+
+KEY_LEN = 32
+SIGNATURE_LEN = 13
+IFLAG_SIGNED = 0x01
+MAGIC_V2 = 0xFD
+HEADER_LEN = 10
+CHECKSUM_LEN = 2
+MAVLINK_EPOCH_UNIX_S = 1_420_070_400
+"""2015-01-01T00:00:00Z as Unix seconds: timestamp 0 of MAVLink signing."""
+TIMESTAMP_UNITS_PER_S = 100_000
+"""The signing timestamp counts 10 us units."""
+NEW_STREAM_WINDOW = 60 * TIMESTAMP_UNITS_PER_S
+"""How much older than our own timestamp a new stream's first timestamp may be (one minute)."""
+TIMESTAMP_MAX = (1 << 48) - 1
+
+REASONS = ("unsigned", "bad_signature", "replay", "old_stream", "malformed")
+"""Why a frame is rejected: no signature; a signature that does not match the key (wrong key or
+tampered bytes); a timestamp not above its stream's last one; a new stream's timestamp more than a
+minute behind ours; not a whole MAVLink 2 frame."""
+
+_SIG_TAIL = struct.Struct("<BQ")
+_CRC = struct.Struct("<H")
+_CRC_EXTRA: dict[int, int] = {msg_id: t.crc_extra for msg_id, t in _mavlink2.mavlink_map.items()}
+
+try:  # pymavlink's own fast CRC (fastcrc is a pymavlink dependency)
+    from fastcrc import crc16 as _fastcrc16
+
+    def _x25(data: bytes) -> int:
+        return int(_fastcrc16.mcrf4xx(data))
+except ImportError:  # pragma: no cover - pure-Python fallback
+    def _x25(data: bytes) -> int:
+        return int(_mavlink2.x25crc(data).crc)
+
+
+class SigningKeyError(GcsError, ValueError):
+    """A signing key file cannot be used (missing, unreadable, too open, empty); names the path."""
+
+    def __init__(self, path: Path | str, message: str) -> None:
+        self.path = Path(path)
+        super().__init__(f"signing key file {path}: {message}")
+
+
+@dataclass(frozen=True)
+class SigningKey:
+    """A 32-byte MAVLink signing secret; ``fmt`` says how it was read. The repr hides the secret."""
+
+    secret: bytes = field(repr=False)
+    fmt: str = "raw"
+
+    def __post_init__(self) -> None:
+        if len(self.secret) != KEY_LEN:
+            raise ValueError(f"a signing key is {KEY_LEN} bytes, got {len(self.secret)}")
+
+    @classmethod
+    def from_passphrase(cls, passphrase: str) -> SigningKey:
+        """SHA-256 of the UTF-8 passphrase (MAVProxy ``signing setup``, QGroundControl)."""
+        if not passphrase:
+            raise ValueError("empty passphrase")
+        return cls(hashlib.sha256(passphrase.encode("utf-8")).digest(), "passphrase")
+
+    @classmethod
+    def from_bytes(cls, data: bytes) -> SigningKey:
+        """A key file's contents: 32 raw bytes, 64 hex digits, or a passphrase (module docstring)."""
+        if len(data) == KEY_LEN:
+            return cls(bytes(data), "raw")
+        text = data.strip()
+        if len(text) == 2 * KEY_LEN and all(chr(c) in string.hexdigits for c in text):
+            return cls(bytes.fromhex(text.decode("ascii")), "hex")
+        try:
+            passphrase = data.decode("utf-8").rstrip("\r\n")
+        except UnicodeDecodeError:
+            raise ValueError(f"not 32 raw bytes, 64 hex digits or a UTF-8 passphrase ({len(data)} bytes)") from None
+        if not passphrase.strip():
+            raise ValueError("the file is empty (expected 32 raw bytes, 64 hex digits or a passphrase)")
+        return cls.from_passphrase(passphrase)
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike[str]) -> SigningKey:
+        """Read a key file, refusing one that group or others may read (fix: ``chmod 600``)."""
+        p = Path(path)
+        try:
+            st = p.stat()
+        except FileNotFoundError:
+            raise SigningKeyError(p, "does not exist") from None
+        except OSError as exc:
+            raise SigningKeyError(p, f"cannot stat: {exc.strerror or exc}") from exc
+        if not stat.S_ISREG(st.st_mode):
+            raise SigningKeyError(p, "is not a regular file")
+        if st.st_mode & 0o077:
+            raise SigningKeyError(p, f"is readable by group or others (mode {stat.S_IMODE(st.st_mode):04o}); "
+                                     f"run 'chmod 600 {p}' so that only its owner can read it")
+        try:
+            data = p.read_bytes()
+        except OSError as exc:
+            raise SigningKeyError(p, f"cannot read: {exc.strerror or exc}") from exc
+        try:
+            return cls.from_bytes(data)
+        except ValueError as exc:
+            raise SigningKeyError(p, str(exc)) from None
+
+
+def timestamp_from_unix_s(unix_s: float) -> int:
+    """The signing timestamp (10 us units since 2015-01-01 UTC) of a Unix time in seconds."""
+    ts = int((unix_s - MAVLINK_EPOCH_UNIX_S) * TIMESTAMP_UNITS_PER_S)
+    return min(max(ts, 0), TIMESTAMP_MAX)
+
+
+def frame_length(frame: bytes) -> int | None:
+    """Length a MAVLink 2 frame at the start of ``frame`` claims (with its signature), or None."""
+    if len(frame) < HEADER_LEN + CHECKSUM_LEN or frame[0] != MAGIC_V2:
+        return None
+    return HEADER_LEN + frame[1] + CHECKSUM_LEN + (SIGNATURE_LEN if frame[2] & IFLAG_SIGNED else 0)
+
+
+def signature_fields(frame: bytes) -> tuple[int, int] | None:
+    """(link_id, timestamp) of a signed frame, None if it is not one whole signed frame."""
+    if frame_length(frame) != len(frame) or not frame[2] & IFLAG_SIGNED:
+        return None
+    link_id, ts = _SIG_TAIL.unpack(frame[-SIGNATURE_LEN:-6] + b"\x00\x00")
+    return link_id, ts
+
+
+def sign_frame(frame: bytes, key: SigningKey, link_id: int, timestamp: int) -> bytes:
+    """``frame`` (one MAVLink 2 frame, signed or not) signed with ``key`` at ``timestamp``.
+
+    Sets the signed flag, recomputes the CRC (it covers the flag) and appends the 13 bytes;
+    an existing signature is replaced. Raises ValueError for anything but one whole v2 frame."""
+    n = frame_length(frame)
+    if n is None or n != len(frame):
+        raise ValueError(f"not one whole MAVLink 2 frame ({len(frame)} bytes)")
+    if not 0 <= link_id <= 255 or not 0 <= timestamp <= TIMESTAMP_MAX:
+        raise ValueError(f"link_id {link_id} or timestamp {timestamp} out of range")
+    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
+    crc_extra = _CRC_EXTRA.get(msg_id)
+    if crc_extra is None:
+        raise ValueError(f"unknown message id {msg_id}")
+    body_end = HEADER_LEN + frame[1]
+    body = bytearray(frame[:body_end])
+    body[2] |= IFLAG_SIGNED
+    body += _CRC.pack(_x25(bytes(body[1:]) + bytes((crc_extra,))))
+    body += _SIG_TAIL.pack(link_id, timestamp)[:7]
+    body += hashlib.sha256(key.secret + body).digest()[:6]
+    return bytes(body)
+
+
+def verify_frame(frame: bytes, key: SigningKey) -> tuple[bool, str]:
+    """Whether ``frame``'s signature is ``key``'s: (True, 'ok') or (False, reason).
+
+    Reasons: 'malformed' (not one whole v2 frame), 'unsigned', 'bad_signature'. The CRC is the
+    decoder's business; timestamps are :class:`ReplayGuard`'s."""
+    n = frame_length(frame)
+    if n is None or n != len(frame):
+        return False, "malformed"
+    if not frame[2] & IFLAG_SIGNED:
+        return False, "unsigned"
+    expected = hashlib.sha256(key.secret + frame[:-6]).digest()[:6]
+    if not hmac.compare_digest(expected, frame[-6:]):
+        return False, "bad_signature"
+    return True, "ok"
+
+
+class ReplayGuard:
+    """Per-stream last accepted timestamps, keyed (system id, component id, link id)."""
+
+    def __init__(self) -> None:
+        self.last: dict[tuple[int, int, int], int] = {}
+
+    def check(self, stream: tuple[int, int, int], timestamp: int, own_timestamp: int) -> str | None:
+        """None if ``timestamp`` is acceptable on ``stream``, else 'replay' or 'old_stream'."""
+        last = self.last.get(stream)
+        if last is None:
+            return "old_stream" if timestamp + NEW_STREAM_WINDOW < own_timestamp else None
+        return "replay" if timestamp <= last else None
+
+    def accept(self, stream: tuple[int, int, int], timestamp: int) -> None:
+        """Record ``timestamp`` as the stream's last (call once the signature is verified)."""
+        self.last[stream] = timestamp
+
+
+@dataclass
+class LinkSigner:
+    """One endpoint's signing state: signs what it sends, authenticates what it receives.
+
+    ``timestamp`` is the last one used or accepted; each signed frame gets
+    ``max(timestamp + 1, timestamp_from_unix_s(now_unix_s))`` (strictly increasing, and never
+    behind an accepted peer: the spec's rules). ``require``: unsigned frames are rejected;
+    without it they pass (counted ``unsigned_accepted``), a wrongly signed one never does.
+    """
+
+    key: SigningKey
+    link_id: int = 0
+    require: bool = True
+    timestamp: int = 0
+    guard: ReplayGuard = field(default_factory=ReplayGuard)
+    counters: Counter[str] = field(default_factory=Counter)
+
+    def next_timestamp(self, now_unix_s: float) -> int:
+        ts = max(self.timestamp + 1, timestamp_from_unix_s(now_unix_s))
+        self.timestamp = ts
+        return ts
+
+    def sign(self, frame: bytes, now_unix_s: float) -> bytes:
+        """``frame`` signed with the next timestamp."""
+        self.counters["signed"] += 1
+        return sign_frame(frame, self.key, self.link_id, self.next_timestamp(now_unix_s))
+
+    def authenticate(self, frame: bytes, now_unix_s: float) -> str | None:
+        """None if ``frame`` (one whole v2 frame) is to be accepted, else the rejection reason."""
+        if len(frame) > 2 and not frame[2] & IFLAG_SIGNED:
+            if self.require:
+                self.counters["unsigned"] += 1
+                return "unsigned"
+            self.counters["unsigned_accepted"] += 1
+            return None
+        ok, reason = verify_frame(frame, self.key)
+        if not ok:
+            self.counters[reason] += 1
+            return reason
+        link_id, ts = _SIG_TAIL.unpack(frame[-SIGNATURE_LEN:-6] + b"\x00\x00")
+        stream = (frame[5], frame[6], link_id)
+        own = max(self.timestamp, timestamp_from_unix_s(now_unix_s))
+        reason_ts = self.guard.check(stream, ts, own)
+        if reason_ts is not None:
+            self.counters[reason_ts] += 1
+            return reason_ts
+        self.guard.accept(stream, ts)
+        if ts > self.timestamp:
+            self.timestamp = ts
+        self.counters["verified"] += 1
+        return None

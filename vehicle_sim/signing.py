@@ -1,0 +1,152 @@
+"""MAVLink 2 message signing for the simulated vehicles (the spec as ``gcs.mavlink.signing`` has it;
+vehicle_sim does not import gcs, and tests check both against pymavlink's implementation).
+
+A signed frame carries incompatibility flag 0x01 and, after its CRC, link_id (1 byte), a 48-bit
+timestamp (10 us units since 2015-01-01 UTC) and SHA-256(key + frame up to the timestamp)[:6].
+``VehicleSigner`` signs every frame a vehicle sends and authenticates every frame it receives:
+with ``require`` an unsigned frame is rejected ('unsigned'); a wrong signature ('bad_signature'),
+a timestamp not above its (system, component, link) stream's last ('replay') or a new stream more
+than a minute behind the vehicle's own timestamp ('old_stream') always are.
+
+Key files: 32 raw bytes, 64 hex digits, or a passphrase (key = SHA-256 of it, as MAVProxy and
+QGroundControl derive it); a file readable by group or others is refused (``chmod 600``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import stat
+import string
+import struct
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from vehicle_sim.mavframe import mavlink
+from vehicle_sim.params import SigningParams
+
+try:  # pymavlink's own fast CRC (fastcrc is a pymavlink dependency)
+    from fastcrc import crc16 as _fastcrc16
+
+    def crc16(data: bytes) -> int:
+        return int(_fastcrc16.mcrf4xx(data))
+except ImportError:  # pragma: no cover - pure-Python fallback
+    def crc16(data: bytes) -> int:
+        return int(mavlink.x25crc(data).crc)
+
+KEY_LEN = 32
+SIGNATURE_LEN = 13
+IFLAG_SIGNED = 0x01
+MAVLINK_EPOCH_UNIX_S = 1_420_070_400
+UNITS_PER_S = 100_000
+NEW_STREAM_WINDOW = 60 * UNITS_PER_S
+DEFAULT_EPOCH_UNIX_S = 1_767_225_600.0
+"""Unix time at vehicle time 0 unless the runner sets the real one (2026-01-01T00:00:00Z)."""
+
+_SIG_TAIL = struct.Struct("<BQ")
+_CRC = struct.Struct("<H")
+_CRC_EXTRA = {msg_id: t.crc_extra for msg_id, t in mavlink.mavlink_map.items()}
+
+
+def key_from_bytes(data: bytes) -> bytes:
+    """The 32-byte secret of a key file's contents (raw, hex or passphrase); ValueError if none."""
+    if len(data) == KEY_LEN:
+        return bytes(data)
+    text = data.strip()
+    if len(text) == 2 * KEY_LEN and all(chr(c) in string.hexdigits for c in text):
+        return bytes.fromhex(text.decode("ascii"))
+    try:
+        passphrase = data.decode("utf-8").rstrip("\r\n")
+    except UnicodeDecodeError:
+        raise ValueError("not 32 raw bytes, 64 hex digits or a UTF-8 passphrase") from None
+    if not passphrase.strip():
+        raise ValueError("empty key file")
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+def load_key_file(path: str | Path) -> bytes:
+    """The secret in ``path``; ValueError naming the path (missing, group/world readable, empty)."""
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as exc:
+        raise ValueError(f"signing key file {p}: cannot open ({exc.strerror or exc})") from None
+    if st.st_mode & 0o077:
+        raise ValueError(f"signing key file {p} is readable by group or others "
+                         f"(mode {stat.S_IMODE(st.st_mode):04o}); run 'chmod 600 {p}'")
+    try:
+        return key_from_bytes(p.read_bytes())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"signing key file {p}: {exc}") from None
+
+
+def timestamp_from_unix_s(unix_s: float) -> int:
+    return max(0, int((unix_s - MAVLINK_EPOCH_UNIX_S) * UNITS_PER_S))
+
+
+def sign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
+    """One unsigned (or signed: re-signed) MAVLink 2 frame, signed; flag set and CRC redone."""
+    end = 10 + frame[1]
+    body = bytearray(frame[:end])
+    body[2] |= IFLAG_SIGNED
+    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
+    body += _CRC.pack(crc16(bytes(body[1:]) + bytes((_CRC_EXTRA[msg_id],))))
+    body += _SIG_TAIL.pack(link_id, timestamp)[:7]
+    body += hashlib.sha256(key + body).digest()[:6]
+    return bytes(body)
+
+
+@dataclass
+class VehicleSigner:
+    """Signing state of one vehicle: its timestamp, the streams it has accepted, counters.
+
+    Times passed in are the vehicle's caller clock (``now_s``); ``epoch_unix_s`` is the Unix time
+    at its 0 (a fixed date in virtual time; the UDP runner sets the wall clock's), so timestamps
+    are ``epoch_unix_s + now_s`` as 10 us units since 2015, never decreasing."""
+
+    params: SigningParams
+    epoch_unix_s: float = DEFAULT_EPOCH_UNIX_S
+    timestamp: int = 0
+    streams: dict[tuple[int, int, int], int] = field(default_factory=dict)
+    counters: Counter[str] = field(default_factory=Counter)
+
+    def sign_all(self, frames: list[bytes], now_s: float) -> list[bytes]:
+        """Each frame (one MAVLink 2 frame each) signed with the next timestamp."""
+        ts = max(self.timestamp, timestamp_from_unix_s(self.epoch_unix_s + now_s) - 1)
+        key, link_id = self.params.key, self.params.link_id
+        out = []
+        for frame in frames:
+            ts += 1
+            out.append(sign_frame(frame, key, link_id, ts))
+        self.timestamp = ts
+        self.counters["signed"] += len(frames)
+        return out
+
+    def check(self, frame: bytes, now_s: float) -> str | None:
+        """None to accept ``frame`` (its exact bytes), else why it is rejected (counted)."""
+        reason = self._reason(frame, now_s)
+        self.counters[reason or "verified"] += 1
+        return reason
+
+    def _reason(self, frame: bytes, now_s: float) -> str | None:
+        if len(frame) < 12 or frame[0] != 0xFD or not frame[2] & IFLAG_SIGNED:
+            return "unsigned" if self.params.require else None
+        if len(frame) != 10 + frame[1] + 2 + SIGNATURE_LEN:
+            return "bad_signature"
+        expected = hashlib.sha256(self.params.key + frame[:-6]).digest()[:6]
+        if not hmac.compare_digest(expected, frame[-6:]):
+            return "bad_signature"
+        link_id, ts = _SIG_TAIL.unpack(frame[-SIGNATURE_LEN:-6] + b"\x00\x00")
+        stream = (frame[5], frame[6], link_id)
+        last = self.streams.get(stream)
+        if last is None:
+            own = max(self.timestamp, timestamp_from_unix_s(self.epoch_unix_s + now_s))
+            if ts + NEW_STREAM_WINDOW < own:
+                return "old_stream"
+        elif ts <= last:
+            return "replay"
+        self.streams[stream] = ts
+        if ts > self.timestamp:
+            self.timestamp = ts
+        return None
