@@ -3,7 +3,8 @@
 ``run_service`` opens every connection the config names (the link's and any per-vehicle one),
 feeds received bytes to the sans-I/O ``GroundStation`` stamped with the mission clock, ticks it at
 the control rate, routes its datagrams (to the address a vehicle last spoke from; before that, to
-the endpoint the vehicle is configured on), and writes events, metrics and the .tlog. On a stop
+the endpoint the vehicle is configured on), and writes events, metrics, the .tlog and, with a
+``journal`` (``gcs.journal``), the mission journal after every tick that logged events. On a stop
 request (Ctrl-C, SIGTERM or the ``stop`` event) it asks the mission to land or return every
 airborne vehicle and keeps ticking until they are all down (or ``shutdown_grace_s`` passes).
 """
@@ -21,6 +22,7 @@ from dataclasses import dataclass
 
 from gcs.clock import ScaledClock
 from gcs.core import GroundStation
+from gcs.journal import MissionJournal
 from gcs.link import Endpoint, StreamEndpoint, open_endpoint
 from gcs.outputs import RunOutputs
 
@@ -41,7 +43,7 @@ async def run_service(
     outputs: RunOutputs | None = None, stop: asyncio.Event | None = None, status: Callable[[float], None] | None = None,
     status_period_s: float = 0.5, shutdown_grace_s: float = 600.0, install_signal_handlers: bool = True,
     on_endpoints: Callable[[list[Endpoint]], None] | None = None,
-    on_tick: Callable[[float, float], None] | None = None,
+    on_tick: Callable[[float, float], None] | None = None, journal: MissionJournal | None = None,
 ) -> ServiceResult:
     """Fly the mission until it finishes, ``duration_s`` (mission seconds) passes, or a stop.
 
@@ -75,6 +77,16 @@ async def run_service(
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, stop.set)
 
+    def write_logs(now_s: float) -> None:
+        if outputs is None and journal is None:
+            return
+        events = station.take_events()
+        if outputs is not None:
+            outputs.write_events(events)
+            outputs.write_metrics(station.take_metrics())
+        if journal is not None and events:  # after the events log: the journal never runs ahead of it
+            journal.write(station, now_s, time.time(), len(events))
+
     def flush(now_s: float) -> None:
         for data, system_id in station.take_outbox():
             if system_id is None:
@@ -86,9 +98,7 @@ async def run_service(
                 endpoints[source[0]].send(data, source[1])  # type: ignore[index]
             elif system_id in vehicle_endpoint:
                 endpoints[vehicle_endpoint[system_id]].send_default(data)
-        if outputs is not None:
-            outputs.write_events(station.take_events())
-            outputs.write_metrics(station.take_metrics())
+        write_logs(now_s)
 
     period_s = 1.0 / cfg.mission.control_rate_hz
     start_s = clock.now_s()
@@ -130,9 +140,7 @@ async def run_service(
                     loop.remove_signal_handler(sig)
         for endpoint in endpoints:
             endpoint.close()
-        if outputs is not None:
-            outputs.write_events(station.take_events())
-            outputs.write_metrics(station.take_metrics())
+        write_logs(clock.now_s())
     return ServiceResult(clock.now_s() - start_s, station.finished, reason)
 
 

@@ -1,0 +1,146 @@
+"""Helpers of the restart test: generated mission/fleet YAML, processes, a MAVLink listener."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG_DIR = REPO / "config"
+ENV = {**os.environ, "PYTHONUNBUFFERED": "1"}
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def write_mission_yaml(path: Path, port: int, **mission: Any) -> Path:
+    """config/demo-3.yaml on ``udpin:127.0.0.1:port`` with ``mission`` keys overridden."""
+    doc = yaml.safe_load((CONFIG_DIR / "demo-3.yaml").read_text())
+    doc["link"]["connection"] = f"udpin:127.0.0.1:{port}"
+    doc["battery_model"] = str(CONFIG_DIR / doc["battery_model"])
+    doc["mission"].update(mission)
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+def write_fleet_yaml(path: Path, mission_yaml: Path, seed: int = 3) -> Path:
+    """The mission's simulated fleet for ``vehicle-sim``: homes at the base stations, the same
+    personalities and pack sizes, the mission's swap time."""
+    doc = yaml.safe_load(mission_yaml.read_text())
+    packs = (doc.get("sim") or {}).get("vehicles") or {}
+    vehicles = []
+    for v in doc["vehicles"]:
+        sid = v["system_id"]
+        pack = packs.get(sid, {})
+        vehicles.append({
+            "system_id": sid, "personality": v.get("autopilot", "arducopter"),
+            "home": {"ned_m": list(v["base_ned_m"])},
+            "battery": {"capacity_scale": pack.get("capacity_scale", 1.0),
+                        "voltage_bias_v": pack.get("voltage_bias_v", 0.0)},
+            "params": {"swap_s": doc["mission"]["swap_s"],
+                       "gcs_system_id": doc["link"].get("gcs_system_id", 255)}})
+    path.write_text(yaml.safe_dump({"origin": doc["origin"], "seed": seed, "vehicles": vehicles}))
+    return path
+
+
+def start(args: list[str], log: Path) -> subprocess.Popen[bytes]:
+    """A child process with its output in ``log``."""
+    with open(log, "ab") as f:
+        return subprocess.Popen([sys.executable, *args], stdout=f, stderr=subprocess.STDOUT, env=ENV, cwd=REPO)
+
+
+def read_events(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:  # a line being written right now
+            pass
+    return rows
+
+
+@dataclass
+class VehicleView:
+    """What the listener last heard from one vehicle (its own time base: wall clock)."""
+
+    mode: str = ""
+    armed: bool = False
+    speed_m_s: float = math.nan
+    altitude_m: float = math.nan
+    history: list[tuple[float, str, bool, float, float]] = field(default_factory=list)
+    """(wall_s, mode, armed, horizontal speed m/s, altitude m) per GLOBAL_POSITION_INT."""
+
+
+class Listener:
+    """A passive UDP peer the simulator also sends to (``vehicle-sim --gcs``): decodes HEARTBEAT
+    and GLOBAL_POSITION_INT with pymavlink; never sends."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.port = int(self.sock.getsockname()[1])
+        self.mav = mavlink2.MAVLink(None)
+        self.mav.robust_parsing = True
+        self.vehicles: dict[int, VehicleView] = {}
+
+    def poll(self) -> None:
+        while True:
+            try:
+                data = self.sock.recv(65535)
+            except BlockingIOError:
+                return
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - a frame it cannot read is not the test's concern
+                continue
+            for msg in msgs:
+                self._handle(msg)
+
+    def _handle(self, msg: Any) -> None:
+        view = self.vehicles.setdefault(msg.get_srcSystem(), VehicleView())
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            view.mode = mavutil.mode_string_v10(msg)
+            view.armed = bool(msg.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "GLOBAL_POSITION_INT":
+            view.speed_m_s = math.hypot(msg.vx, msg.vy) / 100.0
+            view.altitude_m = msg.relative_alt / 1000.0
+            view.history.append((time.monotonic(), view.mode, view.armed, view.speed_m_s, view.altitude_m))
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def wait_for(what: str, predicate: Callable[[], bool], timeout_s: float, listener: Listener,
+             procs: list[subprocess.Popen[bytes]], logs: list[Path]) -> float:
+    """Poll ``predicate`` (feeding the listener) until true; returns the wall time it took."""
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout_s:
+        listener.poll()
+        if predicate():
+            return time.monotonic() - t0
+        for proc, log in zip(procs, logs):
+            if proc.poll() is not None and proc.returncode != 0:
+                raise AssertionError(f"{what}: {proc.args} exited {proc.returncode}:\n{log.read_text()[-3000:]}")
+        time.sleep(0.05)
+    tails = "\n".join(log.read_text()[-2000:] for log in logs)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}\n{tails}")

@@ -1,0 +1,171 @@
+"""The ground service SIGKILLed mid-mission and restarted from its journal (issue 6).
+
+The simulated fleet runs in its own process (``vehicle-sim``, fleet YAML generated from
+config/demo-3.yaml), the service in another (``gcs run``), both at SPEEDUP. All three vehicles are
+launched (field_count 3) so that both autopilots are in the air at the kill. While the service is
+dead the autopilots hold on their own timeouts (ArduCopter: GUIDED velocity timeout, 3 s, then it
+brakes to a stop; PX4: offboard loss, 1 s, then AUTO.LOITER); ``gcs run --resume`` then takes the
+mission back: every vehicle LOST until it is heard, mode re-asserted, setpoints flow, COVER again,
+and the mission goes on to its end with its cycle counts and events log continued.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from restart_helpers import (Listener, free_udp_port, read_events, start, wait_for,
+                             write_fleet_yaml, write_mission_yaml)
+
+from gcs.config import load_config
+from gcs.journal import load_journal
+
+SPEEDUP = 5.0
+HOLD_SPEED_M_S = 0.05
+DOWN_MISSION_S = 12.0
+"""How long (vehicle seconds) the service stays dead: longer than either autopilot's timeout."""
+
+pytestmark = pytest.mark.skipif(os.name != "posix", reason="SIGKILL and UDP subprocesses: POSIX only")
+
+
+def _phase_of(events: list[dict], sid: int, after: int = 0) -> str | None:
+    phases = [e["to"] for e in events[after:] if e["event"] == "phase" and e.get("system_id") == sid]
+    return phases[-1] if phases else None
+
+
+def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
+    port = free_udp_port()
+    # All three fly (the PX4 one too); a mission long enough for a docking after the restart.
+    mission = write_mission_yaml(tmp_path / "mission.yaml", port, field_count=3, launch_interval_s=2,
+                                 duration_s=170)
+    cfg = load_config(mission)
+    fleet = write_fleet_yaml(tmp_path / "fleet.yaml", mission)
+    out = tmp_path / "run"
+    events_path, journal_path = out / "events.jsonl", out / "journal.json"
+    listener = Listener()
+    sim_log, gcs_log = tmp_path / "vehicle-sim.log", tmp_path / "gcs.log"
+    sim = start(["-m", "vehicle_sim", "--fleet", str(fleet), "--gcs", f"127.0.0.1:{port}",
+                 "--gcs", f"127.0.0.1:{listener.port}", "--speedup", str(SPEEDUP), "--status-interval", "0"],
+                sim_log)
+    gcs_cmd = ["-m", "gcs", "run", "--config", str(mission), "--out", str(out), "--no-live",
+               "--speedup", str(SPEEDUP)]
+    gcs = start(gcs_cmd, gcs_log)
+    procs, logs = [sim, gcs], [sim_log, gcs_log]
+    try:
+        # ---- 1. the mission flies: every vehicle covers
+        def all_cover() -> bool:
+            ev = read_events(events_path)
+            return all(_phase_of(ev, v.system_id) == "cover" for v in cfg.vehicles)
+
+        wait_for("all three vehicles in COVER", all_cover, 60.0, listener, procs, logs)
+        wait_for("the journal", journal_path.exists, 10.0, listener, procs, logs)
+
+        # ---- 2. SIGKILL: no shutdown, no landing, nothing flushed beyond what was written
+        gcs.send_signal(signal.SIGKILL)
+        gcs.wait(timeout=10)
+        killed_wall_s = time.monotonic()
+        before = read_events(events_path)
+        journal = load_journal(journal_path, cfg)
+        assert journal.event_seq == len(before)  # the journal is exactly as far as the log
+        assert journal.planner["counters"]["launches"] == 3
+
+        def holding(sid: int) -> bool:
+            v = listener.vehicles.get(sid)
+            if v is None or not v.history or v.history[-1][0] < killed_wall_s:
+                return False
+            mode_ok = v.mode == "LOITER" if cfg.vehicle(sid).autopilot == "px4" else v.mode == "GUIDED"
+            return mode_ok and v.armed and v.speed_m_s < HOLD_SPEED_M_S and v.altitude_m > 1.0
+
+        for v in cfg.vehicles:
+            wait_for(f"vehicle {v.system_id} holding", lambda sid=v.system_id: holding(sid),
+                     DOWN_MISSION_S / SPEEDUP, listener, [sim], [sim_log])
+        hold_after_s, speed_before_m_s = {}, {}
+        for v in cfg.vehicles:  # when each came to a stop (vehicle s after the kill), from what speed
+            hist = listener.vehicles[v.system_id].history
+            stopped = next(h[0] for h in hist if h[0] > killed_wall_s and h[3] < HOLD_SPEED_M_S
+                           and all(g[3] < HOLD_SPEED_M_S for g in hist if g[0] >= h[0]))
+            hold_after_s[v.system_id] = round((stopped - killed_wall_s) * SPEEDUP, 2)
+            speed_before_m_s[v.system_id] = round(max(h[3] for h in hist if 0 <= killed_wall_s - h[0] <= 2.0 / SPEEDUP), 3)
+        # They stay put, in the air, until the service is back.
+        wait_for("the downtime", lambda: time.monotonic() - killed_wall_s >= DOWN_MISSION_S / SPEEDUP,
+                 DOWN_MISSION_S / SPEEDUP + 1.0, listener, [sim], [sim_log])
+        for v in cfg.vehicles:
+            tail = [h for h in listener.vehicles[v.system_id].history
+                    if h[0] > killed_wall_s + hold_after_s[v.system_id] / SPEEDUP + 0.2]
+            assert tail and all(armed and alt > 1.0 and speed < HOLD_SPEED_M_S for _, _, armed, speed, alt in tail), \
+                (v.system_id, tail[-5:])
+        print(f"stopped after (vehicle s): {hold_after_s}; peak speed before the kill (m/s): {speed_before_m_s}")
+
+        # ---- 3. restart with --resume: the vehicles are taken back
+        gcs = start([*gcs_cmd, "--resume"], gcs_log)
+        procs = [sim, gcs]
+        restart_wall_s = time.monotonic()
+
+        def taken_back() -> bool:
+            ev = read_events(events_path)[len(before):]
+            return all(_phase_of(ev, v.system_id) == "cover" for v in cfg.vehicles) and all(
+                listener.vehicles[v.system_id].mode in ("GUIDED", "OFFBOARD") for v in cfg.vehicles)
+
+        took_back_s = wait_for("every vehicle back in COVER", taken_back, 30.0, listener, procs, logs)
+        held_s = (time.monotonic() - killed_wall_s) * SPEEDUP
+        print(f"held for {held_s:.1f} vehicle s; taken back {took_back_s * SPEEDUP:.1f} vehicle s after the restart")
+        # Setpoints flow again: PX4 stays in OFFBOARD (it would drop to hold within 1 s without them).
+        px4 = [v.system_id for v in cfg.vehicles if v.autopilot == "px4"]
+
+        def offboard_for(sid: int, span_s: float) -> bool:
+            hist = [h for h in listener.vehicles[sid].history if h[0] > restart_wall_s]
+            run = [h for h in hist if h[1] == "OFFBOARD"]
+            return bool(run) and all(h[1] == "OFFBOARD" for h in hist if h[0] >= run[0][0]) \
+                and (run[-1][0] - run[0][0]) * SPEEDUP >= span_s
+
+        for sid in px4:
+            wait_for(f"PX4 vehicle {sid} in OFFBOARD for 5 s", lambda sid=sid: offboard_for(sid, 5.0), 20.0,
+                     listener, procs, logs)
+
+        # ---- 4. the mission goes on to its end (duration), nobody stranded
+        wait_for("the resumed mission to end", lambda: gcs.poll() is not None, 120.0, listener, [sim], [sim_log])
+        assert gcs.returncode == 0, gcs_log.read_text()[-3000:]
+        wait_for("every vehicle disarmed", lambda: all(not listener.vehicles[v.system_id].armed for v in cfg.vehicles),
+                 10.0, listener, [sim], [sim_log])
+    finally:
+        for proc in (gcs, sim):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in (gcs, sim):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        listener.close()
+
+    events = read_events(events_path)
+    after = events[len(before):]
+    # One mission: started once, resumed once, ended once; the log was appended to.
+    assert [e["event"] for e in events].count("mission_start") == 1
+    resumed = [e for e in after if e["event"] == "resumed"]
+    assert len(resumed) == 1 and resumed[0]["event_seq"] == journal.event_seq
+    assert resumed[0]["down_s"] >= DOWN_MISSION_S - 1.0
+    assert {e["system_id"] for e in after if e["event"] == "recovered"} == {v.system_id for v in cfg.vehicles}
+    end = events[-1]
+    assert end["event"] == "mission_end" and end["reason"] == "duration"
+    # Counters continue from the journal (launches 3 before the kill; nothing counted twice).
+    for name, value in journal.planner["counters"].items():
+        assert end[name] >= value
+    assert end["dockings_succeeded"] > journal.planner["counters"]["dockings_succeeded"]
+    cycles_before = {v["system_id"]: v["cycles_done"] for v in journal.planner["vehicles"]}
+    docked_after = [e for e in after if e["event"] == "docking_succeeded"]
+    assert docked_after and all(e["cycles_done"] > cycles_before[e["system_id"]] for e in docked_after)
+    # Nobody stranded: every vehicle came home (swap/standby/done at base), no fault.
+    assert not [e for e in after if e["event"] in ("fault", "command_failed")], after
+    for v in cfg.vehicles:
+        assert _phase_of(events, v.system_id) in ("swap", "standby", "done"), (v.system_id, _phase_of(events, v.system_id))
+    assert end["invariants"]["total"] == 0
+    # The vehicles flew under the restarted service (home at the end of the mission).
+    for v in cfg.vehicles:
+        assert max(h[3] for h in listener.vehicles[v.system_id].history if h[0] > restart_wall_s) > 0.3
+    assert math.isfinite(held_s)
