@@ -46,7 +46,7 @@ DEFAULT_EPOCH_UNIX_S = 1_767_225_600.0
 
 _SIG_TAIL = struct.Struct("<BQ")
 _CRC = struct.Struct("<H")
-_CRC_EXTRA = {msg_id: t.crc_extra for msg_id, t in mavlink.mavlink_map.items()}
+_CRC_EXTRA = {msg_id: bytes((t.crc_extra,)) for msg_id, t in mavlink.mavlink_map.items()}
 
 
 def key_from_bytes(data: bytes) -> bytes:
@@ -87,14 +87,12 @@ def timestamp_from_unix_s(unix_s: float) -> int:
 
 def sign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
     """One unsigned (or signed: re-signed) MAVLink 2 frame, signed; flag set and CRC redone."""
-    end = 10 + frame[1]
-    body = bytearray(frame[:end])
-    body[2] |= IFLAG_SIGNED
-    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
-    body += _CRC.pack(crc16(bytes(body[1:]) + bytes((_CRC_EXTRA[msg_id],))))
-    body += _SIG_TAIL.pack(link_id, timestamp)[:7]
-    body += hashlib.sha256(key + body).digest()[:6]
-    return bytes(body)
+    body = frame[1:10 + frame[1]]
+    if not body[1] & IFLAG_SIGNED:
+        body = bytes((body[0], body[1] | IFLAG_SIGNED)) + body[2:]
+    signed = b"\xfd" + body + _CRC.pack(crc16(body + _CRC_EXTRA[frame[7] | frame[8] << 8 | frame[9] << 16])) \
+        + _SIG_TAIL.pack(link_id, timestamp)[:7]
+    return signed + hashlib.sha256(key + signed).digest()[:6]
 
 
 @dataclass

@@ -63,7 +63,7 @@ minute behind ours; not a whole MAVLink 2 frame."""
 
 _SIG_TAIL = struct.Struct("<BQ")
 _CRC = struct.Struct("<H")
-_CRC_EXTRA: dict[int, int] = {msg_id: t.crc_extra for msg_id, t in _mavlink2.mavlink_map.items()}
+_CRC_EXTRA: dict[int, bytes] = {msg_id: bytes((t.crc_extra,)) for msg_id, t in _mavlink2.mavlink_map.items()}
 
 try:  # pymavlink's own fast CRC (fastcrc is a pymavlink dependency)
     from fastcrc import crc16 as _fastcrc16
@@ -173,17 +173,15 @@ def sign_frame(frame: bytes, key: SigningKey, link_id: int, timestamp: int) -> b
         raise ValueError(f"not one whole MAVLink 2 frame ({len(frame)} bytes)")
     if not 0 <= link_id <= 255 or not 0 <= timestamp <= TIMESTAMP_MAX:
         raise ValueError(f"link_id {link_id} or timestamp {timestamp} out of range")
-    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
-    crc_extra = _CRC_EXTRA.get(msg_id)
+    crc_extra = _CRC_EXTRA.get(frame[7] | frame[8] << 8 | frame[9] << 16)
     if crc_extra is None:
-        raise ValueError(f"unknown message id {msg_id}")
-    body_end = HEADER_LEN + frame[1]
-    body = bytearray(frame[:body_end])
-    body[2] |= IFLAG_SIGNED
-    body += _CRC.pack(_x25(bytes(body[1:]) + bytes((crc_extra,))))
-    body += _SIG_TAIL.pack(link_id, timestamp)[:7]
-    body += hashlib.sha256(key.secret + body).digest()[:6]
-    return bytes(body)
+        raise ValueError(f"unknown message id {frame[7] | frame[8] << 8 | frame[9] << 16}")
+    # The header from byte 1 with the signed flag set, then the payload: what the CRC covers.
+    body = frame[1:HEADER_LEN + frame[1]]
+    if not body[1] & IFLAG_SIGNED:
+        body = bytes((body[0], body[1] | IFLAG_SIGNED)) + body[2:]
+    signed = b"\xfd" + body + _CRC.pack(_x25(body + crc_extra)) + _SIG_TAIL.pack(link_id, timestamp)[:7]
+    return signed + hashlib.sha256(key.secret + signed).digest()[:6]
 
 
 def verify_frame(frame: bytes, key: SigningKey) -> tuple[bool, str]:

@@ -1,0 +1,270 @@
+"""Signing over real UDP on 127.0.0.1 (port 0): the simulator (``SimFleet``) and the service
+(``run_service``) each reject unsigned, wrongly signed and replayed frames, count them, and log
+them; with both sides holding the key a mission flies from launch to cover."""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs.cli_mission import sim_config
+from gcs.clock import ScaledClock
+from gcs.config import MissionConfig, SigningConfig, load_config
+from gcs.core import GroundStation
+from gcs.mavlink.signing import SigningKey, sign_frame, signature_fields, timestamp_from_unix_s, verify_frame
+from gcs.mission_types import Phase
+from gcs.outputs import RunOutputs, read_jsonl
+from gcs.service import run_service
+from gcs.simharness import sim_setups
+from vehicle_sim.params import SigningParams, VehicleParams
+from vehicle_sim.runner import SimFleet, VehicleSetup
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
+KEY = SigningKey.from_passphrase("the fleet's passphrase")
+OTHER = SigningKey.from_passphrase("an attacker's guess")
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+GUIDED, LOITER = 4, 5
+SPEEDUP = 6.0
+
+
+async def wait_for(condition: Callable[[], bool], timeout_s: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError("condition not met in time")
+        await asyncio.sleep(0.01)
+
+
+class RawGcs(asyncio.DatagramProtocol):
+    """A bare UDP peer: keeps every datagram it receives, sends whatever bytes it is given."""
+
+    def __init__(self) -> None:
+        self.received: list[bytes] = []
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self.received.append(data)
+
+    @property
+    def address(self) -> tuple[str, int]:
+        assert self.transport is not None
+        return self.transport.get_extra_info("sockname")[:2]  # type: ignore[no-any-return]
+
+
+def encoder() -> mavlink2.MAVLink:
+    return mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+
+
+def commands(mav: mavlink2.MAVLink, mode: int = GUIDED) -> list[bytes]:
+    """Arm, a mode change and a velocity setpoint for vehicle 1, unsigned."""
+    return [bytes(m.pack(mav)) for m in (
+        mav.command_long_encode(1, 1, MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
+        mav.set_mode_encode(1, 1, mode),
+        mav.set_position_target_local_ned_encode(0, 1, 1, 1, 0x0DC7, 0, 0, 0, 1.0, 0.0, -0.5, 0, 0, 0, 0, 0),
+    )]
+
+
+def signed(frame: bytes, key: SigningKey, offset: int = 0) -> bytes:
+    return sign_frame(frame, key, 0, timestamp_from_unix_s(time.time()) + offset)
+
+
+def test_simulator_requiring_signing_rejects_unsigned_forged_and_replayed_commands() -> None:
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        _, gcs = await loop.create_datagram_endpoint(RawGcs, local_addr=("127.0.0.1", 0))
+        params = VehicleParams(system_id=1, signing=SigningParams(key=KEY.secret, require=True))
+        fleet = SimFleet([VehicleSetup(params)], gcs=gcs.address)
+        await fleet.start()
+        try:
+            vehicle = fleet.vehicles[1]
+            target = fleet.addresses[1]
+            assert gcs.transport is not None
+            send = lambda data: gcs.transport.sendto(data, target)  # type: ignore[union-attr]  # noqa: E731
+            await wait_for(lambda: len(gcs.received) > 0)
+            # The vehicle signs its telemetry with the fleet key.
+            assert all(verify_frame(d, KEY) == (True, "ok") for d in gcs.received)
+
+            mav = encoder()
+            for frame in commands(mav):
+                send(frame)
+            await wait_for(lambda: vehicle.signer.counters["unsigned"] >= 3)  # type: ignore[union-attr]
+            for frame in commands(mav):
+                send(signed(frame, OTHER))
+            await wait_for(lambda: vehicle.signer.counters["bad_signature"] >= 3)  # type: ignore[union-attr]
+            await asyncio.sleep(0)
+            assert not vehicle.armed and vehicle.mode_name != "GUIDED"
+            assert vehicle.counters.signing_rejected == 6
+            assert [e.text for e in vehicle.events if e.kind == "signing_rejected"] == ["unsigned"] * 3 + ["bad_signature"] * 3
+
+            # Genuine signed commands work (the rejections above were the signing's doing) ...
+            guided = signed(commands(mav, GUIDED)[1], KEY)
+            send(guided)
+            await wait_for(lambda: vehicle.mode_name == "GUIDED")
+            send(signed(commands(mav, LOITER)[1], KEY, offset=10))
+            await wait_for(lambda: vehicle.mode_name == "LOITER")
+            # ... and a captured one replayed is not: the vehicle stays in LOITER.
+            send(guided)
+            await wait_for(lambda: vehicle.signer.counters["replay"] >= 1)  # type: ignore[union-attr]
+            assert vehicle.mode_name == "LOITER" and not vehicle.armed
+            assert vehicle.counters.signing_rejected == 7
+        finally:
+            await fleet.stop()
+            gcs.transport.close()  # type: ignore[union-attr]
+
+    asyncio.run(main())
+
+
+def write_key(path: Path, text: str) -> Path:
+    path.write_text(text + "\n")
+    os.chmod(path, 0o600)
+    return path
+
+
+def signed_cfg(tmp_path: Path, require: bool = True) -> MissionConfig:
+    cfg = load_config(CONFIG_DIR / "demo-3.yaml")
+    key_file = write_key(tmp_path / "mission.key", "the fleet's passphrase")
+    signing = SigningConfig(key_file=key_file, key=SigningKey.from_file(key_file), require=require)
+    assert signing.key == KEY
+    return sim_config(dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, signing=signing)), 0)
+
+
+async def serve(cfg: MissionConfig, out: Path, on_port: Callable[[int], Any], done: Callable[[GroundStation], bool],
+                timeout_wall_s: float = 60.0) -> GroundStation:
+    """run_service at SPEEDUP until ``done(station)``; ``on_port(port)`` starts the vehicles' side."""
+    stop = asyncio.Event()
+    tasks: list[asyncio.Task[Any]] = []
+    with RunOutputs(out) as outputs:
+        station = GroundStation(cfg, tlog=outputs.tlog)
+
+        def on_endpoints(endpoints: list[Any]) -> None:
+            tasks.append(asyncio.get_running_loop().create_task(on_port(endpoints[0].local_address[1])))
+
+        def watch(now_s: float) -> None:
+            if done(station):
+                stop.set()
+
+        await asyncio.wait_for(run_service(station, ScaledClock(SPEEDUP), outputs=outputs, stop=stop, status=watch,
+                                           status_period_s=0.2, shutdown_grace_s=5.0, install_signal_handlers=False,
+                                           on_endpoints=on_endpoints), timeout_wall_s)
+    for task in tasks:
+        await task
+    return station
+
+
+@pytest.mark.parametrize("fleet_key", [None, OTHER], ids=["unsigned-fleet", "wrong-key-fleet"])
+def test_service_requiring_signing_ignores_unsigned_or_wrongly_signed_telemetry(
+        tmp_path: Path, fleet_key: SigningKey | None) -> None:
+    cfg = signed_cfg(tmp_path)
+    signing = None if fleet_key is None else SigningParams(key=fleet_key.secret, require=True)
+    setups = [dataclasses.replace(s, params=dataclasses.replace(s.params, signing=signing)) for s in sim_setups(cfg)]
+    fleets: list[SimFleet] = []
+
+    async def start_fleet(port: int) -> None:
+        fleet = SimFleet(setups, gcs=("127.0.0.1", port), speedup=SPEEDUP, seed=cfg.sim.seed)
+        fleets.append(fleet)
+        await fleet.start()
+
+    async def main() -> GroundStation:
+        try:
+            return await serve(cfg, tmp_path, start_fleet, lambda st: st.counters["signing_rejected"] >= 60)
+        finally:
+            for fleet in fleets:
+                await fleet.stop()
+
+    station = asyncio.run(main())
+    reason = "unsigned" if fleet_key is None else "bad_signature"
+    rejected = station.counters[f"signing_{reason}"]
+    assert rejected >= 60 and station.counters["signing_rejected"] == rejected
+    # Nothing was taken in: no vehicle is connected, none has launched.
+    assert all(r.heartbeat is None and r.source is None for r in station.fleet.records.values())
+    assert all(vm.phase is Phase.STANDBY for vm in station.planner.vehicles)
+    vehicles = fleets[0].vehicles
+    assert all(not v.armed and v.landed for v in vehicles.values())
+    # The events log records each rejection, with a running count per reason.
+    events = [e for e in read_jsonl(tmp_path / "events.jsonl") if e["event"] == "signing_rejected"]
+    assert len(events) == rejected and {e["reason"] for e in events} == {reason}
+    assert events[-1]["count"] == rejected and {e["system_id"] for e in events} <= {1, 2, 3}
+    if fleet_key is not None:  # the vehicles, holding another key, refuse the station's frames too
+        assert all(v.signer is not None and v.signer.counters["bad_signature"] > 0 for v in vehicles.values())
+        assert all(v.counters.signing_rejected == v.signer.counters["bad_signature"] for v in vehicles.values())  # type: ignore[union-attr]
+
+
+def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
+    cfg = signed_cfg(tmp_path)
+    sent: list[bytes] = []
+    peers: list[RawGcs] = []
+
+    async def fake_vehicle(port: int) -> None:
+        """Vehicle 1's signed heartbeats, each sent twice (a replay of the captured datagram)."""
+        loop = asyncio.get_running_loop()
+        _, peer = await loop.create_datagram_endpoint(RawGcs, local_addr=("127.0.0.1", 0))
+        peers.append(peer)
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        for _ in range(40):
+            frame = signed(bytes(mav.heartbeat_encode(2, 3, 81, 0, 3).pack(mav)), KEY)
+            sent.append(frame)
+            for _ in range(2):
+                peer.transport.sendto(frame, ("127.0.0.1", port))  # type: ignore[union-attr]
+            await asyncio.sleep(0.02)
+
+    def done(station: GroundStation) -> bool:
+        return station.counters["signing_replay"] >= 40
+
+    async def main() -> GroundStation:
+        try:
+            return await serve(cfg, tmp_path, fake_vehicle, done, timeout_wall_s=30.0)
+        finally:
+            for peer in peers:
+                peer.transport.close()  # type: ignore[union-attr]
+
+    station = asyncio.run(main())
+    assert station.counters["signing_replay"] == 40 and station.counters["signing_rejected"] == 40
+    assert station.signing is not None and station.signing.counters["verified"] == 40
+    assert station.fleet.records[1].heartbeat is not None  # the genuine copies were taken in
+    assert [signature_fields(f)[1] for f in sent] == sorted({signature_fields(f)[1] for f in sent})  # type: ignore[index]
+    events = [e for e in read_jsonl(tmp_path / "events.jsonl") if e["event"] == "signing_rejected"]
+    assert len(events) == 40 and all(e["reason"] == "replay" and e["system_id"] == 1 and e["msg_id"] == 0 for e in events)
+
+
+def test_signed_flight_from_launch_to_cover_over_udp(tmp_path: Path) -> None:
+    cfg = signed_cfg(tmp_path)
+    cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, heartbeat_timeout_s=10.0))
+    fleets: list[SimFleet] = []
+
+    async def start_fleet(port: int) -> None:
+        fleet = SimFleet(sim_setups(cfg), gcs=("127.0.0.1", port), speedup=SPEEDUP, seed=cfg.sim.seed)
+        fleets.append(fleet)
+        await fleet.start()
+
+    def covering(station: GroundStation) -> bool:
+        return station.planner.vehicle(1).phase is Phase.COVER and station.planner.vehicle(2).phase is Phase.COVER
+
+    async def main() -> GroundStation:
+        try:
+            return await serve(cfg, tmp_path, start_fleet, covering, timeout_wall_s=90.0)
+        finally:
+            for fleet in fleets:
+                await fleet.stop()
+
+    station = asyncio.run(main())
+    events = read_jsonl(tmp_path / "events.jsonl")
+    phases = [e["to"] for e in events if e["event"] == "phase" and e.get("system_id") == 1]
+    assert phases[:3] == ["launch", "transit_in", "cover"], phases
+    assert station.counters["signing_rejected"] == 0 and not [e for e in events if e["event"] == "signing_rejected"]
+    assert station.signing is not None and station.signing.counters["verified"] > 500
+    assert station.signing.counters["signed"] > 100
+    for vehicle in fleets[0].vehicles.values():
+        assert vehicle.signer is not None and vehicle.counters.signing_rejected == 0
+        assert vehicle.signer.counters["verified"] > 0 and vehicle.signer.counters["signed"] > 0
+    assert fleets[0].vehicles[1].counters.received_messages > 50  # setpoints arrived, signed and accepted
