@@ -128,10 +128,12 @@ def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: 
 def virtual_wall_s(span_s: float, dt_s: float) -> float:
     fleet = VirtualFleet(_setups(7), seed=1, dt_s=dt_s)
     started = time.perf_counter()
+    cpu_started = time.process_time()
     delivered = fleet.run(span_s)
     wall_s = time.perf_counter() - started
-    print(f"virtual: 7 vehicles, {span_s:.0f} simulated s at dt {dt_s} s in {wall_s:.2f} s wall "
-          f"({delivered} datagrams, {span_s / wall_s:.0f}x real time)", flush=True)
+    cpu_s = time.process_time() - cpu_started
+    print(f"virtual: 7 vehicles, {span_s:.0f} simulated s at dt {dt_s} s in {wall_s:.2f} s wall, "
+          f"{cpu_s:.2f} s CPU ({delivered} datagrams, {span_s / wall_s:.0f}x real time)", flush=True)
     return wall_s
 
 
