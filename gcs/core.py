@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Hashable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.battery import FleetCriticalVoltage, VoltageModel
+from gcs.battery_health import BatteryHealth
 from gcs.battery_io import load_voltage_model
 from gcs.config import MissionConfig, build_density, build_region
 from gcs.control import ControlInputs, ControlParams, ControlStep, compute_step, coverage_quality, goto_velocity
@@ -38,7 +39,7 @@ from gcs.mavlink.messages import CommandAck, Heartbeat
 from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
 from gcs.mission import ActionResult, Arm, Disarm, Land, MissionPlanner, Observation, SetMode, Takeoff
-from gcs.mission_types import Action, FLYING_PHASES
+from gcs.mission_types import Action, FLYING_PHASES, GROUND_PHASES
 
 MAV_CMD_NAV_LAND = 21
 MAV_CMD_NAV_TAKEOFF = 22
@@ -53,6 +54,9 @@ ALTITUDE_GAIN_1_S = 1.0
 """Proportional gain of the altitude hold: climb rate (m/s) per metre of altitude error."""
 MAX_CLIMB_M_S = 0.5
 DEFAULT_ORIGIN = GeoOrigin(0.0, 0.0, 0.0)
+LAND_SPEED_M_S = 0.5
+DISARM_S = 2.0
+"""Landing budget at x_B (descent at the autopilots' default land speed, then touchdown and disarm)."""
 
 
 class TlogSink(Protocol):
@@ -99,6 +103,7 @@ class GroundStation:
         self.planner = MissionPlanner(cfg)
 
         self.system_ids = np.array([v.system_id for v in cfg.vehicles], dtype=np.int64)
+        self.cfg_ids = frozenset(int(s) for s in self.system_ids)
         self.access_ned_m = np.array([v.access_ned_m for v in cfg.vehicles], dtype=float)
         self.base_ned_m = np.array([v.base_ned_m for v in cfg.vehicles], dtype=float)
         self.speed_limit_m_s = np.array([v.speed_limit_m_s for v in cfg.vehicles], dtype=float)
@@ -116,6 +121,10 @@ class GroundStation:
         self._slope_volts = np.full(len(self.models), np.nan)
         """The voltages the cached model slopes ``_slopes`` are of (NaN: none yet)."""
         self._slopes = np.zeros(len(self.models))
+
+        self.health = BatteryHealth(self.system_ids, self.models, cfg.control.v_empty_v,
+                                    [v.altitude_m / LAND_SPEED_M_S + DISARM_S for v in cfg.vehicles])
+        """Model-rate ratios (battery model disagreement), the scaled v_crit, the sensor-bias bound."""
 
         self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
         self._outbox: list[tuple[bytes, int | None]] = []
@@ -172,6 +181,8 @@ class GroundStation:
         self.fleet.watchdog(now_s)  # its events come out of take_events() with the others
         for event in self.fleet.take_events():
             self._event(event.t_s, f"link_{event.kind}", event.system_id, {"detail": event.detail} if event.detail else {})
+            if event.kind == "reboot" and event.system_id in self.cfg_ids:
+                self.planner.handle_reboot(event.system_id, now_s)
         if now_s >= self._next_heartbeat_s:
             self._outbox.append((self.codec.encode_heartbeat(), None))
             self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
@@ -181,12 +192,13 @@ class GroundStation:
         snap = self.fleet.snapshot(now_s)
         self.last_snapshot = snap
         rows = np.array([snap.index_of(int(s)) for s in self.system_ids], dtype=np.intp)
+        snap = self._battery_health(snap, rows, now_s)
         view = self.planner.control_view()
         alive = snap.alive[rows] & snap.has_position[rows]
         pos = np.where(np.isfinite(snap.positions_ned_m[rows]), snap.positions_ned_m[rows], self.base_ned_m)
         volts = snap.voltages_v[rows]
         volts_ok = np.where(np.isfinite(volts), volts, self.cfg.control.v_s_v + 10.0)
-        v_crit = self._critical_voltages(pos)
+        v_crit = self.health.scale_v_crit(self._critical_voltages(pos), self.cfg.control.margin_s)
         slopes = self._voltage_slopes(volts_ok, snap.voltage_slopes_v_s[rows])
         covering = view.covering & alive & np.isfinite(volts)
         docking = view.docking & alive
@@ -247,6 +259,24 @@ class GroundStation:
             self._slope_volts = volts.copy()
         slopes = self._slopes
         return np.where(np.isfinite(slopes), slopes, np.nan_to_num(filtered, nan=0.0))
+
+    def _battery_health(self, snap: FleetSnapshot, rows: NDArray[np.intp], now_s: float) -> FleetSnapshot:
+        """Bias-corrected voltages in the snapshot; model-rate ratios and the bias bound updated."""
+        health = self.health
+        for i, vm in enumerate(self.planner.vehicles):
+            r = int(rows[i])
+            if vm.phase in GROUND_PHASES and not snap.armed[r] and snap.landed[r]:
+                battery = self.fleet.records[int(self.system_ids[i])].battery
+                if battery is not None and battery.cells_measured:
+                    health.observe_rest(i, float(snap.voltages_v[r]), len(battery.cell_voltages_v), now_s)
+        if health.bias_v.any():
+            volts = snap.voltages_v.copy()
+            volts[rows] = health.correct(snap.voltages_v[rows])
+            snap = replace(snap, voltages_v=volts)
+        flying = np.array([vm.phase in FLYING_PHASES for vm in self.planner.vehicles], dtype=bool)
+        health.update(snap.vehicle_time_s[rows], snap.voltages_v[rows], flying, now_s)
+        self._events.extend(health.take_events())
+        return snap
 
     def _observation(self, i: int, snap: FleetSnapshot, r: int, step: ControlStep,
                      v_crit: NDArray[np.float64]) -> Observation:
@@ -402,6 +432,7 @@ class GroundStation:
             rec = self.fleet.records[row["system_id"]]
             row["mode"] = rec.heartbeat.mode_name if rec.heartbeat is not None else ""
             row["armed"] = bool(rec.heartbeat.armed) if rec.heartbeat is not None else False
+            row.update(self.health.status(self._index(row["system_id"])))
         return rows
 
     def _event(self, t_s: float, kind: str, system_id: int | None, detail: dict[str, Any]) -> None:

@@ -14,7 +14,9 @@ a fixed, sorted system-id order. Pure: no I/O, no clock.
   that offset of the vehicle's EKF origin in the mission frame. Altitude is positive up: the
   GLOBAL_POSITION_INT ``relative_alt`` (above home), or ``-(z + origin down)``.
 - Pack voltage from BATTERY_STATUS (SPEC §7), falling back to SYS_STATUS when no BATTERY_STATUS
-  voltage arrived within ``battery_stale_s``. The slope comes from a pluggable estimator
+  voltage arrived within ``battery_stale_s``; every sample goes through the record's
+  ``gcs.voltage_filter.VoltageFilter`` (spikes, 0 V, dropped cells) and ``voltage_v`` is the
+  filtered value (``voltage_raw_v`` the last raw one). The slope comes from a pluggable estimator
   (default ``gcs.battery.SlopeEstimator``) fed with vehicle time: the last ``time_boot_ms``
   carried forward by the ground time elapsed since it arrived.
 - Alive: an autopilot HEARTBEAT within ``heartbeat_timeout_s``. Lost vehicles come back on their
@@ -39,6 +41,7 @@ from gcs.mavlink.messages import (
     LocalPosition, Message, StatusText, SysStatus, time_boot_ms_of,
 )
 from gcs.mavlink.streams import is_reboot
+from gcs.voltage_filter import VoltageFilter
 
 
 class SlopeEstimatorLike(Protocol):
@@ -98,6 +101,9 @@ class VehicleRecord:
     vel_ned_m_s: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     position_rx_s: float | None = None
     voltage_v: float = math.nan
+    """Filtered pack voltage (``gcs.voltage_filter``): what alpha, the switch and v_crit see."""
+    voltage_raw_v: float = math.nan
+    voltage_filter: VoltageFilter = field(default_factory=VoltageFilter)
     voltage_rx_s: float | None = None
     voltage_source: str = ""
     last_time_boot_ms: int | None = None
@@ -291,11 +297,16 @@ class Fleet:
     def _set_voltage(self, record: VehicleRecord, voltage_v: float, source: str, now_s: float) -> None:
         if source != record.voltage_source:
             record.estimator.reset()
+            record.voltage_filter.reset()
             record.voltage_source = source
-        record.voltage_v, record.voltage_rx_s = voltage_v, now_s
         t_vehicle_s = record.vehicle_time_s(now_s)
+        record.voltage_raw_v = voltage_v
+        filtered_v = record.voltage_filter.update(t_vehicle_s if math.isfinite(t_vehicle_s) else now_s, voltage_v)
+        if not math.isfinite(filtered_v):
+            return
+        record.voltage_v, record.voltage_rx_s = filtered_v, now_s
         if math.isfinite(t_vehicle_s):
-            record.estimator.update(t_vehicle_s, voltage_v)
+            record.estimator.update(t_vehicle_s, filtered_v)
 
     # ----------------------------------------------------------------- time
     def _is_alive(self, record: VehicleRecord, now_s: float) -> bool:

@@ -46,6 +46,9 @@ __all__ = ["MissionPlanner", "VehicleMission", "Phase", "Observation", "ActionRe
 STATE_VERSION = 1
 RATE_BASELINE_S = 60.0
 """Seconds in COVER before a vehicle's own discharge rate replaces the hover model's."""
+LOST_RELEASE_S = 15.0
+"""Seconds a vehicle may be lost in the field before a standby vehicle takes its slot (longer
+than a link dropout it should ride out, far shorter than a sortie)."""
 ENTRY_OVERHEAD_S = 5.0
 ESTIMATED_CLIMB_M_S = 0.5
 """Launch-to-entry estimate before any is measured: commands + climb + the x_B -> x_E leg."""
@@ -120,6 +123,8 @@ class MissionPlanner:
         for vm in self.vehicles:
             actions += vm.update(now_s, by_id.get(vm.system_id), self)
             self._collect_slots(now_s, vm)
+            if self.started and not self.ending:
+                self._release_lost(now_s, vm)
         if self.started and not self.ending and self.settings.handover == "predictive":
             self._predictive_release(now_s)
         if self.started and not self.ending:
@@ -146,6 +151,13 @@ class MissionPlanner:
         if self.ending and self.end_reason == "shutdown" and self.end_mode == mode:
             return
         self._begin_end(now_s, "shutdown", mode)
+
+    def handle_reboot(self, system_id: int, now_s: float) -> None:
+        """The vehicle's autopilot rebooted (time_boot went backwards): its phase is kept, the
+        commands the phase needs are sent again (a reboot in the air drops out of GUIDED/OFFBOARD)."""
+        vm = self._by_id.get(system_id)
+        if vm is not None:
+            vm.handle_reboot(now_s, self)
 
     def reset_pending_actions(self, now_s: float) -> None:
         """Forget actions in flight (after a restart nobody will report them): resend each."""
@@ -197,6 +209,19 @@ class MissionPlanner:
             self.pending_releases += freed
             self.event(now_s, "slot_freed", vm.system_id, {"pending_releases":
                                                            self.pending_releases})
+
+    def _release_lost(self, now_s: float, vm: VehicleMission) -> None:
+        """A vehicle lost in the field for ``LOST_RELEASE_S`` gives its slot to a standby one.
+
+        Its slot is marked taken (``replaced``), so if it comes back and later leaves the field
+        no second vehicle is released for it; meanwhile the field may hold one vehicle too many."""
+        if vm.phase != Phase.LOST or vm.replaced or vm.resume_phase not in FIELD_PHASES \
+                or now_s - vm.lost_since_s < LOST_RELEASE_S:
+            return
+        vm.replaced = True
+        self.pending_releases += 1
+        self.event(now_s, "lost_slot_released", vm.system_id,
+                   {"lost_s": now_s - vm.lost_since_s, "pending_releases": self.pending_releases})
 
     # ----------------------------------------------------------------- predictive hand-over
     def time_to_v_s_s(self, vm: VehicleMission, now_s: float) -> float | None:

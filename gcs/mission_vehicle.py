@@ -52,6 +52,8 @@ class VehicleMission:
         self.launch_s = 0.0
         self.replaced = False
         """A standby vehicle was released early (predictive hand-over) to take this one's slot."""
+        self.lost_since_s = 0.0
+        """When the link was last lost (LOST keeps the phase's own timers)."""
         self.cover_ref: tuple[float, float] | None = None
         """(t_s, voltage_v) when this sortie entered COVER: the baseline of its discharge rate."""
         self.obs = Observation(system_id=cfg.system_id, alive=False)
@@ -204,6 +206,7 @@ class VehicleMission:
         plan.event(now_s, "phase", self.system_id, {"from": self.phase.value,
                                                     "to": Phase.LOST.value, "reason": "link down"})
         self.resume_phase, self.phase, self.reason = self.phase, Phase.LOST, "link down"
+        self.lost_since_s = now_s
         self.pending, self.retry_at_s = None, now_s
 
     def _recover(self, now_s: float, plan: MissionPlanner) -> None:
@@ -232,6 +235,24 @@ class VehicleMission:
             self.go_land(now_s, "link back: landing resumed", plan)
         else:
             self.set_phase(prev, now_s, "link back: mode re-asserted", plan, ("mode",))
+
+    def handle_reboot(self, now_s: float, plan: MissionPlanner) -> None:
+        """Autopilot rebooted: keep the phase, void the action in flight, redo what the phase needs.
+
+        In the air a reboot leaves GUIDED/OFFBOARD for a hold mode: the mode is re-asserted
+        (setpoints keep streaming, as PX4 requires). A launch or landing program restarts (its
+        steps skip what is already done); a ground phase needs nothing."""
+        phase = self.resume_phase if self.phase == Phase.LOST else self.phase
+        plan.event(now_s, "reboot", self.system_id, {"phase": phase.value if phase else None})
+        if self.phase == Phase.LOST:
+            return  # _recover re-asserts the mode when the link comes back
+        if self.phase in FLYING_PHASES:
+            self.start_program(("mode",), now_s)
+            plan.event(now_s, "mode_reasserted", self.system_id, {"phase": self.phase.value})
+        elif self.phase == Phase.LAUNCH:
+            self.start_program(LAUNCH_STEPS[self.cfg.autopilot], now_s)
+        elif self.phase == Phase.LAND:
+            self.start_program(LAND_STEPS, now_s)
 
     def _run_program(self, now_s: float, plan: MissionPlanner) -> list[Action]:
         s = plan.settings
@@ -388,7 +409,7 @@ class VehicleMission:
             "cycles_done": self.cycles_done, "standby_since_s": self.standby_since_s,
             "swap_saw_low": self.swap_saw_low, "reason": self.reason,
             "slots_freed": self.slots_freed, "seen": self.seen, "flew": self.flew,
-            "launch_s": self.launch_s, "replaced": self.replaced,
+            "launch_s": self.launch_s, "replaced": self.replaced, "lost_since_s": self.lost_since_s,
             "cover_ref": None if self.cover_ref is None else list(self.cover_ref),
             "obs": {"alive": o.alive, "position_ned_m": None if o.position_ned_m is None
                     else list(o.position_ned_m), "altitude_m": o.altitude_m, "armed": o.armed,
@@ -406,6 +427,7 @@ class VehicleMission:
                     "reason", "slots_freed", "seen", "flew"):
             setattr(vm, key, data[key])
         vm.launch_s, vm.replaced = data.get("launch_s", 0.0), data.get("replaced", False)
+        vm.lost_since_s = data.get("lost_since_s", 0.0)
         ref = data.get("cover_ref")
         vm.cover_ref = None if ref is None else (float(ref[0]), float(ref[1]))
         vm.steps = tuple(data["steps"])

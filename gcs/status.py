@@ -1,5 +1,5 @@
-"""The live status view: one table row per vehicle (phase, mode, voltage, v_crit, alpha, cycles,
-link) under a header line with mission time, coverage quality, E_C, the link's drop counters and
+"""The live status view: one table row per vehicle (phase, mode, voltage, v_crit, alpha, the
+battery model disagreement ratio, cycles, link) under a header line with mission time, coverage quality, E_C, the link's drop counters and
 the invariant violations (``gcs.invariants``).
 
 ``render_status(station, now_s)`` builds a rich renderable from the station's state; the service
@@ -37,10 +37,19 @@ def summary_line(station: GroundStation, now_s: float) -> str:
             f"violations={station.invariants.total}")
 
 
+def _model_rate(row: dict[str, Any]) -> Text:
+    """The pack's measured discharge rate against the ground model (x1: they agree); red and
+    flagged '!' on a battery model disagreement, 'b' when a sensor bias is being corrected."""
+    text = _fmt(row.get("model_rate"), ".2f") + ("!" if row.get("battery_model_disagreement") else "")
+    if row.get("voltage_bias_v"):
+        text += "b"
+    return Text(text, style="bold red" if row.get("battery_model_disagreement") else "")
+
+
 def render_status(station: GroundStation, now_s: float) -> Group:
     """A table of the fleet under a summary line."""
     table = Table(expand=False, header_style="bold")
-    for title in ("sysid", "phase", "mode", "armed", "voltage V", "v_crit V", "alpha", "cycles", "link"):
+    for title in ("sysid", "phase", "mode", "armed", "voltage V", "v_crit V", "alpha", "model x", "cycles", "link"):
         table.add_column(title, justify="right" if title not in ("phase", "mode", "link") else "left")
     for row in station.status_rows():
         phase = row["phase"] + (f" ({row['resume_phase']})" if row.get("resume_phase") else "")
@@ -49,6 +58,6 @@ def render_status(station: GroundStation, now_s: float) -> Group:
         table.add_row(
             str(row["system_id"]), Text(phase, style=_PHASE_STYLE.get(row["phase"], "")), row["mode"],
             "yes" if row["armed"] else "no", _fmt(row["voltage_v"], ".3f"), _fmt(row["v_crit_v"], ".3f"),
-            _fmt(row["alpha"], ".2f"), str(row["cycles_done"]),
+            _fmt(row["alpha"], ".2f"), _model_rate(row), str(row["cycles_done"]),
             Text("ok", style="green") if row["alive"] else Text("LOST", style="bold red"))
     return Group(Text(summary_line(station, now_s)), table)

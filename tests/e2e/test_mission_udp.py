@@ -63,8 +63,11 @@ def test_full_cycle_over_udp_both_personalities(demo_cfg: MissionConfig, tmp_pat
     # heartbeat timeout because a loaded CI machine can stall this process for a few tenths of a
     # second, which is several mission seconds at this speedup (link loss has its own tests).
     sim = dataclasses.replace(demo_cfg.sim, vehicles={1: SimVehicleConfig(0.12), 2: SimVehicleConfig(0.14), 3: SimVehicleConfig(0.3)})
+    # v_s 11.3 V: packs this small drain the hover model ~8x faster; returning at 11.0 V would leave
+    # too little for t_E + t_B + landing and the ground (gcs.battery_health) would call the fail-safe.
     cfg = dataclasses.replace(demo_cfg, sim=sim, mission=dataclasses.replace(demo_cfg.mission, duration_s=None, cycles=3),
-                              link=dataclasses.replace(demo_cfg.link, heartbeat_timeout_s=10.0))
+                              link=dataclasses.replace(demo_cfg.link, heartbeat_timeout_s=10.0),
+                              control=dataclasses.replace(demo_cfg.control, v_s_v=11.3))
     cfg = sim_config(cfg, 0)
     station, fleet = asyncio.run(_fly(cfg, tmp_path, timeout_wall_s=120.0))
     events = read_jsonl(tmp_path / "events.jsonl")

@@ -10,6 +10,7 @@ import pytest
 
 from gcs.config import MissionConfig
 from gcs.core import GroundStation
+from gcs.mission import LOST_RELEASE_S
 from gcs.simharness import VirtualMission
 from vehicle_sim.faults import Faults
 
@@ -88,12 +89,16 @@ def test_a_silent_vehicle_leaves_the_partition_and_the_rest_keep_flying(demo_cfg
     assert lost is not None and 45.0 < lost["t_s"] <= 45.0 + demo_cfg.link.heartbeat_timeout_s + 0.2
     station = vm.station
     step = station.last_step
-    assert step is not None and list(step.generator_indices) == [0]  # only vehicle 1 is a generator
+    # After LOST_RELEASE_S the standby vehicle 3 takes the lost vehicle's slot (gcs.mission).
+    released = first(events, "lost_slot_released", 2)
+    assert released is not None and released["t_s"] == pytest.approx(lost["t_s"] + LOST_RELEASE_S, abs=0.2)
+    assert step is not None and list(step.generator_indices) == [0, 2]  # vehicle 2 is not a generator
     v1 = [m["vehicles"][0] for m in metrics if m["t_s"] > lost["t_s"] + 1]
     assert all(row["phase"] == "cover" and row["alive"] for row in v1)
-    # Vehicle 1 now owns all of Q: it heads for Q's centroid.
+    # Until then vehicle 1 owns all of Q: it heads for Q's centroid.
     centroid = np.array(station.region.centroid_ned_m)
-    pos = np.array([v1[-1]["north_m"], v1[-1]["east_m"]])
+    alone = [row for m, row in zip([m for m in metrics if m["t_s"] > lost["t_s"] + 1], v1) if m["t_s"] < released["t_s"]]
+    pos = np.array([alone[-1]["north_m"], alone[-1]["east_m"]])
     assert np.linalg.norm(pos - centroid) < 0.3
     assert math.isfinite(metrics[-1]["coverage"]) and metrics[-1]["coverage"] > 0.15
 
