@@ -121,6 +121,8 @@ class GroundStation:
         self._slope_volts = np.full(len(self.models), np.nan)
         """The voltages the cached model slopes ``_slopes`` are of (NaN: none yet)."""
         self._slopes = np.zeros(len(self.models))
+        self._rows_cache: tuple[NDArray[np.int64], NDArray[np.intp]] | None = None
+        self._system_id_list = [int(s) for s in self.system_ids]
 
         self.health = BatteryHealth(self.system_ids, self.models, cfg.control.v_empty_v,
                                     [v.altitude_m / LAND_SPEED_M_S + DISARM_S for v in cfg.vehicles])
@@ -191,7 +193,7 @@ class GroundStation:
 
         snap = self.fleet.snapshot(now_s)
         self.last_snapshot = snap
-        rows = np.array([snap.index_of(int(s)) for s in self.system_ids], dtype=np.intp)
+        rows = self._rows(snap)
         snap = self._battery_health(snap, rows, now_s)
         view = self.planner.control_view()
         alive = snap.alive[rows] & snap.has_position[rows]
@@ -210,7 +212,7 @@ class GroundStation:
         self.last_step = step
 
         if self.started:
-            observations = [self._observation(i, snap, int(r), step, v_crit) for i, r in enumerate(rows)]
+            observations = self._observations(snap, rows, step, v_crit)
             for action in self.planner.update(now_s, observations):
                 self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
         for event in self.planner.drain_events():
@@ -278,6 +280,40 @@ class GroundStation:
         self._events.extend(health.take_events())
         return snap
 
+    def _rows(self, snap: FleetSnapshot) -> NDArray[np.intp]:
+        """Snapshot row of each configured vehicle (recomputed only when the fleet's ids change)."""
+        cached = self._rows_cache
+        if cached is None or not np.array_equal(cached[0], snap.system_ids):
+            rows = np.array([snap.index_of(s) for s in self._system_id_list], dtype=np.intp)
+            cached = self._rows_cache = (snap.system_ids.copy(), rows)
+        return cached[1].copy()
+
+    def _observations(self, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
+                      v_crit: NDArray[np.float64]) -> list[Observation]:
+        """What the mission machine sees of each configured vehicle (as :meth:`_observation`, in one
+        pass over plain Python values)."""
+        has_pos = snap.has_position[rows].tolist()
+        positions = snap.positions_ned_m[rows].tolist()
+        altitudes = snap.altitude_m[rows].tolist()
+        heard = (snap.heartbeat_age_s[rows] < math.inf).tolist()
+        armed, landed = snap.armed[rows].tolist(), snap.landed[rows].tolist()
+        alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
+        v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
+        switched = step.switched_to_docking.tolist()
+        isfinite = math.isfinite
+        out = []
+        for i, system_id in enumerate(self._system_id_list):
+            volt, alt, vc = volts[i], altitudes[i], v_crits[i]
+            volt_known = isfinite(volt)
+            out.append(Observation(
+                system_id=system_id, alive=alive[i],
+                position_ned_m=tuple(positions[i]) if has_pos[i] else None,  # type: ignore[arg-type]
+                altitude_m=alt if isfinite(alt) else None,
+                armed=armed[i] if heard[i] else None, landed=landed[i] if heard[i] else None,
+                voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
+                alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i]))
+        return out
+
     def _observation(self, i: int, snap: FleetSnapshot, r: int, step: ControlStep,
                      v_crit: NDArray[np.float64]) -> Observation:
         has_pos = bool(snap.has_position[r])
@@ -338,14 +374,21 @@ class GroundStation:
         climb = np.clip(ALTITUDE_GAIN_1_S * (view.altitude_m - np.nan_to_num(alt, nan=view.altitude_m)),
                         -MAX_CLIMB_M_S, MAX_CLIMB_M_S)
         time_boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
-        for i in np.flatnonzero(view.streaming & snap.alive[rows]):
-            sysid = int(self.system_ids[i])
-            vel = (float(horizontal[i, 0]), float(horizontal[i, 1]), float(-climb[i]))
-            self._outbox.append((self.codec.encode_velocity_setpoint(sysid, vel, time_boot_ms), sysid))
-            self.last_setpoint_s[sysid] = now_s
-            self.first_setpoint_s.setdefault(sysid, now_s)
-            self.max_setpoint_speed_m_s = max(self.max_setpoint_speed_m_s, math.hypot(vel[0], vel[1]))
-            self.counters["setpoints"] += 1
+        send = np.flatnonzero(view.streaming & snap.alive[rows])
+        if not send.size:
+            return
+        encode, outbox, last, first = (self.codec.encode_velocity_setpoint, self._outbox, self.last_setpoint_s,
+                                       self.first_setpoint_s)
+        fastest = self.max_setpoint_speed_m_s
+        for sysid, (north, east), up in zip(self.system_ids[send].tolist(), horizontal[send].tolist(),
+                                            climb[send].tolist()):
+            vel = (north, east, -up)
+            outbox.append((encode(sysid, vel, time_boot_ms), sysid))
+            last[sysid] = now_s
+            first.setdefault(sysid, now_s)
+            fastest = max(fastest, math.hypot(north, east))
+        self.max_setpoint_speed_m_s = fastest
+        self.counters["setpoints"] += int(send.size)
 
     def _metrics_row(self, now_s: float, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
                      v_crit: NDArray[np.float64]) -> dict[str, Any]:

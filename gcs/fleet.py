@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.battery import SlopeEstimator
-from gcs.geo import GeoOrigin, latlon_to_ned_m
+from gcs.geo import GeoOrigin, latlon_to_ned_m_scalar
 from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, AutopilotKind
 from gcs.mavlink.messages import (
     BatteryStatus, ExtendedSysState, GlobalPosition, Heartbeat, HomePosition, LandedState,
@@ -228,9 +228,8 @@ class Fleet:
             if message.lat_deg == 0.0 and message.lon_deg == 0.0 and self._origin_far_from_null_island:
                 self.counters["position_without_fix"] += 1  # autopilots send 0/0 before a fix
             elif record.spec.local_origin_ned_m is None:
-                ned = latlon_to_ned_m(message.lat_deg, message.lon_deg, self.origin)
-                self._set_position(record, (float(ned[0]), float(ned[1])), message.relative_alt_m,
-                                   message.vel_ned_m_s, now_s)
+                ne_m = latlon_to_ned_m_scalar(message.lat_deg, message.lon_deg, self.origin)
+                self._set_position(record, ne_m, message.relative_alt_m, message.vel_ned_m_s, now_s)
         elif isinstance(message, LocalPosition):
             record.local_position = message
             offset = record.spec.local_origin_ned_m

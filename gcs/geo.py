@@ -12,6 +12,8 @@ Every function is vectorised over leading dimensions and never mutates its input
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +62,27 @@ def latlon_to_ned_m(lat_deg: ArrayLike, lon_deg: ArrayLike, origin: GeoOrigin) -
         * np.cos(np.radians(origin.lat_deg))
     )
     return np.stack([north_m, east_m], axis=-1)
+
+
+@functools.lru_cache(maxsize=64)
+def _east_scale_m_per_rad(origin: GeoOrigin) -> float:
+    """R cos(lat0), as :func:`latlon_to_ned_m` computes it (numpy's cos, for the same bits)."""
+    return float(np.cos(np.radians(origin.lat_deg)))
+
+
+def latlon_to_ned_m_scalar(lat_deg: float, lon_deg: float, origin: GeoOrigin) -> tuple[float, float]:
+    """:func:`latlon_to_ned_m` for one point, without numpy: ``(north_m, east_m)``, the same bits.
+
+    For the per-message path of the fleet (10 Hz per vehicle); float arithmetic and wrapping are
+    the same IEEE operations in the same order (numpy's ``%`` is Python's floored remainder).
+    """
+    north_m = math.radians(lat_deg - origin.lat_deg) * EARTH_RADIUS_M
+    east_m = (
+        math.radians((lon_deg - origin.lon_deg + 180.0) % 360.0 - 180.0)
+        * EARTH_RADIUS_M
+        * _east_scale_m_per_rad(origin)
+    )
+    return north_m, east_m
 
 
 def ned_m_to_latlon(ned_m: ArrayLike, origin: GeoOrigin) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -144,7 +144,7 @@ class StreamManager:
                 vehicle.requests += 1
                 self._request(vehicle, list(self.rates_hz), now_s)
                 continue
-            stale = [m for m in self.rates_hz if self._is_stale(vehicle, m, now_s)]
+            stale = self._stale(vehicle, now_s)
             if stale:
                 self.counters["stale_rerequests"] += len(stale)
                 self._request(vehicle, stale, now_s)
@@ -174,6 +174,25 @@ class StreamManager:
         vehicle.last_arrival_s.clear()
         vehicle.method, vehicle.fallback_reason = StreamMethod.MESSAGE_INTERVAL, ""  # firmware may have changed
         vehicle.needs_request = True
+
+    def _stale(self, vehicle: VehicleStreams, now_s: float) -> list[int]:
+        """The configured messages for which :meth:`_is_stale` holds, in ``rates_hz`` order; the
+        same tests, cheapest first (a message that arrived recently is not stale)."""
+        arrivals, requested_s, handles = vehicle.last_arrival_s, vehicle.requested_s, vehicle.handles
+        stale_periods, min_stale_s, rerequest_s = self.stale_periods, self.min_stale_s, self.rerequest_interval_s
+        out: list[int] = []
+        for msg_id, rate_hz in self.rates_hz.items():
+            last = arrivals.get(msg_id)
+            if last is not None and now_s - last <= max(stale_periods / rate_hz, min_stale_s):
+                continue
+            requested = requested_s.get(msg_id)
+            if requested is None or now_s - requested < rerequest_s:
+                continue
+            handle = handles.get(msg_id)
+            if handle is not None and not handle.done:
+                continue
+            out.append(msg_id)
+        return out
 
     def _is_stale(self, vehicle: VehicleStreams, msg_id: int, now_s: float) -> bool:
         handle = vehicle.handles.get(msg_id)
