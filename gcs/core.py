@@ -49,7 +49,8 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 HEARTBEAT_PERIOD_S = 1.0
 DEFAULT_SIGNING_EPOCH_UNIX_S = 1_767_225_600.0
 """Unix time at mission time 0 for signing timestamps in virtual runs (2026-01-01T00:00:00Z, as
-``vehicle_sim.signing``); ``gcs.service`` sets the wall clock's with ``signing_epoch_unix_s``."""
+``vehicle_sim.signing``); ``gcs.service`` sets the wall clock's date and pace (``signing_epoch_unix_s``,
+``signing_unix_s_per_s``), so that timestamps keep increasing across a restart at any speedup."""
 ALTITUDE_GAIN_1_S = 1.0
 """Proportional gain of the altitude hold: climb rate (m/s) per metre of altitude error."""
 MAX_CLIMB_M_S = 0.5
@@ -83,6 +84,8 @@ class GroundStation:
         self.signing = None if sig is None else LinkSigner(sig.key, link_id=sig.link_id, require=sig.require)
         """MAVLink 2 signing of everything sent and received (None: off, and no cost)."""
         self.signing_epoch_unix_s = DEFAULT_SIGNING_EPOCH_UNIX_S
+        self.signing_unix_s_per_s = 1.0
+        """Signing time = ``signing_epoch_unix_s + now_s * signing_unix_s_per_s`` (Unix seconds)."""
         self.tlog, self.tlog_offset_s = tlog, tlog_offset_s
         self.region = build_region(cfg)
         self.density = build_density(cfg)
@@ -435,7 +438,7 @@ class GroundStation:
         """The frames that pass signing; each rejection is counted and recorded as an event."""
         signing = self.signing
         assert signing is not None
-        unix_s = self.signing_epoch_unix_s + now_s
+        unix_s = self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s
         kept = []
         for frame in frames:
             reason = signing.authenticate(frame.raw, unix_s)
@@ -453,7 +456,7 @@ class GroundStation:
         """Every datagram (one frame each) signed, stamped at the latest tick's time."""
         signing = self.signing
         assert signing is not None
-        unix_s = self.signing_epoch_unix_s + self._tick_s
+        unix_s = self.signing_epoch_unix_s + self._tick_s * self.signing_unix_s_per_s
         return [(signing.sign(data, unix_s), sysid) for data, sysid in out]
 
     def take_metrics(self) -> list[dict[str, Any]]:

@@ -51,7 +51,10 @@ async def run_service(
     its sends took (benchmarks use it).
     """
     cfg = station.cfg
-    station.signing_epoch_unix_s = time.time() - clock.now_s()  # signing timestamps: the wall clock's date
+    # Signing timestamps follow the wall clock, its date and its pace whatever the speedup, so
+    # that they keep increasing across a restart of the service.
+    station.signing_unix_s_per_s = 1.0 / clock.speedup
+    station.signing_epoch_unix_s = time.time() - clock.now_s() / clock.speedup
     stop = stop if stop is not None else asyncio.Event()
     connections: list[str] = []
     for conn in [cfg.link.connection] + [v.connection for v in cfg.vehicles]:

@@ -434,10 +434,13 @@ class SimFleet:
             self.clock.restart()  # vehicle time 0 = first start, not construction
         if not self._ever_started:
             self._sim_s = self.clock.now_s()
-            epoch_unix_s = time.time() - self._sim_s  # signing timestamps: the wall clock's date
+            # Signing timestamps follow the wall clock (its date and pace) whatever the speedup.
+            pace = 1.0 / self.clock.speedup if math.isfinite(self.clock.speedup) and self.clock.speedup > 0 else 1.0
             for vehicle in self.stepper.vehicles.values():
-                if getattr(vehicle, "signer", None) is not None:
-                    vehicle.signer.epoch_unix_s = epoch_unix_s
+                signer = getattr(vehicle, "signer", None)
+                if signer is not None:
+                    signer.unix_s_per_s = pace
+                    signer.epoch_unix_s = time.time() - self._sim_s * pace
         self._ever_started = True
         now = self.now_s
         stepper = self.stepper

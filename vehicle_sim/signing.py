@@ -99,19 +99,21 @@ def sign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
 class VehicleSigner:
     """Signing state of one vehicle: its timestamp, the streams it has accepted, counters.
 
-    Times passed in are the vehicle's caller clock (``now_s``); ``epoch_unix_s`` is the Unix time
-    at its 0 (a fixed date in virtual time; the UDP runner sets the wall clock's), so timestamps
-    are ``epoch_unix_s + now_s`` as 10 us units since 2015, never decreasing."""
+    Times passed in are the vehicle's caller clock (``now_s``); signing time is
+    ``epoch_unix_s + now_s * unix_s_per_s`` Unix seconds (a fixed date at the vehicle clock's pace
+    in virtual time; the UDP runner sets the wall clock's date and pace), as 10 us units since
+    2015, never decreasing."""
 
     params: SigningParams
     epoch_unix_s: float = DEFAULT_EPOCH_UNIX_S
+    unix_s_per_s: float = 1.0
     timestamp: int = 0
     streams: dict[tuple[int, int, int], int] = field(default_factory=dict)
     counters: Counter[str] = field(default_factory=Counter)
 
     def sign_all(self, frames: list[bytes], now_s: float) -> list[bytes]:
         """Each frame (one MAVLink 2 frame each) signed with the next timestamp."""
-        ts = max(self.timestamp, timestamp_from_unix_s(self.epoch_unix_s + now_s) - 1)
+        ts = max(self.timestamp, timestamp_from_unix_s(self.epoch_unix_s + now_s * self.unix_s_per_s) - 1)
         key, link_id = self.params.key, self.params.link_id
         out = []
         for frame in frames:
@@ -139,7 +141,7 @@ class VehicleSigner:
         stream = (frame[5], frame[6], link_id)
         last = self.streams.get(stream)
         if last is None:
-            own = max(self.timestamp, timestamp_from_unix_s(self.epoch_unix_s + now_s))
+            own = max(self.timestamp, timestamp_from_unix_s(self.epoch_unix_s + now_s * self.unix_s_per_s))
             if ts + NEW_STREAM_WINDOW < own:
                 return "old_stream"
         elif ts <= last:

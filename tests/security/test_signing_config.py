@@ -85,7 +85,7 @@ def test_mission_yaml_file_with_signing(tmp_path: Path) -> None:
     assert sig is not None and sig.require is True and sig.key_file == tmp_path / "mission.key"
 
 
-FLEET = {"origin": {"lat_deg": 47.3977, "lon_deg": 8.5456},
+FLEET: dict[str, Any] = {"origin": {"lat_deg": 47.3977, "lon_deg": 8.5456},
          "vehicles": [{"system_id": 1, "home": {"ned_m": [-1.0, 0.8]}},
                       {"system_id": 2, "home": {"ned_m": [-1.0, 2.4]}, "signing": {"require": False}}]}
 

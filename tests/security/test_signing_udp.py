@@ -268,3 +268,8 @@ def test_signed_flight_from_launch_to_cover_over_udp(tmp_path: Path) -> None:
         assert vehicle.signer is not None and vehicle.counters.signing_rejected == 0
         assert vehicle.signer.counters["verified"] > 0 and vehicle.signer.counters["signed"] > 0
     assert fleets[0].vehicles[1].counters.received_messages > 50  # setpoints arrived, signed and accepted
+    # Both sides stamp at the wall clock's date and pace, not the 6x mission clock's (so that a
+    # restarted service's timestamps still exceed those it sent before).
+    wall = timestamp_from_unix_s(time.time())
+    assert abs(station.signing.timestamp - wall) < 3 * 100_000
+    assert all(abs(v.signer.timestamp - wall) < 3 * 100_000 for v in fleets[0].vehicles.values())  # type: ignore[union-attr]
