@@ -14,8 +14,9 @@ counts once, under the reason of the first frame candidate in it:
 - ``decode_error``: pymavlink could not build the message.
 
 Valid MAVLink 1 frames are skipped and counted as ``mavlink1`` (the fleet speaks v2 only).
-``skipped_bytes`` counts bytes; ``frames`` counts good frames. Signed frames are accepted
-without checking the signature (no key is configured).
+``skipped_bytes`` counts bytes; ``frames`` counts good frames. Signed frames decode like any
+other, their signature kept in ``Frame.raw``; checking it (and signing what is sent) is
+``gcs.mavlink.signing``'s, which ``GroundStation`` applies when ``link.signing`` is set.
 """
 
 from __future__ import annotations
