@@ -333,34 +333,55 @@ class Fleet:
     # ----------------------------------------------------------------- snapshot
     def snapshot(self, now_s: float) -> FleetSnapshot:
         """Arrays of the whole fleet at ground time ``now_s`` (no state changes)."""
-        recs = [self.records[int(s)] for s in self._order]
+        records = self.records
+        recs = [records[s] for s in self._order.tolist()]
         n = len(recs)
-        hbs = [r.heartbeat for r in recs]
-        landed_state = np.array(
-            [int(r.extended_state.landed_state) if r.extended_state is not None else 0 for r in recs],
-            dtype=np.int64,
-        )
-        armed = np.array([hb is not None and hb.armed for hb in hbs], dtype=bool)
+        # One pass over the records: a row of floats each (one array conversion), plus the rest.
+        floats: list[tuple[float, ...]] = []
+        landed_states: list[int] = []
+        armed_list: list[bool] = []
+        alive_list: list[bool] = []
+        modes: list[str] = []
+        kinds: list[AutopilotKind] = []
+        for r in recs:
+            hb, ext = r.heartbeat, r.extended_state
+            landed_states.append(int(ext.landed_state) if ext is not None else 0)
+            if hb is None:
+                armed_list.append(False)
+                modes.append("")
+                kinds.append(AutopilotKind.UNKNOWN)
+            else:
+                armed_list.append(hb.armed)
+                modes.append(hb.mode_name)
+                kinds.append(hb.autopilot_kind)
+            alive_list.append(self._is_alive(r, now_s))
+            floats.append((*r.position_ned_m, *r.vel_ned_m_s, r.altitude_m, r.voltage_v, r.estimator.slope_v_s,
+                           _age(now_s, r.heartbeat_rx_s), _age(now_s, r.position_rx_s), _age(now_s, r.voltage_rx_s),
+                           r.vehicle_time_s(now_s)))
+        table = np.array(floats, dtype=np.float64).reshape(n, 12)
+        columns = table[:, 5:].T.copy()  # (7, N): one contiguous row per per-vehicle scalar
+        landed_state = np.array(landed_states, dtype=np.int64)
+        armed = np.array(armed_list, dtype=bool)
         known = landed_state != int(LandedState.UNDEFINED)
         landed = np.where(known, landed_state == int(LandedState.ON_GROUND), ~armed)
-        positions = np.array([r.position_ned_m for r in recs], dtype=np.float64).reshape(n, 2)
+        positions = table[:, 0:2].copy()
         return FleetSnapshot(
             t_s=now_s,
             system_ids=self._order.copy(),
             positions_ned_m=positions,
-            altitude_m=np.array([r.altitude_m for r in recs], dtype=np.float64),
-            vel_ned_m_s=np.array([r.vel_ned_m_s for r in recs], dtype=np.float64).reshape(n, 3),
-            voltages_v=np.array([r.voltage_v for r in recs], dtype=np.float64),
-            voltage_slopes_v_s=np.array([r.estimator.slope_v_s for r in recs], dtype=np.float64),
-            alive=np.array([self._is_alive(r, now_s) for r in recs], dtype=bool),
+            altitude_m=columns[0],
+            vel_ned_m_s=table[:, 2:5].copy(),
+            voltages_v=columns[1],
+            voltage_slopes_v_s=columns[2],
+            alive=np.array(alive_list, dtype=bool),
             armed=armed,
             landed=np.asarray(landed, dtype=bool),
             landed_state=landed_state,
             has_position=np.all(np.isfinite(positions), axis=1),
-            mode_names=tuple(hb.mode_name if hb is not None else "" for hb in hbs),
-            autopilot_kinds=tuple(hb.autopilot_kind if hb is not None else AutopilotKind.UNKNOWN for hb in hbs),
-            heartbeat_age_s=np.array([_age(now_s, r.heartbeat_rx_s) for r in recs], dtype=np.float64),
-            position_age_s=np.array([_age(now_s, r.position_rx_s) for r in recs], dtype=np.float64),
-            voltage_age_s=np.array([_age(now_s, r.voltage_rx_s) for r in recs], dtype=np.float64),
-            vehicle_time_s=np.array([r.vehicle_time_s(now_s) for r in recs], dtype=np.float64),
+            mode_names=tuple(modes),
+            autopilot_kinds=tuple(kinds),
+            heartbeat_age_s=columns[3],
+            position_age_s=columns[4],
+            voltage_age_s=columns[5],
+            vehicle_time_s=columns[6],
         )

@@ -167,19 +167,24 @@ class MissionPlanner:
 
     def control_view(self) -> ControlView:
         """Masks and goals for this tick, in config order (see :class:`ControlView`)."""
-        n = len(self.vehicles)
-        goal = np.full((n, 2), np.nan)
-        for i, vm in enumerate(self.vehicles):
+        vehicles = self.vehicles
+        n = len(vehicles)
+        no_goal = (np.nan, np.nan)
+        goals, covering, docking, streaming = [], [], [], []
+        for vm in vehicles:  # one pass (called twice per control tick)
             g = vm.goal_ned_m()
-            if g is not None:
-                goal[i] = g
+            goals.append(no_goal if g is None else g)
+            phase = vm.phase
+            covering.append(phase == Phase.COVER)
+            docking.append(phase == Phase.FAILSAFE)
+            streaming.append(vm.streaming())
         return ControlView(
-            system_ids=np.array([vm.system_id for vm in self.vehicles], dtype=np.int64),
-            covering=np.array([vm.phase == Phase.COVER for vm in self.vehicles], dtype=bool),
-            docking=np.array([vm.phase == Phase.FAILSAFE for vm in self.vehicles], dtype=bool),
-            goal_ned_m=goal,
-            streaming=np.array([vm.streaming() for vm in self.vehicles], dtype=bool),
-            altitude_m=np.array([vm.cfg.altitude_m for vm in self.vehicles], dtype=float))
+            system_ids=np.array([vm.system_id for vm in vehicles], dtype=np.int64),
+            covering=np.array(covering, dtype=bool),
+            docking=np.array(docking, dtype=bool),
+            goal_ned_m=np.array(goals, dtype=np.float64).reshape(n, 2),
+            streaming=np.array(streaming, dtype=bool),
+            altitude_m=np.array([vm.cfg.altitude_m for vm in vehicles], dtype=float))
 
     def status(self) -> list[dict[str, Any]]:
         """One row per vehicle for a status view."""

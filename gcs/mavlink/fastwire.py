@@ -65,7 +65,6 @@ except ImportError:  # pragma: no cover - pymavlink requires fastcrc; a table ke
         return crc
 
 HEADER_LEN = 10
-_HEAD = struct.Struct("<BBBBBBBBBB")
 _CRC = struct.Struct("<H")
 _ZEROS = bytes(256)
 
@@ -188,12 +187,9 @@ FAST_DECODERS: dict[int, Callable[[bytes, int], Message]] = {
 def encode_frame(mav: Any, msg_type: Any, *wire_fields: Any) -> bytes:
     """The unsigned MAVLink 2 frame of ``msg_type`` (a pymavlink message class) from ``mav``'s
     ids and sequence number, fields in wire order; byte-identical to ``msg.pack(mav)``."""
-    payload = msg_type.unpacker.pack(*wire_fields)
-    plen = len(payload)
-    while plen > 1 and payload[plen - 1] == 0:
-        plen -= 1
+    full = msg_type.unpacker.pack(*wire_fields)
+    payload = full.rstrip(b"\x00") or full[:1]  # MAVLink 2 trims trailing zeros, keeps one byte
     msg_id = msg_type.id
-    head = _HEAD.pack(0xFD, plen, 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
-                      msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16)
-    body = head + payload[:plen]
-    return body + _CRC.pack(frame_crc(body[1:] + bytes((msg_type.crc_extra,))))
+    body = bytes((len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                  msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16)) + payload
+    return b"\xfd" + body + _CRC.pack(frame_crc(body + bytes((msg_type.crc_extra,))))
