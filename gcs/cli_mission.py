@@ -67,7 +67,7 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
             journal = MissionJournal(journal_path)
         else:
             journal = MissionJournal.resuming(journal_path, record)
-            resume_station(station, record, clock.now_s())
+            resume_station(station, record, clock.now_s(), logged_events=_count_lines(outputs.events_path))
             print(f"gcs {kind}: resuming from {journal_path} (journaled at t={record.t_s:.1f} s, "
                   f"now t={clock.now_s():.1f} s)", flush=True)
         show, close = make_status_printer(station, live=False if args.no_live else None)
@@ -82,6 +82,11 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
               f"{c['dockings_succeeded']}/{c['dockings_attempted']}, fail-safe {c['failsafe_activations']}, "
               f"invariant violations {station.invariants.total}", flush=True)
     return result
+
+
+def _count_lines(path: Path) -> int:
+    with open(path, "rb") as f:
+        return sum(1 for line in f if line.strip())
 
 
 def cmd_run(args: argparse.Namespace) -> int:

@@ -218,10 +218,10 @@ class GroundStation:
             observations = self._observations(snap, rows, step, v_crit)
             for action in self.planner.update(now_s, observations):
                 self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
-        for event in self.planner.drain_events():
-            if event["event"] == "mission_end":
-                event["invariants"] = self.invariants.summary()
-            self._events.append(event)
+        for record in self.planner.drain_events():
+            if record["event"] == "mission_end":
+                record["invariants"] = self.invariants.summary()
+            self._events.append(record)
 
         view = self.planner.control_view()
         self._send_setpoints(now_s, view, step, pos, snap, rows, alive)

@@ -21,13 +21,13 @@ from __future__ import annotations
 import math
 import re
 import struct
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from numpy.typing import ArrayLike, NDArray
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # type: ignore[import-untyped]
 
 INVARIANTS = ("air_voltage", "setpoint_speed", "foreign_target", "setpoint_gap")
 SETPOINT_TIMEOUT_S = {"arducopter": 3.0, "px4": 1.0}
@@ -118,9 +118,9 @@ class InvariantMonitor:
     vehicle's autopilot setpoint timeout (see :data:`SETPOINT_TIMEOUT_S`).
     """
 
-    def __init__(self, system_ids: Sequence[int], speed_limits_m_s: Sequence[float],
-                 setpoint_timeouts_s: Sequence[float], v_empty_v: float) -> None:
-        self.system_ids = [int(s) for s in system_ids]
+    def __init__(self, system_ids: ArrayLike, speed_limits_m_s: ArrayLike, setpoint_timeouts_s: ArrayLike,
+                 v_empty_v: float) -> None:
+        self.system_ids = [int(s) for s in np.asarray(system_ids).ravel()]
         self._index = {s: i for i, s in enumerate(self.system_ids)}
         self.speed_limits_m_s = np.asarray(speed_limits_m_s, dtype=float)
         self.setpoint_timeouts_s = np.asarray(setpoint_timeouts_s, dtype=float)

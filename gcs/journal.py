@@ -131,15 +131,21 @@ def resume_mission_time_s(record: JournalRecord, wall_time_s: float, speedup: fl
     return record.t_s + max(0.0, wall_time_s - record.wall_time_s) * speedup
 
 
-def resume_station(station: GroundStation, record: JournalRecord, now_s: float) -> MissionPlanner:
+def resume_station(station: GroundStation, record: JournalRecord, now_s: float,
+                   logged_events: int | None = None) -> MissionPlanner:
     """Put the journaled mission into a freshly built station at mission time ``now_s``.
 
     Every vehicle becomes LOST over its journaled phase until its telemetry arrives; pending
-    actions are reset; the station's and the invariants' counters continue."""
+    actions are reset; the station's and the invariants' counters continue. ``logged_events``:
+    how many events the log holds; more than the journal's ``event_seq`` means the service died
+    between the two writes of its last tick (the ``resumed`` event says how many are unjournaled:
+    that tick's transitions may be logged again)."""
     cfg = station.cfg
     plan = MissionPlanner.from_dict(cfg, record.planner)
+    unjournaled = 0 if logged_events is None else max(0, logged_events - record.event_seq)
     plan.event(now_s, "resumed", None, {"journal_t_s": record.t_s, "down_s": now_s - record.t_s,
-                                        "event_seq": record.event_seq, "restarts": record.restarts + 1,
+                                        "event_seq": record.event_seq, "unjournaled_events": unjournaled,
+                                        "restarts": record.restarts + 1,
                                         "counters": plan.counters(),
                                         "cycles_done": {vm.system_id: vm.cycles_done for vm in plan.vehicles}})
     for vm in plan.vehicles:

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from pymavlink import mavutil  # type: ignore[import-untyped]
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # type: ignore[import-untyped]
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIG_DIR = REPO / "config"
@@ -140,7 +140,7 @@ def wait_for(what: str, predicate: Callable[[], bool], timeout_s: float, listene
             return time.monotonic() - t0
         for proc, log in zip(procs, logs):
             if proc.poll() is not None and proc.returncode != 0:
-                raise AssertionError(f"{what}: {proc.args} exited {proc.returncode}:\n{log.read_text()[-3000:]}")
+                raise AssertionError(f"{what}: {proc.args!r} exited {proc.returncode}:\n{log.read_text()[-3000:]}")
         time.sleep(0.05)
     tails = "\n".join(log.read_text()[-2000:] for log in logs)
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}\n{tails}")

@@ -57,8 +57,8 @@ class Lockstep:
                 if not station.started:
                     station.start(now_s)
                 station.tick(now_s)
-                for datagram, sid in station.take_outbox():
-                    self.fleet.deliver(datagram, now_s, sid)
+                for datagram, target in station.take_outbox():
+                    self.fleet.deliver(datagram, now_s, target)
                 new = station.take_events()
                 self.events += new
                 if self.journal is not None and new:

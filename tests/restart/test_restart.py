@@ -11,6 +11,7 @@ and the mission goes on to its end with its cycle counts and events log continue
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import signal
@@ -71,7 +72,9 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
         killed_wall_s = time.monotonic()
         before = read_events(events_path)
         journal = load_journal(journal_path, cfg)
-        assert journal.event_seq == len(before)  # the journal is exactly as far as the log
+        # The journal is as far as the log, or one tick behind it (killed between the two writes).
+        unjournaled = before[journal.event_seq:]
+        assert journal.event_seq <= len(before) and len({e["t_s"] for e in unjournaled}) <= 1, unjournaled
         assert journal.planner["counters"]["launches"] == 3
 
         def holding(sid: int) -> bool:
@@ -82,7 +85,7 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
             return mode_ok and v.armed and v.speed_m_s < HOLD_SPEED_M_S and v.altitude_m > 1.0
 
         for v in cfg.vehicles:
-            wait_for(f"vehicle {v.system_id} holding", lambda sid=v.system_id: holding(sid),
+            wait_for(f"vehicle {v.system_id} holding", functools.partial(holding, v.system_id),
                      DOWN_MISSION_S / SPEEDUP, listener, [sim], [sim_log])
         hold_after_s, speed_before_m_s = {}, {}
         for v in cfg.vehicles:  # when each came to a stop (vehicle s after the kill), from what speed
@@ -124,7 +127,7 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
                 and (run[-1][0] - run[0][0]) * SPEEDUP >= span_s
 
         for sid in px4:
-            wait_for(f"PX4 vehicle {sid} in OFFBOARD for 5 s", lambda sid=sid: offboard_for(sid, 5.0), 20.0,
+            wait_for(f"PX4 vehicle {sid} in OFFBOARD for 5 s", functools.partial(offboard_for, sid, 5.0), 20.0,
                      listener, procs, logs)
 
         # ---- 4. the mission goes on to its end (duration), nobody stranded
@@ -149,6 +152,7 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
     assert [e["event"] for e in events].count("mission_start") == 1
     resumed = [e for e in after if e["event"] == "resumed"]
     assert len(resumed) == 1 and resumed[0]["event_seq"] == journal.event_seq
+    assert resumed[0]["unjournaled_events"] == len(before) - journal.event_seq
     assert resumed[0]["down_s"] >= DOWN_MISSION_S - 1.0
     assert {e["system_id"] for e in after if e["event"] == "recovered"} == {v.system_id for v in cfg.vehicles}
     end = events[-1]
