@@ -1,6 +1,6 @@
 """The live status view: one table row per vehicle (phase, mode, voltage, v_crit, alpha, the
 battery model disagreement ratio, cycles, link) under a header line with mission time, coverage quality, E_C, the link's drop counters and
-the invariant violations (``gcs.invariants``).
+the invariant violations (``gcs.invariants``), and with signing the frames it rejected.
 
 ``render_status(station, now_s)`` builds a rich renderable from the station's state; the service
 shows it in a ``rich.live.Live`` on a terminal and prints a one-line summary otherwise.
@@ -31,10 +31,11 @@ def summary_line(station: GroundStation, now_s: float) -> str:
     m = station.last_metrics or {}
     counters = station.planner.counters()
     drops = sum(v for k, v in station.codec.counters.items() if k not in ("frames", "encoded", "mavlink1", "skipped_bytes"))
+    signing = "" if station.signing is None else f"  signing_rejected={station.counters['signing_rejected']}"
     return (f"t={now_s:8.1f}s  coverage={_fmt(m.get('coverage'), '.3f')}  E_C={_fmt(m.get('e_c'), '.3g')}  "
             f"dockings={counters['dockings_succeeded']}/{counters['dockings_attempted']}  "
             f"failsafe={counters['failsafe_activations']}  dropped={drops}  "
-            f"violations={station.invariants.total}")
+            f"violations={station.invariants.total}{signing}")
 
 
 def _model_rate(row: dict[str, Any]) -> Text:

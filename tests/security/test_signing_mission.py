@@ -13,6 +13,7 @@ from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.signing import SigningKey, verify_frame
 from gcs.mission_types import Phase
 from gcs.simharness import VirtualMission, sim_setups
+from gcs.status import summary_line
 from vehicle_sim.faults import Faults
 from vehicle_sim.params import SigningParams
 
@@ -37,6 +38,7 @@ def next_outbox(vm: VirtualMission) -> list[bytes]:
 def test_unsigned_mission_has_no_signer(tmp_path: Path) -> None:
     vm = VirtualMission(load_config(CONFIG_DIR / "demo-3.yaml"))
     assert vm.station.signing is None and all(v.signer is None for v in vm.vehicles.values())
+    assert "signing" not in summary_line(vm.station, 0.0)
     vm.run(2.0)
     out = next_outbox(vm)
     assert out and all(verify_frame(d, SigningKey(bytes(32)))[1] == "unsigned" for d in out)
@@ -84,3 +86,4 @@ def test_fleet_with_another_key_never_connects(tmp_path: Path) -> None:
     assert station.counters["signing_rejected"] == station.counters["signing_bad_signature"] > 100
     for vehicle in vm.vehicles.values():
         assert not vehicle.armed and vehicle.signer is not None and vehicle.signer.counters["bad_signature"] > 0
+    assert f"signing_rejected={station.counters['signing_rejected']}" in summary_line(station, vm.now_s)
