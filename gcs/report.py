@@ -306,7 +306,7 @@ def write_run_report(result: PersistentResult, folder: str | Path) -> dict[str, 
 def plot_fig4(result: Fig4Result, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for law, e in result.e_c.items():
-        ax.semilogy(result.t_s, np.maximum(e, 1e-300), lw=1.4, color=LAW_COLOURS.get(law),
+        ax.semilogy(result.t_s, np.maximum(e, 1e-300), lw=2.2, alpha=0.85, color=LAW_COLOURS.get(law),
                     label=f"{law}: rate {result.decay_rate[law]:.2f}, max speed {result.max_speed_m_s[law]:.2g} m/s")
     ax.semilogy(result.t_s, result.bound, "k--", lw=1.0, label=f"E(0) exp(-{result.kappa:g} t)")
     ax.set_xlabel("time (s)")
