@@ -50,13 +50,15 @@ def _vehicle_brief(vehicle: SimVehicle) -> str:
 
 
 def status_line(fleet: SimFleet) -> str:
-    """One line: vehicle time, pacing, and per vehicle its state and datagrams out/in."""
+    """One line: vehicle time, pacing, and per vehicle its state, datagrams out/in and (signing)
+    the frames it rejected."""
     counters = fleet.counters()
     pieces = [f"t={fleet.now_s():8.1f}s", f"busy={100 * fleet.pacing.busy_fraction():4.1f}%"]
     for sid, vehicle in fleet.vehicles.items():
         down = counters[sid]["downlink"]
         up = counters[sid]["uplink"]
-        pieces.append(f"[{sid} {_vehicle_brief(vehicle)} tx {down['delivered']} rx {up['delivered']}]")
+        signing = "" if vehicle.signer is None else f" sig-rejected {vehicle.counters.signing_rejected}"
+        pieces.append(f"[{sid} {_vehicle_brief(vehicle)} tx {down['delivered']} rx {up['delivered']}{signing}]")
     return " ".join(pieces)
 
 

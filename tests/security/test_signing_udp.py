@@ -24,6 +24,7 @@ from gcs.mission_types import Phase
 from gcs.outputs import RunOutputs, read_jsonl
 from gcs.service import run_service
 from gcs.simharness import sim_setups
+from vehicle_sim.__main__ import status_line
 from vehicle_sim.params import SigningParams, VehicleParams
 from vehicle_sim.runner import SimFleet, VehicleSetup
 
@@ -118,6 +119,7 @@ def test_simulator_requiring_signing_rejects_unsigned_forged_and_replayed_comman
             await wait_for(lambda: vehicle.signer.counters["replay"] >= 1)  # type: ignore[union-attr]
             assert vehicle.mode_name == "LOITER" and not vehicle.armed
             assert vehicle.counters.signing_rejected == 7
+            assert "sig-rejected 7" in status_line(fleet)
         finally:
             await fleet.stop()
             gcs.transport.close()  # type: ignore[union-attr]
