@@ -43,7 +43,7 @@ CEILING_SIX_DISCS_3_2 = 0.967
 SUMMARY_FIELDS = ("law", "handover", "mission_s", "finished", "window_start_s", "window_end_s", "window_s",
                   "mean_coverage", "std_coverage", "min_coverage", "dockings", "dockings_ok", "failsafe",
                   "launches", "min_air_voltage_v", "v_empty_v", "wall_s", "realtime_factor", "handovers",
-                  "mean_handover_dip", "mean_release_lead_s")
+                  "mean_handover_dip", "mean_release_lead_s", "mean_return_s")
 ProgressCallback = Callable[[GroundStation, float], None]
 CONTROL_FIELDS = ("gamma", "kappa", "gamma_alpha", "eps", "v_s_v")
 
@@ -190,6 +190,7 @@ def summarize(cfg: MissionConfig, events: Sequence[dict[str, Any]], metrics: Seq
     hos = [h for h in handovers(events, metrics) if window.start_s < h.exit_s < window.end_s]
     dips = [h.dip for h in hos if h.dip is not None]
     leads = [h.release_lead_s for h in hos if h.release_lead_s is not None]
+    returns = [h.exit_s - h.turn_s for h in hos if h.turn_s is not None]
     return {
         "law": cfg.control.law, "handover": cfg.mission.handover,
         "mission_s": round(mission_s, 3), "finished": bool(finished),
@@ -210,6 +211,7 @@ def summarize(cfg: MissionConfig, events: Sequence[dict[str, Any]], metrics: Seq
         "handovers": len(hos),
         "mean_handover_dip": float(np.mean(dips)) if dips else None,
         "mean_release_lead_s": float(np.mean(leads)) if leads else None,
+        "mean_return_s": float(np.mean(returns)) if returns else None,
         "vehicles": len(cfg.vehicles), "field_count": cfg.mission.field_count,
         "cycles": cfg.mission.cycles,
         "control": {k: getattr(cfg.control, k) for k in CONTROL_FIELDS},

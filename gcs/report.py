@@ -131,7 +131,7 @@ def plot_formation(ax: Axes, cfg: MissionConfig, series: dict[str, NDArray[Any]]
     ax.set_xlim(allpts[:, 1].min() - pad, allpts[:, 1].max() + pad)
     ax.set_ylim(allpts[:, 0].min() - pad, allpts[:, 0].max() + pad)
     cov = series["coverage"][k]
-    ax.set_title(f"t = {series['t_s'][k]:.0f} s, {len(gen)} covering, CQ = {cov:.3f}", fontsize=9)
+    ax.set_title(f"t = {series['t_s'][k]:.0f} s, {len(gen)} covering, CQ = {cov:.3f} (x: centroids)", fontsize=9)
     ax.tick_params(labelsize=7)
 
 
@@ -140,7 +140,7 @@ def plot_formations(result: PersistentResult, path: Path, times: Sequence[float]
     times = list(times) if times is not None else snapshot_times(result)
     cols = min(3, len(times))
     rows = math.ceil(len(times) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.6 * rows), squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.9 * rows), squeeze=False)
     for ax, t in zip(axes.flat, times):
         plot_formation(ax, result.cfg, series, t)
     for ax in list(axes.flat)[len(times):]:
@@ -232,8 +232,14 @@ def _why(summary: dict[str, Any], breakdown: dict[str, float | None]) -> list[st
                      f"(ceiling {CEILING_SIX_DISCS_3_2}: {100 * (CEILING_SIX_DISCS_3_2 - mean):.1f} points under).")
     if steady is not None:
         gap = CEILING_SIX_DISCS_3_2 - steady
-        verdict = ("the law settles near the optimal configuration" if gap < 0.02
-                   else "the law does not settle at the optimal configuration")
+        if gap < 0.02:
+            verdict = "the law settles near the optimal configuration"
+        elif summary.get("law") in ("paper", "shared-gain"):
+            verdict = ("the law does not settle at the optimal configuration: its direction d_i = e_i - S_i "
+                       "vanishes at configurations that are not centroidal (SPEC §3), so vehicles stall away "
+                       "from their cells' centroids (see formation.png, crosses)")
+        else:
+            verdict = "the law does not settle at the optimal configuration"
         lines.append(f"Between hand-overs the formation holds {steady:.3f} ({100 * gap:.1f} points under the "
                      f"ceiling: {verdict}).")
     if during is not None and frac:
@@ -245,9 +251,15 @@ def _why(summary: dict[str, Any], breakdown: dict[str, float | None]) -> list[st
     if summary.get("mean_release_lead_s") is not None:
         lines.append(f"Mean release lead (successor released before the leaver's exit): "
                      f"{summary['mean_release_lead_s']:.1f} s.")
+    if summary.get("mean_return_s") is not None:
+        lines.append(f"A returning vehicle takes {summary['mean_return_s']:.0f} s on average from alpha = 1/2 "
+                     "(v = v_s) to its access point.")
     if summary.get("failsafe"):
-        lines.append(f"{summary['failsafe']} fail-safe activation(s): a vehicle reached v_crit before its "
-                     "blended target brought it to x_E (the paper reports none).")
+        lines.append(f"{summary['failsafe']} fail-safe activation(s) (the paper reports none): a returning vehicle "
+                     "reached v_crit before the law brought it to x_E. Under the `paper` and `shared-gain` laws the "
+                     "direction is d_i = e_i - S_i (the E_C gradient), and with alpha near 0 a vehicle can stall where "
+                     "d_i ~ 0 although e_i != 0 (SPEC §3), short of x_E, holding its cell with a low-coverage "
+                     "position until the fail-safe (eq 20) takes it home.")
     return lines
 
 
