@@ -123,6 +123,7 @@ class InvariantMonitor:
         self.system_ids = [int(s) for s in np.asarray(system_ids).ravel()]
         self._index = {s: i for i, s in enumerate(self.system_ids)}
         self.speed_limits_m_s = np.asarray(speed_limits_m_s, dtype=float)
+        self._limits_m_s = [float(v) for v in self.speed_limits_m_s]
         self.setpoint_timeouts_s = np.asarray(setpoint_timeouts_s, dtype=float)
         self.v_empty_v = float(v_empty_v)
         n = len(self.system_ids)
@@ -186,21 +187,31 @@ class InvariantMonitor:
         """Targets and setpoint speeds of datagrams about to be sent, each with the system id it
         is routed to (None: broadcast to every endpoint)."""
         out: list[Violation] = []
+        index, limits = self._index, self._limits_m_s
+        streamed: list[int] = []
         for data, routed_to in datagrams:
-            frame = decode_outgoing(data)
-            if frame is None or frame.target_system is None:
-                continue
-            target = frame.target_system
-            i = self._index.get(target)
+            # Fast path (the bulk: MAVLink 2 setpoints, whole payload): no parsing beyond the header.
+            if len(data) > 60 and data[0] == _STX_V2 and data[7] == MSG_ID_SET_POSITION_TARGET_LOCAL_NED \
+                    and data[8] == 0 and data[9] == 0 and data[1] > 50:
+                target, vel = data[60], _VXVY.unpack_from(data, 10 + _VXVY_OFFSET)
+            else:
+                frame = decode_outgoing(data)
+                if frame is None or frame.target_system is None:
+                    continue
+                target, vel = frame.target_system, frame.vel_xy_m_s
+            i = index.get(target)
             if i is None or (routed_to is not None and routed_to != target):
+                msg_id = data[7] | data[8] << 8 | data[9] << 16 if data[0] == _STX_V2 else data[5]
                 out.append(self._violation("foreign_target", now_s, None, {
-                    "target_system": target, "routed_to": routed_to, "msg_id": frame.msg_id}))
+                    "target_system": target, "routed_to": routed_to, "msg_id": msg_id}))
                 continue
-            if frame.vel_xy_m_s is not None:
-                self.last_setpoint_s[i] = now_s
-                self._gap_reported[i] = False
-                speed = math.hypot(*frame.vel_xy_m_s)
-                if speed > self.speed_limits_m_s[i] + SPEED_TOLERANCE_M_S:
+            if vel is not None:
+                streamed.append(i)
+                speed = math.hypot(vel[0], vel[1])
+                if speed > limits[i] + SPEED_TOLERANCE_M_S:
                     out.append(self._violation("setpoint_speed", now_s, target, {
-                        "speed_m_s": speed, "limit_m_s": float(self.speed_limits_m_s[i])}))
+                        "speed_m_s": speed, "limit_m_s": limits[i]}))
+        if streamed:
+            self.last_setpoint_s[streamed] = now_s
+            self._gap_reported[streamed] = False
         return out
