@@ -43,9 +43,33 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.battery import VoltageModel
+from gcs.battery import VoltageModel, travel_time_s
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TravelBudget:
+    """Seconds each vehicle needs to get home from where it is: t_E (to x_E under the bounded
+    docking law) + t_B (x_E -> x_B) + ``landing_s`` (descent and disarm). Arrays are (N,) / (N, 2)."""
+
+    access_ned_m: FloatArray
+    base_ned_m: FloatArray
+    kappa: float
+    speed_limit_m_s: FloatArray
+    tolerance_m: float
+    landing_s: FloatArray
+
+    def __post_init__(self) -> None:
+        leg_m = np.linalg.norm(self.base_ned_m - self.access_ned_m, axis=1)
+        t_b = travel_time_s(leg_m, self.kappa, self.speed_limit_m_s, self.tolerance_m)
+        object.__setattr__(self, "_fixed_s", np.asarray(t_b) + self.landing_s)
+
+    def seconds(self, pos_ned_m: FloatArray) -> FloatArray:
+        """t_E + t_B + t_land (N,) from positions (N, 2) (finite rows only are meaningful)."""
+        d_m = np.linalg.norm(np.nan_to_num(pos_ned_m - self.access_ned_m), axis=1)
+        t_e = np.asarray(travel_time_s(d_m, self.kappa, self.speed_limit_m_s, self.tolerance_m))
+        return t_e + self._fixed_s  # type: ignore[attr-defined, no-any-return]
 
 
 @dataclass(frozen=True)
@@ -68,13 +92,13 @@ class BatteryHealth:
     """
 
     def __init__(self, system_ids: Sequence[int], models: Sequence[VoltageModel], v_empty_v: float,
-                 landing_s: Sequence[float] | None = None, params: BatteryHealthParams | None = None) -> None:
-        """``landing_s`` (N,): each vehicle's descent-and-disarm time at its base (s)."""
+                 budget: TravelBudget | None = None, params: BatteryHealthParams | None = None) -> None:
+        """``budget``: how long each vehicle needs from where it is to its base (None: no scaling)."""
         self.params = params or BatteryHealthParams()
+        self.budget = budget
         self.system_ids = [int(s) for s in system_ids]
         self.models = list(models)
         n = len(self.models)
-        self.landing_s = np.zeros(n) if landing_s is None else np.asarray(landing_s, dtype=float)
         self._t_empty = np.array([float(m.time_at_voltage_s(v_empty_v, clip=False)) for m in self.models])
         self._samples: list[deque[tuple[float, float]]] = [deque() for _ in range(n)]
         self._last_v = np.full(n, np.nan)
@@ -84,6 +108,10 @@ class BatteryHealth:
         self.bias_v = np.zeros(n)
         """(N,) lower bound of each vehicle's positive voltage-sensor bias, subtracted from readings."""
         self._events: list[dict[str, Any]] = []
+        by_model: dict[int, list[int]] = {}
+        for i, m in enumerate(self.models):
+            by_model.setdefault(id(m), []).append(i)
+        self._groups = [(self.models[ix[0]], np.array(ix)) for ix in by_model.values()]
 
     # ----------------------------------------------------------------- per tick
     def correct(self, voltages_v: FloatArray) -> FloatArray:
@@ -136,20 +164,23 @@ class BatteryHealth:
                 self._events.append({"t_s": now_s, "event": "battery_model_agreement",
                                      "system_id": self.system_ids[i], "ratio": round(rate, 3), "voltage_v": v})
 
-    def scale_v_crit(self, v_crit_v: FloatArray, margin_s: float) -> FloatArray:
-        """v_crit (N,) with each travel budget t_E + t_B + t_land spent at the measured model rate
-        where that rate exceeds 1 (elsewhere eq 24 as given)."""
+    def scale_v_crit(self, v_crit_v: FloatArray, pos_ned_m: FloatArray, margin_s: float) -> FloatArray:
+        """v_crit (N,) with the budget t_E + t_B + t_land spent at the measured model rate where
+        that rate exceeds 1 (elsewhere ``v_crit_v`` as given). ``pos_ned_m`` : (N, 2)."""
         rate = self.model_rate
-        scale = np.flatnonzero(np.isfinite(rate) & (rate > 1.0) & np.isfinite(v_crit_v))
-        if scale.size == 0:
+        if self.budget is None:
+            return v_crit_v
+        sel = np.isfinite(rate) & (rate > 1.0) & np.isfinite(v_crit_v) & np.isfinite(pos_ned_m).all(axis=1)
+        if not sel.any():
             return v_crit_v
         out = np.array(v_crit_v, dtype=float)
-        for i in scale:
-            model = self.models[i]
-            t0 = model.window_s[0]
-            travel_s = self._t_empty[i] - margin_s - float(model.time_at_voltage_s(out[i]))
-            t_arg = self._t_empty[i] - rate[i] * (max(travel_s, 0.0) + self.landing_s[i]) - margin_s
-            out[i] = float(model.voltage_v(max(t_arg, t0)))
+        travel_s = self.budget.seconds(pos_ned_m)
+        t_arg = self._t_empty - np.where(sel, rate, 1.0) * travel_s - margin_s
+        for model, idx in self._groups:
+            chosen = idx[sel[idx]]
+            if chosen.size:
+                t0 = model.window_s[0]
+                out[chosen] = np.asarray(model.voltage_v(np.maximum(t_arg[chosen], t0)))
         return out
 
     def take_events(self) -> list[dict[str, Any]]:

@@ -111,7 +111,11 @@ class SigningConfig:
 
 @dataclass(frozen=True)
 class LinkConfig:
-    """The shared MAVLink endpoint and link timing; ``signing`` None: frames are not signed."""
+    """The shared MAVLink endpoint and link timing; ``signing`` None: frames are not signed.
+
+    ``allow_roaming``: accept a fleet system id from a new source address at any time (vehicles
+    whose radio legitimately changes address); by default such messages are ignored and logged
+    (``link_roaming_rejected``) unless the vehicle was lost first (``gcs.fleet``)."""
     connection: str | None = None
     gcs_system_id: int = 255
     heartbeat_timeout_s: float = 3.0
@@ -119,6 +123,7 @@ class LinkConfig:
     command_timeout_s: float = 1.0
     command_retries: int = 3
     signing: SigningConfig | None = None
+    allow_roaming: bool = False
 
 
 @dataclass(frozen=True)
@@ -180,6 +185,8 @@ def load_config(path: str | Path) -> MissionConfig:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError("<file>", f"cannot read config file {p}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError("<file>", f"{p} is not UTF-8 text: {exc}") from exc
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -322,7 +329,15 @@ def _parse_link(sec: cc.Section, base: Path) -> LinkConfig:
         heartbeat_timeout_s=_f(sec.number("heartbeat_timeout_s", d.heartbeat_timeout_s, gt=0.0)),
         telemetry_rate_hz=_f(sec.number("telemetry_rate_hz", d.telemetry_rate_hz, gt=0.0)),
         command_timeout_s=_f(sec.number("command_timeout_s", d.command_timeout_s, gt=0.0)),
-        command_retries=_i(sec.integer("command_retries", d.command_retries, ge=0)))
+        command_retries=_i(sec.integer("command_retries", d.command_retries, ge=0)),
+        allow_roaming=_flag(sec, "allow_roaming", d.allow_roaming))
+
+
+def _flag(sec: cc.Section, key: str, default: bool) -> bool:
+    value = sec.raw(key, default)
+    if not isinstance(value, bool):
+        raise ConfigError(sec.field(key), f"expected true or false, got {cc.type_name(value)}")
+    return value
 
 
 def _parse_region(sec: cc.Section, origin: OriginConfig | None) -> RegionConfig:

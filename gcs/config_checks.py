@@ -151,11 +151,17 @@ def check_integer(value: object, field: str, *, ge: int | None = None,
     return value
 
 
+MAX_COORDINATE = 1.0e7
+"""Largest coordinate a point may have (|a|, |b|; 10,000 km in the mission frame): beyond it the
+geometry overflows and means nothing."""
+
+
 def check_point(value: object, field: str) -> tuple[float, float]:
-    """A ``[a, b]`` pair of finite numbers."""
+    """A ``[a, b]`` pair of finite numbers, each within +-``MAX_COORDINATE``."""
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ConfigError(field, f"expected a point [a, b] of two numbers, got {value!r}")
-    return (check_number(value[0], join(field, 0)), check_number(value[1], join(field, 1)))
+    return (check_number(value[0], join(field, 0), ge=-MAX_COORDINATE, le=MAX_COORDINATE),
+            check_number(value[1], join(field, 1), ge=-MAX_COORDINATE, le=MAX_COORDINATE))
 
 
 # --- connection strings ------------------------------------------------------------------------
@@ -293,14 +299,20 @@ def check_v_crit(vehicle: Any, model: Any, control: Any, path: str) -> None:
     from gcs.battery import critical_voltage_v, travel_time_s
     from gcs.errors import BatteryModelError
 
+    import numpy as np
+
     field = join(path, "battery_model")
     dist_m = math.dist(vehicle.base_ned_m, vehicle.access_ned_m)
     try:
-        t_b = travel_time_s(dist_m, control.kappa, vehicle.speed_limit_m_s,
-                            control.arrive_radius_m)
-        v_crit = float(critical_voltage_v(model, control.v_empty_v, 0.0, t_b, control.margin_s))
+        with np.errstate(all="ignore"):  # absurd (huge) distances or gains: judged by the result
+            t_b = travel_time_s(dist_m, control.kappa, vehicle.speed_limit_m_s,
+                                control.arrive_radius_m)
+            v_crit = float(critical_voltage_v(model, control.v_empty_v, 0.0, t_b, control.margin_s))
     except BatteryModelError as exc:
         raise ConfigError(field, f"cannot compute v_crit at the access point: {exc}") from exc
+    if not math.isfinite(v_crit):
+        raise ConfigError(field, "cannot compute v_crit at the access point (distances, gains or "
+                                 "margin_s out of any usable range)")
     if v_crit >= control.v_s_v:
         raise ConfigError(field, f"v_crit at the access point is {v_crit:.3f} V >= control.v_s_v "
                                  f"({control.v_s_v:g} V): the battery model leaves no time to "

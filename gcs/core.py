@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.battery import FleetCriticalVoltage, VoltageModel
-from gcs.battery_health import BatteryHealth
+from gcs.battery_health import BatteryHealth, TravelBudget
 from gcs.battery_io import load_voltage_model
 from gcs.config import MissionConfig, build_density, build_region
 from gcs.control import ControlInputs, ControlParams, ControlStep, compute_step, coverage_quality, goto_velocity
@@ -97,7 +97,8 @@ class GroundStation:
         # Without a geodetic origin, each vehicle's EKF origin is taken to be its base station.
         specs = [VehicleSpec(v.system_id, None if origin is not None else (v.base_ned_m[0], v.base_ned_m[1], 0.0))
                  for v in cfg.vehicles]
-        self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s)
+        self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
+                           allow_roaming=cfg.link.allow_roaming)
         self.commands = CommandTracker(self.codec)
         rate = cfg.link.telemetry_rate_hz
         self.streams = StreamManager(self.codec, self.commands, rates_hz={33: rate, 32: rate, 147: 2.0, 1: 1.0, 245: 1.0},
@@ -127,8 +128,10 @@ class GroundStation:
         self._rows_cache: tuple[NDArray[np.int64], NDArray[np.intp]] | None = None
         self._system_id_list = [int(s) for s in self.system_ids]
 
-        self.health = BatteryHealth(self.system_ids, self.models, cfg.control.v_empty_v,
-                                    [v.altitude_m / LAND_SPEED_M_S + DISARM_S for v in cfg.vehicles])
+        landing_s = np.array([v.altitude_m / LAND_SPEED_M_S + DISARM_S for v in cfg.vehicles])
+        self.health = BatteryHealth(self.system_ids, self.models, cfg.control.v_empty_v, TravelBudget(
+            self.access_ned_m, self.base_ned_m, cfg.control.kappa, self.speed_limit_m_s, cfg.control.arrive_radius_m,
+            landing_s))
         """Model-rate ratios (battery model disagreement), the scaled v_crit, the sensor-bias bound."""
 
         self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
@@ -203,7 +206,7 @@ class GroundStation:
         pos = np.where(np.isfinite(snap.positions_ned_m[rows]), snap.positions_ned_m[rows], self.base_ned_m)
         volts = snap.voltages_v[rows]
         volts_ok = np.where(np.isfinite(volts), volts, self.cfg.control.v_s_v + 10.0)
-        v_crit = self.health.scale_v_crit(self._critical_voltages(pos), self.cfg.control.margin_s)
+        v_crit = self.health.scale_v_crit(self._critical_voltages(pos), pos, self.cfg.control.margin_s)
         slopes = self._voltage_slopes(volts_ok, snap.voltage_slopes_v_s[rows])
         covering = view.covering & alive & np.isfinite(volts)
         docking = view.docking & alive

@@ -44,6 +44,11 @@ from gcs.mavlink.streams import is_reboot
 from gcs.voltage_filter import VoltageFilter
 
 
+ROAMING_EVENT_PERIOD_S = 1.0
+"""At most one ``roaming_rejected`` event a second per vehicle and address (a spoofer's flood
+must not flood the events log); ``counters['roaming_rejected_messages']`` counts them all."""
+
+
 class SlopeEstimatorLike(Protocol):
     """What the fleet needs of a voltage-slope estimator."""
 
@@ -109,6 +114,8 @@ class VehicleRecord:
     last_time_boot_ms: int | None = None
     last_time_boot_rx_s: float | None = None
     reboots: int = 0
+    roaming_source: Hashable | None = None
+    roaming_event_s: float = -math.inf
     alive: bool = False
     ever_alive: bool = False
 
@@ -269,7 +276,11 @@ class Fleet:
             self.counters["source_rebound"] += 1
             record.source = source
             return True
-        self._event("roaming_rejected", record, now_s, repr(source))
+        # every one is counted; the events log gets one per new address and at most one a second
+        self.counters["roaming_rejected_messages"] += 1
+        if source != record.roaming_source or now_s - record.roaming_event_s >= ROAMING_EVENT_PERIOD_S:
+            record.roaming_source, record.roaming_event_s = source, now_s
+            self._event("roaming_rejected", record, now_s, repr(source))
         return False
 
     def _apply_heartbeat(self, record: VehicleRecord, hb: Heartbeat, now_s: float) -> bool:

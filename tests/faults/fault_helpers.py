@@ -22,11 +22,11 @@ def demo_cfg() -> MissionConfig:
 
 
 def short_cfg(base: MissionConfig, capacity: Mapping[int, float] | None = None, duration_s: float | None = None,
-              v_s_v: float = 11.3,
+              v_s_v: float = 11.5,
               bias_v: Mapping[int, float] | None = None, **mission: Any) -> MissionConfig:
-    """demo-3 with small packs and an earlier return (v_s 11.3 V): a sortie of ~1.5 min that
+    """demo-3 with small packs and an earlier return (v_s 11.5 V): a sortie of ~1 min that
     still lands with a healthy reserve."""
-    capacity = capacity or {1: 0.12, 2: 0.14, 3: 0.3}
+    capacity = capacity or {1: 0.08, 2: 0.1, 3: 0.3}
     bias_v = bias_v or {}
     sim = dataclasses.replace(base.sim, vehicles={sid: SimVehicleConfig(c, bias_v.get(sid, 0.0))
                                                   for sid, c in capacity.items()})

@@ -22,6 +22,12 @@ def cfg() -> MissionConfig:
     return short_cfg(demo_cfg())
 
 
+@pytest.fixture(scope="module")
+def long_packs() -> MissionConfig:
+    """Packs that outlast the run: nobody returns while a link fault plays out."""
+    return short_cfg(demo_cfg(), capacity={1: 0.3, 2: 0.3, 3: 0.3})
+
+
 def _phases(rec: Recorded, system_id: int) -> list[tuple[float, str]]:
     return [(e["t_s"], e["to"]) for e in rec.kinds("phase", system_id)]
 
@@ -55,7 +61,8 @@ def test_link_faults_on_every_link_the_mission_still_docks_everyone(cfg: Mission
         assert channel["downlink"]["duplicated"] > 0 and channel["downlink"]["reordered"] > 0
 
 
-def test_a_10_s_telemetry_blackout_marks_the_vehicle_lost_and_it_resumes(cfg: MissionConfig) -> None:
+def test_a_10_s_telemetry_blackout_marks_the_vehicle_lost_and_it_resumes(long_packs: MissionConfig) -> None:
+    cfg = long_packs
     rec = run_recorded(cfg, 70.0, faults={2: Faults(blackout_windows_s=((40.0, 50.0),))})
     lost = rec.kinds("link_lost", 2)
     back = rec.kinds("link_back", 2)
@@ -72,7 +79,8 @@ def test_a_10_s_telemetry_blackout_marks_the_vehicle_lost_and_it_resumes(cfg: Mi
     assert rec.vm.vehicles[2].mode_name == "GUIDED"
 
 
-def test_a_vehicle_silent_for_good_hands_its_slot_to_the_standby_vehicle(cfg: MissionConfig) -> None:
+def test_a_vehicle_silent_for_good_hands_its_slot_to_the_standby_vehicle(long_packs: MissionConfig) -> None:
+    cfg = long_packs
     rec = run_recorded(cfg, 85.0, faults={2: Faults(silent_after_s=40.0)})
     lost = rec.kinds("link_lost", 2)
     assert len(lost) == 1 and not rec.kinds("link_back", 2)
@@ -90,9 +98,9 @@ def test_a_vehicle_silent_for_good_hands_its_slot_to_the_standby_vehicle(cfg: Mi
 
 @pytest.mark.parametrize("autopilot", ["arducopter", "px4"])
 def test_a_reboot_in_the_air_renews_streams_reasserts_the_mode_and_keeps_the_mission(
-        cfg: MissionConfig, autopilot: str) -> None:
-    vehicles = tuple(dataclasses.replace(v, autopilot=autopilot) if v.system_id == 1 else v for v in cfg.vehicles)
-    cfg = dataclasses.replace(cfg, vehicles=vehicles)
+        long_packs: MissionConfig, autopilot: str) -> None:
+    vehicles = tuple(dataclasses.replace(v, autopilot=autopilot) if v.system_id == 1 else v for v in long_packs.vehicles)
+    cfg = dataclasses.replace(long_packs, vehicles=vehicles)
     reboot_s = 30.0
     seen: dict[str, object] = {}
 
