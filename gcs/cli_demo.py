@@ -158,6 +158,8 @@ def add_parser(subparsers: Any) -> None:
                      help="where each run's events.jsonl and metrics.jsonl go (large; default runs/)")
     per.add_argument("--reuse", action="store_true",
                      help="report a run already in --runs-dir (finished, same settings) instead of flying it again")
+    per.add_argument("--reuse-partial", action="store_true",
+                     help="with --reuse: report a run in --runs-dir that did not finish as it is (partial window)")
     per.add_argument("--no-live", action="store_true", help="print progress lines instead of the live view")
     per.set_defaults(func=cmd_persistent)
 
@@ -271,6 +273,10 @@ def cmd_persistent(args: argparse.Namespace) -> int:
             if args.reuse and _reusable(run_dir, cfg):
                 print(f"gcs experiment persistent: {name}: reusing {run_dir}", flush=True)
                 result = load_persistent(cfg, run_dir)
+            elif args.reuse and args.reuse_partial and (run_dir / "metrics.jsonl").is_file():
+                result = load_persistent(cfg, run_dir)
+                print(f"gcs experiment persistent: {name}: reusing {run_dir} as it is "
+                      f"({result.summary['mission_s']:.0f} s, finished: {result.summary['finished']})", flush=True)
             else:
                 for stale in ("events.jsonl", "metrics.jsonl", "summary.json"):
                     (run_dir / stale).unlink(missing_ok=True)

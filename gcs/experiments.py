@@ -32,7 +32,7 @@ from gcs.battery_io import load_voltage_model
 from gcs.config import LAWS, MissionConfig, build_density, build_region
 from gcs.control import ControlInputs, ControlParams, compute_step
 from gcs.core import GroundStation
-from gcs.outputs import RunOutputs, read_jsonl
+from gcs.outputs import RunOutputs
 from gcs.simharness import VirtualMission
 
 PAPER = {"mean_coverage": 0.95, "std_coverage": 0.03, "dockings": 84, "dockings_ok": 84, "failsafe": 0,
@@ -327,13 +327,36 @@ def run_persistent(cfg: MissionConfig, *, duration_s: float | None = None, law: 
     return PersistentResult(summary, events, metrics, cfg, None if out_dir is None else Path(out_dir), station)
 
 
+def read_jsonl_tolerant(path: str | Path) -> list[dict[str, Any]]:
+    """Rows of a JSON-lines file that may still be written to: a cut last line is skipped."""
+    import json
+
+    rows: list[dict[str, Any]] = []
+    with open(path, encoding="utf-8") as f:
+        lines = f.readlines()
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            if i == len(lines) - 1:
+                break
+            raise
+    return rows
+
+
 def load_persistent(cfg: MissionConfig, folder: str | Path) -> PersistentResult:
-    """A run read back from its folder (events.jsonl, metrics.jsonl; summary.json if present)."""
+    """A run read back from its folder (events.jsonl, metrics.jsonl; summary.json if present).
+
+    Without summary.json (a run cut short, or still running) the summary is computed from the
+    data: ``finished`` is False unless the events hold ``mission_end``, the window is partial
+    if the mission was not ending, and wall time is unknown."""
     import json
 
     folder = Path(folder)
-    events = read_jsonl(folder / "events.jsonl")
-    metrics = read_jsonl(folder / "metrics.jsonl")
+    events = read_jsonl_tolerant(folder / "events.jsonl")
+    metrics = read_jsonl_tolerant(folder / "metrics.jsonl")
     summary_path = folder / "summary.json"
     if summary_path.is_file():
         summary = json.loads(summary_path.read_text(encoding="utf-8"))

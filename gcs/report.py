@@ -348,11 +348,12 @@ def write_fig4_report(result: Fig4Result, folder: str | Path) -> dict[str, Path]
 # ----------------------------------------------------------------------------- side by side
 def results_table(summaries: Sequence[dict[str, Any]]) -> str:
     """Markdown table: each run against the paper."""
-    head = ("| run | mean coverage | std | dockings ok/attempted | fail-safe | min air voltage | wall time | RTF |\n"
-            "|---|---|---|---|---|---|---|---|\n"
-            "| paper (IROS 2011) | 0.95 | 0.03 | 84/84 | 0 | n/a | ~4 h (real flight) | 1x |\n")
+    head = ("| run | mean coverage | std | dockings ok/attempted | fail-safe | min air voltage | mission | wall time "
+            "| RTF |\n|---|---|---|---|---|---|---|---|---|\n"
+            "| paper (IROS 2011) | 0.95 | 0.03 | 84/84 | 0 | n/a | ~4 h | (real flight) | 1x |\n")
     rows = [f"| `{s['law']}`, {s['handover']} | {_fmt(s.get('mean_coverage'))} | {_fmt(s.get('std_coverage'))} | "
             f"{s['dockings_ok']}/{s['dockings']} | {s['failsafe']} | {_fmt(s.get('min_air_voltage_v'), '.2f')} V | "
+            f"{_fmt(s.get('mission_s'), '.0f')} s{'' if s.get('finished') else ' (cut short)'} | "
             f"{_fmt(s.get('wall_s'), '.0f')} s | {_fmt(s.get('realtime_factor'), '.0f')}x |" for s in summaries]
     return head + "\n".join(rows) + "\n"
 

@@ -90,6 +90,6 @@ def test_comparison_table_and_readme_section(reactive_run: PersistentResult, pre
     data = json.loads(paths["summary"].read_text())
     assert data["paper"]["dockings"] == 84 and len(data["runs"]) == 2
     text = paths["readme"].read_text()
-    assert "| paper (IROS 2011) | 0.95 | 0.03 | 84/84 | 0 |" in text
+    assert "| paper (IROS 2011) | 0.95 | 0.03 | 84/84 | 0 | n/a | ~4 h |" in text
     assert f"| `lloyd`, predictive | {predictive_run.summary['mean_coverage']:.3f} |" in text
     assert "gcs experiment persistent" in text and "`lloyd` " in text and "->" in text

@@ -64,3 +64,21 @@ def test_handover_pairs_the_exit_with_its_release_and_the_successor_entry() -> N
     predictive = _events() + [{"t_s": 55.0, "event": "predictive_release", "system_id": 1, "successor": 3}]
     predictive.sort(key=lambda e: e["t_s"])
     assert handovers(predictive, metrics)[0].release_lead_s == pytest.approx(15.0)
+
+
+def test_a_run_still_being_written_reads_back_as_partial(tmp_path: Any, demo_cfg: Any) -> None:
+    import json
+
+    from gcs.experiments import load_persistent
+
+    events = [e for e in _events() if e["t_s"] < 90.0]
+    (tmp_path / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
+    rows = [{"t_s": float(t), "coverage": 0.3, "vehicles": [{"phase": "cover", "voltage_v": 11.5}]} for t in range(90)]
+    text = "".join(json.dumps(r) + "\n" for r in rows)
+    (tmp_path / "metrics.jsonl").write_text(text + text[:40])  # the writer is mid-line
+    result = load_persistent(demo_cfg, tmp_path)
+    s = result.summary
+    assert len(result.metrics) == 90 and not s["finished"] and s["window_partial"]
+    assert s["window_start_s"] == 18.5 and s["window_end_s"] == 89.0
+    assert s["mean_coverage"] == pytest.approx(0.3) and s["launches"] == 3 and s["min_air_voltage_v"] == 11.5
+    assert s["wall_s"] is None and s["realtime_factor"] is None
