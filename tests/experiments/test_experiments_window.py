@@ -72,6 +72,8 @@ def test_a_run_still_being_written_reads_back_as_partial(tmp_path: Any, demo_cfg
     from gcs.experiments import load_persistent
 
     events = [e for e in _events() if e["t_s"] < 90.0]
+    events += [{"t_s": t, "event": "launch", "system_id": sid} for t, sid in ((1.0, 1), (11.0, 2), (70.0, 3))]
+    events.sort(key=lambda e: e["t_s"])
     (tmp_path / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
     rows = [{"t_s": float(t), "coverage": 0.3, "vehicles": [{"phase": "cover", "voltage_v": 11.5}]} for t in range(90)]
     text = "".join(json.dumps(r) + "\n" for r in rows)
