@@ -460,7 +460,8 @@ class GroundStation:
         signing = self.signing
         assert signing is not None
         unix_s = self.signing_epoch_unix_s + self._tick_s * self.signing_unix_s_per_s
-        return [(signing.sign(data, unix_s), sysid) for data, sysid in out]
+        signed = signing.sign_all([data for data, _ in out], unix_s)
+        return [(data, sysid) for data, (_, sysid) in zip(signed, out)]
 
     def take_metrics(self) -> list[dict[str, Any]]:
         out, self._metrics = self._metrics, []

@@ -173,15 +173,20 @@ def sign_frame(frame: bytes, key: SigningKey, link_id: int, timestamp: int) -> b
         raise ValueError(f"not one whole MAVLink 2 frame ({len(frame)} bytes)")
     if not 0 <= link_id <= 255 or not 0 <= timestamp <= TIMESTAMP_MAX:
         raise ValueError(f"link_id {link_id} or timestamp {timestamp} out of range")
-    crc_extra = _CRC_EXTRA.get(frame[7] | frame[8] << 8 | frame[9] << 16)
-    if crc_extra is None:
+    if (frame[7] | frame[8] << 8 | frame[9] << 16) not in _CRC_EXTRA:
         raise ValueError(f"unknown message id {frame[7] | frame[8] << 8 | frame[9] << 16}")
+    return _sign(frame, key.secret, link_id, timestamp)
+
+
+def _sign(frame: bytes, secret: bytes, link_id: int, timestamp: int) -> bytes:
+    """:func:`sign_frame` without its checks (for frames our own encoders built)."""
     # The header from byte 1 with the signed flag set, then the payload: what the CRC covers.
     body = frame[1:HEADER_LEN + frame[1]]
     if not body[1] & IFLAG_SIGNED:
         body = bytes((body[0], body[1] | IFLAG_SIGNED)) + body[2:]
+    crc_extra = _CRC_EXTRA[frame[7] | frame[8] << 8 | frame[9] << 16]
     signed = b"\xfd" + body + _CRC.pack(_x25(body + crc_extra)) + _SIG_TAIL.pack(link_id, timestamp)[:7]
-    return signed + hashlib.sha256(key.secret + signed).digest()[:6]
+    return signed + hashlib.sha256(secret + signed).digest()[:6]
 
 
 def verify_frame(frame: bytes, key: SigningKey) -> tuple[bool, str]:
@@ -244,6 +249,18 @@ class LinkSigner:
         """``frame`` signed with the next timestamp."""
         self.counters["signed"] += 1
         return sign_frame(frame, self.key, self.link_id, self.next_timestamp(now_unix_s))
+
+    def sign_all(self, frames: list[bytes], now_unix_s: float) -> list[bytes]:
+        """Each frame (one MAVLink 2 frame our encoders built) signed, timestamps consecutive."""
+        ts = max(self.timestamp, timestamp_from_unix_s(now_unix_s) - 1)
+        secret, link_id = self.key.secret, self.link_id
+        out = []
+        for frame in frames:
+            ts += 1
+            out.append(_sign(frame, secret, link_id, ts))
+        self.timestamp = ts
+        self.counters["signed"] += len(frames)
+        return out
 
     def authenticate(self, frame: bytes, now_unix_s: float) -> str | None:
         """None if ``frame`` (one whole v2 frame) is to be accepted, else the rejection reason."""

@@ -190,3 +190,16 @@ def test_key_file_0600_accepted_missing_and_empty_refused(tmp_path: Path) -> Non
         SigningKey.from_file(tmp_path / "missing")
     with pytest.raises(SigningKeyError, match="empty"):
         SigningKey.from_file(write_key(tmp_path / "empty", b"\n"))
+
+
+def test_sign_all_matches_sign_frame_with_consecutive_timestamps() -> None:
+    signer = LinkSigner(KEY, link_id=4)
+    frames = [unsigned_heartbeat(i) for i in range(3)] + [unsigned_command()]
+    ts0 = timestamp_from_unix_s(NOW_UNIX_S)
+    out = signer.sign_all(frames, NOW_UNIX_S)
+    assert out == [sign_frame(f, KEY, 4, ts0 + i) for i, f in enumerate(frames)]
+    assert signer.timestamp == ts0 + 3 and signer.counters["signed"] == 4
+    again = signer.sign_all(frames[:1], NOW_UNIX_S)  # the clock has not moved: still increasing
+    assert signature_fields(again[0]) == (4, ts0 + 4)
+    with pytest.raises(ValueError, match="whole MAVLink 2 frame"):
+        sign_frame(frames[0] + frames[1], KEY, 0, 1)
