@@ -281,8 +281,10 @@ def cmd_persistent(args: argparse.Namespace) -> int:
                 for stale in ("events.jsonl", "metrics.jsonl", "summary.json"):
                     (run_dir / stale).unlink(missing_ok=True)
                 print(f"gcs experiment persistent: {name}: flying (run folder {run_dir})", flush=True)
-                result = _with_progress(cfg, name, args.no_live,
-                                        lambda p, cfg=cfg, run_dir=run_dir: run_persistent(cfg, on_progress=p, out_dir=run_dir))
+                def fly(p: LiveProgress, cfg: MissionConfig = cfg, run_dir: Path = run_dir) -> PersistentResult:
+                    return run_persistent(cfg, on_progress=p, out_dir=run_dir)
+
+                result = _with_progress(cfg, name, args.no_live, fly)
                 (run_dir / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n", encoding="utf-8")
             write_run_report(result, args.out / name)
             _print_summary(result.summary, args.out / name)

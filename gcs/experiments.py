@@ -426,7 +426,7 @@ def run_fig4(cfg: MissionConfig, *, laws: Sequence[str] = LAWS, duration_s: floa
     x0, v0, access = fig4_start(cfg, model, n_robots=n_robots, n_above=n_above, v_crit_v=v_crit_v, seed=seed)
     t_batt0 = np.asarray(model.time_at_voltage_s(v0), dtype=float)
     n_steps = int(round(duration_s / dt_s))
-    t_rec = np.arange(0, n_steps + 1, record_every) * dt_s
+    t_rec: NDArray[np.float64] = np.arange(0, n_steps + 1, record_every, dtype=float) * dt_s
     v_crit = np.full(n_robots, v_crit_v)
     limit = np.full(n_robots, speed_limit_m_s)
     out: dict[str, NDArray[np.float64]] = {}

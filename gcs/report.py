@@ -97,7 +97,7 @@ def plot_formation(ax: Axes, cfg: MissionConfig, series: dict[str, NDArray[Any]]
     """One snapshot at mission time ``t_s``: Q, the covering vehicles' clipped Voronoi cells,
     sensor discs of every vehicle in the air, bases (squares), access points (triangles), trails."""
     region, density = build_region(cfg), build_density(cfg)
-    k = int(np.clip(np.searchsorted(series["t_s"], t_s), 0, len(series["t_s"]) - 1))
+    k: int = int(np.clip(np.searchsorted(series["t_s"], t_s), 0, len(series["t_s"]) - 1))
     north, east, phase = series["north_m"][k], series["east_m"][k], series["phase"][k]
     q = region.vertices_ned_m
     ax.add_patch(Polygon(q[:, ::-1], closed=True, fill=False, lw=1.5, color="black"))
@@ -106,14 +106,15 @@ def plot_formation(ax: Axes, cfg: MissionConfig, series: dict[str, NDArray[Any]]
     gen = np.flatnonzero(flying & np.array([p == "cover" for p in phase]))
     if len(gen):
         part = compute_partition(np.column_stack([north[gen], east[gen]]), region, density)
-        for j, i in enumerate(gen):
+        for j, i in enumerate(gen.tolist()):
             cell = part.cell(j)
             if len(cell) >= 3:
                 ax.add_patch(Polygon(cell[:, ::-1], closed=True, fill=True, alpha=0.12, color=colours(i % 10), lw=0.8))
                 ax.add_patch(Polygon(cell[:, ::-1], closed=True, fill=False, color="grey", lw=0.6))
             c = part.centroids_ned_m[j]
             ax.plot(c[1], c[0], "x", color=colours(i % 10), ms=4)
-    lo = max(0, k - int(TRAIL_S / max(np.median(np.diff(series["t_s"])) if len(series["t_s"]) > 1 else 1.0, 1e-3)))
+    period_s = float(np.median(np.diff(series["t_s"]))) if len(series["t_s"]) > 1 else 1.0
+    lo = max(0, k - int(TRAIL_S / max(period_s, 1e-3)))
     for i, v in enumerate(cfg.vehicles):
         colour = colours(i % 10)
         ax.plot(v.base_ned_m[1], v.base_ned_m[0], "s", color=colour, ms=5)
@@ -394,7 +395,7 @@ def readme_section(summaries: Sequence[dict[str, Any]], regenerate: str, plots_d
         lines.append(f"Best: `{best['law']}` with the {best['handover']} hand-over, mean coverage "
                      f"{best['mean_coverage']:.3f}.")
         lines.append("")
-    pairs = {}
+    pairs: dict[str, dict[str, Any]] = {}
     for s in summaries:
         pairs.setdefault(s["law"], {})[s["handover"]] = s.get("mean_coverage")
     gains = [f"`{law}` {d['reactive']:.3f} -> {d['predictive']:.3f}" for law, d in pairs.items()
