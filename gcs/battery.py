@@ -68,6 +68,7 @@ class VoltageModel:
     _c: FloatArray = field(init=False, repr=False, compare=False)
     _dc: FloatArray = field(init=False, repr=False, compare=False)
     _table_v: FloatArray | None = field(init=False, repr=False, compare=False)
+    _scalar: _ScalarModel | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         coeffs = tuple(float(c) for c in self.coefficients)
@@ -91,6 +92,7 @@ class VoltageModel:
         table_v = P.polyval(_TABLE_S[::-1], c)
         monotone = bool(np.all(np.diff(table_v) > 0.0))
         object.__setattr__(self, "_table_v", table_v if monotone else None)
+        object.__setattr__(self, "_scalar", _ScalarModel(self) if monotone else None)
 
     @property
     def degree(self) -> int:
@@ -108,6 +110,8 @@ class VoltageModel:
 
     def voltage_v(self, t_s: ArrayLike) -> FloatArray | float:
         """F(t) in volts; ``t_s`` scalar or array (same shape out)."""
+        if isinstance(t_s, float) and self._scalar is not None:
+            return self._scalar.voltage_v(float(t_s))
         return _scalar_or_array(np.asarray(self._poly(_as_float_array(t_s, "t_s"))))
 
     def dvoltage_dt_v_s(self, t_s: ArrayLike) -> FloatArray | float:
@@ -120,6 +124,8 @@ class VoltageModel:
         ``clip=True``: voltages above F(t0) give t0, below F(t1) give t1. ``clip=False``: such a
         voltage raises ``BatteryModelError``. NaN in gives NaN out.
         """
+        if clip and isinstance(voltage_v, float) and self._scalar is not None:
+            return self._scalar.time_at_voltage_s(float(voltage_v))
         v = _as_float_array(voltage_v, "voltage_v")
         t0, t1 = self.window_s
         v_hi, v_lo = self.v_full_v, self.v_end_v
@@ -166,6 +172,8 @@ class VoltageModel:
 
     def slope_v_s(self, voltage_v: ArrayLike) -> FloatArray | float:
         """dv/dt at voltage v: F'(F^-1(v)) in V/s (negative); clamped to the window like the inverse."""
+        if isinstance(voltage_v, float) and self._scalar is not None:
+            return self._scalar.slope_v_s(float(voltage_v))
         t = np.asarray(self.time_at_voltage_s(voltage_v))
         return _scalar_or_array(np.asarray(self._dpoly(t)))
 
@@ -181,6 +189,71 @@ class VoltageModel:
     def is_monotone(self) -> bool:
         """True if F is strictly decreasing on the window (dense grid and roots of F')."""
         return _is_strictly_decreasing(self)
+
+
+class _ScalarModel:
+    """A monotone model's F, F^-1 and F'(F^-1) for one float, in plain Python floats.
+
+    The same IEEE operations in the same order as the array code (numpy's Horner ``polyval``,
+    the domain map ``off + scl * t``, ``searchsorted`` as a bisection, ``clip`` as min/max),
+    so the results are the same bits; a scalar call costs a few microseconds instead of ~40 us of
+    numpy dispatch. Used by the per-tick callers (battery health, predictive hand-over).
+    """
+
+    def __init__(self, model: VoltageModel) -> None:
+        assert model._table_v is not None
+        self.t0, self.t1 = model.window_s
+        self.c = [float(x) for x in model._c]
+        self.dc = [float(x) for x in model._dc]
+        self.table_v = [float(x) for x in model._table_v]
+        self.grid = [float(x) for x in _TABLE_S]
+        self.v_hi, self.v_lo = model.v_full_v, model.v_end_v
+        off, scl = model._poly.mapparms()
+        self.off, self.scl, self.coef = float(off), float(scl), [float(x) for x in model._poly.coef]
+        doff, dscl = model._dpoly.mapparms()
+        self.doff, self.dscl, self.dcoef = float(doff), float(dscl), [float(x) for x in model._dpoly.coef]
+
+    @staticmethod
+    def _polyval(x: float, c: list[float]) -> float:
+        c0 = c[-1] + x * 0
+        for i in range(2, len(c) + 1):
+            c0 = c[-i] + c0 * x
+        return c0
+
+    def voltage_v(self, t_s: float) -> float:
+        return self._polyval(self.off + self.scl * t_s, self.coef)
+
+    def time_at_voltage_s(self, voltage_v: float) -> float:
+        if not math.isfinite(voltage_v):
+            return math.nan
+        v_hi, v_lo, table_v, grid = self.v_hi, self.v_lo, self.table_v, self.grid
+        target = min(max(voltage_v, v_lo), v_hi)
+        lo_k, hi_k = 0, len(table_v)  # bisect_left, as searchsorted(side="left")
+        while lo_k < hi_k:
+            mid = (lo_k + hi_k) // 2
+            if table_v[mid] < target:
+                lo_k = mid + 1
+            else:
+                hi_k = mid
+        k = min(max(lo_k, 1), len(table_v) - 1)
+        hi = grid[len(grid) - k]
+        lo = grid[len(grid) - 1 - k]
+        span_v = table_v[k] - table_v[k - 1]
+        frac = (table_v[k] - target) / span_v if span_v > 0.0 else 0.5
+        s = lo + (hi - lo) * frac
+        polyval, c, dc = self._polyval, self.c, self.dc
+        for _ in range(_NEWTON_STEPS):
+            f = polyval(s, c) - target
+            df = polyval(s, dc)
+            step = f / df if df < 0.0 else 0.0
+            s = min(max(s - step, lo), hi)
+        t0, t1 = self.t0, self.t1
+        t = 0.5 * (t0 + t1) + 0.5 * (t1 - t0) * s
+        return t0 if target >= v_hi else (t1 if target <= v_lo else t)
+
+    def slope_v_s(self, voltage_v: float) -> float:
+        t = self.time_at_voltage_s(voltage_v)
+        return self._polyval(self.doff + self.dscl * t, self.dcoef)
 
 
 def _is_strictly_decreasing(model: VoltageModel) -> bool:
