@@ -153,6 +153,7 @@ def resume_station(station: GroundStation, record: JournalRecord, now_s: float,
             plan.event(now_s, "phase", vm.system_id, {"from": vm.phase.value, "to": Phase.LOST.value,
                                                       "reason": "service restarted"})
             vm.resume_phase, vm.phase = vm.phase, Phase.LOST
+            vm.lost_since_s = now_s  # lost from now: a standby vehicle replaces it only if it stays silent
         vm.reason = "service restarted"
         vm.obs = Observation(system_id=vm.system_id, alive=False)
     plan.reset_pending_actions(now_s)

@@ -163,3 +163,21 @@ def test_a_vehicle_that_landed_while_the_station_was_dead(cfg: MissionConfig, tm
     assert v2.phase in (Phase.LAND, Phase.SWAP, Phase.STANDBY, Phase.FAULTED), v2.phase
     recovered = [e for e in run.events if e["event"] == "phase" and e.get("system_id") == 2 and e["from"] == "lost"]
     assert recovered and recovered[0]["reason"] in ("landed at base while lost", "landed away from base while lost")
+
+
+def test_resume_does_not_hand_slots_to_the_standby_vehicle(cfg: MissionConfig, tmp_path: Path) -> None:
+    two = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, field_count=2))
+    path = tmp_path / "journal.json"
+    run = Lockstep(two)
+    run.journal = MissionJournal(path)
+    run.run(40.0)
+    run.station = None
+    run.run(30.0)  # longer than LOST_RELEASE_S since the last journal write
+    station = GroundStation(two)
+    resume_station(station, load_journal(path, two), run.now_s)
+    run.station = station
+    logged = len(run.events)
+    run.run(20.0)
+    after = run.events[logged:]
+    assert not [e for e in after if e["event"] in ("lost_slot_released", "launch")], after
+    assert [vm.phase for vm in station.planner.vehicles] == [Phase.COVER, Phase.COVER, Phase.STANDBY]
