@@ -403,6 +403,13 @@ def readme_section(summaries: Sequence[dict[str, Any]], regenerate: str, plots_d
     if gains:
         lines += ["Predictive hand-over (beyond the paper: the standby vehicle is released from the battery model so "
                   "that it enters as the returning one turns for home): " + "; ".join(gains) + ".", ""]
+    cut = [f"`{s['law']}`, {s['handover']}" for s in summaries if not s.get("finished")]
+    if cut:
+        lines += ["Runs marked *cut short* were stopped before the mission's end (" + "; ".join(cut) + "): their "
+                  "window runs from the 6th entry to the end of their data, and their dockings count the sorties "
+                  "flown so far.", ""]
+    lines += ["Wall time and real-time factor (RTF = mission time / wall time) depend on the machine and its load; "
+              "`python benchmarks/mission.py` measures them for one full run.", ""]
     lines += [f"![coverage]({plots_dir}/lloyd-reactive/coverage.png)",
               f"![formation]({plots_dir}/lloyd-reactive/formation.png)",
               f"![comparison]({plots_dir}/comparison.png)", f"![fig4]({plots_dir}/fig4/fig4.png)", "",
