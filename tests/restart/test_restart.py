@@ -154,7 +154,11 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
     assert len(resumed) == 1 and resumed[0]["event_seq"] == journal.event_seq
     assert resumed[0]["unjournaled_events"] == len(before) - journal.event_seq
     assert resumed[0]["down_s"] >= DOWN_MISSION_S - 1.0
-    assert {e["system_id"] for e in after if e["event"] == "recovered"} == {v.system_id for v in cfg.vehicles}
+    recovered = {e["system_id"]: e["t_s"] for e in after if e["event"] == "recovered"}
+    assert set(recovered) == {v.system_id for v in cfg.vehicles}
+    back_in_cover = {sid: next(e["t_s"] for e in after if e["event"] == "phase" and e.get("system_id") == sid
+                               and e["to"] == "cover") for sid in recovered}
+    print(f"service up at t={resumed[0]['t_s']:.1f} s; recovered at {recovered}; COVER again at {back_in_cover}")
     end = events[-1]
     assert end["event"] == "mission_end" and end["reason"] == "duration"
     # Counters continue from the journal (launches 3 before the kill; nothing counted twice).
