@@ -63,10 +63,8 @@ def union_disc_area_in_region_m2(
         return 0.0
     # identical discs: keep the first (otherwise each hides the other's whole boundary)
     tol = 1e-12 * max(r, region.diameter_m)
-    keep: list[int] = []
-    for i in range(len(c)):
-        if not any(np.linalg.norm(c[i] - c[k]) <= tol for k in keep):
-            keep.append(i)
+    gaps = np.hypot(c[:, None, 0] - c[None, :, 0], c[:, None, 1] - c[None, :, 1])
+    keep = ~np.triu(gaps <= tol, 1).any(axis=0)  # drop a disc equal to an earlier one
     origin = region.centroid_ned_m  # integrate about Q's centroid: less cancellation
     c = c[keep] - origin
     normals = region.normals
