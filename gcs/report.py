@@ -245,10 +245,12 @@ def _why(summary: dict[str, Any], breakdown: dict[str, float | None]) -> list[st
                      f"ceiling: {verdict}).")
     if during is not None and frac:
         lost = (steady - mean) if steady is not None else 0.0
+        how = ("with the reactive scheduler (the paper's), its successor is only launched once it reaches x_E"
+               if summary.get("handover") != "predictive" else
+               "the predictive scheduler has launched its successor beforehand, so six vehicles keep covering")
         lines.append(f"Hand-overs take {100 * frac:.0f}% of the window at a mean of {during:.3f}: they cost "
                      f"{100 * lost:.1f} points of the mean. During a hand-over the returning vehicle's target drifts "
-                     "to its access point as alpha falls (tens of seconds below v_s) and, with the reactive "
-                     "scheduler, its successor is only launched once it reaches x_E.")
+                     f"to its access point as alpha falls (tens of seconds below v_s); {how}.")
     if summary.get("mean_release_lead_s") is not None:
         lines.append(f"Mean release lead (successor released before the leaver's exit): "
                      f"{summary['mean_release_lead_s']:.1f} s.")
