@@ -213,7 +213,11 @@ def _demo_udp(cfg: MissionConfig, out: Path, speedup: float, no_live: bool) -> P
 
     cfg = sim_config(cfg, 0)
     print(f"gcs demo: real UDP on 127.0.0.1 at {speedup:g}x real time", flush=True)
-    ns = argparse.Namespace(out=out, duration=None, no_live=no_live)
+    # the `gcs sim` command's own defaults, so that options it gains later keep working here
+    from gcs.__main__ import build_parser
+
+    ns = build_parser().parse_args(["sim", "--config", str(cfg.base_dir)])
+    ns.out, ns.duration, ns.no_live = out, None, no_live
     t0 = time.perf_counter()
     service = asyncio.run(fly_simulated(cfg, ns, speedup))
     wall_s = time.perf_counter() - t0

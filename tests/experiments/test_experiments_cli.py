@@ -60,3 +60,15 @@ def test_experiment_persistent_reuses_a_finished_run(tmp_path: Path, capsys: pyt
     assert second["runs"][0]["mean_coverage"] == first["runs"][0]["mean_coverage"]
     assert (tmp_path / "report" / "README-section.md").is_file()
     assert (tmp_path / "report" / "lloyd-reactive" / "coverage.png").is_file()
+
+
+def test_demo_over_real_udp_writes_a_report_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "udp"
+    code = main(["demo", "--config", str(CONFIG_DIR / "demo-3.yaml"), "--realtime", "--speedup", "5",
+                 "--duration", "15", "--no-live", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    assert "real UDP on 127.0.0.1 at 5x" in printed and f"report: {out}" in printed
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["finished"] and summary["dockings"] == summary["dockings_ok"] == 2
+    assert (out / "coverage.png").stat().st_size > 1000 and (out / "telemetry.tlog").stat().st_size > 1000
