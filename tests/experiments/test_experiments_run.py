@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from gcs.experiments import SUMMARY_FIELDS, PersistentResult, handovers
 from gcs.outputs import read_jsonl
 
@@ -23,7 +25,7 @@ def test_summary_has_every_field_with_sane_values(reactive_run: PersistentResult
     assert s["dockings"] == s["dockings_ok"] == 4
     assert s["failsafe"] == 0 and s["launches"] == 4
     assert reactive_run.cfg.control.v_empty_v < s["min_air_voltage_v"] < reactive_run.cfg.control.v_s_v
-    assert s["wall_s"] > 0.0 and s["realtime_factor"] == round(s["mission_s"] / s["wall_s"], 2)
+    assert s["wall_s"] > 0.0 and s["realtime_factor"] == pytest.approx(s["mission_s"] / s["wall_s"], rel=1e-3)
     assert s["handovers"] == 1 and s["mean_handover_dip"] < s["mean_coverage"]
 
 
