@@ -14,6 +14,10 @@ mission:
   field_count: 6
   charged_voltage_v: 12.0
   shutdown: return
+  # predictive: release the standby vehicle from the battery model so that it enters as the
+  # returning one leaves (mean coverage 0.951 vs 0.936 with the paper's reactive release; see
+  # docs/results). `gcs experiment persistent --handover both` runs the two side by side.
+  handover: predictive
 region:
   vertices_ned_m: [[0.0, 0.0], [0.0, 4.854], [3.236, 4.854], [3.236, 0.0]]
 origin: {lat_deg: 47.3977, lon_deg: 8.5456, alt_m: 0.0}

@@ -355,10 +355,12 @@ def test_nan_alpha_falls_back_to_the_voltage() -> None:
 
 def test_persistent_rotation_with_drain_and_swaps() -> None:
     """persistent-7 shape (7 vehicles, 6 in the field, staggered) with a fake pack that drains
-    in the air and is swapped after swap_s at the base: every sortie docks, nobody fails safe."""
+    in the air and is swapped after swap_s at the base: every sortie docks, nobody fails safe.
+    The paper's reactive release, so never more than field_count in the field (the predictive
+    hand-over overlaps a returning vehicle and its successor on purpose; see test_handover.py)."""
     base = load_config(CONFIG_DIR / "persistent-7.yaml")
     cfg = dataclasses.replace(base, mission=dataclasses.replace(
-        base.mission, cycles=2, launch_interval_s=10.0, swap_s=5.0))
+        base.mission, cycles=2, launch_interval_s=10.0, swap_s=5.0, handover="reactive"))
     fleet = FakeFleet.build(cfg)
     fleet.planner.start(0.0)
     landed_since: dict[int, float] = {}
