@@ -56,18 +56,23 @@ def _mutate(doc: Any, rng: random.Random) -> Any:
     return doc
 
 
-def _check(doc: Any) -> None:
+def _refused(doc: Any) -> bool:
+    """Parse a mutated config: True if refused with a ConfigError naming its field. Any other
+    exception escapes and fails the test."""
     try:
         parse_config(doc, CONFIG.parent)
     except ConfigError as exc:
         assert exc.field and str(exc).startswith(exc.field)
+        return True
+    return False
 
 
 def test_mutated_configs_give_only_config_errors() -> None:
     base = yaml.safe_load(CONFIG.read_text())
     rng = random.Random(20260613)
-    for _ in range(1000):
-        _check(_mutate(base, rng))
+    refused = sum(_refused(_mutate(base, rng)) for _ in range(1000))
+    # The mutations are mostly harmful: most configs must be refused (not silently accepted).
+    assert refused > 500, refused
 
 
 @pytest.mark.parametrize("doc", GARBAGE + [[{"mission": {}}], {"mission": None}, {"vehicles": {}}])
