@@ -31,14 +31,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=None, help="mission seconds (default: the full mission)")
     parser.add_argument("--law", choices=LAWS, default=None, help="control law (default: the config's)")
-    parser.add_argument("--predictive", action="store_true", help="predictive hand-over")
+    parser.add_argument("--handover", choices=("reactive", "predictive"), default=None,
+                        help="hand-over mode (default: the config's)")
     parser.add_argument("--config", type=Path, default=CONFIG)
     parser.add_argument("--out", type=Path, default=None, help="also write events/metrics to this folder")
     args = parser.parse_args(argv)
 
     cfg = load_config(args.config)
     cpu0 = time.process_time()
-    result = run_persistent(cfg, duration_s=args.duration, law=args.law, predictive=args.predictive,
+    result = run_persistent(cfg, duration_s=args.duration, law=args.law,
+                            predictive=None if args.handover is None else args.handover == "predictive",
                             out_dir=args.out)
     cpu_s = time.process_time() - cpu0
     s = result.summary

@@ -279,14 +279,14 @@ def mission_time_limit_s(cfg: MissionConfig) -> float:
 
 
 def run_persistent(cfg: MissionConfig, *, duration_s: float | None = None, law: str | None = None,
-                   predictive: bool = False, on_progress: ProgressCallback | None = None,
+                   predictive: bool | None = None, on_progress: ProgressCallback | None = None,
                    out_dir: str | Path | None = None, tlog: bool = False, physics_dt_s: float = 0.05,
                    progress_period_s: float = 1.0) -> PersistentResult:
     """Fly the persistent mission on the virtual clock through the MAVLink path and summarise it.
 
     ``duration_s``: end the mission after this many mission seconds (vehicles are then brought
     home); None keeps the config's end (cycles or duration). ``law`` overrides the control law,
-    ``predictive`` turns on the predictive hand-over. ``on_progress(station, now_s)`` is called
+    ``predictive`` the hand-over (True: predictive, False: reactive, None: the config's). ``on_progress(station, now_s)`` is called
     about every ``progress_period_s`` mission seconds. ``out_dir``: the run folder for
     events.jsonl and metrics.jsonl (and telemetry.tlog with ``tlog``); None writes nothing.
     """
