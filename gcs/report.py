@@ -90,7 +90,7 @@ def snapshot_times(result: PersistentResult, count: int = 6) -> list[float]:
         t = min(max(t, 1.0), t_end)
         if all(abs(t - u) > 1.0 for u in out):
             out.append(t)
-    return out[:count]
+    return sorted(out[:count])  # with the predictive hand-over the successor enters before the turn
 
 
 def plot_formation(ax: Axes, cfg: MissionConfig, series: dict[str, NDArray[Any]], t_s: float) -> None:
