@@ -1,10 +1,12 @@
 """Clipped Voronoi cells of generators in the convex region Q, as padded arrays (all cells at once).
 
-Two exact methods with the same outputs: vertex enumeration over each cell's candidate constraints
-(a fixed number of array operations; used up to ``_ENUMERATE_MAX`` generators) and sequential
-vectorised Sutherland-Hodgman clipping of Q by each candidate bisector (above that). Candidates
-are Delaunay neighbours (all pairs for small sets; consecutive points for collinear sets). The
-weak inequality of the paper is kept: a point on a bisector belongs to both cells.
+Three exact methods with the same outputs: plain-Python Sutherland-Hodgman clipping of Q by every
+other generator's bisector (up to ``_SCALAR_MAX`` generators without coincident pairs, where numpy's
+per-call overhead would dominate), vertex enumeration over each cell's candidate constraints (a
+fixed number of array operations; up to ``_ENUMERATE_MAX``) and sequential vectorised
+Sutherland-Hodgman clipping of Q by each candidate bisector (above that). Candidates are Delaunay
+neighbours (all pairs for small sets; consecutive points for collinear sets). The weak inequality
+of the paper is kept: a point on a bisector belongs to both cells.
 
 Each polygon edge carries a label: the index ``j >= 0`` of the neighbour whose bisector it lies on,
 ``BOUNDARY`` for an edge of Q, or ``SPLIT`` for a split line between coincident generators.
@@ -27,6 +29,7 @@ IntArray = NDArray[np.intp]
 BOUNDARY = -1
 SPLIT = -2
 _ALL_PAIRS_MAX = 10
+_SCALAR_MAX = 12
 _ENUMERATE_MAX = 40
 _COINCIDENT_REL = 1e-10
 
@@ -290,6 +293,82 @@ def enumerate_cells(
     return poly, cnt.astype(np.intp), lab.astype(np.intp)
 
 
+def scalar_cells(
+    positions_ned_m: FloatArray, region: ConvexRegion
+) -> tuple[FloatArray, IntArray, IntArray] | None:
+    """Clipped Voronoi cells by clipping Q with every other generator's bisector, in plain Python.
+
+    O(N^2) half-plane clips on Python floats: for a handful of generators this beats any array
+    formulation (each numpy call costs about a microsecond). Same outputs as ``clip_cells``;
+    None when two generators are coincident (the array methods split their shared cell).
+    """
+    xs = positions_ned_m.tolist()
+    n = len(xs)
+    diam = region.diameter_m
+    tol2 = (1e-9 * diam) ** 2
+    coincident2 = (_COINCIDENT_REL * diam) ** 2
+    # a corner is (north, east, label of the edge that starts at it)
+    corners = [(u, v, BOUNDARY) for u, v in region.vertices_ned_m.tolist()]
+    cells: list[list[tuple[float, float, int]]] = []
+    for i in range(n):
+        xi, yi = xs[i]
+        poly = corners
+        for j in range(n):
+            if j == i:
+                continue
+            xj, yj = xs[j]
+            ax = xj - xi
+            ay = yj - yi
+            if ax * ax + ay * ay <= coincident2:
+                return None
+            b = 0.5 * (ax * (xj + xi) + ay * (yj + yi))
+            s = [ax * u + ay * v - b for u, v, _ in poly]
+            if max(s) <= 0.0:
+                continue
+            out: list[tuple[float, float, int]] = []
+            push = out.append
+            prev = poly[-1]
+            s_prev = s[-1]
+            for cur, s_cur in zip(poly, s):
+                # the edge prev -> cur crosses the bisector: its crossing starts an edge on the
+                # bisector (leaving) or on the rest of the old edge (entering)
+                if s_prev <= 0.0:
+                    if s_cur > 0.0:
+                        t = s_prev / (s_prev - s_cur)
+                        push((prev[0] + t * (cur[0] - prev[0]), prev[1] + t * (cur[1] - prev[1]), j))
+                elif s_cur <= 0.0:
+                    t = s_prev / (s_prev - s_cur)
+                    push((prev[0] + t * (cur[0] - prev[0]), prev[1] + t * (cur[1] - prev[1]), prev[2]))
+                if s_cur <= 0.0:
+                    push(cur)
+                prev = cur
+                s_prev = s_cur
+            poly = out
+            if not poly:
+                break
+        if len(poly) > 1:
+            # drop a corner whose outgoing edge is shorter than tol (a crossing on a corner)
+            prev = poly[-1]
+            kept = []
+            for cur in poly:
+                if (cur[0] - prev[0]) ** 2 + (cur[1] - prev[1]) ** 2 > tol2:
+                    kept.append(prev)
+                prev = cur
+            if len(kept) < len(poly):
+                poly = kept
+        cells.append(poly if len(poly) >= 3 else [])
+    width = max(1, max(len(p) for p in cells))
+    pad = [(0.0, 0.0, BOUNDARY)]
+    flat = np.array(
+        [v for p in cells for corner in (p + pad * (width - len(p))) for v in corner]
+    ).reshape(n, width, 3)
+    return (
+        np.ascontiguousarray(flat[:, :, :2]),
+        np.array([len(p) for p in cells], dtype=np.intp),
+        flat[:, :, 2].astype(np.intp),
+    )
+
+
 def clip_cells(
     positions_ned_m: FloatArray, region: ConvexRegion
 ) -> tuple[FloatArray, IntArray, IntArray]:
@@ -303,6 +382,10 @@ def clip_cells(
     lab = np.full((n, len(q)), BOUNDARY, dtype=np.intp)
     if n == 1:
         return poly, cnt, lab
+    if n <= _SCALAR_MAX:
+        small = scalar_cells(x, region)
+        if small is not None:
+            return small
     if n <= _ENUMERATE_MAX:
         return enumerate_cells(x, region)
     a, b, clab, valid = _constraints(x, tol)

@@ -115,6 +115,21 @@ class GaussianMixtureDensity:
         self.weights = w
         self.floor = float(floor)
         self._neg_inv2s2: list[float] = (-1.0 / (2.0 * s * s)).tolist()
+        # constants of the closed-form moments (gcs.control.moments)
+        k = len(s)
+        self.centres_complex = c[:, 0] + 1j * c[:, 1]
+        self.inv_sigmas = 1.0 / s
+        self.sum_with_centres = np.concatenate([np.ones((k, 1)), c], axis=1)  # (K, 3)
+        self.sum_pairs = np.kron(np.eye(2), np.ones((k, 1)))  # (2K, 2): sums each K-block
+        self.weight_sigmas = w * s
+        self.mass_scales = 2.0 * math.pi * s * s * w  # integral of each bump over the plane
+        self.ones = np.ones(k)
+        for arr in (
+            self.ones,
+            self.centres_complex, self.inv_sigmas, self.sum_with_centres, self.sum_pairs,
+            self.weight_sigmas, self.mass_scales,
+        ):
+            arr.setflags(write=False)
 
     @property
     def length_scale_m(self) -> float:

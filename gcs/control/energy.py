@@ -14,17 +14,18 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.special import expit
 
 from gcs.control.jacobians import CentroidJacobians
+from gcs.control.moments import RowSum
 
 FloatArray = NDArray[np.float64]
 
 
 def alpha(voltage_v: ArrayLike, gamma_alpha: float, v_s_v: float) -> FloatArray:
     """Sigmoid weight (N,) in (0, 1), increasing in voltage: 1 covers, 0 docks (eq 7)."""
-    z = gamma_alpha * (np.asarray(voltage_v, dtype=np.float64) - v_s_v)
-    # numerically stable logistic
-    return np.where(z >= 0.0, 1.0 / (1.0 + np.exp(-np.abs(z))), np.exp(-np.abs(z)) / (1.0 + np.exp(-np.abs(z))))
+    out: FloatArray = expit(gamma_alpha * (np.asarray(voltage_v, dtype=np.float64) - v_s_v))
+    return out
 
 
 def alpha_prime(voltage_v: ArrayLike, gamma_alpha: float, v_s_v: float) -> FloatArray:
@@ -70,21 +71,21 @@ def coverage_terms(
     xe = access_points_ned_m
     targets = g[:, None] * c + (1.0 - g)[:, None] * xe
     e = targets - x
-    e_c = float(gamma * np.sum(e * e))
+    flat = e.ravel()
+    e_c = gamma * float(flat @ flat)
     # S_i = g_i D_i^T e_i + sum over pairs (j, i): g_j (dC_j/dx_i)^T e_j
     ge = g[:, None] * e
-    s = np.einsum("nkl,nk->nl", jacobians.diagonal, ge)
+    s = np.matmul(ge[:, None, :], jacobians.diagonal)[:, 0, :]
     if len(jacobians.pair_i):
-        contrib = np.einsum("pkl,pk->pl", jacobians.off_diagonal, ge[jacobians.pair_i])
-        n = len(x)
-        s[:, 0] += np.bincount(jacobians.pair_j, weights=contrib[:, 0], minlength=n)
-        s[:, 1] += np.bincount(jacobians.pair_j, weights=contrib[:, 1], minlength=n)
+        contrib = np.matmul(ge[jacobians.pair_i][:, None, :], jacobians.off_diagonal)[:, 0, :]
+        s += RowSum(jacobians.pair_j, len(x))(contrib)
     d = e - s
-    h = np.einsum("nk,nk->n", e, c - xe)
+    ce = c - xe
+    h = e[:, 0] * ce[:, 0] + e[:, 1] * ce[:, 1]
     g_terms = 2.0 * gamma * weight_slopes_per_v * voltage_slopes_v_s * h
     return CoverageTerms(targets, e, s, d, h, g_terms, e_c)
 
 
 def predicted_e_c_rate(terms: CoverageTerms, velocities_ned_m_s: FloatArray, gamma: float) -> float:
     """dE_C/dt (1/s) from eq 13-16 for generator velocities (G, 2)."""
-    return float(-2.0 * gamma * np.sum(terms.d_ned_m * velocities_ned_m_s) + terms.g_terms.sum())
+    return -2.0 * gamma * float(terms.d_ned_m.ravel() @ velocities_ned_m_s.ravel()) + float(terms.g_terms.sum())

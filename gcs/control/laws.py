@@ -17,6 +17,7 @@ same step and is not a generator; ``switched_to_docking`` reports it so the call
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -107,7 +108,7 @@ class ControlStep:
     velocities_ned_m_s (N, 2): commanded horizontal velocity (zero for vehicles neither covering
     nor docking); switched_to_docking (N,): covering with v <= v_crit (eq 20 applied now);
     e_c: E_C over generators (eq 6); e_d: E_D over docking vehicles (eq 22); alpha (N,);
-    centroids_ned_m (N, 2), NaN for non-generators; cells: per vehicle its (K_i, 2) cell or None;
+    centroids_ned_m (N, 2), NaN for non-generators; ``cells``: per vehicle its (K_i, 2) cell or None;
     partition: the generators' Partition (None without generators), rows = ``generator_indices``;
     targets_ned_m (N, 2) T_i (NaN for non-generators); d_ned_m (N, 2) d_i (NaN for
     non-generators); de_c_dt_predicted: dE_C/dt of eq 13-16 for the commanded velocities;
@@ -121,7 +122,6 @@ class ControlStep:
     e_d: float
     alpha: FloatArray
     centroids_ned_m: FloatArray
-    cells: list[FloatArray | None]
     partition: Partition | None
     generator_indices: NDArray[np.intp]
     targets_ned_m: FloatArray
@@ -132,13 +132,22 @@ class ControlStep:
     jacobians: CentroidJacobians | None = field(default=None, repr=False)
     terms: CoverageTerms | None = field(default=None, repr=False)
 
+    @cached_property
+    def cells(self) -> list[FloatArray | None]:
+        """Per vehicle its (K_i, 2) cell corners (read-only views), None for non-generators."""
+        out: list[FloatArray | None] = [None] * len(self.velocities_ned_m_s)
+        if self.partition is not None:
+            verts, counts = self.partition.vertices_ned_m, self.partition.counts.tolist()
+            for k, i in enumerate(self.generator_indices.tolist()):
+                out[i] = verts[k, : counts[k]]
+        return out
 
-def _vec(name: str, value: ArrayLike, n: int) -> FloatArray:
+
+def _array(name: str, value: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
     a: FloatArray = np.asarray(value, dtype=np.float64)
-    if a.shape != (n,):
-        raise GeometryError(f"{name} must have shape ({n},), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise GeometryError(f"{name} must be finite")
+    if a.shape != shape:
+        want = f"({shape[0]},)" if len(shape) == 1 else f"({shape[0]}, {shape[1]})"
+        raise GeometryError(f"{name} must have shape {want}, got {a.shape}")
     return a
 
 
@@ -149,13 +158,13 @@ def _mask(name: str, value: ArrayLike, n: int) -> BoolArray:
     return a
 
 
-def _points(name: str, value: ArrayLike) -> FloatArray:
-    a = np.asarray(value, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 2:
-        raise GeometryError(f"{name} must have shape (N, 2), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise GeometryError(f"{name} must be finite")
-    return a
+def _require_finite(named: dict[str, FloatArray]) -> None:
+    """One finiteness check over every array; on failure, name the first bad one."""
+    if np.isfinite(np.concatenate([a.ravel() for a in named.values()])).all():
+        return
+    for name, a in named.items():
+        if not np.isfinite(a).all():
+            raise GeometryError(f"{name} must be finite")
 
 
 def coverage_velocities(
@@ -182,65 +191,87 @@ def coverage_velocities(
 
 def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
     """One control step: partition, centroids, Jacobians, energy terms, laws, switch, saturation."""
-    x = _points("positions_ned_m", inputs.positions_ned_m)
+    x = np.asarray(inputs.positions_ned_m, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 2:
+        raise GeometryError(f"positions_ned_m must have shape (N, 2), got {x.shape}")
     n = len(x)
-    v = _vec("voltages_v", inputs.voltages_v, n)
-    vdot = _vec("voltage_slopes_v_s", inputs.voltage_slopes_v_s, n)
-    xe = _points("access_points_ned_m", inputs.access_points_ned_m)
-    if xe.shape != (n, 2):
-        raise GeometryError(f"access_points_ned_m must have shape ({n}, 2), got {xe.shape}")
+    v = _array("voltages_v", inputs.voltages_v, (n,))
+    vdot = _array("voltage_slopes_v_s", inputs.voltage_slopes_v_s, (n,))
+    xe = _array("access_points_ned_m", inputs.access_points_ned_m, (n, 2))
+    v_crit = _array("v_crit_v", inputs.v_crit_v, (n,))
+    limit = _array("speed_limit_m_s", inputs.speed_limit_m_s, (n,))
+    _require_finite(
+        {
+            "positions_ned_m": x,
+            "voltages_v": v,
+            "voltage_slopes_v_s": vdot,
+            "access_points_ned_m": xe,
+            "v_crit_v": v_crit,
+            "speed_limit_m_s": limit,
+        }
+    )
     covering = _mask("covering", inputs.covering, n)
     docking = _mask("docking", inputs.docking, n)
-    v_crit = _vec("v_crit_v", inputs.v_crit_v, n)
-    limit = _vec("speed_limit_m_s", inputs.speed_limit_m_s, n)
-    if np.any(limit < 0.0):
+    if limit.min(initial=0.0) < 0.0:
         raise GeometryError("speed_limit_m_s must be >= 0")
-    if np.any(covering & docking):
-        bad = np.nonzero(covering & docking)[0].tolist()
-        raise GeometryError(f"vehicles {bad} are marked both covering and docking")
+    both = covering & docking
+    if both.any():
+        raise GeometryError(f"vehicles {np.nonzero(both)[0].tolist()} are marked both covering and docking")
 
     a = alpha(v, params.gamma_alpha, params.v_s_v)
     switched = covering & (v <= v_crit)
-    gen = np.nonzero(covering & ~switched)[0]
+    gen_mask = covering & ~switched
     dock = docking | switched
+    every = bool(gen_mask.all())  # the usual case: no index copies needed
+    gen = np.arange(n) if every else np.nonzero(gen_mask)[0]
 
     u = np.zeros((n, 2))
-    centroids = np.full((n, 2), np.nan)
-    targets = np.full((n, 2), np.nan)
-    d_out = np.full((n, 2), np.nan)
-    cells: list[FloatArray | None] = [None] * n
     part: Partition | None = None
     jac: CentroidJacobians | None = None
     terms: CoverageTerms | None = None
     e_c = 0.0
     rate = 0.0
+    if every:
+        centroids = targets = d_out = None
+    else:
+        centroids = np.full((n, 2), np.nan)
+        targets = np.full((n, 2), np.nan)
+        d_out = np.full((n, 2), np.nan)
     if len(gen):
-        part = compute_partition(x[gen], inputs.region, inputs.density)
-        jac = centroid_jacobians(part, inputs.density)
+        xg, ag = (x, a) if every else (x[gen], a[gen])
+        part = compute_partition(xg, inputs.region, inputs.density)
+        jac = centroid_jacobians(part)
         terms = coverage_terms(
-            x[gen],
+            xg,
             part.centroids_ned_m,
             jac,
-            a[gen],
-            params.gamma_alpha * a[gen] * (1.0 - a[gen]),  # alpha'(v) = gamma_alpha alpha (1 - alpha)
-            vdot[gen],
-            xe[gen],
+            ag,
+            params.gamma_alpha * ag * (1.0 - ag),  # alpha'(v) = gamma_alpha alpha (1 - alpha)
+            vdot if every else vdot[gen],
+            xe if every else xe[gen],
             params.gamma,
         )
-        u[gen] = coverage_velocities(terms, params)
-        centroids[gen] = part.centroids_ned_m
-        targets[gen] = terms.targets_ned_m
-        d_out[gen] = terms.d_ned_m
         e_c = terms.e_c
-        verts, counts = part.vertices_ned_m, part.counts.tolist()
-        for k, i in enumerate(gen.tolist()):
-            cells[i] = verts[k, : counts[k]]  # read-only views
-    u[dock] = 0.5 * params.kappa * (xe[dock] - x[dock])
-    unbounded = np.linalg.norm(u, axis=1)
-    u = saturate(u, limit)
+        if every:
+            u = coverage_velocities(terms, params)
+            centroids, targets, d_out = part.centroids_ned_m, terms.targets_ned_m, terms.d_ned_m
+        else:
+            u[gen] = coverage_velocities(terms, params)
+            centroids[gen] = part.centroids_ned_m
+            targets[gen] = terms.targets_ned_m
+            d_out[gen] = terms.d_ned_m
+    assert centroids is not None and targets is not None and d_out is not None
+    e_d = 0.0
+    if dock.any():
+        to_base = xe[dock] - x[dock]
+        u[dock] = 0.5 * params.kappa * to_base
+        flat = to_base.ravel()
+        e_d = params.gamma * float(flat @ flat)
+    unbounded = np.sqrt(u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1])
+    # saturate: scale 1 where within the limit (x / x == 1 exactly), lim / |u| above it
+    u *= (limit / np.maximum(np.maximum(unbounded, limit), 1e-300))[:, None]
     if terms is not None:
-        rate = predicted_e_c_rate(terms, u[gen], params.gamma)
-    e_d = float(params.gamma * np.sum((xe[dock] - x[dock]) ** 2))
+        rate = predicted_e_c_rate(terms, u if every else u[gen], params.gamma)
     return ControlStep(
         velocities_ned_m_s=u,
         switched_to_docking=switched,
@@ -248,9 +279,8 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
         e_d=e_d,
         alpha=a,
         centroids_ned_m=centroids,
-        cells=cells,
         partition=part,
-        generator_indices=gen.astype(np.intp),
+        generator_indices=gen,
         targets_ned_m=targets,
         d_ned_m=d_out,
         de_c_dt_predicted=rate,

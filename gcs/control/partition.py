@@ -1,7 +1,8 @@
 """Voronoi partition of generators clipped to the convex region Q, with cell moments.
 
-The cells come from ``gcs.control.cells`` (vectorised over all cells; exact); moments are exact
-polygon moments for the uniform density and adaptive triangle quadrature otherwise. Each cell edge
+The cells come from ``gcs.control.cells`` (exact); moments are exact for the uniform density and
+Gaussian mixtures (closed forms over the cell edges, ``gcs.control.moments``) and adaptive
+triangle quadrature for any other density (the grid). Each cell edge
 carries a label: the neighbour ``j >= 0`` whose bisector it lies on, ``BOUNDARY`` (an edge of Q) or
 ``SPLIT`` (a split line between coincident generators).
 
@@ -20,13 +21,21 @@ Degenerate inputs:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.control.cells import BOUNDARY, SPLIT, clip_cells, enumerate_cells
-from gcs.control.density import Density, UniformDensity, triangle_rule_t
+from gcs.control.density import Density, GaussianMixtureDensity, UniformDensity, triangle_rule_t
+from gcs.control.moments import (
+    EdgeMoments,
+    RowSum,
+    gaussian_polygon_moments,
+    segment_moments,
+    uniform_polygon_moments,
+)
 from gcs.control.region import ConvexRegion
 from gcs.errors import GeometryError
 
@@ -34,6 +43,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 
 _EDGE_REL = 1e-12
+_TWINS_MIN_EDGES = 96
 
 
 @dataclass(frozen=True)
@@ -52,6 +62,7 @@ class Partition:
     pair_i, pair_j : (P,) int, directed shared edges: cell pair_i[p] has an edge on the bisector
         with pair_j[p] of positive length (each unordered pair appears in both directions).
     edge_a_ned_m, edge_b_ned_m : (P, 2) endpoints of that edge (as computed in cell pair_i).
+    density : the density the moments are of.
     """
 
     positions_ned_m: FloatArray
@@ -65,6 +76,15 @@ class Partition:
     pair_j: IntArray
     edge_a_ned_m: FloatArray
     edge_b_ned_m: FloatArray
+    density: Density = field(default_factory=UniformDensity, repr=False, compare=False)
+    _edge_moments: EdgeMoments | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def shared_edge_moments(self) -> EdgeMoments:
+        """Moments of the density along each shared edge, each in its own frame (``EdgeMoments``)."""
+        if self._edge_moments is not None:
+            return self._edge_moments
+        return segment_moments(self.edge_a_ned_m, self.edge_b_ned_m, self.density)
 
     @property
     def n(self) -> int:
@@ -86,20 +106,43 @@ class Partition:
 
 
 # --------------------------------------------------------------------------- moments
+def flat_edges(
+    poly: FloatArray, cnt: IntArray, lab: IntArray
+) -> tuple[IntArray, FloatArray, FloatArray, IntArray]:
+    """Every cell edge of padded CCW polygons: owner (E,), start (E, 2), end (E, 2), label (E,)."""
+    n, w = poly.shape[:2]
+    k = np.arange(w)
+    valid = k[None, :] < cnt[:, None]
+    nxt = np.where(k[None, :] + 1 < cnt[:, None], k[None, :] + 1, 0)
+    ri, ci = np.nonzero(valid)
+    return ri.astype(np.intp), poly[ri, ci], poly[ri, nxt[ri, ci]], lab[ri, ci]
+
+
 def polygon_moments(
     poly: FloatArray, cnt: IntArray, density: Density
 ) -> tuple[FloatArray, FloatArray]:
-    """Mass (N,) and first moment (N, 2) of padded CCW polygons (N, W, 2) under ``density``."""
+    """Mass (N,) and first moment (N, 2) of padded CCW polygons (N, W, 2) under ``density``.
+
+    Exact for the uniform density and Gaussian mixtures (closed forms over the edges,
+    ``gcs.control.moments``); adaptive triangle quadrature for any other density.
+    """
+    n = len(poly)
+    if isinstance(density, UniformDensity):
+        owner, a, b, _ = flat_edges(poly, cnt, np.zeros(poly.shape[:2], dtype=np.intp))
+        return uniform_polygon_moments(owner, a, b, n)
+    if isinstance(density, GaussianMixtureDensity):
+        owner, a, b, _ = flat_edges(poly, cnt, np.zeros(poly.shape[:2], dtype=np.intp))
+        mass, moment, _ = gaussian_polygon_moments(a, b, RowSum(owner, n), density)
+        return mass, moment
+    return quadrature_polygon_moments(poly, cnt, density)
+
+
+def quadrature_polygon_moments(
+    poly: FloatArray, cnt: IntArray, density: Density
+) -> tuple[FloatArray, FloatArray]:
+    """Mass (N,) and first moment (N, 2) of padded CCW polygons by adaptive triangle quadrature."""
     n, w = poly.shape[:2]
     k = np.arange(w)
-    if isinstance(density, UniformDensity):
-        valid = k[None, :] < cnt[:, None]
-        nxt = np.where(k[None, :] + 1 < cnt[:, None], k[None, :] + 1, 0)
-        pn = poly[np.arange(n)[:, None], nxt]
-        cross = np.where(valid, poly[..., 0] * pn[..., 1] - pn[..., 0] * poly[..., 1], 0.0)
-        mass = 0.5 * cross.sum(axis=1)
-        moment = ((poly + pn) * cross[..., None]).sum(axis=1) / 6.0
-        return mass, moment
     # fan triangles (corner 0, corner k, corner k+1), k = 1 .. cnt-2
     tri_mask = (k[None, :] >= 1) & (k[None, :] <= cnt[:, None] - 2)
     ci, kk = np.nonzero(tri_mask)
@@ -136,8 +179,8 @@ def _rule_choice(ratio: FloatArray) -> tuple[IntArray, IntArray]:
     """Subdivision level and Gauss order per triangle from size / length scale (T,).
 
     Sub-triangles are at most 4 length scales across; the order is 3 below half a length scale,
-    4 below 1.5 and 6 above (measured centroid error <= ~3e-7 of the region diameter for the
-    benchmark mixture; the tests check 1e-4 against a much finer rule).
+    4 below 1, 6 below 2 and 8 above (for a Gaussian mixture, which this rule no longer serves,
+    the centroids agreed with a much finer rule to ~3e-7 of the region diameter).
     """
     level = np.clip(np.ceil(np.log2(np.maximum(ratio / 4.0, 1e-300))), 0, 8).astype(np.intp)
     rho = ratio / 2.0**level
@@ -145,18 +188,46 @@ def _rule_choice(ratio: FloatArray) -> tuple[IntArray, IntArray]:
     return level, order
 
 
-def _shared_edges(
-    poly: FloatArray, cnt: IntArray, lab: IntArray, tol: float
-) -> tuple[IntArray, IntArray, FloatArray, FloatArray]:
-    """Directed shared edges (pair_i, pair_j, a (P, 2), b (P, 2)) of positive length."""
-    n, w = poly.shape[:2]
-    k = np.arange(w)
-    nxt = np.where(k[None, :] + 1 < cnt[:, None], k[None, :] + 1, 0)
-    pn = poly[np.arange(n)[:, None], nxt]
-    length2 = ((pn - poly) ** 2).sum(axis=2)
-    sel = (k[None, :] < cnt[:, None]) & (lab >= 0) & (length2 > tol * tol)
-    ri, ci = np.nonzero(sel)
-    return ri.astype(np.intp), lab[ri, ci], poly[ri, ci], pn[ri, ci]
+def _edge_twins(owner: IntArray, lab: IntArray, n: int) -> tuple[IntArray, RowSum, IntArray]:
+    """Each shared edge once: (kept edge indices (U,), a signed RowSum of kept rows into cells,
+    and per edge (E,) the row of its kept copy).
+
+    The copy in the lower-numbered cell is kept; its twin (same segment, reversed) contributes the
+    same terms negated, so cell sums are unchanged. Twins that do not pair up one to one (only in
+    degenerate partitions) are all kept as they are, and so is everything below
+    ``_TWINS_MIN_EDGES`` edges, where matching them costs more than it saves.
+    """
+    e = len(owner)
+    if e < _TWINS_MIN_EDGES:
+        every = np.arange(e)
+        return every, RowSum(owner, n), every
+    first = np.nonzero(owner < lab)[0]
+    second = np.nonzero((lab >= 0) & (lab < owner))[0]
+    if len(first) == len(second) and len(first):
+        k1 = owner[first] * n + lab[first]
+        k2 = lab[second] * n + owner[second]
+        o1 = np.argsort(k1)
+        o2 = np.argsort(k2)
+        k1s = k1[o1]
+        if np.array_equal(k1s, k2[o2]) and bool(np.all(k1s[1:] > k1s[:-1])):
+            first, second = first[o1], second[o2]
+            keep_mask = np.ones(e, dtype=bool)
+            keep_mask[second] = False
+            keep = np.nonzero(keep_mask)[0]
+            uid = np.empty(e, dtype=np.intp)
+            uid[keep] = np.arange(len(keep))
+            uid[second] = uid[first]
+            m = len(second)
+            by_owner = RowSum(
+                np.concatenate([owner[keep], owner[second]]),
+                n,
+                sources=np.concatenate([np.arange(len(keep)), uid[first]]),
+                signs=np.concatenate([np.ones(len(keep)), np.full(m, -1.0)]),
+                rows=len(keep),
+            )
+            return keep, by_owner, uid
+    every = np.arange(e)
+    return every, RowSum(owner, n), every
 
 
 def compute_partition(
@@ -170,15 +241,30 @@ def compute_partition(
         raise GeometryError("generator positions must be finite")
     dens: Density = UniformDensity() if density is None else density
     poly, cnt, lab = clip_cells(x, region)
-    mass, moment = polygon_moments(poly, cnt, dens)
+    owner, ea_all, eb_all, elab = flat_edges(poly, cnt, lab)
+    n = len(x)
+    # directed shared edges of positive length
+    d = eb_all - ea_all
+    tol = _EDGE_REL * region.diameter_m
+    shared = np.nonzero((elab >= 0) & (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] > tol * tol))[0]
+    seg: EdgeMoments | None = None
+    if isinstance(dens, UniformDensity):
+        mass, moment = uniform_polygon_moments(owner, ea_all, eb_all, n)
+    elif isinstance(dens, GaussianMixtureDensity):
+        # each shared edge once: its twin in the neighbouring cell adds the negated terms
+        keep, by_owner, uid = _edge_twins(owner, elab, n)
+        mass, moment, seg_u = gaussian_polygon_moments(ea_all[keep], eb_all[keep], by_owner, dens, True)
+        assert seg_u is not None
+        seg = seg_u.take(uid[shared])
+    else:
+        mass, moment = quadrature_polygon_moments(poly, cnt, dens)
     ok = (cnt >= 3) & (mass > 0.0)
-    safe = np.where(ok, mass, 1.0)
-    centroid = np.where(ok[:, None], moment / safe[:, None], x)
+    centroid = np.where(ok[:, None], moment / np.where(ok, mass, 1.0)[:, None], x)
     mass = np.where(ok, mass, 0.0)
-    pi, pj, ea, eb = _shared_edges(poly, cnt, lab, _EDGE_REL * region.diameter_m)
-    for arr in (x, poly, cnt, lab, mass, moment, centroid):
+    pi, pj, ea, eb = owner[shared], elab[shared], ea_all[shared], eb_all[shared]
+    for arr in (x, poly, mass, centroid):  # handed out through ControlStep
         arr.setflags(write=False)
-    return Partition(x, poly, cnt, lab, mass, moment, centroid, pi, pj, ea, eb)
+    return Partition(x, poly, cnt, lab, mass, moment, centroid, pi, pj, ea, eb, dens, seg)
 
 
 __all__ = [
@@ -188,5 +274,6 @@ __all__ = [
     "clip_cells",
     "compute_partition",
     "enumerate_cells",
+    "flat_edges",
     "polygon_moments",
 ]
