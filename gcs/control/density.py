@@ -2,14 +2,14 @@
 
 Every density has ``evaluate(points_ned_m (M, 2)) -> (M,)``, ``evaluate_xy(north, east)`` and a
 ``length_scale_m``: the length over which it varies (infinite for the uniform density; the
-smallest sigma for a Gaussian mixture; the cell size for a grid). Cell moments of a non-uniform
-density use ``triangle_rule``: fan triangles of each cell, each split ``4**level`` times until its
-sub-triangles are at most 4 length scales across, with an n x n Gauss-Legendre rule on the
-collapsed square of each sub-triangle (n = 3..8 by sub-triangle size; see
-``partition._rule_choice``). For the benchmark Gaussian mixture the centroids agree with a much
-finer rule to ~1e-8 of the region diameter (the requirement is 1e-4; the tests check both).
-For the grid density this is high-order quadrature of the bilinear field, not exact integration:
-its kinks at cell-centre lines limit the accuracy (tests: Jacobians vs differences to ~3e-4).
+smallest sigma for a Gaussian mixture; the cell size for a grid). Cell and edge moments of the
+uniform density and of Gaussian mixtures are closed forms (``gcs.control.moments``); any other
+density (the grid) uses ``triangle_rule``: fan triangles of each cell, each split ``4**level``
+times until its sub-triangles are at most 4 length scales across, with an n x n Gauss-Legendre
+rule on the collapsed square of each sub-triangle (n = 3..8 by sub-triangle size; see
+``partition._rule_choice``). For the grid density this is high-order quadrature of the bilinear
+field, not exact integration: its kinks at cell-centre lines limit the accuracy (tests:
+Jacobians vs differences to ~3e-4).
 
 Grid file formats (``GridDensity.from_file``):
 

@@ -17,6 +17,8 @@ line from c):
 * segment moments int rho, int rho q, int rho q q^T: the t^0, t^1, t^2 Gaussian integrals.
 
 The uniform parts are shoelace polygon moments and the closed forms of polynomials on a segment.
+Accuracy: rounding level, except that Owen's T is accurate to ~1e-16 absolute, so a cell holding
+a tiny fraction f of a bump (with no floor) has a mass good to ~1e-16 / f relative.
 """
 
 from __future__ import annotations

@@ -92,8 +92,8 @@ def test_single_cell_gaussian_moments_match_closed_form() -> None:
     # one generator: its cell is the whole square; erf closed form for mass and centroid
     part = compute_partition([[40.0, 40.0]], SQUARE, BENCH_GAUSS)
     mass, mom = gauss_rect_moments(BENCH_GAUSS, np.array([0.0, 0.0]), np.array([100.0, 100.0]))
-    assert part.masses[0] == pytest.approx(mass, rel=1e-9)
-    np.testing.assert_allclose(part.centroids_ned_m[0], mom / mass, atol=1e-6 * SQUARE.diameter_m)
+    assert part.masses[0] == pytest.approx(mass, rel=1e-12)
+    np.testing.assert_allclose(part.centroids_ned_m[0], mom / mass, atol=1e-12 * SQUARE.diameter_m)
 
 
 def test_gaussian_cell_moments_on_grid_of_rectangles_match_closed_form() -> None:
@@ -104,8 +104,8 @@ def test_gaussian_cell_moments_on_grid_of_rectangles_match_closed_form() -> None
         lo = np.array([p[0] - 12.5, p[1] - 10.0])
         hi = np.array([p[0] + 12.5, p[1] + 10.0])
         mass, mom = gauss_rect_moments(BENCH_GAUSS, lo, hi)
-        assert part.masses[k] == pytest.approx(mass, rel=1e-7)
-        np.testing.assert_allclose(part.centroids_ned_m[k], mom / mass, atol=1e-6 * SQUARE.diameter_m)
+        assert part.masses[k] == pytest.approx(mass, rel=1e-12)
+        np.testing.assert_allclose(part.centroids_ned_m[k], mom / mass, atol=1e-12 * SQUARE.diameter_m)
 
 
 @pytest.mark.parametrize("n", [2, 7, 32, 100, 500])
@@ -117,8 +117,8 @@ def test_gaussian_centroids_within_1e4_of_diameter_vs_fine_reference(n: int) -> 
     ref = fine_reference_centroids(x, SQUARE, BENCH_GAUSS)[idx]
     err = np.abs(got[idx] - ref).max() / SQUARE.diameter_m
     assert err <= 1e-4
-    # the rule is in fact much better than required: guard against silent degradation
-    assert err <= 1e-6
+    # the moments are closed forms: agreement is at the fine rule's own rounding level
+    assert err <= 1e-12
 
 
 def test_grid_bilinear_reproduces_linear_field_and_moments() -> None:
