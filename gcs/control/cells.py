@@ -15,6 +15,7 @@ The degenerate-input rules are described in ``gcs.control.partition``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -293,13 +294,11 @@ def enumerate_cells(
     return poly, cnt.astype(np.intp), lab.astype(np.intp)
 
 
-def scalar_cells(
-    positions_ned_m: FloatArray, region: ConvexRegion
-) -> tuple[FloatArray, IntArray, IntArray] | None:
+def scalar_cells(positions_ned_m: FloatArray, region: ConvexRegion) -> CellEdges | None:
     """Clipped Voronoi cells by clipping Q with every other generator's bisector, in plain Python.
 
     O(N^2) half-plane clips on Python floats: for a handful of generators this beats any array
-    formulation (each numpy call costs about a microsecond). Same outputs as ``clip_cells``;
+    formulation (each numpy call costs about a microsecond). Same cells as ``clip_cells``;
     None when two generators are coincident (the array methods split their shared cell).
     """
     xs = positions_ned_m.tolist()
@@ -357,16 +356,65 @@ def scalar_cells(
             if len(kept) < len(poly):
                 poly = kept
         cells.append(poly if len(poly) >= 3 else [])
-    width = max(1, max(len(p) for p in cells))
-    pad = [(0.0, 0.0, BOUNDARY)]
-    flat = np.array(
-        [v for p in cells for corner in (p + pad * (width - len(p))) for v in corner]
-    ).reshape(n, width, 3)
-    return (
-        np.ascontiguousarray(flat[:, :, :2]),
-        np.array([len(p) for p in cells], dtype=np.intp),
-        flat[:, :, 2].astype(np.intp),
+    counts = [len(p) for p in cells]
+    corners_flat = np.array([v for p in cells for corner in p for v in corner]).reshape(-1, 3)
+    following: list[int] = []
+    offset = 0
+    for m in counts:
+        following.extend(range(offset + 1, offset + m))
+        if m:
+            following.append(offset)
+        offset += m
+    start = np.ascontiguousarray(corners_flat[:, :2])
+    cnt = np.array(counts, dtype=np.intp)
+    return CellEdges(
+        np.repeat(np.arange(n), cnt), start, start[following], corners_flat[:, 2].astype(np.intp), cnt
     )
+
+
+@dataclass(frozen=True)
+class CellEdges:
+    """Every edge of N clipped cells: edge e of cell ``owner[e]`` runs from ``start[e]`` to
+    ``end[e]`` (CCW), on the line labelled ``label[e]``; each cell's edges are contiguous and in
+    order, starting at its first corner. counts (N,): corners (= edges) per cell, 0 if empty.
+    """
+
+    owner: IntArray
+    start: FloatArray
+    end: FloatArray
+    label: IntArray
+    counts: IntArray
+
+    @classmethod
+    def from_padded(cls, poly: FloatArray, cnt: IntArray, lab: IntArray) -> CellEdges:
+        """From padded corners (N, W, 2), counts (N,) and labels (N, W)."""
+        n, w = poly.shape[:2]
+        k = np.arange(w)
+        valid = k[None, :] < cnt[:, None]
+        nxt = np.where(k[None, :] + 1 < cnt[:, None], k[None, :] + 1, 0)
+        ri, ci = np.nonzero(valid)
+        return cls(ri.astype(np.intp), poly[ri, ci], poly[ri, nxt[ri, ci]], lab[ri, ci], cnt)
+
+    def padded(self) -> tuple[FloatArray, IntArray, IntArray]:
+        """Padded corners (N, W, 2), counts (N,), labels (N, W) (padding: 0 and BOUNDARY)."""
+        n = len(self.counts)
+        w = max(int(self.counts.max(initial=0)), 1)
+        offsets = np.cumsum(self.counts) - self.counts
+        col = np.arange(len(self.owner)) - offsets[self.owner]
+        poly = np.zeros((n, w, 2))
+        poly[self.owner, col] = self.start
+        lab = np.full((n, w), BOUNDARY, dtype=np.intp)
+        lab[self.owner, col] = self.label
+        return poly, self.counts, lab
+
+
+def cell_edges(positions_ned_m: FloatArray, region: ConvexRegion) -> CellEdges:
+    """The clipped Voronoi cells of ``clip_cells`` as flat edges (plain Python for few generators)."""
+    if 1 < len(positions_ned_m) <= _SCALAR_MAX:
+        small = scalar_cells(positions_ned_m, region)
+        if small is not None:
+            return small
+    return CellEdges.from_padded(*clip_cells(positions_ned_m, region))
 
 
 def clip_cells(
@@ -385,7 +433,7 @@ def clip_cells(
     if n <= _SCALAR_MAX:
         small = scalar_cells(x, region)
         if small is not None:
-            return small
+            return small.padded()
     if n <= _ENUMERATE_MAX:
         return enumerate_cells(x, region)
     a, b, clab, valid = _constraints(x, tol)

@@ -27,7 +27,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.control.cells import BOUNDARY, SPLIT, clip_cells, enumerate_cells
+from gcs.control.cells import BOUNDARY, SPLIT, CellEdges, cell_edges, clip_cells, enumerate_cells
 from gcs.control.density import Density, GaussianMixtureDensity, UniformDensity, triangle_rule_t
 from gcs.control.moments import (
     EdgeMoments,
@@ -53,6 +53,7 @@ class Partition:
     Attributes
     ----------
     positions_ned_m : (N, 2) generators.
+    edges : every cell edge (``CellEdges``); padded views of the same cells:
     vertices_ned_m : (N, W, 2) cell corners, CCW, padded; row i valid up to ``counts[i]``.
     counts : (N,) int, number of corners of each cell (0 for an empty cell).
     labels : (N, W) int, label of the edge from corner k to corner k+1 (see module docstring).
@@ -66,9 +67,7 @@ class Partition:
     """
 
     positions_ned_m: FloatArray
-    vertices_ned_m: FloatArray
-    counts: IntArray
-    labels: IntArray
+    edges: CellEdges
     masses: FloatArray
     moments_ned_m: FloatArray
     centroids_ned_m: FloatArray
@@ -78,6 +77,27 @@ class Partition:
     edge_b_ned_m: FloatArray
     density: Density = field(default_factory=UniformDensity, repr=False, compare=False)
     _edge_moments: EdgeMoments | None = field(default=None, repr=False, compare=False)
+
+    @cached_property
+    def _padded(self) -> tuple[FloatArray, IntArray, IntArray]:
+        poly, cnt, lab = self.edges.padded()
+        poly.setflags(write=False)  # cells are handed out as views
+        return poly, cnt, lab
+
+    @property
+    def vertices_ned_m(self) -> FloatArray:
+        """(N, W, 2) cell corners, CCW, padded; row i valid up to ``counts[i]`` (read-only)."""
+        return self._padded[0]
+
+    @property
+    def counts(self) -> IntArray:
+        """(N,) number of corners of each cell (0 for an empty cell)."""
+        return self.edges.counts
+
+    @property
+    def labels(self) -> IntArray:
+        """(N, W) label of the edge from corner k to corner k+1."""
+        return self._padded[2]
 
     @cached_property
     def shared_edge_moments(self) -> EdgeMoments:
@@ -106,18 +126,6 @@ class Partition:
 
 
 # --------------------------------------------------------------------------- moments
-def flat_edges(
-    poly: FloatArray, cnt: IntArray, lab: IntArray
-) -> tuple[IntArray, FloatArray, FloatArray, IntArray]:
-    """Every cell edge of padded CCW polygons: owner (E,), start (E, 2), end (E, 2), label (E,)."""
-    n, w = poly.shape[:2]
-    k = np.arange(w)
-    valid = k[None, :] < cnt[:, None]
-    nxt = np.where(k[None, :] + 1 < cnt[:, None], k[None, :] + 1, 0)
-    ri, ci = np.nonzero(valid)
-    return ri.astype(np.intp), poly[ri, ci], poly[ri, nxt[ri, ci]], lab[ri, ci]
-
-
 def polygon_moments(
     poly: FloatArray, cnt: IntArray, density: Density
 ) -> tuple[FloatArray, FloatArray]:
@@ -127,12 +135,11 @@ def polygon_moments(
     ``gcs.control.moments``); adaptive triangle quadrature for any other density.
     """
     n = len(poly)
-    if isinstance(density, UniformDensity):
-        owner, a, b, _ = flat_edges(poly, cnt, np.zeros(poly.shape[:2], dtype=np.intp))
-        return uniform_polygon_moments(owner, a, b, n)
-    if isinstance(density, GaussianMixtureDensity):
-        owner, a, b, _ = flat_edges(poly, cnt, np.zeros(poly.shape[:2], dtype=np.intp))
-        mass, moment, _ = gaussian_polygon_moments(a, b, RowSum(owner, n), density)
+    if isinstance(density, (UniformDensity, GaussianMixtureDensity)):
+        e = CellEdges.from_padded(poly, cnt, np.zeros(poly.shape[:2], dtype=np.intp))
+        if isinstance(density, UniformDensity):
+            return uniform_polygon_moments(e.owner, e.start, e.end, n)
+        mass, moment, _ = gaussian_polygon_moments(e.start, e.end, RowSum(e.owner, n), density)
         return mass, moment
     return quadrature_polygon_moments(poly, cnt, density)
 
@@ -240,8 +247,8 @@ def compute_partition(
     if not np.all(np.isfinite(x)):
         raise GeometryError("generator positions must be finite")
     dens: Density = UniformDensity() if density is None else density
-    poly, cnt, lab = clip_cells(x, region)
-    owner, ea_all, eb_all, elab = flat_edges(poly, cnt, lab)
+    edges = cell_edges(x, region)
+    owner, ea_all, eb_all, elab, cnt = edges.owner, edges.start, edges.end, edges.label, edges.counts
     n = len(x)
     # directed shared edges of positive length
     d = eb_all - ea_all
@@ -257,23 +264,23 @@ def compute_partition(
         assert seg_u is not None
         seg = seg_u.take(uid[shared])
     else:
-        mass, moment = quadrature_polygon_moments(poly, cnt, dens)
+        mass, moment = quadrature_polygon_moments(edges.padded()[0], cnt, dens)
     ok = (cnt >= 3) & (mass > 0.0)
     centroid = np.where(ok[:, None], moment / np.where(ok, mass, 1.0)[:, None], x)
     mass = np.where(ok, mass, 0.0)
     pi, pj, ea, eb = owner[shared], elab[shared], ea_all[shared], eb_all[shared]
-    for arr in (x, poly, mass, centroid):  # handed out through ControlStep
+    for arr in (x, mass, centroid):  # handed out through ControlStep
         arr.setflags(write=False)
-    return Partition(x, poly, cnt, lab, mass, moment, centroid, pi, pj, ea, eb, dens, seg)
+    return Partition(x, edges, mass, moment, centroid, pi, pj, ea, eb, dens, seg)
 
 
 __all__ = [
     "BOUNDARY",
     "SPLIT",
+    "CellEdges",
     "Partition",
     "clip_cells",
     "compute_partition",
     "enumerate_cells",
-    "flat_edges",
     "polygon_moments",
 ]
