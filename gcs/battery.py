@@ -44,6 +44,12 @@ def _as_float_array(x: ArrayLike, name: str) -> FloatArray:
     return arr
 
 
+_MEMO_SIZE = 256
+_SCALAR_FLEET_MAX = 64
+"""Up to this many vehicles, the per-tick fleet functions loop over Python floats (numpy's
+per-call overhead dominates on arrays that small)."""
+
+
 def _scalar_or_array(arr: FloatArray) -> FloatArray | float:
     return float(arr) if arr.ndim == 0 else arr
 
@@ -212,6 +218,7 @@ class _ScalarModel:
         self.off, self.scl, self.coef = float(off), float(scl), [float(x) for x in model._poly.coef]
         doff, dscl = model._dpoly.mapparms()
         self.doff, self.dscl, self.dcoef = float(doff), float(dscl), [float(x) for x in model._dpoly.coef]
+        self._memo: dict[float, float] = {}
 
     @staticmethod
     def _polyval(x: float, c: list[float]) -> float:
@@ -224,6 +231,17 @@ class _ScalarModel:
         return self._polyval(self.off + self.scl * t_s, self.coef)
 
     def time_at_voltage_s(self, voltage_v: float) -> float:
+        # the per-tick callers ask again and again for the same few voltages (telemetry arrives
+        # slower than the tick): a small memo of a pure function
+        memo = self._memo
+        t = memo.get(voltage_v)
+        if t is None:
+            if len(memo) >= _MEMO_SIZE:
+                memo.clear()
+            t = memo[voltage_v] = self._time_at_voltage_s(voltage_v)
+        return t
+
+    def _time_at_voltage_s(self, voltage_v: float) -> float:
         if not math.isfinite(voltage_v):
             return math.nan
         v_hi, v_lo, table_v, grid = self.v_hi, self.v_lo, self.table_v, self.grid
@@ -378,6 +396,16 @@ def travel_time_s(
     return _scalar_or_array(np.where(np.isnan(d), np.nan, t))
 
 
+def travel_time_scalar_s(distance_m: float, kappa: float, speed_limit_m_s: float, tolerance_m: float) -> float:
+    """``travel_time_s`` for one finite distance >= 0 with valid (already checked) parameters, on
+    Python floats (the same operations; ``math.log`` may differ from numpy's by one ulp)."""
+    if distance_m <= tolerance_m:
+        return 0.0
+    d_knee = max(min(distance_m, 2.0 * speed_limit_m_s / kappa), tolerance_m)
+    t_const = 0.0 if math.isinf(speed_limit_m_s) else (distance_m - d_knee) / speed_limit_m_s
+    return t_const + (2.0 / kappa) * math.log(d_knee / tolerance_m)
+
+
 def critical_voltage_v(
     model: VoltageModel,
     v_empty_v: ArrayLike,
@@ -440,8 +468,10 @@ class FleetCriticalVoltage:
     What does not move is computed once: F^-1(v_empty), the leg times t_B = travel_time(|x_B - x_E|)
     and the law's saturation distances. ``__call__(pos_ned_m (N, 2)) -> (N,)`` then does only the
     per-tick part (t_E from the distance to x_E, then F), with the same operations in the same
-    order, so the values are bit for bit those of ``vehicle_critical_voltage_v``. Positions that
-    are not all finite take that function itself (its checks and errors).
+    order: on Python floats for a monotone model (a few microseconds a vehicle; ``math.log``
+    may differ from numpy's by one ulp), else on arrays, bit for bit those of
+    ``vehicle_critical_voltage_v``. Positions that are not all finite take that function itself
+    (its checks and errors).
     """
 
     def __init__(self, model: VoltageModel, v_empty_v: float, access_ned_m: ArrayLike, base_ned_m: ArrayLike,
@@ -466,6 +496,25 @@ class FleetCriticalVoltage:
         self._t_b = np.asarray(travel_time_s(np.linalg.norm(self.base - self.access, axis=1), kappa,
                                              speed_limit_m_s, tolerance_m))
         self._margin = _as_float_array(margin_s, "margin_s")
+        n = len(self.access)
+        self._rows = list(zip(
+            self.access[:, 0].tolist(), self.access[:, 1].tolist(),
+            np.broadcast_to(self._t_b, (n,)).tolist(), np.broadcast_to(self._margin, (n,)).tolist(),
+            vmax.tolist(), np.broadcast_to(k, (n,)).tolist(), tol.tolist(),
+        ))
+
+    def _scalar_call(self, pos: FloatArray) -> FloatArray:
+        scalar = self.model._scalar
+        assert scalar is not None
+        t0 = self.model.window_s[0]
+        t_empty = float(self._t_empty)
+        out = []
+        for (px, py), (ax, ay, t_b, margin, vmax, kappa, tol) in zip(pos.tolist(), self._rows):
+            dx, dy = px - ax, py - ay
+            t_e = travel_time_scalar_s(math.sqrt(dx * dx + dy * dy), kappa, vmax, tol)
+            t_arg = t_empty - t_e - t_b - margin
+            out.append(math.nan if math.isnan(t_arg) else scalar.voltage_v(max(t_arg, t0)))
+        return np.array(out)
 
     def _travel_time_s(self, d: FloatArray) -> FloatArray:
         """travel_time_s(d, kappa, v_max, tol) for finite d >= 0 (N,)."""
@@ -481,6 +530,8 @@ class FleetCriticalVoltage:
         if pos.shape != self.access.shape or not np.isfinite(pos).all():
             return vehicle_critical_voltage_v(self.model, self.v_empty_v, pos, self.access, self.base, self.kappa,
                                               self.speed_limit_m_s, self.tolerance_m, self.margin_s)
+        if self.model._scalar is not None and len(pos) <= _SCALAR_FLEET_MAX:
+            return self._scalar_call(pos)
         t_e = self._travel_time_s(np.linalg.norm(pos - self.access, axis=1))
         t_arg = self._t_empty - t_e - self._t_b - self._margin
         t0 = self.model.window_s[0]

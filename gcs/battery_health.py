@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.battery import VoltageModel, travel_time_s
+from gcs.battery import VoltageModel, travel_time_s, travel_time_scalar_s
 
 FloatArray = NDArray[np.float64]
 
@@ -63,7 +63,18 @@ class TravelBudget:
     def __post_init__(self) -> None:
         leg_m = np.linalg.norm(self.base_ned_m - self.access_ned_m, axis=1)
         t_b = travel_time_s(leg_m, self.kappa, self.speed_limit_m_s, self.tolerance_m)
-        object.__setattr__(self, "_fixed_s", np.asarray(t_b) + self.landing_s)
+        fixed = np.asarray(t_b) + self.landing_s
+        object.__setattr__(self, "_fixed_s", fixed)
+        n = len(self.access_ned_m)
+        object.__setattr__(self, "_rows", list(zip(
+            self.access_ned_m[:, 0].tolist(), self.access_ned_m[:, 1].tolist(),
+            np.broadcast_to(self.speed_limit_m_s, (n,)).tolist(), np.broadcast_to(fixed, (n,)).tolist())))
+
+    def seconds_one(self, i: int, north_m: float, east_m: float) -> float:
+        """``seconds`` for vehicle ``i`` at one finite position, on Python floats."""
+        ax, ay, vmax, fixed = self._rows[i]  # type: ignore[attr-defined]
+        dx, dy = north_m - ax, east_m - ay
+        return travel_time_scalar_s(math.sqrt(dx * dx + dy * dy), self.kappa, vmax, self.tolerance_m) + fixed
 
     def seconds(self, pos_ned_m: FloatArray) -> FloatArray:
         """t_E + t_B + t_land (N,) from positions (N, 2) (finite rows only are meaningful)."""
@@ -112,6 +123,10 @@ class BatteryHealth:
         for i, m in enumerate(self.models):
             by_model.setdefault(id(m), []).append(i)
         self._groups = [(self.models[ix[0]], np.array(ix)) for ix in by_model.values()]
+        self._t_empty_list = self._t_empty.tolist()
+        # few vehicles with monotone models: per-tick work on Python floats (numpy's per-call
+        # overhead dominates arrays this small; math.log may differ from numpy's by one ulp)
+        self._scalar_ok = n <= 64 and all(m._scalar is not None for m in self.models)
 
     # ----------------------------------------------------------------- per tick
     def correct(self, voltages_v: FloatArray) -> FloatArray:
@@ -170,6 +185,8 @@ class BatteryHealth:
         rate = self.model_rate
         if self.budget is None:
             return v_crit_v
+        if self._scalar_ok:
+            return self._scale_v_crit_scalar(v_crit_v, pos_ned_m, margin_s)
         sel = np.isfinite(rate) & (rate > 1.0) & np.isfinite(v_crit_v) & np.isfinite(pos_ned_m).all(axis=1)
         if not sel.any():
             return v_crit_v
@@ -182,6 +199,25 @@ class BatteryHealth:
                 t0 = model.window_s[0]
                 out[chosen] = np.asarray(model.voltage_v(np.maximum(t_arg[chosen], t0)))
         return out
+
+    def _scale_v_crit_scalar(self, v_crit_v: FloatArray, pos_ned_m: FloatArray, margin_s: float) -> FloatArray:
+        """``scale_v_crit`` on Python floats (few vehicles, monotone models: their scalar path)."""
+        budget = self.budget
+        assert budget is not None
+        out: FloatArray | None = None
+        isfinite = math.isfinite
+        for i, rate in enumerate(self.model_rate.tolist()):
+            if not (isfinite(rate) and rate > 1.0):
+                continue
+            north, east = pos_ned_m[i].tolist()
+            if not (isfinite(float(v_crit_v[i])) and isfinite(north) and isfinite(east)):
+                continue
+            model = self.models[i]
+            t_arg = self._t_empty_list[i] - rate * budget.seconds_one(i, north, east) - margin_s
+            if out is None:
+                out = np.array(v_crit_v, dtype=float)
+            out[i] = model.voltage_v(max(t_arg, model.window_s[0]))
+        return v_crit_v if out is None else out
 
     def take_events(self) -> list[dict[str, Any]]:
         out, self._events = self._events, []

@@ -28,7 +28,7 @@ from gcs.battery import FleetCriticalVoltage, VoltageModel
 from gcs.battery_health import BatteryHealth, TravelBudget
 from gcs.battery_io import load_voltage_model
 from gcs.config import MissionConfig, build_density, build_region
-from gcs.control import ControlInputs, ControlParams, ControlStep, compute_step, coverage_quality, goto_velocity
+from gcs.control import ControlInputs, ControlParams, ControlStep, compute_step, coverage_quality
 from gcs.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.geo import GeoOrigin
 from gcs.invariants import SETPOINT_TIMEOUT_S, InvariantMonitor
@@ -260,12 +260,14 @@ class GroundStation:
         changed = volts != self._slope_volts
         if changed.any():
             slopes = self._slopes
-            for model, idx in self._model_groups:
-                sel = idx[changed[idx]]
-                if sel.size:
-                    slopes[sel] = model.slope_v_s(volts[sel])
+            models = self.models
+            for i in np.flatnonzero(changed).tolist():
+                # the scalar path gives the array path's bits (tests/battery/test_battery_scalar_path)
+                slopes[i] = models[i].slope_v_s(float(volts[i]))
             self._slope_volts = volts.copy()
         slopes = self._slopes
+        if np.isfinite(slopes).all():
+            return slopes.copy()
         return np.where(np.isfinite(slopes), slopes, np.nan_to_num(filtered, nan=0.0))
 
     def _battery_health(self, snap: FleetSnapshot, rows: NDArray[np.intp], now_s: float) -> FleetSnapshot:
@@ -370,26 +372,41 @@ class GroundStation:
 
     def _send_setpoints(self, now_s: float, view: Any, step: ControlStep, pos: NDArray[np.float64],
                         snap: FleetSnapshot, rows: NDArray[np.intp], alive: NDArray[np.bool_]) -> None:
-        ctl = self.cfg.control
-        law_active = view.covering | view.docking
-        goals = np.where(np.isfinite(view.goal_ned_m), view.goal_ned_m, pos)
-        transit = goto_velocity(pos, goals, ctl.kappa, self.speed_limit_m_s)
-        horizontal = np.where(law_active[:, None] & alive[:, None], step.velocities_ned_m_s, transit)
-        horizontal = np.where(alive[:, None], horizontal, 0.0)
-        alt = snap.altitude_m[rows]
-        climb = np.clip(ALTITUDE_GAIN_1_S * (view.altitude_m - np.nan_to_num(alt, nan=view.altitude_m)),
-                        -MAX_CLIMB_M_S, MAX_CLIMB_M_S)
-        time_boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
+        """One velocity setpoint to every streaming, live vehicle: the control law's where it is
+        active, else the bounded go-to law toward its goal (or hold); climb toward its altitude.
+
+        A loop over plain floats: a handful of vehicles, where numpy's per-call cost dominates."""
         send = np.flatnonzero(view.streaming & snap.alive[rows])
         if not send.size:
             return
+        half_kappa = 0.5 * self.cfg.control.kappa
+        time_boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
         encode, outbox, last, first = (self.codec.encode_velocity_setpoint, self._outbox, self.last_setpoint_s,
                                        self.first_setpoint_s)
         fastest = self.max_setpoint_speed_m_s
-        for sysid, (north, east), up in zip(self.system_ids[send].tolist(), horizontal[send].tolist(),
-                                            climb[send].tolist()):
-            vel = (north, east, -up)
-            outbox.append((encode(sysid, vel, time_boot_ms), sysid))
+        law = (view.covering | view.docking) & alive
+        velocities, goals, limits = step.velocities_ned_m_s, view.goal_ned_m, self.speed_limit_m_s
+        alts, targets_m, ids = snap.altitude_m[rows], view.altitude_m, self.system_ids
+        isfinite = math.isfinite
+        for i in send.tolist():
+            if not alive[i]:
+                north = east = 0.0
+            elif law[i]:
+                north, east = velocities[i].tolist()
+            else:
+                # goto_velocity: sat((kappa / 2)(goal - pos), limit); no goal: hold
+                p_n, p_e = pos[i].tolist()
+                g_n, g_e = goals[i].tolist()
+                north = half_kappa * (g_n - p_n) if isfinite(g_n) else 0.0
+                east = half_kappa * (g_e - p_e) if isfinite(g_e) else 0.0
+                speed, limit = math.sqrt(north * north + east * east), float(limits[i])
+                if speed > limit:
+                    north, east = north * (limit / speed), east * (limit / speed)
+            target_m, alt = float(targets_m[i]), float(alts[i])
+            up = min(max(ALTITUDE_GAIN_1_S * (target_m - (alt if isfinite(alt) else target_m)), -MAX_CLIMB_M_S),
+                     MAX_CLIMB_M_S)
+            sysid = int(ids[i])
+            outbox.append((encode(sysid, (north, east, -up), time_boot_ms), sysid))
             last[sysid] = now_s
             first.setdefault(sysid, now_s)
             fastest = max(fastest, math.hypot(north, east))
