@@ -101,7 +101,11 @@ class GroundStation:
                            allow_roaming=cfg.link.allow_roaming)
         self.commands = CommandTracker(self.codec)
         rate = cfg.link.telemetry_rate_hz
-        self.streams = StreamManager(self.codec, self.commands, rates_hz={33: rate, 32: rate, 147: 2.0, 1: 1.0, 245: 1.0},
+        # only the position message the fleet reads comes at the telemetry rate (GLOBAL_POSITION_INT
+        # with a geodetic origin, else LOCAL_POSITION_NED); the other at 1 Hz, for the logs
+        global_rate, local_rate = (rate, min(rate, 1.0)) if origin is not None else (min(rate, 1.0), rate)
+        self.streams = StreamManager(self.codec, self.commands,
+                                     rates_hz={33: global_rate, 32: local_rate, 147: 2.0, 1: 1.0, 245: 1.0},
                                      heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
                                      command_timeout_s=cfg.link.command_timeout_s)
         self.planner = MissionPlanner(cfg)

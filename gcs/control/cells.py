@@ -308,19 +308,23 @@ def scalar_cells(positions_ned_m: FloatArray, region: ConvexRegion) -> CellEdges
     coincident2 = (_COINCIDENT_REL * diam) ** 2
     # a corner is (north, east, label of the edge that starts at it)
     corners = [(u, v, BOUNDARY) for u, v in region.vertices_ned_m.tolist()]
-    cells: list[list[tuple[float, float, int]]] = []
+    # every bisector once: a . q <= b for cell i is -a . q <= -b for cell j (negation is exact)
+    lines: list[list[tuple[float, float, float, int]]] = [[] for _ in range(n)]
     for i in range(n):
         xi, yi = xs[i]
-        poly = corners
-        for j in range(n):
-            if j == i:
-                continue
+        for j in range(i + 1, n):
             xj, yj = xs[j]
             ax = xj - xi
             ay = yj - yi
             if ax * ax + ay * ay <= coincident2:
                 return None
             b = 0.5 * (ax * (xj + xi) + ay * (yj + yi))
+            lines[i].append((ax, ay, b, j))
+            lines[j].append((-ax, -ay, -b, i))
+    cells: list[list[tuple[float, float, int]]] = []
+    for i in range(n):
+        poly = corners
+        for ax, ay, b, j in lines[i]:
             s = [ax * u + ay * v - b for u, v, _ in poly]
             if max(s) <= 0.0:
                 continue
