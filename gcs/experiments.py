@@ -280,7 +280,7 @@ def mission_time_limit_s(cfg: MissionConfig) -> float:
 
 def run_persistent(cfg: MissionConfig, *, duration_s: float | None = None, law: str | None = None,
                    predictive: bool | None = None, on_progress: ProgressCallback | None = None,
-                   out_dir: str | Path | None = None, tlog: bool = False, physics_dt_s: float = 0.05,
+                   out_dir: str | Path | None = None, tlog: bool = False, physics_dt_s: float | None = None,
                    progress_period_s: float = 1.0) -> PersistentResult:
     """Fly the persistent mission on the virtual clock through the MAVLink path and summarise it.
 

@@ -67,16 +67,19 @@ class VirtualMission:
     """A ground station and its simulated fleet, exchanging MAVLink bytes on one virtual clock.
 
     ``physics_dt_s``: how often vehicles advance and datagrams move (vehicles integrate inside
-    with their own physics step). The station ticks at ``cfg.mission.control_rate_hz``.
+    with their own physics step); by default once per control tick, so that the station has,
+    at every tick, all that its vehicles sent until then. The station ticks at
+    ``cfg.mission.control_rate_hz``.
     ``on_tick(station, now_s)`` runs after every control tick (events/metrics sinks, fault
     injection); returning True stops the run.
     """
 
-    def __init__(self, cfg: MissionConfig, *, physics_dt_s: float = 0.05, faults: Mapping[int, Faults] | None = None,
+    def __init__(self, cfg: MissionConfig, *, physics_dt_s: float | None = None,
+                 faults: Mapping[int, Faults] | None = None,
                  tlog: TlogSink | None = None, station: GroundStation | None = None,
                  setups: list[VehicleSetup] | None = None) -> None:
         self.cfg = cfg
-        self.physics_dt_s = physics_dt_s
+        self.physics_dt_s = 1.0 / cfg.mission.control_rate_hz if physics_dt_s is None else physics_dt_s
         self.station = station if station is not None else GroundStation(cfg, tlog=tlog)
         self.fleet = FleetStepper(setups if setups is not None else sim_setups(cfg, faults), seed=cfg.sim.seed)
         self.now_s = 0.0
