@@ -250,6 +250,14 @@ class _Phase(IntEnum):
     DESCEND = 4
 
 
+# Enum members as module constants: attribute access on an Enum class costs ~0.1 us, and the hot
+# paths below (run every physics step / setpoint) compare against them several times.
+_GUIDED, _RTL, _LAND, _OFFBOARD = FlightMode.GUIDED, FlightMode.RTL, FlightMode.LAND, FlightMode.OFFBOARD
+_NONE, _TAKEOFF, _RTL_CLIMB, _RTL_RETURN, _DESCEND = (_Phase.NONE, _Phase.TAKEOFF, _Phase.RTL_CLIMB,
+                                                      _Phase.RTL_RETURN, _Phase.DESCEND)
+_MOTORS_OFF, _VELOCITY, _POSITION = CommandKind.MOTORS_OFF, CommandKind.VELOCITY, CommandKind.POSITION
+
+
 class Autopilot:
     """Mode/arm state machine. All times are vehicle time (s); positions local NED of home."""
 
@@ -414,10 +422,10 @@ class Autopilot:
         if self.personality is PX4:
             self._last_sp_s = sp.t_s
             self._setpoint = sp
-            if self.mode == FlightMode.OFFBOARD:
+            if self.mode == _OFFBOARD:
                 self._dirty = True
             return True
-        if self.mode != FlightMode.GUIDED or not self.armed or self.landed or self._phase == _Phase.TAKEOFF:
+        if self.mode != _GUIDED or not self.armed or self.landed or self._phase == _TAKEOFF:
             return False
         self._setpoint = sp
         self._last_sp_s = sp.t_s
@@ -484,7 +492,7 @@ class Autopilot:
                 self._dirty = True
                 if self.armed:
                     self._armed_ground_since_s = now_s
-                    if self.mode in (FlightMode.LAND, FlightMode.RTL) and self.personality is ARDUCOPTER:
+                    if self.mode in (_LAND, _RTL) and self.personality is ARDUCOPTER:
                         self.disarm()
                         self.notify("landed", "Land complete: disarmed")
         else:
@@ -496,7 +504,7 @@ class Autopilot:
                 self._armed_ground_since_s = None
                 self._dirty = True
 
-        if self.armed and self.landed and self._phase != _Phase.TAKEOFF:
+        if self.armed and self.landed and self._phase != _TAKEOFF:
             t0 = self._armed_ground_since_s
             if t0 is None:
                 self._armed_ground_since_s = t0 = now_s
@@ -507,9 +515,9 @@ class Autopilot:
                 self.disarm()
                 self.notify("disarmed", "Auto disarmed")
 
-        if self.mode == FlightMode.OFFBOARD and now_s - self._last_sp_s > s["offboard_loss_s"]:
+        if self.mode == _OFFBOARD and now_s - self._last_sp_s > s["offboard_loss_s"]:
             self._fall_back_to_hold(dyn, "Failsafe: offboard signal lost, holding")
-        if (self.mode == FlightMode.GUIDED and self._setpoint is not None
+        if (self.mode == _GUIDED and self._setpoint is not None
                 and self._setpoint.vel_ned_m_s is not None
                 and now_s - self._last_sp_s > s["guided_timeout_s"]):
             sp = self._setpoint
@@ -521,17 +529,17 @@ class Autopilot:
             self._dirty = True
 
         p = dyn.pos_ned_m
-        if self._phase == _Phase.TAKEOFF and -p[2] >= self._target_alt_m - 0.1:
-            self._phase = _Phase.NONE
+        if self._phase == _TAKEOFF and -p[2] >= self._target_alt_m - 0.1:
+            self._phase = _NONE
             if self.personality is PX4:
                 self.mode = FlightMode.LOITER
             self._dirty = True
-        elif self._phase == _Phase.RTL_CLIMB and -p[2] >= self._target_alt_m - 0.1:
-            self._phase = _Phase.RTL_RETURN
+        elif self._phase == _RTL_CLIMB and -p[2] >= self._target_alt_m - 0.1:
+            self._phase = _RTL_RETURN
             self._hold_ned_m = (0.0, 0.0, -self._target_alt_m)
             self._dirty = True
-        elif self._phase == _Phase.RTL_RETURN and math.hypot(p[0], p[1]) < 0.2:
-            self._phase = _Phase.DESCEND
+        elif self._phase == _RTL_RETURN and math.hypot(p[0], p[1]) < 0.2:
+            self._phase = _DESCEND
             self._hold_ned_m = (0.0, 0.0, 0.0)
             self._dirty = True
         if self._dirty:
@@ -542,27 +550,27 @@ class Autopilot:
     def _make_command(self) -> Command:
         s = self.settings
         if not self.armed:
-            return Command(CommandKind.MOTORS_OFF)
+            return Command(_MOTORS_OFF)
         vxy, vup, vdn = s["speed_xy_m_s"], s["speed_up_m_s"], s["speed_down_m_s"]
-        if self._phase == _Phase.DESCEND or self.mode == FlightMode.LAND:
+        if self._phase == _DESCEND or self.mode == _LAND:
             h = self._hold_ned_m
-            return Command(CommandKind.POSITION, (0.0, 0.0, s["land_speed_m_s"]), (h[0], h[1], 0.0),
+            return Command(_POSITION, (0.0, 0.0, s["land_speed_m_s"]), (h[0], h[1], 0.0),
                            speed_xy_m_s=vxy, speed_up_m_s=vup, speed_down_m_s=s["land_speed_m_s"])
-        if self._phase != _Phase.NONE:
-            return Command(CommandKind.POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
+        if self._phase != _NONE:
+            return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
                            speed_up_m_s=vup, speed_down_m_s=vdn)
-        if self.landed and not (self.mode == FlightMode.OFFBOARD):
-            return Command(CommandKind.VELOCITY, speed_xy_m_s=vxy)
+        if self.landed and not (self.mode == _OFFBOARD):
+            return Command(_VELOCITY, speed_xy_m_s=vxy)
         sp = self._setpoint
-        if self.mode in (FlightMode.GUIDED, FlightMode.OFFBOARD) and sp is not None:
+        if self.mode in (_GUIDED, _OFFBOARD) and sp is not None:
             yaw_rate = sp.yaw_rate_rad_s if sp.yaw_rate_rad_s is not None else 0.0
             if sp.pos_ned_m is not None:
-                return Command(CommandKind.POSITION, sp.vel_ned_m_s or (0.0, 0.0, 0.0), sp.pos_ned_m,
+                return Command(_POSITION, sp.vel_ned_m_s or (0.0, 0.0, 0.0), sp.pos_ned_m,
                                sp.yaw_rad, yaw_rate, vxy, vup, vdn)
             if sp.vel_ned_m_s is not None:
-                return Command(CommandKind.VELOCITY, sp.vel_ned_m_s, None, sp.yaw_rad, yaw_rate,
+                return Command(_VELOCITY, sp.vel_ned_m_s, None, sp.yaw_rad, yaw_rate,
                                vxy, vup, vdn)
-        if self.mode == FlightMode.OFFBOARD and self.landed:
-            return Command(CommandKind.VELOCITY, speed_xy_m_s=vxy)
-        return Command(CommandKind.POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
+        if self.mode == _OFFBOARD and self.landed:
+            return Command(_VELOCITY, speed_xy_m_s=vxy)
+        return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
                        speed_up_m_s=vup, speed_down_m_s=vdn)

@@ -34,6 +34,9 @@ class CommandKind(IntEnum):
     POSITION = 2
 
 
+_MOTORS_OFF, _POSITION = CommandKind.MOTORS_OFF, CommandKind.POSITION  # Enum attribute access is slow
+
+
 @dataclass(frozen=True, slots=True)
 class Command:
     """What the autopilot asks of the airframe.
@@ -73,7 +76,7 @@ def _wrap_pi(a: float) -> float:
 
 def _target_velocity(state: DynState, cmd: Command, p: DynamicsParams) -> Vec3:
     vn, ve, vd = cmd.vel_ned_m_s
-    if cmd.kind == CommandKind.POSITION and cmd.pos_ned_m is not None:
+    if cmd.kind == _POSITION and cmd.pos_ned_m is not None:
         k = p.position_gain_1_s
         px, py, pz = state.pos_ned_m
         tx, ty, tz = cmd.pos_ned_m
@@ -117,7 +120,7 @@ def step(state: DynState, command: Command, dt_s: float, params: DynamicsParams,
     vx, vy, vz = state.vel_ned_m_s
     gx, gy, gz = state.gust_ned_m_s
 
-    if command.kind == CommandKind.MOTORS_OFF:
+    if command.kind == _MOTORS_OFF:
         if state.on_ground:
             return DynState(state.pos_ned_m, _ZERO, _ZERO, state.yaw_rad, 0.0, True, _ZERO)
         e = math.exp(-p.fall_drag_1_s * dt_s)

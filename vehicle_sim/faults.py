@@ -188,6 +188,19 @@ class FaultyChannel:
         for datagram in datagrams:
             self.push(datagram, now_s)
 
+    def relay(self, datagrams: list[bytes], now_s: float) -> list[bytes]:
+        """`push_many(datagrams, now_s)` then `pop_ready(now_s)`; an idle fault-free channel hands
+        the list itself through (the caller gives it up)."""
+        faults = self.faults
+        if (not self._random and not self._blackouts and not self._ready and not self._heap
+                and faults.silent_after_s is None):
+            counters = self.counters
+            counters.pushed += len(datagrams)
+            counters.delivered += len(datagrams)
+            return datagrams
+        self.push_many(datagrams, now_s)
+        return self.pop_ready(now_s)
+
     def pop_ready(self, now_s: float) -> list[bytes]:
         """Every datagram due by `now_s`, in delivery order (ties in push order)."""
         faults = self.faults

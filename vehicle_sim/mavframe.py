@@ -15,7 +15,7 @@ from typing import Any, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-__all__ = ["mavlink", "FrameEncoder", "new_parser"]
+__all__ = ["mavlink", "FrameEncoder", "new_parser", "crc16"]
 
 _CRC = struct.Struct("<H")
 _HEAD = struct.Struct("<BxxB")  # len, incompat 0, compat 0, seq
@@ -24,13 +24,12 @@ _crc_fn: Callable[[bytes], int]
 try:  # pymavlink's own fast path (fastcrc is a pymavlink dependency)
     import fastcrc as _fastcrc
 
-    _mcrf4xx = _fastcrc.crc16.mcrf4xx
-
-    def _crc_fn(data: bytes) -> int:
-        return int(_mcrf4xx(data))
+    _crc_fn = _fastcrc.crc16.mcrf4xx  # an int already
 except ImportError:  # pragma: no cover - fallback to pymavlink's implementation
     def _crc_fn(data: bytes) -> int:
         return int(mavlink.x25crc(data).crc)
+
+crc16 = _crc_fn  # the X.25 (MCRF4XX) CRC of MAVLink frames: crc16(header[1:] + payload + crc_extra)
 
 
 def _as_bytes(v: Any) -> bytes:
@@ -73,22 +72,28 @@ class FrameEncoder:
         self.system_id = system_id
         self.component_id = component_id
         self.seq = 0
-        self._tails: dict[Any, tuple[_Plan, bytes]] = {}
+        self._tails: dict[Any, tuple[Callable[[tuple[Any, ...]], bytes], bytes, bytes]] = {}
 
     def encode(self, cls: Any, *fields: Any) -> bytes:
         """One frame of message class cls (e.g. mavlink.MAVLink_heartbeat_message)."""
         entry = self._tails.get(cls)
         if entry is None:
-            plan = _PLANS.get(cls)
-            if plan is None:
-                plan = _PLANS[cls] = _Plan(cls)
-            entry = self._tails[cls] = (plan, bytes((self.system_id, self.component_id)) + plan.id_bytes)
-        plan, tail = entry
-        payload = plan.pack_fields(fields).rstrip(b"\x00") or b"\x00"
+            entry = self._tail(cls)
+        pack_fields, tail, crc_extra = entry
+        payload = pack_fields(fields).rstrip(b"\x00") or b"\x00"
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
         body = _HEAD.pack(len(payload), seq) + tail + payload
-        return b"\xfd" + body + _CRC.pack(_crc_fn(body + plan.crc_extra))
+        return b"\xfd" + body + _CRC.pack(_crc_fn(body + crc_extra))
+
+    def _tail(self, cls: Any) -> tuple[Callable[[tuple[Any, ...]], bytes], bytes, bytes]:
+        """(payload packer, system/component/message-id header bytes, CRC_EXTRA) of cls, cached."""
+        plan = _PLANS.get(cls)
+        if plan is None:
+            plan = _PLANS[cls] = _Plan(cls)
+        entry = self._tails[cls] = (plan.pack_fields, bytes((self.system_id, self.component_id)) + plan.id_bytes,
+                                    plan.crc_extra)
+        return entry
 
 
 def new_parser(system_id: int = 0, component_id: int = 0) -> Any:

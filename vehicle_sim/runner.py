@@ -155,9 +155,10 @@ class FleetStepper:
                 except Exception:  # one bad datagram must not stop the fleet
                     link.receive_errors += 1
                     log.exception("vehicle %d: receive failed on %r", link.system_id, datagram[:32])
-            link.downlink.push_many(vehicle.advance(now_s), now_s)
-            sid = link.system_id
-            out.extend((sid, datagram) for datagram in link.downlink.pop_ready(now_s))
+            sent = link.downlink.relay(vehicle.advance(now_s), now_s)
+            if sent:
+                sid = link.system_id
+                out += [(sid, datagram) for datagram in sent]
         return out
 
     def counters(self) -> dict[int, dict[str, Any]]:

@@ -31,6 +31,7 @@ from vehicle_sim import dynamics as dyn
 from vehicle_sim.autopilot import (ACCEPTED, ARDUCOPTER, DENIED, FAILED, PX4, UNSUPPORTED,
                                    Autopilot, FlightMode, Setpoint)
 from vehicle_sim.geo import latlon_to_ned, ned_to_latlon
+from vehicle_sim.mavdecode import decode_single
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.protocol import (CAPABILITIES, DATA_STREAMS, IGNORE_POS, IGNORE_VEL, IGNORE_YAW,
@@ -43,6 +44,8 @@ __all__ = ["SimVehicle", "SimCounters", "SimEvent", "STREAMABLE_MESSAGES"]
 
 M = mavlink
 _US = 1_000_000
+_MOTORS_OFF = dyn.CommandKind.MOTORS_OFF  # Enum attribute access is slow on the physics path
+_isfinite = math.isfinite
 
 
 @dataclass
@@ -77,7 +80,7 @@ class SimEvent:
     text: str
 
 
-@dataclass
+@dataclass(slots=True)
 class _Incoming:
     t_us: int
     msg: Any = field(repr=False)
@@ -120,6 +123,7 @@ class SimVehicle:
         self._cos_lat = math.cos(math.radians(params.home_lat_deg))
         self._streams: dict[int, int] = {}
         self._next_due: dict[int, int] = {}
+        self._stream_plan: tuple[tuple[int, int, Any], ...] = ()  # (msg_id, interval_us, builder) by id
         self._next_any_us = 0
         self._reset_streams()
         self.last_gcs_heartbeat_s: float | None = None
@@ -163,6 +167,12 @@ class SimVehicle:
             self.counters.received_messages += 1
             self.counters.ignored_messages += 1
             return
+        fast = decode_single(datagram) if before == 0 else None
+        if fast is not None:  # one whole frame of a common uplink message: as pymavlink would parse it
+            self.counters.received_messages += 1
+            if self.signer is None or not self._signing_rejected(fast, now_s):
+                self._inbox.append(_Incoming(t_us, fast))
+            return
         try:
             msgs = mav.parse_buffer(bytes(datagram)) or []
         except Exception:  # a malformed frame must never stop the vehicle
@@ -193,7 +203,7 @@ class SimVehicle:
         own time is the last grid point <= now_s; a message received after it is handled at once
         (at most one step early), its reply goes out in this call.
         """
-        self._run_to(self._to_us(now_s))
+        self._run_to(round((now_s - self._start_s) * _US))
         out = self._out
         self._out = []
         self.counters.sent_frames += len(out)
@@ -247,7 +257,7 @@ class SimVehicle:
         ready = [item for item in inbox if item.t_us <= t_us]
         if not ready:
             return
-        self._inbox = [item for item in inbox if item.t_us > t_us]
+        self._inbox = [] if len(ready) == len(inbox) else [item for item in inbox if item.t_us > t_us]
         for item in ready:
             self._handle(item.msg)
 
@@ -264,7 +274,12 @@ class SimVehicle:
             # Aligned to multiples of the interval in vehicle time: streams of one rate share ticks.
             self._next_due[msg_id] = (self._t_us // interval + 1) * interval
         self._next_any_us = min(self._next_due.values()) if self._next_due else 1 << 62
+        self._plan_streams()
         return True
+
+    def _plan_streams(self) -> None:
+        """What _emit_due walks: the streams in message-id order with their interval and builder."""
+        self._stream_plan = tuple((m, iv, _BUILDERS[m]) for m, iv in sorted(self._streams.items()))
 
     def stream_rates_hz(self) -> dict[int, float]:
         return {m: _US / iv for m, iv in self._streams.items()}
@@ -276,6 +291,7 @@ class SimVehicle:
     def _reset_streams(self) -> None:
         self._streams.clear()
         self._next_due.clear()
+        self._plan_streams()
         rates = self.params.stream_rates_hz
         if rates is None:
             rates = self.autopilot.personality.default_streams_hz
@@ -288,14 +304,12 @@ class SimVehicle:
 
     def _emit_due(self, t: int) -> None:
         due = self._next_due
-        streams = self._streams
         out = self._out
         next_any = 1 << 62
-        for msg_id in sorted(due) if len(due) > 1 else due:
+        for msg_id, iv, build in self._stream_plan:
             d = due[msg_id]
             if d <= t:
-                out.append(_BUILDERS[msg_id](self))
-                iv = streams[msg_id]
+                out.append(build(self))
                 d += iv
                 if d <= t:
                     d = (t // iv + 1) * iv
@@ -309,24 +323,25 @@ class SimVehicle:
         dt_s = dt_us / _US
         t_s = self._t_us / _US
         ap = self.autopilot
-        cmd = ap.update(t_s, self.state)
-        new = dyn.step(self.state, cmd, dt_s, self.params.dynamics, self._rng_dyn)
-        if not self.state.on_ground and new.on_ground and cmd.kind == dyn.CommandKind.MOTORS_OFF:
+        old = self.state
+        cmd = ap.update(t_s, old)
+        dp = self.params.dynamics
+        new = dyn.step(old, cmd, dt_s, dp, self._rng_dyn)
+        if not old.on_ground and new.on_ground and cmd.kind == _MOTORS_OFF:
             self._crashed = True
             self._event("crash", "Crashed: hit the ground without power")
         self.state = new
         bp = self._bparams
-        airborne = not new.on_ground and ap.armed
-        if airborne:
+        if not new.on_ground and ap.armed:
             v = new.vel_ned_m_s
-            w = self.params.dynamics.wind_ned_m_s
+            w = dp.wind_ned_m_s
             power = bat.power_demand_w(math.hypot(v[0] - w[0], v[1] - w[1]), -v[2], True, True, bp)
         else:
             power = bat.power_demand_w(0.0, 0.0, False, ap.armed, bp)
         was_depleted = self.battery.depleted
-        self.battery = bat.step(self.battery, power, dt_s, bp)
+        self.battery = battery = bat.step(self.battery, power, dt_s, bp)
         t_end = t_s + dt_s
-        if self.battery.depleted and not was_depleted:
+        if battery.depleted and not was_depleted:
             self._on_depleted()
         self._monitor_battery(t_end)
         self._monitor_swap(t_end)
@@ -605,7 +620,8 @@ class SimVehicle:
             vel = (c * vx - s * vy, s * vx + c * vy, vz)
         yaw = None if mask & IGNORE_YAW else float(msg.yaw) + (yaw_now if body else 0.0)
         yaw_rate = None if mask & IGNORE_YAW_RATE else float(msg.yaw_rate)
-        if not all(math.isfinite(v) for v in (pos or ()) + (vel or ())):
+        if ((pos is not None and not (_isfinite(pos[0]) and _isfinite(pos[1]) and _isfinite(pos[2])))
+                or (vel is not None and not (_isfinite(vel[0]) and _isfinite(vel[1]) and _isfinite(vel[2])))):
             self.counters.rejected_commands += 1
             return
         sp = Setpoint(pos, vel, yaw, yaw_rate, self._now_s())
