@@ -8,7 +8,11 @@
 mission:
   cycles: 12
   duration_s: null
-  control_rate_hz: 10
+  # 5 Hz: the laws' time constant is 2 / kappa = 2 s, so 10 steps per time constant. Measured
+  # on the full experiment (lloyd, predictive): 10 Hz control and telemetry give the same mean
+  # coverage to 3 digits (0.9509 vs 0.9507), 84/84 dockings both, at twice the CPU and twice
+  # the radio traffic (benchmarks/mission.py: 170 s vs 79 s for the 4 hours).
+  control_rate_hz: 5
   launch_interval_s: 120
   swap_s: 25
   field_count: 6
@@ -37,7 +41,7 @@ link:
   connection: "udpin:0.0.0.0:14550"
   gcs_system_id: 255
   heartbeat_timeout_s: 3.0
-  telemetry_rate_hz: 10
+  telemetry_rate_hz: 5  # positions as often as the controller uses them
 battery_model: battery/lipo3s-hover.yaml
 vehicles:
   # south edge (north = 0): bases 1 m south
