@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.machinery
 import importlib.util
 import json
 import statistics
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -77,15 +79,39 @@ def median_ms(
     return statistics.median(times)
 
 
+def load_coverage_control() -> Any | None:
+    """``coverage_control``'s compiled core, or None if the package is not installed.
+
+    The package's ``__init__`` imports torch (for its learning tools); the CGAL core it wraps
+    does not need it, so when that import fails the extension module is loaded from its file.
+    """
+    spec = importlib.util.find_spec("coverage_control")
+    if spec is None:
+        return None
+    try:
+        return importlib.import_module("coverage_control")
+    except ImportError:
+        pass
+    for folder in spec.submodule_search_locations or []:
+        for path in sorted(Path(folder).glob("_core*.so")):
+            loader = importlib.machinery.ExtensionFileLoader("coverage_control._core", str(path))
+            core_spec = importlib.util.spec_from_file_location("coverage_control._core", path, loader=loader)
+            if core_spec is None:
+                continue
+            module = importlib.util.module_from_spec(core_spec)
+            loader.exec_module(module)
+            return module
+    return None
+
+
 def coverage_control_timer(positions: np.ndarray, density_kind: str) -> Callable[[], Any] | None:
     """A plain Lloyd step of the ``coverage-control`` package on these positions, if importable.
 
     Its world is ``pWorldMapSize`` (default 1024) units square: positions and Gaussians are scaled
     from the 100 m square. Returns None if the package is missing.
     """
-    try:
-        cc = importlib.import_module("coverage_control")
-    except ImportError:
+    cc = load_coverage_control()
+    if cc is None:
         return None
     params = cc.Parameters()
     scale = float(params.pWorldMapSize) / SIDE_M
@@ -106,7 +132,7 @@ def coverage_control_timer(positions: np.ndarray, density_kind: str) -> Callable
         cells = env.GetVoronoiCells()
         actions = cc.PointVector()
         for i in range(n):
-            actions.append(cells[i].centroid() - env.GetRobotPosition(i))
+            actions.append(cells[i].centroid - env.GetRobotPosition(i))
         env.StepActions(actions)
 
     return step
@@ -127,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     repeats = max(20, args.repeats)
     params = ControlParams(law="paper", eps=1e-3)
     results: dict[str, dict[str, float]] = {"uniform": {}, "gaussian": {}}
-    have_cc = importlib.util.find_spec("coverage_control") is not None
+    have_cc = load_coverage_control() is not None
     header = f"{'density':<9} {'N':>5} {'gcs ms':>9}"
     header += f" {'cov-ctrl ms':>12} {'ratio':>7}" if have_cc else ""
     print(header)
