@@ -123,6 +123,7 @@ class GaussianMixtureDensity:
         self.sum_pairs = np.kron(np.eye(2), np.ones((k, 1)))  # (2K, 2): sums each K-block
         self.weight_sigmas = w * s
         self.mass_scales = 2.0 * math.pi * s * s * w  # integral of each bump over the plane
+        self.total_bump_mass = float(self.mass_scales.sum())
         self.ones = np.ones(k)
         for arr in (
             self.ones,

@@ -222,7 +222,7 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
     switched = covering & (v <= v_crit)
     gen_mask = covering & ~switched
     dock = docking | switched
-    every = bool(gen_mask.all())  # the usual case: no index copies needed
+    every = n > 0 and bool(gen_mask.all())  # the usual case: no index copies needed
     gen = np.arange(n) if every else np.nonzero(gen_mask)[0]
 
     u = np.zeros((n, 2))

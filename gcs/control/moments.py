@@ -18,7 +18,8 @@ line from c):
 
 The uniform parts are shoelace polygon moments and the closed forms of polynomials on a segment.
 Accuracy: rounding level, except that Owen's T is accurate to ~1e-16 absolute, so a cell holding
-a tiny fraction f of a bump (with no floor) has a mass good to ~1e-16 / f relative.
+a tiny fraction f of the bumps' total (possible only with no floor) would have a mass good to only
+~1e-16 / f relative; ``gcs.control.partition`` computes such cells (f < 1e-8) by quadrature.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ IntArray = NDArray[np.intp]
 _SQRT_HALF = math.sqrt(0.5)
 _SQRT_HALF_PI = math.sqrt(0.5 * math.pi)
 _TWO_PI = 2.0 * math.pi
-_WINDING_SNAP = 1e-7
+_WINDING_SNAP = 1e-9  # rounding of the angle sum is ~1e-12 (twin edges' corners differ by ~1e-12 m)
 _DENSE_MAX = 20_000
 _LINE_POINTS = 6
 _MAX_PIECES = 64
@@ -234,7 +235,8 @@ def gaussian_polygon_moments(
     dphi = cols[:, :k]
     np.arctan2(h * (tb - ta), ta * tb + h * h, out=dphi)
     # Owen's T part; an edge on a line through c (h = 0) bounds no area: its part is dphi / 2 pi
-    zero_h = h == 0.0
+    # (|h| below 1e-300 counts as 0, so that t / h cannot overflow)
+    zero_h = np.abs(h) < 1e-300
     h_safe = np.where(zero_h, 1.0, h)
     both = owens_t(h_safe, np.stack([tb, ta]) / h_safe)
     t_part = cols[:, k : 2 * k]

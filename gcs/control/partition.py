@@ -44,6 +44,8 @@ IntArray = NDArray[np.intp]
 
 _EDGE_REL = 1e-12
 _TWINS_MIN_EDGES = 96
+_FAINT_FRACTION = 1e-8
+_FAINT_RULE = (10, 3)  # 10 x 10 Gauss-Legendre on each of 4**3 sub-triangles
 
 
 @dataclass(frozen=True)
@@ -145,9 +147,10 @@ def polygon_moments(
 
 
 def quadrature_polygon_moments(
-    poly: FloatArray, cnt: IntArray, density: Density
+    poly: FloatArray, cnt: IntArray, density: Density, rule: tuple[int, int] | None = None
 ) -> tuple[FloatArray, FloatArray]:
-    """Mass (N,) and first moment (N, 2) of padded CCW polygons by adaptive triangle quadrature."""
+    """Mass (N,) and first moment (N, 2) of padded CCW polygons by adaptive triangle quadrature
+    (``rule`` = (order, level): that fixed rule on every fan triangle instead)."""
     n, w = poly.shape[:2]
     k = np.arange(w)
     # fan triangles (corner 0, corner k, corner k+1), k = 1 .. cnt-2
@@ -163,8 +166,11 @@ def quadrature_polygon_moments(
     moment = np.zeros((n, 2))
     if len(ci) == 0:
         return mass, moment
-    size = np.sqrt(np.maximum.reduce([(e1**2).sum(1), (e2**2).sum(1), ((p2 - p1) ** 2).sum(1)]))
-    level, order = _rule_choice(size / density.length_scale_m)
+    if rule is None:
+        size = np.sqrt(np.maximum.reduce([(e1**2).sum(1), (e2**2).sum(1), ((p2 - p1) ** 2).sum(1)]))
+        level, order = _rule_choice(size / density.length_scale_m)
+    else:
+        order, level = np.full(len(ci), rule[0]), np.full(len(ci), rule[1])
     keys = level * 100 + order
     for key in np.unique(keys).tolist():
         lv, nq = divmod(int(key), 100)
@@ -263,6 +269,15 @@ def compute_partition(
         mass, moment, seg_u = gaussian_polygon_moments(ea_all[keep], eb_all[keep], by_owner, dens, True)
         assert seg_u is not None
         seg = seg_u.take(uid[shared])
+        # a cell with a tiny fraction of the bumps' total mass (no floor, far from every bump):
+        # Owen's T's absolute accuracy is not enough there, quadrature is accurate relative to the
+        # cell's own mass (a fine fixed rule: so far out, phi varies over sigma^2 / r, not sigma)
+        faint = mass < _FAINT_FRACTION * dens.total_bump_mass
+        if faint.any():
+            rows = np.nonzero(faint & (cnt >= 3))[0]
+            if len(rows):
+                m_q, l_q = quadrature_polygon_moments(edges.padded()[0][rows], cnt[rows], dens, _FAINT_RULE)
+                mass[rows], moment[rows] = m_q, l_q
     else:
         mass, moment = quadrature_polygon_moments(edges.padded()[0], cnt, dens)
     ok = (cnt >= 3) & (mass > 0.0)

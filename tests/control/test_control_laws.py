@@ -310,3 +310,17 @@ def test_bad_inputs_raise() -> None:
     ]:
         with pytest.raises(GeometryError, match=match):
             compute_step(ControlInputs(**{**base, key: value}), ControlParams())  # type: ignore[arg-type]
+
+
+def test_a_step_with_no_vehicles_returns_empty_arrays() -> None:
+    empty = np.zeros((0, 2))
+    step = compute_step(
+        ControlInputs(
+            positions_ned_m=empty, voltages_v=np.zeros(0), voltage_slopes_v_s=np.zeros(0),
+            access_points_ned_m=empty, covering=np.zeros(0, dtype=bool), docking=np.zeros(0, dtype=bool),
+            v_crit_v=np.zeros(0), speed_limit_m_s=np.zeros(0), region=RECT, density=UniformDensity(),
+        ),
+        ControlParams(),
+    )
+    assert step.velocities_ned_m_s.shape == (0, 2) and step.centroids_ned_m.shape == (0, 2)
+    assert step.targets_ned_m.shape == (0, 2) and step.partition is None and step.cells == []

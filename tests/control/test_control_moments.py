@@ -222,3 +222,43 @@ def test_cell_moments_of_a_square_against_erf_closed_form_to_1e12() -> None:
     assert part.masses[0] == pytest.approx(mass, rel=1e-13)
     first = 0.1 * 100 * np.array([5.0, 5.0]) + np.array([i1[0] * i0[1], i0[0] * i1[1]])
     np.testing.assert_allclose(part.centroids_ned_m[0], first / mass, rtol=1e-13)
+
+
+def test_faint_cells_without_a_floor_get_centroids_accurate_to_their_own_mass() -> None:
+    # 2 m cells 9 and 11 sigma from a floor-less bump: Owen's T alone would put their centroids
+    # ~0.08 and ~0.4 m off; such cells are integrated by quadrature instead
+    import numpy.polynomial.legendre as leg
+
+    bump = GaussianMixtureDensity([[0.0, 0.0]], [1.0], [1.0])
+    nodes, weights = leg.leggauss(120)
+    u = (nodes + 1) / 2
+    uu, vv = np.meshgrid(u, u, indexing="ij")
+    ww = np.outer(weights, weights) / 4
+    for lo in ((9.0, 0.0), (11.0, 2.0)):
+        corners = np.array([lo, (lo[0] + 2, lo[1]), (lo[0] + 2, lo[1] + 2), (lo[0], lo[1] + 2)])
+        part = compute_partition([[lo[0] + 1, lo[1] + 1]], ConvexRegion(corners), bump)
+        ref_m, ref_l = 0.0, np.zeros(2)
+        for p0, p1, p2 in ((corners[0], corners[1], corners[2]), (corners[0], corners[2], corners[3])):
+            # 120 x 120 Gauss-Legendre on the collapsed triangle
+            pts = p0 + uu[..., None] * (p1 - p0) + (uu * vv)[..., None] * (p2 - p1)
+            jac = uu * abs((p1 - p0)[0] * (p2 - p1)[1] - (p1 - p0)[1] * (p2 - p1)[0])
+            f = bump.evaluate(pts) * ww * jac
+            ref_m += f.sum()
+            ref_l += (f[..., None] * pts).sum(axis=(0, 1))
+        assert part.masses[0] < 1e-8 * 2 * np.pi  # faint
+        assert part.masses[0] == pytest.approx(ref_m, rel=1e-9)
+        np.testing.assert_allclose(part.centroids_ned_m[0], ref_l / ref_m, atol=1e-7)
+
+
+def test_edge_a_hair_from_a_bump_centre_raises_no_overflow() -> None:
+    # warnings are errors in the suite: t / h must not overflow for |h| ~ 1e-310
+    tiny = 1e-310
+    a = np.array([[-1.0, tiny], [1.0, tiny], [0.0, 1.0]])
+    b = np.roll(a, -1, axis=0)
+    owner = np.zeros(3, dtype=np.intp)
+    mass, _, _ = gaussian_polygon_moments(a, b, RowSum(owner, 1), GaussianMixtureDensity([[0, 0]], [1.0], [1.0]))
+    ref, _, _ = gaussian_polygon_moments(
+        np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]]),
+        RowSum(owner, 1), GaussianMixtureDensity([[0, 0]], [1.0], [1.0]),
+    )
+    assert mass[0] == pytest.approx(ref[0], rel=1e-12)
