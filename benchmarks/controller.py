@@ -1,13 +1,15 @@
 """Time one full control step (partition + centroids + Jacobians + S + law) of ``gcs.control``.
 
 N = 7, 32, 100, 500 generators at seeded random positions in a 100 m x 100 m square, uniform
-density and 0.01 + four Gaussians; median of ``--repeats`` steps (>= 20). Prints a table and, as
-the last line, one JSON object ``{"uniform": {"7": ms, ...}, "gaussian": {...}}``.
+density and 0.01 + four Gaussians; median of ``--repeats`` steps (>= 20), timed in 5 rounds of
+consecutive steps per case (warm caches, as in a control loop; a noisy machine's slow spells
+then weigh on every case alike). Prints a table and, as the last line, one JSON object
+``{"uniform": {"7": ms, ...}, "gaussian": {...}}``.
 
 Where the C++/CGAL package ``coverage-control`` is importable, its plain Lloyd step is timed on the
 same positions in the same process and the ratio is printed; otherwise that column is skipped.
 
-Usage: ``.venv/bin/python benchmarks/controller.py [--repeats 30] [--seed 7] [--clock wall|cpu]``
+Usage: ``.venv/bin/python benchmarks/controller.py [--repeats 60] [--seed 7] [--clock wall|cpu]``
 """
 
 from __future__ import annotations
@@ -65,18 +67,27 @@ def make_inputs(n: int, density: Density, rng: np.random.Generator) -> ControlIn
     )
 
 
-def median_ms(
-    fn: Callable[[], Any], repeats: int, clock: Callable[[], float] = time.perf_counter
-) -> float:
-    """Median time of fn() in ms over ``repeats`` calls (after 3 warm-up calls) on ``clock``."""
-    for _ in range(3):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = clock()
-        fn()
-        times.append((clock() - t0) * 1e3)
-    return statistics.median(times)
+def interleaved_medians_ms(
+    fns: list[Callable[[], Any]], repeats: int, clock: Callable[[], float] = time.perf_counter,
+    rounds: int = 5,
+) -> list[float]:
+    """Median time in ms of each fn over ``repeats`` calls, taken in ``rounds`` rounds.
+
+    Each round times a block of consecutive calls of every fn in turn (after 2 untimed calls, so
+    its caches are warm as in a control loop); spreading the blocks over the whole run makes a
+    slow spell of a shared machine weigh on every case alike.
+    """
+    block = max(1, -(-repeats // rounds))
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(rounds):
+        for fn, out in zip(fns, times):
+            fn()
+            fn()
+            for _ in range(block):
+                t0 = clock()
+                fn()
+                out.append((clock() - t0) * 1e3)
+    return [statistics.median(t) for t in times]
 
 
 def load_coverage_control() -> Any | None:
@@ -140,7 +151,7 @@ def coverage_control_timer(positions: np.ndarray, density_kind: str) -> Callable
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=30, help="timed steps per case (>= 20)")
+    ap.add_argument("--repeats", type=int, default=60, help="timed steps per case (>= 20), in 5 rounds")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument(
         "--clock",
@@ -157,22 +168,38 @@ def main(argv: list[str] | None = None) -> int:
     header = f"{'density':<9} {'N':>5} {'gcs ms':>9}"
     header += f" {'cov-ctrl ms':>12} {'ratio':>7}" if have_cc else ""
     print(header)
+    cases = []
     for kind, density in (("uniform", UniformDensity()), ("gaussian", GAUSSIAN)):
         for n in SIZES:
-            rng = np.random.default_rng(args.seed + n)
-            inputs = make_inputs(n, density, rng)
-            ms = median_ms(lambda: compute_step(inputs, params), repeats, clock)
-            results[kind][str(n)] = round(ms, 4)
-            line = f"{kind:<9} {n:>5} {ms:>9.3f}"
-            if have_cc:
-                try:
-                    timer = coverage_control_timer(np.asarray(inputs.positions_ned_m), kind)
-                    if timer is not None:
-                        cc_ms = median_ms(timer, repeats, clock)
-                        line += f" {cc_ms:>12.3f} {cc_ms / ms:>7.1f}"
-                except Exception as exc:  # an API we could not drive: say so, keep our column
-                    line += f"  (coverage-control failed: {type(exc).__name__}: {exc})"
-            print(line)
+            inputs = make_inputs(n, density, np.random.default_rng(args.seed + n))
+            cases.append((kind, n, inputs))
+    def stepper(inputs: ControlInputs) -> Callable[[], Any]:
+        return lambda: compute_step(inputs, params)
+
+    ours = interleaved_medians_ms([stepper(inputs) for _, _, inputs in cases], repeats, clock)
+    theirs: list[float | str | None] = [None] * len(cases)
+    if have_cc:
+        timers: list[Callable[[], Any]] = []
+        slots: list[int] = []
+        for k, (kind, _, inputs) in enumerate(cases):
+            try:
+                timer = coverage_control_timer(np.asarray(inputs.positions_ned_m), kind)
+            except Exception as exc:  # an API we could not drive: say so, keep our column
+                theirs[k] = f"(coverage-control failed: {type(exc).__name__}: {exc})"
+                continue
+            if timer is not None:
+                timers.append(timer)
+                slots.append(k)
+        for k, cc_ms in zip(slots, interleaved_medians_ms(timers, repeats, clock)):
+            theirs[k] = cc_ms
+    for (kind, n, _), ms, cc in zip(cases, ours, theirs):
+        results[kind][str(n)] = round(ms, 4)
+        line = f"{kind:<9} {n:>5} {ms:>9.3f}"
+        if isinstance(cc, float):
+            line += f" {cc:>12.3f} {cc / ms:>7.1f}"
+        elif isinstance(cc, str):
+            line += f"  {cc}"
+        print(line)
     if not have_cc:
         print("coverage-control is not importable: skipped the comparison column")
     print(json.dumps(results))

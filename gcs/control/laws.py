@@ -231,12 +231,10 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
     terms: CoverageTerms | None = None
     e_c = 0.0
     rate = 0.0
-    if every:
-        centroids = targets = d_out = None
-    else:
-        centroids = np.full((n, 2), np.nan)
-        targets = np.full((n, 2), np.nan)
-        d_out = np.full((n, 2), np.nan)
+    # filled below: by the generators' rows, or (every vehicle a generator) the arrays themselves
+    centroids = np.full((n, 2), np.nan)
+    targets = np.full((n, 2), np.nan)
+    d_out = np.full((n, 2), np.nan)
     if len(gen):
         xg, ag = (x, a) if every else (x[gen], a[gen])
         part = compute_partition(xg, inputs.region, inputs.density)
@@ -260,7 +258,6 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
             centroids[gen] = part.centroids_ned_m
             targets[gen] = terms.targets_ned_m
             d_out[gen] = terms.d_ned_m
-    assert centroids is not None and targets is not None and d_out is not None
     e_d = 0.0
     if dock.any():
         to_base = xe[dock] - x[dock]

@@ -82,7 +82,8 @@ class RowSum:
         if self.signs is not None:
             picked = picked * self.signs[:, None]
         index = (self.targets[:, None] * m + np.arange(m)[None, :]).ravel()
-        return np.bincount(index, weights=picked.ravel(), minlength=self.n * m).reshape(self.n, m)
+        sums: FloatArray = np.bincount(index, weights=picked.ravel(), minlength=self.n * m).astype(np.float64)
+        return sums.reshape(self.n, m)
 
 
 @dataclass(frozen=True)
@@ -304,10 +305,7 @@ def quadrature_segment_moments(a: FloatArray, b: FloatArray, density: Density) -
     f = density.evaluate_xy(a[edge, 0] + tau[edge, 0] * u, a[edge, 1] + tau[edge, 1] * u)
     f *= w0[node] * inv_m * length[edge]
     fu = f * u
-    return EdgeMoments(
-        a,
-        tau,
-        np.bincount(edge, weights=f, minlength=p),
-        np.bincount(edge, weights=fu, minlength=p),
-        np.bincount(edge, weights=fu * u, minlength=p),
-    )
+    n0: FloatArray = np.bincount(edge, weights=f, minlength=p).astype(np.float64)
+    n1: FloatArray = np.bincount(edge, weights=fu, minlength=p).astype(np.float64)
+    n2: FloatArray = np.bincount(edge, weights=fu * u, minlength=p).astype(np.float64)
+    return EdgeMoments(a, tau, n0, n1, n2)

@@ -250,7 +250,7 @@ def compute_partition(
     x = np.array(positions_ned_m, dtype=np.float64)
     if x.ndim != 2 or x.shape[1] != 2 or x.shape[0] < 1:
         raise GeometryError(f"generator positions must have shape (N, 2), N >= 1, got {x.shape}")
-    if not np.all(np.isfinite(x)):
+    if not np.isfinite(x).all():
         raise GeometryError("generator positions must be finite")
     dens: Density = UniformDensity() if density is None else density
     edges = cell_edges(x, region)
