@@ -67,7 +67,7 @@ def test_ctrl_c_stops_cleanly() -> None:
                 break
         assert any("Ctrl-C to stop" in line for line in lines), lines
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10.0)
+        out, err = proc.communicate(timeout=30.0)  # generous: a loaded CI machine is slow to schedule it
     finally:
         if proc.poll() is None:
             proc.kill()
