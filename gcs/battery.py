@@ -45,7 +45,7 @@ def _as_float_array(x: ArrayLike, name: str) -> FloatArray:
 
 
 _MEMO_SIZE = 256
-_SCALAR_FLEET_MAX = 64
+SCALAR_FLEET_MAX = 64
 """Up to this many vehicles, the per-tick fleet functions loop over Python floats (numpy's
 per-call overhead dominates on arrays that small)."""
 
@@ -530,7 +530,7 @@ class FleetCriticalVoltage:
         if pos.shape != self.access.shape or not np.isfinite(pos).all():
             return vehicle_critical_voltage_v(self.model, self.v_empty_v, pos, self.access, self.base, self.kappa,
                                               self.speed_limit_m_s, self.tolerance_m, self.margin_s)
-        if self.model._scalar is not None and len(pos) <= _SCALAR_FLEET_MAX:
+        if self.model._scalar is not None and len(pos) <= SCALAR_FLEET_MAX:
             return self._scalar_call(pos)
         t_e = self._travel_time_s(np.linalg.norm(pos - self.access, axis=1))
         t_arg = self._t_empty - t_e - self._t_b - self._margin

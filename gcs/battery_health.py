@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.battery import VoltageModel, travel_time_s, travel_time_scalar_s
+from gcs.battery import SCALAR_FLEET_MAX, VoltageModel, travel_time_s, travel_time_scalar_s
 
 FloatArray = NDArray[np.float64]
 
@@ -126,7 +126,7 @@ class BatteryHealth:
         self._t_empty_list = self._t_empty.tolist()
         # few vehicles with monotone models: per-tick work on Python floats (numpy's per-call
         # overhead dominates arrays this small; math.log may differ from numpy's by one ulp)
-        self._scalar_ok = n <= 64 and all(m._scalar is not None for m in self.models)
+        self._scalar_ok = n <= SCALAR_FLEET_MAX and all(m._scalar is not None for m in self.models)
 
     # ----------------------------------------------------------------- per tick
     def correct(self, voltages_v: FloatArray) -> FloatArray:

@@ -28,7 +28,14 @@ from gcs.battery import FleetCriticalVoltage, VoltageModel
 from gcs.battery_health import BatteryHealth, TravelBudget
 from gcs.battery_io import load_voltage_model
 from gcs.config import MissionConfig, build_density, build_region
-from gcs.control import ControlInputs, ControlParams, ControlStep, compute_step, coverage_quality
+from gcs.control import (
+    ControlInputs,
+    ControlParams,
+    ControlStep,
+    compute_step,
+    coverage_quality,
+    goto_velocity_scalar,
+)
 from gcs.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.geo import GeoOrigin
 from gcs.invariants import SETPOINT_TIMEOUT_S, InvariantMonitor
@@ -383,7 +390,7 @@ class GroundStation:
         send = np.flatnonzero(view.streaming & snap.alive[rows])
         if not send.size:
             return
-        half_kappa = 0.5 * self.cfg.control.kappa
+        kappa = self.cfg.control.kappa
         time_boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
         encode, outbox, last, first = (self.codec.encode_velocity_setpoint, self._outbox, self.last_setpoint_s,
                                        self.first_setpoint_s)
@@ -398,14 +405,11 @@ class GroundStation:
             elif law[i]:
                 north, east = velocities[i].tolist()
             else:
-                # goto_velocity: sat((kappa / 2)(goal - pos), limit); no goal: hold
+                # toward the goal; a coordinate without a goal is held
                 p_n, p_e = pos[i].tolist()
                 g_n, g_e = goals[i].tolist()
-                north = half_kappa * (g_n - p_n) if isfinite(g_n) else 0.0
-                east = half_kappa * (g_e - p_e) if isfinite(g_e) else 0.0
-                speed, limit = math.sqrt(north * north + east * east), float(limits[i])
-                if speed > limit:
-                    north, east = north * (limit / speed), east * (limit / speed)
+                north, east = goto_velocity_scalar((p_n, p_e), (g_n if isfinite(g_n) else p_n,
+                                                   g_e if isfinite(g_e) else p_e), kappa, float(limits[i]))
             target_m, alt = float(targets_m[i]), float(alts[i])
             up = min(max(ALTITUDE_GAIN_1_S * (target_m - (alt if isfinite(alt) else target_m)), -MAX_CLIMB_M_S),
                      MAX_CLIMB_M_S)

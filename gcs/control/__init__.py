@@ -13,6 +13,7 @@ from gcs.control.laws import (
     ControlStep,
     compute_step,
     goto_velocity,
+    goto_velocity_scalar,
     saturate,
 )
 from gcs.control.partition import Partition, compute_partition
@@ -37,5 +38,6 @@ __all__ = [
     "compute_step",
     "coverage_quality",
     "goto_velocity",
+    "goto_velocity_scalar",
     "saturate",
 ]

@@ -418,13 +418,24 @@ def cell_edges(positions_ned_m: FloatArray, region: ConvexRegion) -> CellEdges:
         small = scalar_cells(positions_ned_m, region)
         if small is not None:
             return small
-    return CellEdges.from_padded(*clip_cells(positions_ned_m, region))
+    return CellEdges.from_padded(*_array_cells(positions_ned_m, region))
 
 
 def clip_cells(
     positions_ned_m: FloatArray, region: ConvexRegion
 ) -> tuple[FloatArray, IntArray, IntArray]:
     """Padded clipped Voronoi cells: vertices (N, W, 2), counts (N,), edge labels (N, W)."""
+    if 1 < len(positions_ned_m) <= _SCALAR_MAX:
+        small = scalar_cells(positions_ned_m, region)
+        if small is not None:
+            return small.padded()
+    return _array_cells(positions_ned_m, region)
+
+
+def _array_cells(
+    positions_ned_m: FloatArray, region: ConvexRegion
+) -> tuple[FloatArray, IntArray, IntArray]:
+    """``clip_cells`` on arrays: Q itself for one generator, else vertex enumeration or clipping."""
     x = positions_ned_m
     n = len(x)
     tol = _COINCIDENT_REL * region.diameter_m
@@ -434,10 +445,6 @@ def clip_cells(
     lab = np.full((n, len(q)), BOUNDARY, dtype=np.intp)
     if n == 1:
         return poly, cnt, lab
-    if n <= _SCALAR_MAX:
-        small = scalar_cells(x, region)
-        if small is not None:
-            return small.padded()
     if n <= _ENUMERATE_MAX:
         return enumerate_cells(x, region)
     a, b, clab, valid = _constraints(x, tol)

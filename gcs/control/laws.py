@@ -16,6 +16,7 @@ same step and is not a generator; ``switched_to_docking`` reports it so the call
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
@@ -53,6 +54,18 @@ def goto_velocity(
     p = np.asarray(pos_ned_m, dtype=np.float64)
     g = np.asarray(goal_ned_m, dtype=np.float64)
     return saturate(0.5 * kappa * (g - p), speed_limit_m_s)
+
+
+def goto_velocity_scalar(
+    pos_ned_m: tuple[float, float], goal_ned_m: tuple[float, float], kappa: float, speed_limit_m_s: float
+) -> tuple[float, float]:
+    """``goto_velocity`` for one vehicle on Python floats (the same operations, so the same bits)."""
+    north = 0.5 * kappa * (goal_ned_m[0] - pos_ned_m[0])
+    east = 0.5 * kappa * (goal_ned_m[1] - pos_ned_m[1])
+    speed = math.sqrt(north * north + east * east)
+    if speed > speed_limit_m_s:
+        return north * (speed_limit_m_s / speed), east * (speed_limit_m_s / speed)
+    return north, east
 
 
 @dataclass(frozen=True)
@@ -167,6 +180,13 @@ def _require_finite(named: dict[str, FloatArray]) -> None:
             raise GeometryError(f"{name} must be finite")
 
 
+def _spread(n: int, rows: NDArray[np.intp], values: FloatArray) -> FloatArray:
+    """(n, 2) with ``values`` (G, 2) at ``rows`` and NaN elsewhere."""
+    out = np.full((n, 2), np.nan)
+    out[rows] = values
+    return out
+
+
 def coverage_velocities(
     terms: CoverageTerms, params: ControlParams
 ) -> FloatArray:
@@ -231,10 +251,6 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
     terms: CoverageTerms | None = None
     e_c = 0.0
     rate = 0.0
-    # filled below: by the generators' rows, or (every vehicle a generator) the arrays themselves
-    centroids = np.full((n, 2), np.nan)
-    targets = np.full((n, 2), np.nan)
-    d_out = np.full((n, 2), np.nan)
     if len(gen):
         xg, ag = (x, a) if every else (x[gen], a[gen])
         part = compute_partition(xg, inputs.region, inputs.density)
@@ -255,9 +271,11 @@ def compute_step(inputs: ControlInputs, params: ControlParams) -> ControlStep:
             centroids, targets, d_out = part.centroids_ned_m, terms.targets_ned_m, terms.d_ned_m
         else:
             u[gen] = coverage_velocities(terms, params)
-            centroids[gen] = part.centroids_ned_m
-            targets[gen] = terms.targets_ned_m
-            d_out[gen] = terms.d_ned_m
+            centroids = _spread(n, gen, part.centroids_ned_m)
+            targets = _spread(n, gen, terms.targets_ned_m)
+            d_out = _spread(n, gen, terms.d_ned_m)
+    else:
+        centroids, targets, d_out = (np.full((n, 2), np.nan) for _ in range(3))
     e_d = 0.0
     if dock.any():
         to_base = xe[dock] - x[dock]

@@ -133,12 +133,18 @@ def uniform_polygon_moments(
 
     ``by_owner`` is ``RowSum(owner, n)`` when the caller already has it.
     """
-    cross = a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]
     cols = np.empty((len(owner), 3))
-    cols[:, 0] = 3.0 * cross
-    np.multiply(a + b, cross[:, None], out=cols[:, 1:])
-    sums = (RowSum(owner, n) if by_owner is None else by_owner)(cols) / 6.0
-    return sums[:, 0], sums[:, 1:]
+    _shoelace_columns(a, b, cols)
+    sums = (RowSum(owner, n) if by_owner is None else by_owner)(cols)
+    return 0.5 * sums[:, 0], sums[:, 1:] / 6.0
+
+
+def _shoelace_columns(a: FloatArray, b: FloatArray, out: FloatArray) -> None:
+    """Per edge a -> b into out (E, 3): a x b, (a + b) (a x b); a polygon's sums of these are
+    twice its area and six times its first moment."""
+    cross = np.multiply(a[:, 0], b[:, 1], out=out[:, 0])
+    cross -= b[:, 0] * a[:, 1]
+    np.multiply(a + b, cross[:, None], out=out[:, 1:])
 
 
 def uniform_segment_moments(a: FloatArray, b: FloatArray) -> EdgeMoments:
@@ -247,11 +253,7 @@ def gaussian_polygon_moments(
     flux = g * i0 * (density.sigmas_m**2)[None, :]
     np.multiply(flux, tau.imag[:, None], out=cols[:, 2 * k : 3 * k])
     np.multiply(flux, -tau.real[:, None], out=cols[:, 3 * k : 4 * k])
-    # the floor: shoelace terms 2 x area and 6 x first moment
-    cross = np.multiply(a[:, 0], b[:, 1], out=cols[:, 4 * k])
-    cross -= b[:, 0] * a[:, 1]
-    np.multiply(a[:, 0] + b[:, 0], cross, out=cols[:, 4 * k + 1])
-    np.multiply(a[:, 1] + b[:, 1], cross, out=cols[:, 4 * k + 2])
+    _shoelace_columns(a, b, cols[:, 4 * k :])  # the floor
     sums = by_owner(cols)  # (n, 4K + 3)
     turns = sums[:, :k] * (1.0 / _TWO_PI)
     snapped = np.rint(turns)

@@ -136,14 +136,43 @@ def polygon_moments(
     Exact for the uniform density and Gaussian mixtures (closed forms over the edges,
     ``gcs.control.moments``); adaptive triangle quadrature for any other density.
     """
-    n = len(poly)
-    if isinstance(density, (UniformDensity, GaussianMixtureDensity)):
-        e = CellEdges.from_padded(poly, cnt, np.zeros(poly.shape[:2], dtype=np.intp))
-        if isinstance(density, UniformDensity):
-            return uniform_polygon_moments(e.owner, e.start, e.end, n)
-        mass, moment, _ = gaussian_polygon_moments(e.start, e.end, RowSum(e.owner, n), density)
-        return mass, moment
-    return quadrature_polygon_moments(poly, cnt, density)
+    edges = CellEdges.from_padded(poly, cnt, np.zeros(poly.shape[:2], dtype=np.intp))
+    mass, moment, _ = _cell_moments(edges, len(poly), density, None)
+    return mass, moment
+
+
+def _cell_moments(
+    edges: CellEdges, n: int, density: Density, shared: IntArray | None
+) -> tuple[FloatArray, FloatArray, EdgeMoments | None]:
+    """Mass (n,), first moment (n, 2) of the cells, and for a Gaussian mixture the moments along
+    the edges ``shared`` (None: no labels to pair twins by, no edge moments wanted)."""
+    owner, a, b, cnt = edges.owner, edges.start, edges.end, edges.counts
+    if isinstance(density, UniformDensity):
+        mass, moment = uniform_polygon_moments(owner, a, b, n)
+        return mass, moment, None
+    if not isinstance(density, GaussianMixtureDensity):
+        mass, moment = quadrature_polygon_moments(edges.padded()[0], cnt, density)
+        return mass, moment, None
+    seg = None
+    if shared is None:
+        mass, moment, _ = gaussian_polygon_moments(a, b, RowSum(owner, n), density)
+    else:
+        # each shared edge once: its twin in the neighbouring cell adds the negated terms
+        keep, by_owner, uid = _edge_twins(owner, edges.label, n)
+        mass, moment, seg_u = gaussian_polygon_moments(a[keep], b[keep], by_owner, density, True)
+        assert seg_u is not None
+        seg = seg_u.take(uid[shared])
+    # a cell with a tiny fraction of the bumps' total mass (no floor, far from every bump):
+    # Owen's T's absolute accuracy is not enough there, quadrature is accurate relative to the
+    # cell's own mass (a fine fixed rule: so far out, phi varies over sigma^2 / r, not sigma)
+    faint = mass < _FAINT_FRACTION * density.total_bump_mass
+    if faint.any():
+        rows = np.nonzero(faint & (cnt >= 3))[0]
+        if len(rows):
+            mass[rows], moment[rows] = quadrature_polygon_moments(
+                edges.padded()[0][rows], cnt[rows], density, _FAINT_RULE
+            )
+    return mass, moment, seg
 
 
 def quadrature_polygon_moments(
@@ -260,26 +289,7 @@ def compute_partition(
     d = eb_all - ea_all
     tol = _EDGE_REL * region.diameter_m
     shared = np.nonzero((elab >= 0) & (d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] > tol * tol))[0]
-    seg: EdgeMoments | None = None
-    if isinstance(dens, UniformDensity):
-        mass, moment = uniform_polygon_moments(owner, ea_all, eb_all, n)
-    elif isinstance(dens, GaussianMixtureDensity):
-        # each shared edge once: its twin in the neighbouring cell adds the negated terms
-        keep, by_owner, uid = _edge_twins(owner, elab, n)
-        mass, moment, seg_u = gaussian_polygon_moments(ea_all[keep], eb_all[keep], by_owner, dens, True)
-        assert seg_u is not None
-        seg = seg_u.take(uid[shared])
-        # a cell with a tiny fraction of the bumps' total mass (no floor, far from every bump):
-        # Owen's T's absolute accuracy is not enough there, quadrature is accurate relative to the
-        # cell's own mass (a fine fixed rule: so far out, phi varies over sigma^2 / r, not sigma)
-        faint = mass < _FAINT_FRACTION * dens.total_bump_mass
-        if faint.any():
-            rows = np.nonzero(faint & (cnt >= 3))[0]
-            if len(rows):
-                m_q, l_q = quadrature_polygon_moments(edges.padded()[0][rows], cnt[rows], dens, _FAINT_RULE)
-                mass[rows], moment[rows] = m_q, l_q
-    else:
-        mass, moment = quadrature_polygon_moments(edges.padded()[0], cnt, dens)
+    mass, moment, seg = _cell_moments(edges, n, dens, shared)
     ok = (cnt >= 3) & (mass > 0.0)
     centroid = np.where(ok[:, None], moment / np.where(ok, mass, 1.0)[:, None], x)
     mass = np.where(ok, mass, 0.0)

@@ -32,7 +32,7 @@ def test_equals_reference(n: int) -> None:
         ref = vehicle_critical_voltage_v(model, 9.9, pos, access, base, 1.0, speed, 0.1, 30.0)
         got = fleet(pos)
         assert got.shape == (n,) and np.array_equal(np.isnan(got), np.isnan(ref))
-        if n <= battery_mod._SCALAR_FLEET_MAX:
+        if n <= battery_mod.SCALAR_FLEET_MAX:
             np.testing.assert_array_max_ulp(got, ref, maxulp=2)
         else:
             assert np.array_equal(got, ref, equal_nan=True)

@@ -23,6 +23,7 @@ from gcs.control import (
     compute_partition,
     compute_step,
     goto_velocity,
+    goto_velocity_scalar,
     saturate,
 )
 from gcs.errors import GeometryError
@@ -324,3 +325,13 @@ def test_a_step_with_no_vehicles_returns_empty_arrays() -> None:
     )
     assert step.velocities_ned_m_s.shape == (0, 2) and step.centroids_ned_m.shape == (0, 2)
     assert step.targets_ned_m.shape == (0, 2) and step.partition is None and step.cells == []
+
+
+def test_scalar_goto_velocity_gives_the_array_bits() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(500):
+        pos, goal = rng.normal(0, 5, 2), rng.normal(0, 5, 2)
+        limit = float(rng.uniform(0.1, 3.0))
+        ref = goto_velocity(pos, goal, kappa=1.3, speed_limit_m_s=limit)
+        got = goto_velocity_scalar(tuple(pos.tolist()), tuple(goal.tolist()), 1.3, limit)
+        assert got == tuple(ref.tolist())
