@@ -23,10 +23,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gcs.config import load_config  # noqa: E402
-from gcs.fuzzrun import fuzz_service, fuzz_sim  # noqa: E402
+from gcs.config.loader import load_config  # noqa: E402
+from gcs.edge.status import summary_line  # noqa: E402
+from gcs.lab.fuzzrun import fuzz_service, fuzz_sim  # noqa: E402
 from gcs.mavlink.fuzz import MavlinkFuzzer  # noqa: E402
-from gcs.status import summary_line  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "demo-3.yaml"
 

@@ -30,11 +30,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs.clock import ScaledClock  # noqa: E402
-from gcs.config import MissionConfig, parse_config  # noqa: E402
-from gcs.core import GroundStation  # noqa: E402
-from gcs.mission_types import Phase  # noqa: E402
-from gcs.service import run_service  # noqa: E402
+from gcs.config.loader import parse_config  # noqa: E402
+from gcs.config.schema import MissionConfig
+from gcs.edge.clock import ScaledClock  # noqa: E402
+from gcs.edge.service import run_service  # noqa: E402
+from gcs.mission.types import Phase  # noqa: E402
+from gcs.station.ground_station import GroundStation  # noqa: E402
 
 SIDE_M = 100.0
 
@@ -66,7 +67,7 @@ def scale_config(n: int) -> MissionConfig:
 
 
 def _sim_process(n: int, port: int, seconds: float) -> None:
-    from gcs.simharness import sim_setups
+    from gcs.lab.harness import sim_setups
     from vehicle_sim.runner import SimFleet
 
     async def main() -> None:

@@ -38,10 +38,11 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs.config import MissionConfig, SimVehicleConfig, load_config  # noqa: E402
-from gcs.core import GroundStation  # noqa: E402
-from gcs.mission_types import GROUND_PHASES, Phase  # noqa: E402
-from gcs.simharness import VirtualMission  # noqa: E402
+from gcs.config.loader import load_config  # noqa: E402
+from gcs.config.schema import MissionConfig, SimVehicleConfig
+from gcs.lab.harness import VirtualMission  # noqa: E402
+from gcs.mission.types import GROUND_PHASES, Phase  # noqa: E402
+from gcs.station.ground_station import GroundStation  # noqa: E402
 from vehicle_sim.faults import Faults  # noqa: E402
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser  # noqa: E402
 

@@ -36,9 +36,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import gcs.core as gcs_core  # noqa: E402
-from gcs.config import MissionConfig, load_config  # noqa: E402
-from gcs.simharness import VirtualMission  # noqa: E402
+import gcs.station.ground_station as gcs_core  # noqa: E402
+from gcs.config.loader import load_config  # noqa: E402
+from gcs.config.schema import MissionConfig
+from gcs.lab.harness import VirtualMission  # noqa: E402
 
 PARTS = ("vehicle_sim", "gcs.handle_bytes", "gcs.tick", "compute_step", "coverage_quality", "deliver")
 

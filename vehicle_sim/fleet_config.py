@@ -45,7 +45,13 @@ import yaml
 
 from vehicle_sim import geo
 from vehicle_sim.faults import Direction, Faults
-from vehicle_sim.params import PERSONALITIES, BatteryParams, DynamicsParams, SigningParams, VehicleParams
+from vehicle_sim.params import (
+    PERSONALITIES,
+    BatteryParams,
+    DynamicsParams,
+    SigningParams,
+    VehicleParams,
+)
 from vehicle_sim.signing import load_key_file
 
 EARTH_RADIUS_M = geo.EARTH_RADIUS_M

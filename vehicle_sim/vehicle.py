@@ -23,21 +23,42 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from vehicle_sim import battery as bat
 from vehicle_sim import dynamics as dyn
-from vehicle_sim.autopilot import (ACCEPTED, ARDUCOPTER, DENIED, FAILED, PX4, UNSUPPORTED,
-                                   Autopilot, FlightMode, Setpoint)
+from vehicle_sim.autopilot import (
+    ACCEPTED,
+    ARDUCOPTER,
+    DENIED,
+    PX4,
+    UNSUPPORTED,
+    Autopilot,
+    FlightMode,
+    Setpoint,
+)
 from vehicle_sim.geo import latlon_to_ned, ned_to_latlon
 from vehicle_sim.mavdecode import decode_single
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
 from vehicle_sim.params import VehicleParams
-from vehicle_sim.protocol import (CAPABILITIES, DATA_STREAMS, IGNORE_POS, IGNORE_VEL, IGNORE_YAW,
-                                  IGNORE_YAW_RATE, NO_EXT_CELLS, ON_REQUEST_ONLY, SENSORS, SETPOINT_FRAMES,
-                                  SEVERITY, STREAMABLE_MESSAGES, UINT16_MAX, UNUSED_CELLS,
-                                  addressed_elsewhere)
+from vehicle_sim.protocol import (
+    CAPABILITIES,
+    DATA_STREAMS,
+    IGNORE_POS,
+    IGNORE_VEL,
+    IGNORE_YAW,
+    IGNORE_YAW_RATE,
+    NO_EXT_CELLS,
+    ON_REQUEST_ONLY,
+    SENSORS,
+    SETPOINT_FRAMES,
+    SEVERITY,
+    STREAMABLE_MESSAGES,
+    UINT16_MAX,
+    UNUSED_CELLS,
+    addressed_elsewhere,
+)
 from vehicle_sim.signing import VehicleSigner
 
 __all__ = ["SimVehicle", "SimCounters", "SimEvent", "STREAMABLE_MESSAGES"]

@@ -1,6 +1,7 @@
 """Pure numpy control core: region, densities, partition, Jacobians, energy terms, laws, quality.
 
-No I/O, clocks, sockets or MAVLink here; everything is a function of the arrays it is handed.
+Imports ``gcs.common``, numpy and scipy only: no I/O, clocks, sockets or MAVLink here;
+everything is a function of the arrays it is handed.
 """
 
 from gcs.control.density import GaussianMixtureDensity, GridDensity, UniformDensity

@@ -30,7 +30,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.errors import GeometryError
+from gcs.common.errors import GeometryError
 
 FloatArray = NDArray[np.float64]
 

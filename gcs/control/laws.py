@@ -24,12 +24,12 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcs.common.errors import GeometryError
 from gcs.control.density import Density
 from gcs.control.energy import CoverageTerms, alpha, coverage_terms, predicted_e_c_rate
 from gcs.control.jacobians import CentroidJacobians, centroid_jacobians
 from gcs.control.partition import Partition, compute_partition
 from gcs.control.region import ConvexRegion
-from gcs.errors import GeometryError
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -31,7 +31,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import erfc, owens_t
 
-from gcs.control.density import Density, GaussianMixtureDensity, UniformDensity, gauss_legendre_01
+from gcs.control.density import (
+    Density,
+    GaussianMixtureDensity,
+    UniformDensity,
+    gauss_legendre_01,
+)
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]

@@ -27,8 +27,21 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.control.cells import BOUNDARY, SPLIT, CellEdges, cell_edges, clip_cells, enumerate_cells
-from gcs.control.density import Density, GaussianMixtureDensity, UniformDensity, triangle_rule_t
+from gcs.common.errors import GeometryError
+from gcs.control.cells import (
+    BOUNDARY,
+    SPLIT,
+    CellEdges,
+    cell_edges,
+    clip_cells,
+    enumerate_cells,
+)
+from gcs.control.density import (
+    Density,
+    GaussianMixtureDensity,
+    UniformDensity,
+    triangle_rule_t,
+)
 from gcs.control.moments import (
     EdgeMoments,
     RowSum,
@@ -37,7 +50,6 @@ from gcs.control.moments import (
     uniform_polygon_moments,
 )
 from gcs.control.region import ConvexRegion
-from gcs.errors import GeometryError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]

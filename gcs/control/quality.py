@@ -17,8 +17,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcs.common.errors import GeometryError
 from gcs.control.region import ConvexRegion
-from gcs.errors import GeometryError
 
 FloatArray = NDArray[np.float64]
 TWO_PI = 2.0 * math.pi

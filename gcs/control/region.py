@@ -12,7 +12,7 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.errors import GeometryError
+from gcs.common.errors import GeometryError
 
 FloatArray = NDArray[np.float64]
 

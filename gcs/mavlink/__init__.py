@@ -5,8 +5,7 @@
 - ``autopilots``: ArduPilot vs PX4 mode tables, mode/takeoff/arm parameters, setpoint timeouts;
 - ``commands``: ``CommandTracker``, acknowledged commands with timeouts and retries;
 - ``streams``: ``StreamManager``, telemetry stream requests with fallback and re-requests;
-- ``tlog``: ``TlogWriter``, the .tlog telemetry log pymavlink reads.
 
-Nothing here opens a socket or reads a clock: callers pass bytes in, take bytes out, and hand
+Imports ``gcs.common`` and pymavlink; nothing here opens a socket or reads a clock: callers pass bytes in, take bytes out, and hand
 every state machine the current time.
 """

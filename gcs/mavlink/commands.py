@@ -27,8 +27,12 @@ from typing import Callable, Sequence
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.errors import CommandError, CommandTimeout
-from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, MAV_CMD_DO_SET_MODE, AutopilotProfile
+from gcs.common.errors import CommandError, CommandTimeout
+from gcs.mavlink.autopilots import (
+    MAV_AUTOPILOT_INVALID,
+    MAV_CMD_DO_SET_MODE,
+    AutopilotProfile,
+)
 from gcs.mavlink.codec import MAV_COMP_ID_AUTOPILOT1, MavlinkCodec
 from gcs.mavlink.messages import CommandAck, Heartbeat, MavResult, Message
 

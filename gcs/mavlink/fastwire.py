@@ -23,7 +23,11 @@ from typing import Any, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.mavlink.autopilots import MAV_MODE_FLAG_SAFETY_ARMED, detect_autopilot, mode_name
+from gcs.mavlink.autopilots import (
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    detect_autopilot,
+    mode_name,
+)
 from gcs.mavlink.messages import (
     UINT16_MAX,
     BatteryStatus,

@@ -40,7 +40,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as _mavlink2
 
-from gcs.errors import GcsError
+from gcs.common.errors import GcsError
 
 KEY_LEN = 32
 SIGNATURE_LEN = 13

@@ -25,7 +25,13 @@ from typing import Mapping
 from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL
 from gcs.mavlink.codec import MavlinkCodec, set_message_interval_params
 from gcs.mavlink.commands import CommandHandle, CommandState, CommandTracker
-from gcs.mavlink.messages import Heartbeat, MavResult, Message, message_id, time_boot_ms_of
+from gcs.mavlink.messages import (
+    Heartbeat,
+    MavResult,
+    Message,
+    message_id,
+    time_boot_ms_of,
+)
 
 MSG_SYS_STATUS, MSG_LOCAL_POSITION_NED, MSG_GLOBAL_POSITION_INT = 1, 32, 33
 MSG_BATTERY_STATUS, MSG_HOME_POSITION, MSG_EXTENDED_SYS_STATE = 147, 242, 245

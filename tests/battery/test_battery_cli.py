@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from gcs.battery_cli import main
-from gcs.battery_io import load_voltage_model
+from gcs.battery.files import load_voltage_model
+from gcs.cli.battery import main
 
 SHIPPED = Path(__file__).resolve().parents[2] / "config" / "battery" / "lipo3s-hover.yaml"
 
@@ -96,7 +96,7 @@ def test_missing_file_and_bare_battery_command(tmp_path: Path,
 
 
 def test_wired_into_the_gcs_command(tmp_path: Path) -> None:
-    gcs_main = pytest.importorskip("gcs.__main__").main
+    gcs_main = pytest.importorskip("gcs.cli.main").main
     csv_path = tmp_path / "hover.csv"
     write_noisy_log(csv_path)
     out = tmp_path / "m.yaml"

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs import battery as battery_mod
-from gcs.battery import FleetCriticalVoltage, vehicle_critical_voltage_v
-from gcs.battery_io import load_voltage_model
-from gcs.errors import BatteryModelError
+from gcs.battery import model as battery_mod
+from gcs.battery.budget import FleetCriticalVoltage, vehicle_critical_voltage_v
+from gcs.battery.files import load_voltage_model
+from gcs.common.errors import BatteryModelError
 
 MODEL = Path(__file__).resolve().parents[2] / "config" / "battery" / "lipo3s-hover.yaml"
 

@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gcs.battery import VoltageModel, fit_voltage_model
-from gcs.battery_io import (
+from gcs.battery.files import (
     ModelSource,
     load_voltage_model,
     save_voltage_model,
@@ -18,7 +17,8 @@ from gcs.battery_io import (
     voltage_model_to_dict,
     voltage_model_to_yaml,
 )
-from gcs.errors import ConfigError
+from gcs.battery.model import VoltageModel, fit_voltage_model
+from gcs.common.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "config" / "battery" / "lipo3s-hover.yaml"

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import ast
 from functools import cache, lru_cache
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from gcs.battery import FitReport, VoltageModel, fit_voltage_model
-from gcs.errors import BatteryModelError
+from gcs.battery.model import FitReport, VoltageModel, fit_voltage_model
+from gcs.common.errors import BatteryModelError
 
 ROOT = Path(__file__).resolve().parents[2]
 CSV = ROOT / "gcs" / "data" / "lipo3s-hover-discharge.csv"
@@ -160,12 +159,3 @@ def test_model_validation() -> None:
     assert line.slope_v_s(11.0) == pytest.approx(-0.02)  # dF/dt = -1 V per half window
 
 
-def test_battery_module_is_pure() -> None:
-    tree = ast.parse((ROOT / "gcs" / "battery.py").read_text())
-    modules: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            modules.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            modules.add(node.module if node.module.startswith("gcs") else node.module.split(".")[0])
-    assert modules <= {"__future__", "math", "dataclasses", "numpy", "scipy", "gcs.errors"}

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.battery import VoltageModel
-from gcs.battery_io import load_voltage_model
-from gcs.errors import BatteryModelError
+from gcs.battery.files import load_voltage_model
+from gcs.battery.model import VoltageModel
+from gcs.common.errors import BatteryModelError
 
 MODEL = Path(__file__).resolve().parents[2] / "config" / "battery" / "lipo3s-hover.yaml"
 

@@ -7,8 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from gcs.battery import SlopeEstimator, SlopeState, slope_from_state, update_slope_state
-from gcs.errors import BatteryModelError
+from gcs.battery.slope import (
+    SlopeEstimator,
+    SlopeState,
+    slope_from_state,
+    update_slope_state,
+)
+from gcs.common.errors import BatteryModelError
 
 
 def test_recovers_the_slope_of_a_quantised_noisy_ramp() -> None:

@@ -10,14 +10,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from gcs.battery import (
-    VoltageModel,
+from gcs.battery.budget import (
     critical_voltage_v,
-    fit_voltage_model,
     travel_time_s,
     vehicle_critical_voltage_v,
 )
-from gcs.errors import BatteryModelError
+from gcs.battery.model import VoltageModel, fit_voltage_model
+from gcs.common.errors import BatteryModelError
 
 CSV = Path(__file__).resolve().parents[2] / "gcs" / "data" / "lipo3s-hover-discharge.csv"
 # SPEC §6 default region 3:2 (north x east) with one vehicle's access point and base (DESIGN).

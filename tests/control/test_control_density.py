@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
+from gcs.common.errors import GeometryError
 from gcs.control import (
     ConvexRegion,
     GaussianMixtureDensity,
@@ -17,7 +18,6 @@ from gcs.control import (
 )
 from gcs.control.density import triangle_rule
 from gcs.control.partition import clip_cells
-from gcs.errors import GeometryError
 
 SQUARE = ConvexRegion([[0, 0], [100, 0], [100, 100], [0, 100]])
 BENCH_GAUSS = GaussianMixtureDensity(

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from control_helpers import PENT_GAUSS, PENTAGON, RECT, RECT_GAUSS, boundary_access_points, random_inside
+from control_helpers import (
+    PENT_GAUSS,
+    PENTAGON,
+    RECT,
+    RECT_GAUSS,
+    boundary_access_points,
+    random_inside,
+)
 
 from gcs.control import (
     ControlInputs,

@@ -14,7 +14,8 @@ from control_helpers import (
     run,
 )
 
-from gcs.battery import travel_time_s
+from gcs.battery.budget import travel_time_s
+from gcs.common.errors import GeometryError
 from gcs.control import (
     ControlInputs,
     ControlParams,
@@ -26,7 +27,6 @@ from gcs.control import (
     goto_velocity_scalar,
     saturate,
 )
-from gcs.errors import GeometryError
 
 N = 8
 V_CRIT = 10.0

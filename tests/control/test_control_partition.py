@@ -5,15 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
+from control_helpers import PENT_GAUSS, PENTAGON, RECT, RECT_GAUSS, random_inside
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from control_helpers import PENT_GAUSS, PENTAGON, RECT, RECT_GAUSS, random_inside
 from shapely.geometry import MultiPoint, Point, Polygon
 
+from gcs.common.errors import GeometryError
 from gcs.control import ConvexRegion, UniformDensity, compute_partition
 from gcs.control.density import Density
 from gcs.control.partition import SPLIT, Partition, clip_cells, enumerate_cells
-from gcs.errors import GeometryError
 
 CASES: list[tuple[ConvexRegion, Density]] = [
     (RECT, UniformDensity()),

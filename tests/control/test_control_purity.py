@@ -27,7 +27,7 @@ def test_control_modules_import_nothing_impure() -> None:
             for name in names:
                 assert name.split(".")[0] not in FORBIDDEN, f"{path.name} imports {name}"
                 if name.startswith("gcs."):
-                    assert name.startswith(("gcs.control", "gcs.errors")), f"{path.name} imports {name}"
+                    assert name.startswith(("gcs.control", "gcs.common.errors")), f"{path.name} imports {name}"
 
 
 def test_importing_the_core_loads_no_asyncio_or_mavlink() -> None:

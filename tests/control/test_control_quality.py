@@ -10,9 +10,9 @@ import shapely
 from control_helpers import PENTAGON, RECT
 from shapely.geometry import Point, Polygon
 
+from gcs.common.errors import GeometryError
 from gcs.control import ConvexRegion, coverage_quality
 from gcs.control.quality import union_disc_area_in_region_m2
-from gcs.errors import GeometryError
 
 
 def segment_area(r: float, h: float) -> float:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from gcs.common.errors import GeometryError
 from gcs.control import ConvexRegion
-from gcs.errors import GeometryError
 
 
 def test_rectangle_measures_and_ccw_storage() -> None:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import pytest
 from e2e_helpers import CONFIG_DIR
 
-from gcs.config import MissionConfig, load_config
+from gcs.config.loader import load_config
+from gcs.config.schema import MissionConfig
 
 
 @pytest.fixture(scope="session")

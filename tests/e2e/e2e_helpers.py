@@ -5,8 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from gcs.config import MissionConfig, load_config
-
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 
 

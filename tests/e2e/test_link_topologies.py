@@ -7,12 +7,12 @@ import dataclasses
 import socket
 from typing import Any
 
-from gcs.clock import ScaledClock
-from gcs.config import MissionConfig
-from gcs.core import GroundStation
-from gcs.mission_types import Phase
-from gcs.service import run_service
-from gcs.simharness import sim_setups
+from gcs.config.schema import MissionConfig
+from gcs.edge.clock import ScaledClock
+from gcs.edge.service import run_service
+from gcs.lab.harness import sim_setups
+from gcs.mission.types import Phase
+from gcs.station.ground_station import GroundStation
 from vehicle_sim.runner import SimFleet
 
 SPEEDUP = 5.0

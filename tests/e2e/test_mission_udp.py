@@ -10,14 +10,13 @@ from typing import Any
 from e2e_helpers import first, phases_of
 from pymavlink import mavutil
 
-from gcs.cli_mission import sim_config
-from gcs.clock import ScaledClock
-from gcs.config import MissionConfig, SimVehicleConfig
-from gcs.core import GroundStation
-from gcs.mission_types import Phase
-from gcs.outputs import RunOutputs, read_jsonl
-from gcs.service import run_service
-from gcs.simharness import sim_setups
+from gcs.config.schema import MissionConfig, SimVehicleConfig
+from gcs.edge.clock import ScaledClock
+from gcs.edge.outputs import RunOutputs, read_jsonl
+from gcs.edge.service import run_service
+from gcs.lab.harness import sim_config, sim_setups
+from gcs.mission.types import Phase
+from gcs.station.ground_station import GroundStation
 from vehicle_sim.runner import SimFleet
 
 SPEEDUP = 6.0

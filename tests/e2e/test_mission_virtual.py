@@ -7,14 +7,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-
-from gcs.config import MissionConfig
-from gcs.core import GroundStation
-from gcs.mission import LOST_RELEASE_S
-from gcs.simharness import VirtualMission
-from vehicle_sim.faults import Faults
-
 from e2e_helpers import first, phases_of
+
+from gcs.config.schema import MissionConfig
+from gcs.lab.harness import VirtualMission
+from gcs.mission.planner import LOST_RELEASE_S
+from gcs.station.ground_station import GroundStation
+from vehicle_sim.faults import Faults
 
 
 def _run(cfg: MissionConfig, duration_s: float, **kwargs: Any) -> tuple[VirtualMission, list[dict[str, Any]], list[dict[str, Any]]]:

@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from gcs.config import MissionConfig, load_config
-from gcs.experiments import PersistentResult, run_persistent
+from gcs.config.loader import load_config
+from gcs.config.schema import MissionConfig
+from gcs.lab.experiments import PersistentResult, run_persistent
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 SHORT_S = 260.0

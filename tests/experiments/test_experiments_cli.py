@@ -6,12 +6,11 @@ import json
 from pathlib import Path
 
 import pytest
-
-from gcs.__main__ import build_parser, main
-from gcs.cli_demo import default_config_path, expected_mission_s
-from gcs.config import load_config
-
 from conftest import CONFIG_DIR
+
+from gcs.cli.demo import default_config_path, expected_mission_s
+from gcs.cli.main import build_parser, main
+from gcs.config.loader import load_config
 
 
 def test_commands_are_registered() -> None:

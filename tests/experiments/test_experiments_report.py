@@ -15,10 +15,20 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from gcs.config import MissionConfig  # noqa: E402
-from gcs.experiments import SUMMARY_FIELDS, PersistentResult, load_persistent, run_fig4  # noqa: E402
-from gcs.report import (metric_series, snapshot_times, write_comparison, write_fig4_report,  # noqa: E402
-                        write_run_report)
+from gcs.config.schema import MissionConfig  # noqa: E402
+from gcs.lab.experiments import (  # noqa: E402
+    SUMMARY_FIELDS,
+    PersistentResult,
+    load_persistent,
+    run_fig4,
+)
+from gcs.lab.report import (
+    metric_series,
+    snapshot_times,
+    write_comparison,
+    write_fig4_report,
+    write_run_report,
+)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

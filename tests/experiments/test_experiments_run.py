@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from gcs.experiments import SUMMARY_FIELDS, PersistentResult, handovers
-from gcs.outputs import read_jsonl
+from gcs.edge.outputs import read_jsonl
+from gcs.lab.experiments import SUMMARY_FIELDS, PersistentResult, handovers
 
 TWO_DISCS_CEILING = 2 * math.pi / (4.854 * 3.236)  # two disjoint unit discs inside Q
 

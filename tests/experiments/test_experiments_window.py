@@ -7,7 +7,12 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gcs.experiments import CoverageWindow, coverage_in_window, coverage_window, handovers
+from gcs.lab.experiments import (
+    CoverageWindow,
+    coverage_in_window,
+    coverage_window,
+    handovers,
+)
 
 
 def _phase(t: float, sid: int, src: str, dst: str) -> dict[str, Any]:
@@ -69,7 +74,7 @@ def test_handover_pairs_the_exit_with_its_release_and_the_successor_entry() -> N
 def test_a_run_still_being_written_reads_back_as_partial(tmp_path: Any, demo_cfg: Any) -> None:
     import json
 
-    from gcs.experiments import load_persistent
+    from gcs.lab.experiments import load_persistent
 
     events = [e for e in _events() if e["t_s"] < 90.0]
     events += [{"t_s": t, "event": "launch", "system_id": sid} for t, sid in ((1.0, 1), (11.0, 2), (70.0, 3))]

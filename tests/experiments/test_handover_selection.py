@@ -6,8 +6,8 @@ import dataclasses
 
 import pytest
 
-from gcs.config import MissionConfig
-from gcs.experiments import run_persistent
+from gcs.config.schema import MissionConfig
+from gcs.lab.experiments import run_persistent
 
 
 @pytest.mark.parametrize(("config_mode", "asked", "flown"), [

@@ -8,9 +8,10 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from gcs.config import MissionConfig, SimVehicleConfig, load_config
-from gcs.core import GroundStation
-from gcs.simharness import VirtualMission
+from gcs.config.loader import load_config
+from gcs.config.schema import MissionConfig, SimVehicleConfig
+from gcs.lab.harness import VirtualMission
+from gcs.station.ground_station import GroundStation
 from vehicle_sim.faults import Faults
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
 

@@ -8,13 +8,20 @@ import dataclasses
 from pathlib import Path
 
 import pytest
-from fault_helpers import BatteryTamper, Recorded, demo_cfg, run_recorded, short_cfg, tamper_fleet
+from fault_helpers import (
+    BatteryTamper,
+    Recorded,
+    demo_cfg,
+    run_recorded,
+    short_cfg,
+    tamper_fleet,
+)
 
-from gcs.battery import VoltageModel
-from gcs.battery_io import load_voltage_model, save_voltage_model
-from gcs.config import MissionConfig
-from gcs.core import GroundStation
-from gcs.simharness import VirtualMission
+from gcs.battery.files import load_voltage_model, save_voltage_model
+from gcs.battery.model import VoltageModel
+from gcs.config.schema import MissionConfig
+from gcs.lab.harness import VirtualMission
+from gcs.station.ground_station import GroundStation
 
 V_EMPTY_V = 9.9
 NOMINAL_CAPACITY = 0.1

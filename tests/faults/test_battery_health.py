@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from fault_helpers import demo_cfg
 
-from gcs.battery import critical_voltage_v, travel_time_s
-from gcs.battery_health import BatteryHealth, TravelBudget
-from gcs.battery_io import load_voltage_model
+from gcs.battery.budget import critical_voltage_v, travel_time_s
+from gcs.battery.files import load_voltage_model
+from gcs.battery.health import BatteryHealth, TravelBudget
 
 MODEL = load_voltage_model(demo_cfg().battery_model)  # type: ignore[arg-type]
 V_EMPTY_V = 9.9

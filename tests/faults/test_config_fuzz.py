@@ -13,8 +13,8 @@ from typing import Any
 import pytest
 import yaml
 
-from gcs.config import load_config, parse_config
-from gcs.errors import ConfigError
+from gcs.common.errors import ConfigError
+from gcs.config.loader import load_config, parse_config
 
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "demo-3.yaml"
 GARBAGE: list[Any] = [None, "", "x", "udpin:999.1.1.1:99999", -1, 0, 1, 255, 256, -0.0, 1e308, -1e308, 2**70,

@@ -6,12 +6,18 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from fault_helpers import Recorded, demo_cfg, run_recorded, short_cfg, shutdown_after_dockings
+from fault_helpers import (
+    Recorded,
+    demo_cfg,
+    run_recorded,
+    short_cfg,
+    shutdown_after_dockings,
+)
 
-from gcs.config import MissionConfig
-from gcs.core import GroundStation
-from gcs.mission import LOST_RELEASE_S
-from gcs.simharness import VirtualMission
+from gcs.config.schema import MissionConfig
+from gcs.lab.harness import VirtualMission
+from gcs.mission.planner import LOST_RELEASE_S
+from gcs.station.ground_station import GroundStation
 from vehicle_sim.faults import Faults
 
 V_EMPTY_V = 9.9
@@ -131,7 +137,7 @@ def test_a_reboot_in_the_air_renews_streams_reasserts_the_mode_and_keeps_the_mis
 
 
 def test_link_counters_reach_the_status_line(cfg: MissionConfig) -> None:
-    from gcs.status import summary_line
+    from gcs.edge.status import summary_line
 
     station = GroundStation(cfg)
     station.handle_bytes(b"\xfd\x09garbage-not-a-frame", ("x", 1), 0.0)

@@ -11,9 +11,9 @@ import re
 import pytest
 from fault_helpers import demo_cfg
 
-from gcs.fuzzrun import fuzz_service, fuzz_sim
+from gcs.edge.status import summary_line
+from gcs.lab.fuzzrun import fuzz_service, fuzz_sim
 from gcs.mavlink.fuzz import MavlinkFuzzer
-from gcs.status import summary_line
 
 DATAGRAMS = 100_000
 

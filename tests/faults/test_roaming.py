@@ -11,9 +11,9 @@ import yaml
 from fault_helpers import CONFIG_DIR, demo_cfg
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.config import parse_config
-from gcs.core import GroundStation
-from gcs.errors import ConfigError
+from gcs.common.errors import ConfigError
+from gcs.config.loader import parse_config
+from gcs.station.ground_station import GroundStation
 
 
 def _heartbeat(system_id: int) -> bytes:

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from gcs.errors import BatteryModelError
-from gcs.voltage_filter import VoltageFilter, VoltageFilterParams
+from gcs.battery.voltage_filter import VoltageFilter, VoltageFilterParams
+from gcs.common.errors import BatteryModelError
 
 RATE_HZ = 2.0
 

@@ -8,8 +8,8 @@ import tty
 
 import pytest
 
-from gcs.errors import LinkError
-from gcs.link import ConnectionSpec, open_endpoint, parse_connection
+from gcs.common.errors import LinkError
+from gcs.edge.link import ConnectionSpec, open_endpoint, parse_connection
 
 
 @pytest.mark.parametrize(

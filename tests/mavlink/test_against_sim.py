@@ -12,8 +12,7 @@ from typing import Callable
 import numpy as np
 import pytest
 
-from gcs.fleet import Fleet, FleetSnapshot
-from gcs.geo import GeoOrigin
+from gcs.common.geo import GeoOrigin
 from gcs.mavlink.autopilots import (
     MAV_CMD_COMPONENT_ARM_DISARM,
     MAV_CMD_NAV_TAKEOFF,
@@ -24,7 +23,8 @@ from gcs.mavlink.autopilots import (
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandTracker
 from gcs.mavlink.streams import StreamManager, StreamMethod
-from vehicle_sim.faults import PERFECT_LINK, Direction, FaultyChannel, Faults
+from gcs.station.fleet import Fleet, FleetSnapshot
+from vehicle_sim.faults import PERFECT_LINK, Direction, Faults, FaultyChannel
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.vehicle import SimVehicle
 

@@ -7,7 +7,7 @@ import logging
 import pytest
 from mav_helpers import VehicleEncoder, parse
 
-from gcs.errors import CommandError, CommandTimeout
+from gcs.common.errors import CommandError, CommandTimeout
 from gcs.mavlink.autopilots import ARDUPILOT_PROFILE, arm_params
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandState, CommandTracker

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from mav_helpers import PX4, VehicleEncoder
 
-from gcs.fleet import Fleet, VehicleSpec
-from gcs.geo import EARTH_RADIUS_M, GeoOrigin
+from gcs.common.geo import EARTH_RADIUS_M, GeoOrigin
 from gcs.mavlink.autopilots import AutopilotKind, px4_custom_mode
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.messages import LandedState
+from gcs.station.fleet import Fleet, VehicleSpec
 
 ORIGIN = GeoOrigin(47.3977, 8.5456, 488.0)
 SRC_A, SRC_B = ("udp", ("127.0.0.1", 14551)), ("udp", ("127.0.0.1", 14999))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from gcs.errors import ConfigError
-from gcs.geo import EARTH_RADIUS_M, GeoOrigin, latlon_to_ned_m, ned_m_to_latlon
+from gcs.common.errors import ConfigError
+from gcs.common.geo import EARTH_RADIUS_M, GeoOrigin, latlon_to_ned_m, ned_m_to_latlon
 from gcs.mavlink.autopilots import (
     ARDUCOPTER_MODES,
     ARDUPILOT_PROFILE,

@@ -6,7 +6,7 @@ import random
 
 import pytest
 
-from gcs.geo import GeoOrigin, latlon_to_ned_m, latlon_to_ned_m_scalar
+from gcs.common.geo import GeoOrigin, latlon_to_ned_m, latlon_to_ned_m_scalar
 
 
 @pytest.mark.parametrize("seed", range(4))

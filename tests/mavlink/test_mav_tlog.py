@@ -12,8 +12,8 @@ import pytest
 from mav_helpers import VehicleEncoder
 from pymavlink import mavutil
 
+from gcs.edge.tlog import TlogWriter, encode_tlog_record
 from gcs.mavlink.codec import MavlinkCodec
-from gcs.mavlink.tlog import TlogWriter, encode_tlog_record
 
 T0_S = 1_765_000_000.0  # a wall-clock epoch for mission time 0
 

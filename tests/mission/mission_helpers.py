@@ -10,9 +10,19 @@ from typing import Any
 
 import yaml
 
-from gcs.config import MissionConfig, parse_config
-from gcs.mission import (Action, ActionResult, Arm, Disarm, Land, MissionPlanner, Observation,
-                         SetMode, Takeoff)
+from gcs.config.loader import parse_config
+from gcs.config.schema import MissionConfig
+from gcs.mission.planner import (
+    Action,
+    ActionResult,
+    Arm,
+    Disarm,
+    Land,
+    MissionPlanner,
+    Observation,
+    SetMode,
+    Takeoff,
+)
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 

@@ -10,9 +10,9 @@ from typing import Any
 import pytest
 from mission_helpers import CONFIG_DIR, demo_mapping
 
-from gcs.config import build_density, build_region, load_config, parse_config
-from gcs.config_checks import check_connection, segments_cross
-from gcs.errors import ConfigError
+from gcs.common.errors import ConfigError
+from gcs.config.checks import check_connection, segments_cross
+from gcs.config.loader import build_density, build_region, load_config, parse_config
 
 Mut = Callable[[dict[str, Any]], None]
 
@@ -252,7 +252,7 @@ def test_segments_cross() -> None:
 def test_crossing_paths_at_one_altitude_rejected() -> None:
     from types import SimpleNamespace
 
-    from gcs.config_checks import check_fleet_geometry
+    from gcs.config.checks import check_fleet_geometry
 
     a = SimpleNamespace(base_ned_m=(-1.0, 0.0), access_ned_m=(1.0, 2.0), altitude_m=2.0)
     b = SimpleNamespace(base_ned_m=(-1.0, 2.0), access_ned_m=(1.0, 0.0), altitude_m=2.0)

@@ -7,10 +7,11 @@ import math
 import pytest
 from mission_helpers import CONFIG_DIR
 
-from gcs.battery import critical_voltage_v, travel_time_s
-from gcs.battery_io import load_voltage_model
-from gcs.config import MissionConfig, build_region, load_config
-from gcs.config_checks import segments_cross
+from gcs.battery.budget import critical_voltage_v, travel_time_s
+from gcs.battery.files import load_voltage_model
+from gcs.config.checks import segments_cross
+from gcs.config.loader import build_region, load_config
+from gcs.config.schema import MissionConfig
 
 
 @pytest.mark.parametrize("name", ["persistent-7.yaml", "demo-3.yaml"])

@@ -7,10 +7,10 @@ import dataclasses
 import pytest
 from mission_helpers import CONFIG_DIR, FakeFleet, demo_mapping, make_config
 
-from gcs.battery_io import load_voltage_model
-from gcs.config import parse_config
-from gcs.errors import ConfigError
-from gcs.mission import MissionPlanner, Phase
+from gcs.battery.files import load_voltage_model
+from gcs.common.errors import ConfigError
+from gcs.config.loader import parse_config
+from gcs.mission.planner import MissionPlanner, Phase
 
 MODEL = load_voltage_model(CONFIG_DIR / "battery" / "lipo3s-hover.yaml")
 

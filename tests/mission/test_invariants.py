@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcs.invariants import INVARIANTS, InvariantMonitor, decode_outgoing
 from gcs.mavlink.codec import MavlinkCodec
+from gcs.station.invariants import INVARIANTS, InvariantMonitor, decode_outgoing
 
 IDS = [1, 2, 3]
 T = np.array([True, True, True])

@@ -13,13 +13,19 @@ from typing import Any
 import pytest
 from restart_helpers import CONFIG_DIR
 
-from gcs.config import MissionConfig, load_config
-from gcs.core import GroundStation
-from gcs.errors import ConfigError
-from gcs.journal import (MissionJournal, load_journal, resume_mission_time_s, resume_station,
-                         write_json_atomic)
-from gcs.mission_types import Phase
-from gcs.simharness import sim_setups
+from gcs.common.errors import ConfigError
+from gcs.config.loader import load_config
+from gcs.config.schema import MissionConfig
+from gcs.edge.journal import (
+    MissionJournal,
+    load_journal,
+    resume_mission_time_s,
+    resume_station,
+    write_json_atomic,
+)
+from gcs.lab.harness import sim_setups
+from gcs.mission.types import Phase
+from gcs.station.ground_station import GroundStation
 from vehicle_sim.runner import FleetStepper
 
 DT_S = 0.05
@@ -97,7 +103,7 @@ def test_journal_refuses_another_fleet_and_garbage(cfg: MissionConfig, tmp_path:
 
 
 def test_resume_mission_time_counts_the_downtime() -> None:
-    from gcs.journal import JournalRecord
+    from gcs.edge.journal import JournalRecord
 
     record = JournalRecord(t_s=100.0, wall_time_s=5000.0, event_seq=3, writes=2, planner={},
                            station_counters={}, invariants={}, restarts=0)

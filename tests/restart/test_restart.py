@@ -20,11 +20,18 @@ import time
 from pathlib import Path
 
 import pytest
-from restart_helpers import (Listener, free_udp_port, read_events, start, wait_for,
-                             write_fleet_yaml, write_mission_yaml)
+from restart_helpers import (
+    Listener,
+    free_udp_port,
+    read_events,
+    start,
+    wait_for,
+    write_fleet_yaml,
+    write_mission_yaml,
+)
 
-from gcs.config import load_config
-from gcs.journal import load_journal
+from gcs.config.loader import load_config
+from gcs.edge.journal import load_journal
 
 SPEEDUP = 5.0
 HOLD_SPEED_M_S = 0.05

@@ -10,11 +10,15 @@ from typing import Any
 import pytest
 import yaml
 
-from gcs.config import load_config, parse_config
-from gcs.errors import ConfigError
+from gcs.common.errors import ConfigError
+from gcs.config.loader import load_config, parse_config
+from gcs.lab.harness import sim_setups
 from gcs.mavlink.signing import SigningKey
-from gcs.simharness import sim_setups
-from vehicle_sim.fleet_config import FleetConfigError, load_fleet_config, parse_fleet_config
+from vehicle_sim.fleet_config import (
+    FleetConfigError,
+    load_fleet_config,
+    parse_fleet_config,
+)
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 

@@ -8,12 +8,13 @@ import dataclasses
 import os
 from pathlib import Path
 
-from gcs.config import MissionConfig, SigningConfig, load_config
+from gcs.config.loader import load_config
+from gcs.config.schema import MissionConfig, SigningConfig
+from gcs.edge.status import summary_line
+from gcs.lab.harness import VirtualMission, sim_setups
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.signing import SigningKey, verify_frame
-from gcs.mission_types import Phase
-from gcs.simharness import VirtualMission, sim_setups
-from gcs.status import summary_line
+from gcs.mission.types import Phase
 from vehicle_sim.faults import Faults
 from vehicle_sim.params import SigningParams
 

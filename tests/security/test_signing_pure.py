@@ -11,9 +11,18 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.mavlink.codec import MavlinkCodec
-from gcs.mavlink.signing import (MAVLINK_EPOCH_UNIX_S, NEW_STREAM_WINDOW, LinkSigner, ReplayGuard, SigningKey,
-                                 SigningKeyError, sign_frame, signature_fields, timestamp_from_unix_s,
-                                 verify_frame)
+from gcs.mavlink.signing import (
+    MAVLINK_EPOCH_UNIX_S,
+    NEW_STREAM_WINDOW,
+    LinkSigner,
+    ReplayGuard,
+    SigningKey,
+    SigningKeyError,
+    sign_frame,
+    signature_fields,
+    timestamp_from_unix_s,
+    verify_frame,
+)
 from vehicle_sim import signing as simsign
 from vehicle_sim.params import SigningParams
 

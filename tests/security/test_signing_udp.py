@@ -15,15 +15,21 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.cli_mission import sim_config
-from gcs.clock import ScaledClock
-from gcs.config import MissionConfig, SigningConfig, load_config
-from gcs.core import GroundStation
-from gcs.mavlink.signing import SigningKey, sign_frame, signature_fields, timestamp_from_unix_s, verify_frame
-from gcs.mission_types import Phase
-from gcs.outputs import RunOutputs, read_jsonl
-from gcs.service import run_service
-from gcs.simharness import sim_setups
+from gcs.config.loader import load_config
+from gcs.config.schema import MissionConfig, SigningConfig
+from gcs.edge.clock import ScaledClock
+from gcs.edge.outputs import RunOutputs, read_jsonl
+from gcs.edge.service import run_service
+from gcs.lab.harness import sim_config, sim_setups
+from gcs.mavlink.signing import (
+    SigningKey,
+    sign_frame,
+    signature_fields,
+    timestamp_from_unix_s,
+    verify_frame,
+)
+from gcs.mission.types import Phase
+from gcs.station.ground_station import GroundStation
 from vehicle_sim.__main__ import status_line
 from vehicle_sim.params import SigningParams, VehicleParams
 from vehicle_sim.runner import SimFleet, VehicleSetup

@@ -10,7 +10,8 @@ import pytest
 from pymavlink import mavutil
 
 from vehicle_sim.driver import VehicleDriver
-from vehicle_sim.mavframe import FrameEncoder, mavlink as M, new_parser
+from vehicle_sim.mavframe import FrameEncoder, new_parser
+from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import BatteryParams, DynamicsParams, VehicleParams
 from vehicle_sim.vehicle import SimVehicle
 

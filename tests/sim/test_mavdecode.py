@@ -17,7 +17,8 @@ import pytest
 
 from vehicle_sim import vehicle as vehicle_mod
 from vehicle_sim.mavdecode import FAST_MESSAGE_IDS, decode_single
-from vehicle_sim.mavframe import mavlink as M, new_parser
+from vehicle_sim.mavframe import mavlink as M
+from vehicle_sim.mavframe import new_parser
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.vehicle import SimVehicle
 

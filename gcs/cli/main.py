@@ -1,0 +1,43 @@
+"""The ``gcs`` command (also ``python -m gcs``): ``battery fit | run | sim | demo | experiment``.
+
+Each subcommand lives in its own module and registers itself with ``add_parser(subparsers)``;
+this module only assembles them and turns a ``GcsError`` into one line on stderr and exit 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from gcs.cli import battery, demo, mission
+from gcs.common.errors import GcsError
+
+_COMMAND_MODULES = (battery, mission, demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gcs",
+        description="Persistent energy-aware coverage with docking over MAVLink.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module in _COMMAND_MODULES:
+        module.add_parser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except GcsError as exc:
+        print(f"gcs: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+

@@ -1,0 +1,135 @@
+"""``gcs run`` (real autopilots or SITL) and ``gcs sim`` (the bundled fleet over real UDP).
+
+Both journal the mission (``--journal``, default ``<out>/journal.json``; see ``gcs.journal``) and
+with ``--resume`` take a killed mission back from its journal: the planner, cycle counts and
+counters continue, the events log is appended to, and every vehicle is LOST until its telemetry
+arrives (then its mode is re-asserted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import time
+from pathlib import Path
+from typing import Any
+
+from gcs.common.errors import ConfigError
+from gcs.config.loader import load_config
+from gcs.config.schema import MissionConfig
+from gcs.edge.clock import ScaledClock
+from gcs.edge.journal import (
+    MissionJournal,
+    load_journal,
+    resume_mission_time_s,
+    resume_station,
+)
+from gcs.edge.outputs import RunOutputs
+from gcs.edge.service import ServiceResult, make_status_printer, run_service
+from gcs.lab.harness import sim_config
+from gcs.station.ground_station import GroundStation
+
+
+def default_out_dir(kind: str) -> Path:
+    return Path("runs") / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, type=Path, help="mission YAML (see config/)")
+    p.add_argument("--out", type=Path, default=None, help="folder for events.jsonl, metrics.jsonl, telemetry.tlog")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many mission seconds (then bring everyone home)")
+    p.add_argument("--no-live", action="store_true", help="print summary lines instead of the live table")
+    p.add_argument("--journal", type=Path, default=None,
+                   help="mission journal, rewritten atomically after every tick with events (default: <out>/journal.json)")
+    p.add_argument("--resume", action="store_true",
+                   help="take the mission back from the journal (after a crash or kill); needs --out or --journal")
+
+
+def add_parser(subparsers: Any) -> None:
+    run = subparsers.add_parser("run", help="fly a mission on real autopilots or SITL over MAVLink")
+    _add_common(run)
+    run.add_argument("--speedup", type=float, default=1.0,
+                     help="mission time / wall time: only against a sped-up SITL or simulator (default 1: real time)")
+    run.set_defaults(func=cmd_run)
+    sim = subparsers.add_parser("sim", help="fly a mission on the bundled simulated fleet over UDP on 127.0.0.1")
+    _add_common(sim)
+    sim.add_argument("--speedup", type=float, default=None, help="mission time / wall time (default: config sim.speedup)")
+    sim.add_argument("--port", type=int, default=0, help="ground station UDP port on 127.0.0.1 (0: any free port)")
+    sim.set_defaults(func=cmd_sim)
+
+
+async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace, kind: str,
+               before: Any = None) -> ServiceResult:
+    if args.resume and args.out is None and args.journal is None:
+        raise ConfigError("--resume", "needs --out (the earlier run's folder) or --journal")
+    out = args.out or default_out_dir(kind)
+    journal_path = args.journal or out / "journal.json"
+    record = load_journal(journal_path, cfg) if args.resume else None
+    if record is not None:  # the mission clock goes on from the journal, plus the downtime
+        clock = ScaledClock(clock.speedup, start_s=resume_mission_time_s(record, time.time(), clock.speedup))
+    with RunOutputs(out, tlog_offset_s=time.time() - clock.now_s()) as outputs:
+        station = GroundStation(cfg, tlog=outputs.tlog)
+        if record is None:
+            journal = MissionJournal(journal_path)
+        else:
+            journal = MissionJournal.resuming(journal_path, record)
+            resume_station(station, record, clock.now_s(), logged_events=_count_lines(outputs.events_path))
+            print(f"gcs {kind}: resuming from {journal_path} (journaled at t={record.t_s:.1f} s, "
+                  f"now t={clock.now_s():.1f} s)", flush=True)
+        show, close = make_status_printer(station, live=False if args.no_live else None)
+        print(f"gcs {kind}: {len(cfg.vehicles)} vehicles, law {cfg.control.law}, outputs in {out}", flush=True)
+        try:
+            result = await run_service(station, clock, duration_s=args.duration, outputs=outputs, status=show,
+                                       on_endpoints=before, journal=journal)
+        finally:
+            close()
+        c = station.planner.counters()
+        print(f"gcs {kind}: {result.reason} after {result.mission_s:.1f} s mission time; dockings "
+              f"{c['dockings_succeeded']}/{c['dockings_attempted']}, fail-safe {c['failsafe_activations']}, "
+              f"invariant violations {station.invariants.total}", flush=True)
+    return result
+
+
+def _count_lines(path: Path) -> int:
+    with open(path, "rb") as f:
+        return sum(1 for line in f if line.strip())
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    if not args.speedup > 0:
+        raise ConfigError("--speedup", f"must be > 0, got {args.speedup}")
+    result = asyncio.run(_fly(cfg, ScaledClock(args.speedup), args, "run"))
+    return 0 if result.finished or result.reason in ("duration", "stopped") else 1
+
+
+async def fly_simulated(cfg: MissionConfig, args: argparse.Namespace, speedup: float) -> ServiceResult:
+    """The service and the bundled fleet in one event loop, exchanging UDP on 127.0.0.1."""
+    from gcs.lab.harness import sim_setups
+    from vehicle_sim.runner import SimFleet
+
+    clock = ScaledClock(speedup)
+    fleets: list[SimFleet] = []
+
+    def start_fleet(endpoints: list[Any]) -> None:
+        host, port = endpoints[0].local_address
+        fleet = SimFleet(sim_setups(cfg), gcs=("127.0.0.1", port), speedup=speedup, seed=cfg.sim.seed)
+        fleets.append(fleet)
+        task = asyncio.get_running_loop().create_task(fleet.start())
+        fleet_tasks.append(task)
+
+    fleet_tasks: list[asyncio.Task[None]] = []
+    try:
+        return await _fly(cfg, clock, args, "sim", before=start_fleet)
+    finally:
+        for task in fleet_tasks:
+            await task
+        for fleet in fleets:
+            await fleet.stop()
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    cfg = sim_config(load_config(args.config), args.port)
+    speedup = args.speedup if args.speedup is not None else cfg.sim.speedup
+    result = asyncio.run(fly_simulated(cfg, args, speedup))
+    return 0 if result.finished or result.reason in ("duration", "stopped") else 1

@@ -1,0 +1,399 @@
+"""Mission config: frozen dataclasses and ``load_config(path)``, which validates everything before
+anything flies (schema in docs/DESIGN.md; mission frame NED, points are ``(north_m, east_m)``).
+
+Each failure is a :class:`gcs.errors.ConfigError` naming the dotted field (``vehicles[2].access_ned_m``).
+Paths in the file (battery models, density grids) are relative to the config file's directory.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import yaml
+
+from gcs.common.errors import ConfigError, GcsError, GeometryError
+from gcs.config import checks as cc
+
+if TYPE_CHECKING:
+    from gcs.control.density import Density
+    from gcs.control.region import ConvexRegion
+
+from gcs.config.schema import (
+    AUTOPILOTS,
+    DENSITY_KINDS,
+    HANDOVER_MODES,
+    LAWS,
+    SHUTDOWN_MODES,
+    ControlConfig,
+    DensityConfig,
+    GaussianComponent,
+    LinkConfig,
+    MissionConfig,
+    MissionSettings,
+    OriginConfig,
+    Point,
+    RegionConfig,
+    SigningConfig,
+    SimConfig,
+    SimVehicleConfig,
+    VehicleConfig,
+)
+
+TOP_KEYS = ("mission", "region", "origin", "density", "control", "link", "battery_model",
+            "vehicles", "sim")
+
+
+def load_config(path: str | Path) -> MissionConfig:
+    """Read and validate a mission YAML file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError("<file>", f"cannot read config file {p}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError("<file>", f"{p} is not UTF-8 text: {exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError("<file>", f"{p} is not valid YAML: {exc}") from exc
+    return parse_config(data, p.resolve().parent)
+
+
+def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
+    """Validate a parsed YAML mapping; relative paths resolve against ``base_dir``."""
+    base = Path(base_dir)
+    root = cc.Section(mapping, "", TOP_KEYS)
+    control = _parse_control(cc.Section(root.raw("control", {}), "control", _fields(ControlConfig)))
+    link = _parse_link(cc.Section(root.raw("link", {}), "link", _fields(LinkConfig)), base)
+    origin = None
+    if root.has("origin"):
+        sec = cc.Section(root.raw("origin"), "origin", _fields(OriginConfig))
+        origin = OriginConfig(lat_deg=_f(sec.number("lat_deg", ge=-90.0, le=90.0)),
+                              lon_deg=_f(sec.number("lon_deg", ge=-180.0, le=180.0)),
+                              alt_m=_f(sec.number("alt_m", 0.0)))
+    region_cfg = _parse_region(cc.Section(root.raw("region"), "region",
+                                          ("vertices_ned_m", "vertices_latlon_deg")), origin)
+    region = _make_region(region_cfg)
+    density = _parse_density(cc.Section(root.raw("density", {}), "density",
+                                        ("kind", "floor", "components", "file")), base)
+    default_model = _path(root, "battery_model", base, optional=True)
+    vehicles = _parse_vehicles(root, base, region, control, link, default_model, origin)
+    mission = _parse_mission(cc.Section(root.raw("mission"), "mission", _fields(MissionSettings)),
+                             len(vehicles), control)
+    sim = _parse_sim(root, {v.system_id for v in vehicles})
+    cfg = MissionConfig(mission=mission, region=region_cfg, density=density, control=control,
+                        link=link, vehicles=vehicles, sim=sim, origin=origin,
+                        battery_model=default_model, base_dir=base)
+    build_density(cfg)  # a grid that does not load, or a density the core rejects, fails here
+    return cfg
+
+
+def build_region(cfg: MissionConfig) -> ConvexRegion:
+    """The control core's ``ConvexRegion`` for Q."""
+    return _make_region(cfg.region)
+
+
+def build_density(cfg: MissionConfig) -> Density:
+    """The control core's density object for ``cfg.density``."""
+    from gcs.control import density as dens
+
+    d = cfg.density
+    if d.kind == "uniform":
+        return dens.UniformDensity()
+    if d.kind == "gaussian":
+        try:
+            return dens.GaussianMixtureDensity([c.centre_ned_m for c in d.components],
+                                               [c.sigma_m for c in d.components],
+                                               [c.weight for c in d.components], floor=d.floor)
+        except GeometryError as exc:
+            raise ConfigError("density.components", f"density rejected: {exc}") from exc
+    assert d.file is not None
+    try:
+        return dens.GridDensity.from_file(d.file)
+    except (GcsError, OSError, ValueError) as exc:
+        raise ConfigError("density.file", f"cannot load density grid {d.file}: {exc}") from exc
+
+
+# --- sections ----------------------------------------------------------------------------------
+
+def _fields(cls: type) -> tuple[str, ...]:
+    return tuple(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+
+
+def _f(value: float | None) -> float:
+    assert value is not None
+    return value
+
+
+def _i(value: int | None) -> int:
+    assert value is not None
+    return value
+
+
+def _path(sec: cc.Section, key: str, base: Path, optional: bool = False) -> Path | None:
+    value = sec.string(key, None if optional else cc.MISSING, optional=optional)
+    if value is None:
+        return None
+    p = Path(value)
+    p = p if p.is_absolute() else base / p
+    if not p.is_file():
+        raise ConfigError(sec.field(key), f"file '{value}' does not exist (looked for {p}; "
+                                          "paths are relative to the config file's directory)")
+    return p
+
+
+def _parse_control(sec: cc.Section) -> ControlConfig:
+    d = ControlConfig()
+    v_s = _f(sec.number("v_s_v", d.v_s_v, gt=0.0))
+    v_empty = _f(sec.number("v_empty_v", d.v_empty_v, gt=0.0))
+    if not v_empty < v_s:
+        raise ConfigError("control.v_empty_v", f"must be < control.v_s_v ({v_s:g} V), "
+                                               f"got {v_empty:g} V")
+    return ControlConfig(
+        law=str(sec.string("law", d.law, choices=LAWS)),
+        gamma=_f(sec.number("gamma", d.gamma, gt=0.0)),
+        kappa=_f(sec.number("kappa", d.kappa, gt=0.0)),
+        gamma_alpha=_f(sec.number("gamma_alpha", d.gamma_alpha, gt=0.0)),
+        eps=_f(sec.number("eps", d.eps, gt=0.0)),
+        v_s_v=v_s, v_empty_v=v_empty,
+        margin_s=_f(sec.number("margin_s", d.margin_s, ge=0.0)),
+        sensor_radius_m=_f(sec.number("sensor_radius_m", d.sensor_radius_m, gt=0.0)),
+        arrive_radius_m=_f(sec.number("arrive_radius_m", d.arrive_radius_m, gt=0.0)))
+
+
+def _parse_signing(raw: object, base: Path) -> SigningConfig | None:
+    from gcs.mavlink.signing import SigningKey, SigningKeyError
+
+    if raw is None:
+        return None
+    if isinstance(raw, dict) and "key" in raw:
+        raise ConfigError("link.signing.key", "a signing key is never given inline in the config: put "
+                                              "it in a file readable only by you (chmod 600) and set "
+                                              "link.signing.key_file")
+    sec = cc.Section(raw, "link.signing", ("key_file", "require", "link_id"))
+    key_file = _path(sec, "key_file", base)
+    assert key_file is not None
+    try:
+        key = SigningKey.from_file(key_file)
+    except SigningKeyError as exc:
+        raise ConfigError("link.signing.key_file", str(exc)) from None
+    require = sec.raw("require", True)
+    if not isinstance(require, bool):
+        raise ConfigError("link.signing.require", f"expected true or false, got {cc.type_name(require)}")
+    return SigningConfig(key_file=key_file, key=key, require=require,
+                         link_id=_i(sec.integer("link_id", 0, ge=0, le=255)))
+
+
+def _parse_link(sec: cc.Section, base: Path) -> LinkConfig:
+    d = LinkConfig()
+    conn = sec.raw("connection", None)
+    return LinkConfig(
+        signing=_parse_signing(sec.raw("signing", None), base),
+        connection=None if conn is None else cc.check_connection(conn, "link.connection"),
+        gcs_system_id=_i(sec.integer("gcs_system_id", d.gcs_system_id, ge=1, le=255)),
+        heartbeat_timeout_s=_f(sec.number("heartbeat_timeout_s", d.heartbeat_timeout_s, gt=0.0)),
+        telemetry_rate_hz=_f(sec.number("telemetry_rate_hz", d.telemetry_rate_hz, gt=0.0)),
+        command_timeout_s=_f(sec.number("command_timeout_s", d.command_timeout_s, gt=0.0)),
+        command_retries=_i(sec.integer("command_retries", d.command_retries, ge=0)),
+        allow_roaming=_flag(sec, "allow_roaming", d.allow_roaming))
+
+
+def _flag(sec: cc.Section, key: str, default: bool) -> bool:
+    value = sec.raw(key, default)
+    if not isinstance(value, bool):
+        raise ConfigError(sec.field(key), f"expected true or false, got {cc.type_name(value)}")
+    return value
+
+
+def _parse_region(sec: cc.Section, origin: OriginConfig | None) -> RegionConfig:
+    has_ned, has_ll = sec.has("vertices_ned_m"), sec.has("vertices_latlon_deg")
+    if has_ned == has_ll:
+        raise ConfigError("region", "give exactly one of vertices_ned_m or vertices_latlon_deg")
+    if has_ned:
+        return RegionConfig(vertices_ned_m=sec.points("vertices_ned_m"))
+    latlon = sec.points("vertices_latlon_deg")
+    if origin is None:
+        raise ConfigError("origin", "required when region.vertices_latlon_deg is given "
+                                    "(the tangent point of the mission frame)")
+    for i, (lat, lon) in enumerate(latlon):
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+            raise ConfigError(f"region.vertices_latlon_deg[{i}]",
+                              f"expected [lat_deg, lon_deg] in range, got {[lat, lon]}")
+    ned = tuple(cc.latlon_to_ned_m(lat, lon, origin.lat_deg, origin.lon_deg)
+                for lat, lon in latlon)
+    return RegionConfig(vertices_ned_m=ned, vertices_latlon_deg=latlon)
+
+
+def _make_region(region: RegionConfig) -> ConvexRegion:
+    from gcs.control.region import ConvexRegion
+
+    field = "region.vertices_ned_m" if region.vertices_latlon_deg is None \
+        else "region.vertices_latlon_deg"
+    if len(region.vertices_ned_m) < 3:
+        raise ConfigError(field, f"a region needs at least 3 vertices, got "
+                                 f"{len(region.vertices_ned_m)}")
+    try:
+        return ConvexRegion(region.vertices_ned_m)
+    except GeometryError as exc:
+        raise ConfigError(field, f"region is not a usable convex polygon: {exc}") from exc
+
+
+def _parse_density(sec: cc.Section, base: Path) -> DensityConfig:
+    kind = str(sec.string("kind", "uniform", choices=DENSITY_KINDS))
+    allowed = {"uniform": {"kind"}, "gaussian": {"kind", "floor", "components"},
+               "grid": {"kind", "file"}}[kind]
+    for key in sec.data:
+        if key not in allowed:
+            raise ConfigError(sec.field(key), f"not used by density kind '{kind}' "
+                                              f"(allowed: {', '.join(sorted(allowed))})")
+    if kind == "uniform":
+        return DensityConfig()
+    if kind == "grid":
+        return DensityConfig(kind="grid", file=_path(sec, "file", base))
+    comps_raw = sec.raw("components")
+    if not isinstance(comps_raw, list) or not comps_raw:
+        raise ConfigError("density.components",
+                          f"expected a non-empty list of components, got {comps_raw!r}")
+    comps = []
+    for i, item in enumerate(comps_raw):
+        c = cc.Section(item, f"density.components[{i}]", ("centre_ned_m", "sigma_m", "weight"))
+        comps.append(GaussianComponent(centre_ned_m=_pt(c.point("centre_ned_m")),
+                                       sigma_m=_f(c.number("sigma_m", gt=0.0)),
+                                       weight=_f(c.number("weight", 1.0, gt=0.0))))
+    return DensityConfig(kind="gaussian", floor=_f(sec.number("floor", 0.0, ge=0.0)),
+                         components=tuple(comps))
+
+
+def _pt(p: Point | None) -> Point:
+    assert p is not None
+    return p
+
+
+VEHICLE_KEYS = ("system_id", "base_ned_m", "access_ned_m", "base_latlon_deg",
+                "access_latlon_deg", "altitude_m", "speed_limit_m_s", "connection",
+                "battery_model", "autopilot")
+
+
+def _vehicle_point(sec: cc.Section, what: str, origin: OriginConfig | None) -> Point:
+    ned, ll = f"{what}_ned_m", f"{what}_latlon_deg"
+    if sec.has(ned) == sec.has(ll):
+        raise ConfigError(sec.field(ned), f"give exactly one of {ned} or {ll}")
+    if sec.has(ned):
+        return _pt(sec.point(ned))
+    if origin is None:
+        raise ConfigError(sec.field(ll), "needs the top-level origin to convert lat/lon")
+    lat, lon = _pt(sec.point(ll))
+    return cc.latlon_to_ned_m(lat, lon, origin.lat_deg, origin.lon_deg)
+
+
+def _parse_vehicles(root: cc.Section, base: Path, region: Any, control: ControlConfig,
+                    link: LinkConfig, default_model: Path | None,
+                    origin: OriginConfig | None) -> tuple[VehicleConfig, ...]:
+    raw = root.raw("vehicles")
+    if not isinstance(raw, list) or not raw:
+        raise ConfigError("vehicles", f"expected a non-empty list of vehicles, got {raw!r}")
+    models: dict[Path, Any] = {}
+    out: list[VehicleConfig] = []
+    seen_ids: dict[int, str] = {}
+    for i, item in enumerate(raw):
+        path = f"vehicles[{i}]"
+        sec = cc.Section(item, path, VEHICLE_KEYS)
+        sysid = _i(sec.integer("system_id", ge=1, le=255))
+        if sysid in seen_ids:
+            raise ConfigError(sec.field("system_id"),
+                              f"duplicate system id {sysid} (also {seen_ids[sysid]}); "
+                              "each vehicle needs its own")
+        if sysid == link.gcs_system_id:
+            raise ConfigError(sec.field("system_id"), f"system id {sysid} is the ground "
+                                                      "station's (link.gcs_system_id)")
+        seen_ids[sysid] = sec.field("system_id")
+        access = _vehicle_point(sec, "access", origin)
+        base_pt = _vehicle_point(sec, "base", origin)
+        edge = cc.check_access_and_base(region, access, base_pt, path)
+        conn_raw = sec.raw("connection", None)
+        if conn_raw is None and link.connection is None:
+            raise ConfigError(sec.field("connection"),
+                              "no connection: set it here or set link.connection for all vehicles")
+        conn = link.connection if conn_raw is None else cc.check_connection(
+            conn_raw, sec.field("connection"))
+        model_path = _path(sec, "battery_model", base, optional=True) or default_model
+        if model_path is None:
+            raise ConfigError(sec.field("battery_model"), "no battery model: set it here or set "
+                                                          "the top-level battery_model")
+        speed = _f(sec.number("speed_limit_m_s", 1.0, gt=0.0))
+        vehicle = VehicleConfig(
+            system_id=sysid, base_ned_m=base_pt, access_ned_m=access,
+            altitude_m=_f(sec.number("altitude_m", gt=0.0)), speed_limit_m_s=speed,
+            connection=str(conn), battery_model=model_path,
+            autopilot=str(sec.string("autopilot", "arducopter", choices=AUTOPILOTS)),
+            access_edge=edge)
+        if model_path not in models:
+            models[model_path] = _load_model(model_path, sec.field("battery_model"))
+        cc.check_v_crit(vehicle, models[model_path], control, path)
+        out.append(vehicle)
+    cc.check_fleet_geometry(out, control.arrive_radius_m)
+    cc.check_connections_consistent(
+        ([("link.connection", link.connection)] if link.connection else [])
+        + [(f"vehicles[{i}].connection", v.connection) for i, v in enumerate(out)])
+    return tuple(out)
+
+
+def _load_model(path: Path, field: str) -> Any:
+    from gcs.battery.files import load_voltage_model
+
+    try:
+        return load_voltage_model(path)
+    except (GcsError, OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(field, f"battery model {path} does not load: {exc}") from exc
+
+
+def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig) -> MissionSettings:
+    d = MissionSettings(duration_s=None, cycles=None, field_count=n_vehicles)
+    duration = sec.number("duration_s", None, gt=0.0, optional=True)
+    cycles = sec.integer("cycles", None, ge=1, optional=True)
+    if duration is None and cycles is None:
+        raise ConfigError("mission", "set mission.cycles or mission.duration_s (or both); "
+                                     "a mission needs an end")
+    field_count = _i(sec.integer("field_count", n_vehicles, ge=1))
+    if field_count > n_vehicles:
+        raise ConfigError("mission.field_count", f"must be <= the number of vehicles "
+                                                 f"({n_vehicles}), got {field_count}")
+    charged = _f(sec.number("charged_voltage_v", d.charged_voltage_v, gt=0.0))
+    if not charged > control.v_s_v:
+        raise ConfigError("mission.charged_voltage_v", f"must be > control.v_s_v "
+                                                       f"({control.v_s_v:g} V), got {charged:g} V")
+    return MissionSettings(
+        duration_s=duration, cycles=cycles, field_count=field_count,
+        control_rate_hz=_f(sec.number("control_rate_hz", d.control_rate_hz, gt=0.0)),
+        launch_interval_s=_f(sec.number("launch_interval_s", d.launch_interval_s, ge=0.0)),
+        swap_s=_f(sec.number("swap_s", d.swap_s, ge=0.0)),
+        charged_voltage_v=charged,
+        altitude_tolerance_m=_f(sec.number("altitude_tolerance_m", d.altitude_tolerance_m,
+                                           gt=0.0)),
+        action_retries=_i(sec.integer("action_retries", d.action_retries, ge=0)),
+        action_backoff_s=_f(sec.number("action_backoff_s", d.action_backoff_s, ge=0.0)),
+        action_timeout_s=_f(sec.number("action_timeout_s", d.action_timeout_s, gt=0.0)),
+        shutdown=str(sec.string("shutdown", d.shutdown, choices=SHUTDOWN_MODES)),
+        handover=str(sec.string("handover", d.handover, choices=HANDOVER_MODES)))
+
+
+def _parse_sim(root: cc.Section, system_ids: set[int]) -> SimConfig:
+    sec = cc.Section(root.raw("sim", {}), "sim", ("speedup", "seed", "vehicles"))
+    per: dict[int, SimVehicleConfig] = {}
+    raw = sec.raw("vehicles", {}) or {}
+    if not isinstance(raw, Mapping):
+        raise ConfigError("sim.vehicles", f"expected a mapping system_id -> settings, got "
+                                          f"{cc.type_name(raw)}")
+    for key, item in raw.items():
+        path = f"sim.vehicles.{key}"
+        sysid = cc.check_integer(key, path)
+        if sysid not in system_ids:
+            raise ConfigError(path, f"no vehicle has system id {sysid} "
+                                    f"(known: {sorted(system_ids)})")
+        v = cc.Section(item, path, ("capacity_scale", "voltage_bias_v"))
+        per[sysid] = SimVehicleConfig(capacity_scale=_f(v.number("capacity_scale", 1.0, gt=0.0)),
+                                      voltage_bias_v=_f(v.number("voltage_bias_v", 0.0)))
+    return SimConfig(speedup=_f(sec.number("speedup", 1.0, gt=0.0)),
+                     seed=_i(sec.integer("seed", 0)), vehicles=per)

@@ -1,0 +1,163 @@
+"""The mission config as frozen dataclasses (schema in docs/DESIGN.md; mission frame NED,
+points are ``(north_m, east_m)``). Built and validated by ``gcs.config.loader``."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from gcs.mavlink.signing import SigningKey
+
+LAWS = ("paper", "shared-gain", "lloyd")
+AUTOPILOTS = ("arducopter", "px4")
+DENSITY_KINDS = ("uniform", "gaussian", "grid")
+SHUTDOWN_MODES = ("return", "land")
+HANDOVER_MODES = ("reactive", "predictive")
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class MissionSettings:
+    """Mission timing and the scheduler: at most ``field_count`` vehicles in the field.
+
+    ``handover``: 'reactive' (the paper: a standby vehicle is released when a returning one
+    reaches its access point) or 'predictive' (released early, from the battery model, so that it
+    enters Q as the returning one starts to leave; see ``gcs.mission``)."""
+    duration_s: float | None
+    cycles: int | None
+    field_count: int
+    control_rate_hz: float = 10.0
+    launch_interval_s: float = 120.0
+    swap_s: float = 25.0
+    charged_voltage_v: float = 12.0
+    altitude_tolerance_m: float = 0.3
+    action_retries: int = 3
+    action_backoff_s: float = 2.0
+    action_timeout_s: float = 30.0
+    shutdown: str = "return"
+    handover: str = "reactive"
+
+
+@dataclass(frozen=True)
+class OriginConfig:
+    """Mission origin (the tangent point of the NED frame)."""
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class RegionConfig:
+    """Q as NED vertices; ``vertices_latlon_deg`` kept when the file gave lat/lon."""
+    vertices_ned_m: tuple[Point, ...]
+    vertices_latlon_deg: tuple[Point, ...] | None = None
+
+
+@dataclass(frozen=True)
+class GaussianComponent:
+    centre_ned_m: Point
+    sigma_m: float
+    weight: float
+
+
+@dataclass(frozen=True)
+class DensityConfig:
+    """phi on Q: ``uniform``, ``gaussian`` (components + floor) or ``grid`` (a file)."""
+    kind: str = "uniform"
+    floor: float = 0.0
+    components: tuple[GaussianComponent, ...] = ()
+    file: Path | None = None
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """Control-law gains and the energy model's voltages (SPEC §3-§4)."""
+    law: str = "lloyd"
+    gamma: float = 1.0
+    kappa: float = 1.0
+    gamma_alpha: float = 10.0
+    eps: float = 1.0e-3
+    v_s_v: float = 11.0
+    v_empty_v: float = 9.9
+    margin_s: float = 30.0
+    sensor_radius_m: float = 1.0
+    arrive_radius_m: float = 0.1
+
+
+@dataclass(frozen=True)
+class SigningConfig:
+    """MAVLink 2 signing (``link.signing``): the key file (never a key inline; see
+    ``gcs.mavlink.signing`` for its formats and the permission check), whether unsigned telemetry
+    is refused, and the link id we sign with. ``key`` is loaded from the file at validation."""
+    key_file: Path
+    key: SigningKey = field(repr=False, compare=False)
+    require: bool = True
+    link_id: int = 0
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """The shared MAVLink endpoint and link timing; ``signing`` None: frames are not signed.
+
+    ``allow_roaming``: accept a fleet system id from a new source address at any time (vehicles
+    whose radio legitimately changes address); by default such messages are ignored and logged
+    (``link_roaming_rejected``) unless the vehicle was lost first (``gcs.fleet``)."""
+    connection: str | None = None
+    gcs_system_id: int = 255
+    heartbeat_timeout_s: float = 3.0
+    telemetry_rate_hz: float = 10.0
+    command_timeout_s: float = 1.0
+    command_retries: int = 3
+    signing: SigningConfig | None = None
+    allow_roaming: bool = False
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """One vehicle; ``connection`` and ``battery_model`` are resolved (never None)."""
+    system_id: int
+    base_ned_m: Point
+    access_ned_m: Point
+    altitude_m: float
+    speed_limit_m_s: float
+    connection: str
+    battery_model: Path
+    autopilot: str = "arducopter"
+    access_edge: int = 0
+
+
+@dataclass(frozen=True)
+class SimVehicleConfig:
+    capacity_scale: float = 1.0
+    voltage_bias_v: float = 0.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    speedup: float = 1.0
+    seed: int = 0
+    vehicles: Mapping[int, SimVehicleConfig] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    mission: MissionSettings
+    region: RegionConfig
+    density: DensityConfig
+    control: ControlConfig
+    link: LinkConfig
+    vehicles: tuple[VehicleConfig, ...]
+    sim: SimConfig
+    origin: OriginConfig | None = None
+    battery_model: Path | None = None
+    base_dir: Path = Path(".")
+
+    def vehicle(self, system_id: int) -> VehicleConfig:
+        """The vehicle with this system id (KeyError if none)."""
+        for v in self.vehicles:
+            if v.system_id == system_id:
+                return v
+        raise KeyError(system_id)

@@ -1,0 +1,173 @@
+"""The asyncio edge of the ground station: endpoints, the paced control tick, outputs, Ctrl-C.
+
+``run_service`` opens every connection the config names (the link's and any per-vehicle one),
+feeds received bytes to the sans-I/O ``GroundStation`` stamped with the mission clock, ticks it at
+the control rate, routes its datagrams (to the address a vehicle last spoke from; before that, to
+the endpoint the vehicle is configured on), and writes events, metrics, the .tlog and, with a
+``journal`` (``gcs.journal``), the mission journal after every tick that logged events. On a stop
+request (Ctrl-C, SIGTERM or the ``stop`` event) it asks the mission to land or return every
+airborne vehicle and keeps ticking until they are all down (or ``shutdown_grace_s`` passes).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from gcs.edge.clock import ScaledClock
+from gcs.edge.journal import MissionJournal
+from gcs.edge.link import Endpoint, StreamEndpoint, open_endpoint
+from gcs.edge.outputs import RunOutputs
+from gcs.station.ground_station import GroundStation
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ServiceResult:
+    """How a service run ended."""
+
+    mission_s: float
+    finished: bool
+    reason: str
+
+
+async def run_service(
+    station: GroundStation, clock: ScaledClock, *, duration_s: float | None = None,
+    outputs: RunOutputs | None = None, stop: asyncio.Event | None = None, status: Callable[[float], None] | None = None,
+    status_period_s: float = 0.5, shutdown_grace_s: float = 600.0, install_signal_handlers: bool = True,
+    on_endpoints: Callable[[list[Endpoint]], None] | None = None,
+    on_tick: Callable[[float, float], None] | None = None, journal: MissionJournal | None = None,
+) -> ServiceResult:
+    """Fly the mission until it finishes, ``duration_s`` (mission seconds) passes, or a stop.
+
+    ``on_tick(now_s, tick_wall_s)`` is called after every tick with the wall time the tick and
+    its sends took (benchmarks use it).
+    """
+    cfg = station.cfg
+    # Signing timestamps follow the wall clock, its date and its pace whatever the speedup, so
+    # that they keep increasing across a restart of the service.
+    station.signing_unix_s_per_s = 1.0 / clock.speedup
+    station.signing_epoch_unix_s = time.time() - clock.now_s() / clock.speedup
+    stop = stop if stop is not None else asyncio.Event()
+    connections: list[str] = []
+    for conn in [cfg.link.connection] + [v.connection for v in cfg.vehicles]:
+        if conn and conn not in connections:
+            connections.append(conn)
+    vehicle_endpoint = {v.system_id: connections.index(v.connection) for v in cfg.vehicles if v.connection}
+
+    endpoints: list[Endpoint] = []
+    for index, conn in enumerate(connections):
+        def on_bytes(data: bytes, source: tuple[int, object], index: int = index) -> None:
+            try:
+                station.handle_bytes(data, source, clock.now_s(), stream=isinstance(endpoints[index], StreamEndpoint))
+            except Exception:  # a bad datagram must never stop the reader
+                station.counters["handler_errors"] += 1
+                log.exception("handling %d bytes from %r failed", len(data), source)
+        endpoints.append(await open_endpoint(index, conn, on_bytes))
+    if on_endpoints is not None:
+        on_endpoints(endpoints)
+
+    loop = asyncio.get_running_loop()
+    if install_signal_handlers:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, stop.set)
+
+    def write_logs(now_s: float) -> None:
+        if outputs is None and journal is None:
+            return
+        events = station.take_events()
+        if outputs is not None:
+            outputs.write_events(events)
+            outputs.write_metrics(station.take_metrics())
+        if journal is not None and events:  # after the events log: the journal never runs ahead of it
+            journal.write(station, now_s, time.time(), len(events))
+
+    def flush(now_s: float) -> None:
+        for data, system_id in station.take_outbox():
+            if system_id is None:
+                for endpoint in endpoints:
+                    endpoint.send_default(data)
+                continue
+            source = station.route(system_id)
+            if source is not None:
+                endpoints[source[0]].send(data, source[1])  # type: ignore[index]
+            elif system_id in vehicle_endpoint:
+                endpoints[vehicle_endpoint[system_id]].send_default(data)
+        write_logs(now_s)
+
+    period_s = 1.0 / cfg.mission.control_rate_hz
+    start_s = clock.now_s()
+    station.start(start_s)
+    next_tick_s, next_status_s = start_s, start_s
+    reason, shutdown_at_s = "finished", None
+    try:
+        while True:
+            now_s = clock.now_s()
+            if stop.is_set() and shutdown_at_s is None:
+                shutdown_at_s = now_s
+                reason = "stopped"
+                station.request_shutdown(now_s)
+                log.info("stop requested at t=%.1f s: bringing every airborne vehicle down", now_s)
+            if duration_s is not None and shutdown_at_s is None and now_s - start_s >= duration_s:
+                shutdown_at_s, reason = now_s, "duration"
+                station.request_shutdown(now_s, "return")
+            started = time.perf_counter()
+            station.tick(now_s)
+            flush(now_s)
+            if on_tick is not None:
+                on_tick(now_s, time.perf_counter() - started)
+            if status is not None and now_s >= next_status_s:
+                status(now_s)
+                next_status_s = now_s + status_period_s
+            if station.finished:
+                break
+            if shutdown_at_s is not None and now_s - shutdown_at_s > shutdown_grace_s:
+                reason = "shutdown grace exceeded"
+                break
+            next_tick_s += period_s
+            if next_tick_s < clock.now_s() - 10 * period_s:  # far behind: skip, don't burst
+                next_tick_s = clock.now_s()
+            await clock.sleep_until(next_tick_s)
+    finally:
+        if install_signal_handlers:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.remove_signal_handler(sig)
+        for endpoint in endpoints:
+            endpoint.close()
+        write_logs(clock.now_s())
+    return ServiceResult(clock.now_s() - start_s, station.finished, reason)
+
+
+def make_status_printer(station: GroundStation, live: bool | None = None) -> tuple[Callable[[float], None], Callable[[], None]]:
+    """A status callback and its closer: a rich live table on a terminal, else a summary line per ~10 s."""
+    from gcs.edge.status import render_status, summary_line
+
+    if live is None:
+        live = sys.stdout.isatty()
+    if live:
+        from rich.live import Live
+
+        view = Live(refresh_per_second=4, transient=False)
+        view.start()
+
+        def show(now_s: float) -> None:
+            view.update(render_status(station, now_s))
+
+        return show, view.stop
+    state = {"next_s": -1e9}
+
+    def line(now_s: float) -> None:
+        if now_s >= state["next_s"]:
+            print(summary_line(station, now_s), flush=True)
+            state["next_s"] = now_s + 10.0
+
+    return line, lambda: None

@@ -1,0 +1,453 @@
+"""One vehicle's mission state machine (pure; driven by ``gcs.mission.MissionPlanner``).
+
+A phase may run a short step program (actions such as arm/takeoff/land and waits such as "climb"
+or "touchdown"); each action waits for its :class:`ActionResult`, failures are retried with
+exponential backoff, and an exhausted retry budget faults the vehicle on the ground or lands it
+in the air. Once the program is done, the phase's own logic decides the next phase.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+from gcs.config.schema import VehicleConfig
+from gcs.mission.types import (
+    FIELD_PHASES,
+    FLYING_PHASES,
+    GROUND_PHASES,
+    Action,
+    ActionResult,
+    Arm,
+    Disarm,
+    Land,
+    Observation,
+    PendingAction,
+    Phase,
+    SetMode,
+    Takeoff,
+    action_kind,
+    alpha_of,
+)
+
+if TYPE_CHECKING:
+    from gcs.mission.planner import MissionPlanner
+
+LAUNCH_STEPS = {"arducopter": ("mode", "arm", "takeoff", "climb"),
+                "px4": ("arm", "takeoff", "climb", "mode")}
+"""ArduPilot: GUIDED before arming; PX4: AUTO takeoff, then OFFBOARD once setpoints stream."""
+LAND_STEPS = ("land", "touchdown", "disarm", "disarmed")
+WAIT_STEPS = frozenset({"climb", "touchdown", "disarmed"})
+
+
+class VehicleMission:
+    """One vehicle's phase, step program, pending action and counters (serialisable)."""
+
+    def __init__(self, cfg: VehicleConfig) -> None:
+        self.cfg = cfg
+        self.phase = Phase.STANDBY
+        self.resume_phase: Phase | None = None
+        self.phase_since_s = 0.0
+        self.steps: tuple[str, ...] = ()
+        self.step = 0
+        self.step_since_s = 0.0
+        self.attempts = 0
+        self.retry_at_s = 0.0
+        self.pending: PendingAction | None = None
+        self.exit_leg = "to_base"
+        self.returning = False
+        self.cycles_done = 0
+        self.standby_since_s = 0.0
+        self.swap_saw_low = False
+        self.reason = ""
+        self.slots_freed = 0
+        self.seen = False
+        self.flew = False
+        self.launch_s = 0.0
+        self.replaced = False
+        """A standby vehicle was released early (predictive hand-over) to take this one's slot."""
+        self.lost_since_s = 0.0
+        """When the link was last lost (LOST keeps the phase's own timers)."""
+        self.cover_ref: tuple[float, float] | None = None
+        """(t_s, voltage_v) when this sortie entered COVER: the baseline of its discharge rate."""
+        self.obs = Observation(system_id=cfg.system_id, alive=False)
+
+    @property
+    def system_id(self) -> int:
+        return self.cfg.system_id
+
+    # ----------------------------------------------------------------- queries
+    def airborne(self, settings_tol_m: float) -> bool:
+        """Best knowledge of whether the vehicle is in the air."""
+        if self.obs.landed is not None:
+            return not self.obs.landed
+        return self.obs.altitude_m is not None and self.obs.altitude_m > settings_tol_m
+
+    def goal_ned_m(self) -> tuple[float, float] | None:
+        """The point a transit or hold phase flies to (None for the laws' own targets)."""
+        if self.phase == Phase.TRANSIT_IN:
+            return self.cfg.access_ned_m
+        if self.phase == Phase.EXIT:
+            return self.cfg.access_ned_m if self.exit_leg == "to_access" else self.cfg.base_ned_m
+        if self.phase == Phase.LAUNCH:
+            return self.cfg.base_ned_m
+        return None
+
+    def streaming(self) -> bool:
+        """Whether the vehicle must get setpoints (ArduPilot: not while its takeoff runs)."""
+        if self.phase in FLYING_PHASES:
+            return True
+        if self.phase == Phase.LAUNCH and self.cfg.autopilot == "px4":
+            return self.step > self.steps.index("takeoff")
+        return False
+
+    def _dist_m(self, point: tuple[float, float]) -> float:
+        pos = self.obs.position_ned_m
+        return math.inf if pos is None else math.dist(pos, point)
+
+    # ----------------------------------------------------------------- transitions
+    def set_phase(self, phase: Phase, now_s: float, reason: str, plan: MissionPlanner,
+                  steps: tuple[str, ...] = ()) -> None:
+        old = self.resume_phase if self.phase == Phase.LOST else self.phase
+        if phase != Phase.LOST and old in FIELD_PHASES and phase not in FIELD_PHASES \
+                and not plan.ending:
+            self.slots_freed += 1
+        plan.event(now_s, "phase", self.system_id, {"from": self.phase.value, "to": phase.value,
+                                                    "reason": reason})
+        if phase != Phase.LOST:
+            self.resume_phase = None
+        self.phase, self.phase_since_s, self.reason = phase, now_s, reason
+        self.start_program(steps, now_s)
+        if phase == Phase.STANDBY:
+            self.standby_since_s = now_s
+        if phase == Phase.COVER and old == Phase.TRANSIT_IN:
+            plan.entry_s[self.system_id] = now_s - self.launch_s
+            v = self.obs.voltage_v
+            self.cover_ref = None if v is None else (now_s, v)
+        if phase == Phase.SWAP:  # landed on a depleted pack: a high voltage later is a fresh one
+            v = self.obs.voltage_v
+            self.swap_saw_low = v is not None and v < plan.settings.charged_voltage_v
+
+    def start_program(self, steps: tuple[str, ...], now_s: float) -> None:
+        self.steps, self.step, self.step_since_s = steps, 0, now_s
+        self.attempts, self.retry_at_s, self.pending = 0, now_s, None
+
+    def launch(self, now_s: float, plan: MissionPlanner, why: str) -> None:
+        plan.launches += 1
+        self.launch_s, self.replaced, self.cover_ref = now_s, False, None
+        plan.event(now_s, "launch", self.system_id, {"why": why, "cycle": self.cycles_done + 1})
+        self.set_phase(Phase.LAUNCH, now_s, why, plan, LAUNCH_STEPS[self.cfg.autopilot])
+
+    def go_exit(self, now_s: float, reason: str, plan: MissionPlanner, leg: str) -> None:
+        self.exit_leg = leg
+        if leg == "to_base":
+            plan.dockings_attempted += 1
+            plan.event(now_s, "docking_attempted", self.system_id, {"reason": reason})
+        if self.phase == Phase.EXIT:  # x_E reached on the way home: only the leg changes
+            plan.event(now_s, "exit_leg", self.system_id, {"leg": leg, "reason": reason})
+            return
+        self.set_phase(Phase.EXIT, now_s, reason, plan)
+
+    def go_land(self, now_s: float, reason: str, plan: MissionPlanner) -> None:
+        self.set_phase(Phase.LAND, now_s, reason, plan, LAND_STEPS)
+
+    # ----------------------------------------------------------------- results
+    def handle_result(self, result: ActionResult, now_s: float, plan: MissionPlanner) -> None:
+        if self.pending is None or result.action_id != self.pending.action_id:
+            plan.event(now_s, "stale_result", self.system_id, {"action_id": result.action_id})
+            return
+        kind = self.pending.kind
+        self.pending = None
+        if result.ok:
+            plan.event(now_s, "action_ok", self.system_id, {"action": kind})
+            self.step, self.step_since_s, self.attempts = self.step + 1, now_s, 0
+        else:
+            self._fail(now_s, f"{kind} failed: {result.reason}", plan)
+
+    def _fail(self, now_s: float, reason: str, plan: MissionPlanner) -> None:
+        """Retry with exponential backoff; after the last retry, hand over to ``_exhausted``."""
+        s = plan.settings
+        self.attempts += 1
+        plan.event(now_s, "action_failed", self.system_id,
+                   {"reason": reason, "attempt": self.attempts, "phase": self.phase.value})
+        if self.steps and self.steps[self.step] in WAIT_STEPS and self.step > 0:
+            self.step -= 1  # a wait that timed out: resend the action that should have done it
+        if self.attempts <= s.action_retries:
+            self.retry_at_s = now_s + s.action_backoff_s * 2.0 ** (self.attempts - 1)
+            return
+        self._exhausted(now_s, reason, plan)
+
+    def _exhausted(self, now_s: float, reason: str, plan: MissionPlanner) -> None:
+        s = plan.settings
+        plan.event(now_s, "fault", self.system_id, {"reason": reason, "phase": self.phase.value})
+        if self.phase == Phase.LAUNCH:
+            if self.airborne(s.altitude_tolerance_m):
+                self.go_land(now_s, f"launch aborted: {reason}", plan)
+            else:
+                self.set_phase(Phase.FAULTED, now_s, reason, plan, ("disarm",))
+        elif self.phase == Phase.LAND and self.steps[self.step] in ("disarm", "disarmed") \
+                and self.obs.landed:
+            self.set_phase(Phase.FAULTED, now_s, f"landed but {reason}", plan)
+        elif self.phase == Phase.LAND:  # never abandon a flying vehicle: keep trying to land
+            self.attempts = s.action_retries
+            self.retry_at_s = now_s + s.action_backoff_s * 2.0 ** s.action_retries
+        elif self.phase in FLYING_PHASES:
+            self.go_land(now_s, reason, plan)
+        else:  # FAULTED's best-effort disarm: give up quietly
+            self.start_program((), now_s)
+
+    # ----------------------------------------------------------------- the tick
+    def update(self, now_s: float, obs: Observation | None, plan: MissionPlanner) -> list[Action]:
+        if obs is not None:
+            self.obs = obs
+            self.seen = self.seen or obs.alive
+        if not self.obs.alive:
+            if self.phase != Phase.LOST and (self.seen or self.phase not in GROUND_PHASES):
+                self._enter_lost(now_s, plan)
+            return []
+        if self.phase == Phase.LOST:
+            self._recover(now_s, plan)
+        if plan.ending and self.phase == Phase.LAUNCH:
+            self.go_land(now_s, f"mission ending ({plan.end_reason}): launch aborted", plan)
+        actions = self._run_program(now_s, plan)
+        if self.pending is None and self.step >= len(self.steps):
+            self._advance(now_s, plan)
+        return actions
+
+    def _enter_lost(self, now_s: float, plan: MissionPlanner) -> None:
+        """Overlay LOST: the phase's timers stay (a swap goes on), actions in flight are void."""
+        plan.event(now_s, "lost", self.system_id, {"phase": self.phase.value})
+        plan.event(now_s, "phase", self.system_id, {"from": self.phase.value,
+                                                    "to": Phase.LOST.value, "reason": "link down"})
+        self.resume_phase, self.phase, self.reason = self.phase, Phase.LOST, "link down"
+        self.lost_since_s = now_s
+        self.pending, self.retry_at_s = None, now_s
+
+    def _recover(self, now_s: float, plan: MissionPlanner) -> None:
+        """Back from LOST: resume the previous phase unless the vehicle changed meanwhile."""
+        prev = self.resume_phase or Phase.STANDBY
+        tol = plan.settings.altitude_tolerance_m
+        plan.event(now_s, "recovered", self.system_id, {"phase": prev.value})
+        near_base = self._dist_m(self.cfg.base_ned_m) <= plan.swap_radius_m
+        if prev in GROUND_PHASES:
+            if self.obs.armed:
+                self.set_phase(Phase.FAULTED, now_s, "armed while lost though it was docked", plan)
+            else:  # keep the swap timer and the standby queue position (a swap may reboot it)
+                plan.event(now_s, "phase", self.system_id, {"from": Phase.LOST.value,
+                                                            "to": prev.value,
+                                                            "reason": "link back"})
+                self.phase, self.resume_phase, self.reason = prev, None, "link back"
+        elif prev in FLYING_PHASES and not self.airborne(tol):
+            if near_base:
+                self.go_land(now_s, "landed at base while lost", plan)
+            else:
+                self.set_phase(Phase.FAULTED, now_s, "landed away from base while lost", plan)
+        elif prev == Phase.LAUNCH:
+            self.set_phase(prev, now_s, "link back: launch resumed", plan,
+                           LAUNCH_STEPS[self.cfg.autopilot])
+        elif prev == Phase.LAND:
+            self.go_land(now_s, "link back: landing resumed", plan)
+        else:
+            self.set_phase(prev, now_s, "link back: mode re-asserted", plan, ("mode",))
+
+    def handle_reboot(self, now_s: float, plan: MissionPlanner) -> None:
+        """Autopilot rebooted: keep the phase, void the action in flight, redo what the phase needs.
+
+        In the air a reboot leaves GUIDED/OFFBOARD for a hold mode: the mode is re-asserted
+        (setpoints keep streaming, as PX4 requires). A launch or landing program restarts (its
+        steps skip what is already done); a ground phase needs nothing."""
+        phase = self.resume_phase if self.phase == Phase.LOST else self.phase
+        plan.event(now_s, "reboot", self.system_id, {"phase": phase.value if phase else None})
+        if self.phase == Phase.LOST:
+            return  # _recover re-asserts the mode when the link comes back
+        if self.phase in FLYING_PHASES:
+            self.start_program(("mode",), now_s)
+            plan.event(now_s, "mode_reasserted", self.system_id, {"phase": self.phase.value})
+        elif self.phase == Phase.LAUNCH:
+            self.start_program(LAUNCH_STEPS[self.cfg.autopilot], now_s)
+        elif self.phase == Phase.LAND:
+            self.start_program(LAND_STEPS, now_s)
+
+    def _run_program(self, now_s: float, plan: MissionPlanner) -> list[Action]:
+        s = plan.settings
+        while self.pending is None and self.step < len(self.steps):
+            name = self.steps[self.step]
+            if name in WAIT_STEPS:
+                if not self._wait_done(name, plan):
+                    if now_s - self.step_since_s > s.action_timeout_s:
+                        self._fail(now_s, f"{name} not reached in {s.action_timeout_s:g} s", plan)
+                    return []
+                self.step, self.step_since_s, self.attempts = self.step + 1, now_s, 0
+                continue
+            if self._skip(name, plan):
+                self.step, self.step_since_s = self.step + 1, now_s
+                continue
+            if now_s < self.retry_at_s:
+                return []
+            return [self._send(name, now_s, plan)]
+        if self.pending is not None and now_s - self.pending.sent_s > s.action_timeout_s:
+            kind = self.pending.kind
+            self.pending = None
+            self._fail(now_s, f"{kind}: no result in {s.action_timeout_s:g} s", plan)
+        return []
+
+    def _wait_done(self, name: str, plan: MissionPlanner) -> bool:
+        o, tol = self.obs, plan.settings.altitude_tolerance_m
+        if name == "climb":
+            return o.altitude_m is not None and o.altitude_m >= self.cfg.altitude_m - tol
+        if name == "touchdown":
+            return bool(o.landed) if o.landed is not None else \
+                (o.altitude_m is not None and o.altitude_m <= tol)
+        return o.armed is False
+
+    def _skip(self, name: str, plan: MissionPlanner) -> bool:
+        o = self.obs
+        return ((name == "arm" and o.armed is True)
+                or (name == "disarm" and o.armed is False)
+                or (name == "takeoff" and self.airborne(plan.settings.altitude_tolerance_m))
+                or (name == "land" and o.landed is True))
+
+    def _send(self, name: str, now_s: float, plan: MissionPlanner) -> Action:
+        aid, sid = plan.next_action_id(), self.system_id
+        action: Action
+        if name == "mode":
+            action = SetMode(sid, "guided", aid)
+        elif name == "arm":
+            action = Arm(sid, aid)
+        elif name == "takeoff":
+            action = Takeoff(sid, self.cfg.altitude_m, aid)
+        elif name == "land":
+            action = Land(sid, aid)
+        else:
+            action = Disarm(sid, aid)
+        self.pending = PendingAction(aid, name, now_s)
+        plan.event(now_s, "action", sid, {"action": action_kind(action), "action_id": aid})
+        return action
+
+    def _advance(self, now_s: float, plan: MissionPlanner) -> None:
+        """Phase logic once the step program (if any) has completed."""
+        o, ctl, s = self.obs, plan.cfg.control, plan.settings
+        arrive = ctl.arrive_radius_m
+        low = o.switched_to_docking or (o.v_crit_v is not None and o.voltage_v is not None
+                                        and o.voltage_v <= o.v_crit_v)
+        if self.phase == Phase.LAUNCH:
+            if plan.ending:
+                self.go_land(now_s, f"mission ending ({plan.end_reason})", plan)
+            else:
+                self.flew = True
+                self.set_phase(Phase.TRANSIT_IN, now_s, "at altitude", plan)
+        elif self.phase == Phase.TRANSIT_IN:
+            if plan.ending and plan.end_mode == "land":
+                self.go_land(now_s, "shutdown: land in place", plan)
+            elif plan.ending or low:
+                self.go_exit(now_s, "mission ending" if plan.ending else "low voltage", plan,
+                             "to_base")
+            elif self._dist_m(self.cfg.access_ned_m) <= arrive:
+                self.set_phase(Phase.COVER, now_s, "reached access point", plan)
+        elif self.phase == Phase.COVER:
+            self._advance_cover(now_s, plan, low)
+        elif self.phase == Phase.FAILSAFE:
+            if plan.ending and plan.end_mode == "land":
+                self.go_land(now_s, "shutdown: land in place", plan)
+            elif self._dist_m(self.cfg.access_ned_m) <= arrive:
+                self.go_exit(now_s, "fail-safe reached access point", plan, "to_base")
+        elif self.phase == Phase.EXIT:
+            if plan.ending and plan.end_mode == "land":
+                self.go_land(now_s, "shutdown: land in place", plan)
+            elif self.exit_leg == "to_access" and self._dist_m(self.cfg.access_ned_m) <= arrive:
+                self.go_exit(now_s, "reached access point", plan, "to_base")
+            elif self.exit_leg == "to_base" and self._dist_m(self.cfg.base_ned_m) <= arrive:
+                self.go_land(now_s, "reached base station", plan)
+        elif self.phase == Phase.LAND:
+            self._landed(now_s, plan)
+        elif self.phase == Phase.SWAP:
+            v = o.voltage_v
+            if v is not None and v < s.charged_voltage_v:
+                self.swap_saw_low = True
+            fresh = v is not None and v >= s.charged_voltage_v and (
+                self.swap_saw_low or now_s - self.phase_since_s >= s.swap_s)
+            if fresh:
+                plan.swaps += 1
+                plan.event(now_s, "swap", self.system_id, {"voltage_v": v})
+                if s.cycles is not None and self.cycles_done >= s.cycles:
+                    self.set_phase(Phase.DONE, now_s, f"flew its {self.cycles_done} cycles", plan)
+                else:
+                    self.set_phase(Phase.STANDBY, now_s, "fresh pack", plan)
+
+    def _advance_cover(self, now_s: float, plan: MissionPlanner, low: bool) -> None:
+        o, ctl = self.obs, plan.cfg.control
+        if plan.ending:
+            if plan.end_mode == "land":
+                self.go_land(now_s, "shutdown: land in place", plan)
+            else:
+                self.go_exit(now_s, f"mission ending ({plan.end_reason})", plan, "to_access")
+            return
+        if low:
+            plan.failsafe_activations += 1
+            plan.event(now_s, "failsafe", self.system_id,
+                       {"voltage_v": o.voltage_v, "v_crit_v": o.v_crit_v})
+            self.set_phase(Phase.FAILSAFE, now_s, "v <= v_crit", plan)
+            return
+        alpha = o.alpha if o.alpha is not None and math.isfinite(o.alpha) else (
+            1.0 if o.voltage_v is None else alpha_of(o.voltage_v, ctl.v_s_v, ctl.gamma_alpha))
+        if (alpha < 0.5) != self.returning:
+            self.returning = alpha < 0.5
+            plan.event(now_s, "returning" if self.returning else "covering", self.system_id,
+                       {"alpha": alpha, "voltage_v": o.voltage_v})
+        if self.returning and self._dist_m(self.cfg.access_ned_m) <= ctl.arrive_radius_m:
+            self.returning = False
+            self.go_exit(now_s, "returned to access point", plan, "to_base")
+
+    def _landed(self, now_s: float, plan: MissionPlanner) -> None:
+        flew, self.flew = self.flew, False
+        self.cycles_done += int(flew)
+        if self._dist_m(self.cfg.base_ned_m) <= plan.swap_radius_m:
+            if flew:
+                plan.dockings_succeeded += 1
+                plan.event(now_s, "docking_succeeded", self.system_id, {"cycles_done": self.cycles_done})
+            self.set_phase(Phase.SWAP, now_s, "landed and disarmed at base", plan)
+        else:
+            self.set_phase(Phase.DONE, now_s, "landed away from base", plan)
+
+    # ----------------------------------------------------------------- state
+    def to_dict(self) -> dict[str, Any]:
+        o = self.obs
+        return {
+            "system_id": self.system_id, "phase": self.phase.value,
+            "resume_phase": None if self.resume_phase is None else self.resume_phase.value,
+            "phase_since_s": self.phase_since_s, "steps": list(self.steps), "step": self.step,
+            "step_since_s": self.step_since_s, "attempts": self.attempts,
+            "retry_at_s": self.retry_at_s,
+            "pending": None if self.pending is None else self.pending.to_dict(),
+            "exit_leg": self.exit_leg, "returning": self.returning,
+            "cycles_done": self.cycles_done, "standby_since_s": self.standby_since_s,
+            "swap_saw_low": self.swap_saw_low, "reason": self.reason,
+            "slots_freed": self.slots_freed, "seen": self.seen, "flew": self.flew,
+            "launch_s": self.launch_s, "replaced": self.replaced, "lost_since_s": self.lost_since_s,
+            "cover_ref": None if self.cover_ref is None else list(self.cover_ref),
+            "obs": {"alive": o.alive, "position_ned_m": None if o.position_ned_m is None
+                    else list(o.position_ned_m), "altitude_m": o.altitude_m, "armed": o.armed,
+                    "landed": o.landed, "voltage_v": o.voltage_v, "v_crit_v": o.v_crit_v,
+                    "alpha": o.alpha, "switched_to_docking": o.switched_to_docking},
+        }
+
+    @classmethod
+    def from_dict(cls, cfg: VehicleConfig, data: dict[str, Any]) -> VehicleMission:
+        vm = cls(cfg)
+        vm.phase = Phase(data["phase"])
+        vm.resume_phase = None if data["resume_phase"] is None else Phase(data["resume_phase"])
+        for key in ("phase_since_s", "step", "step_since_s", "attempts", "retry_at_s",
+                    "exit_leg", "returning", "cycles_done", "standby_since_s", "swap_saw_low",
+                    "reason", "slots_freed", "seen", "flew"):
+            setattr(vm, key, data[key])
+        vm.launch_s, vm.replaced = data.get("launch_s", 0.0), data.get("replaced", False)
+        vm.lost_since_s = data.get("lost_since_s", 0.0)
+        ref = data.get("cover_ref")
+        vm.cover_ref = None if ref is None else (float(ref[0]), float(ref[1]))
+        vm.steps = tuple(data["steps"])
+        vm.pending = None if data["pending"] is None else PendingAction(**data["pending"])
+        o = dict(data["obs"])
+        pos = o.pop("position_ned_m")
+        vm.obs = Observation(system_id=cfg.system_id,
+                             position_ned_m=None if pos is None else (pos[0], pos[1]), **o)
+        return vm

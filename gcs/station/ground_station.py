@@ -1,0 +1,533 @@
+"""The ground station, sans-I/O: bytes and time in, bytes out. Wiring only.
+
+``GroundStation`` joins the MAVLink layer (codec, command tracker, stream manager), the fleet
+telemetry, the mission state machine and the control core. The edge (``gcs.service`` over real
+sockets, ``gcs.simharness`` in virtual time) calls:
+
+- ``handle_bytes(data, source, now_s)`` for every datagram or stream chunk received;
+- ``tick(now_s)`` at the control rate: watchdog, heartbeat, stream requests, command timeouts,
+  snapshot -> control step -> mission update -> actions -> setpoints (nothing waits for an ack);
+- ``take_outbox()`` -> ``[(datagram, system_id | None)]`` to send (None: every endpoint's peers),
+  routed with ``route(system_id)``;
+- ``take_events()`` / ``take_metrics()`` for the events log and the metrics file.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Hashable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.battery.budget import FleetCriticalVoltage
+from gcs.battery.files import load_voltage_model
+from gcs.battery.health import BatteryHealth, TravelBudget
+from gcs.battery.model import VoltageModel
+from gcs.common.geo import GeoOrigin
+from gcs.config.loader import build_density, build_region
+from gcs.config.schema import MissionConfig
+from gcs.control import (
+    ControlInputs,
+    ControlParams,
+    ControlStep,
+    compute_step,
+    coverage_quality,
+    goto_velocity_scalar,
+)
+from gcs.mavlink.autopilots import AutopilotKind, arm_params, profile_for
+from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
+from gcs.mavlink.commands import CommandHandle, CommandTracker
+from gcs.mavlink.messages import CommandAck, Heartbeat
+from gcs.mavlink.signing import LinkSigner
+from gcs.mavlink.streams import StreamManager
+from gcs.mission.planner import (
+    ActionResult,
+    Arm,
+    Disarm,
+    Land,
+    MissionPlanner,
+    Observation,
+    SetMode,
+    Takeoff,
+)
+from gcs.mission.types import FLYING_PHASES, GROUND_PHASES, Action
+from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
+from gcs.station.invariants import SETPOINT_TIMEOUT_S, InvariantMonitor
+
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+
+HEARTBEAT_PERIOD_S = 1.0
+DEFAULT_SIGNING_EPOCH_UNIX_S = 1_767_225_600.0
+"""Unix time at mission time 0 for signing timestamps in virtual runs (2026-01-01T00:00:00Z, as
+``vehicle_sim.signing``); ``gcs.service`` sets the wall clock's date and pace (``signing_epoch_unix_s``,
+``signing_unix_s_per_s``), so that timestamps keep increasing across a restart at any speedup."""
+ALTITUDE_GAIN_1_S = 1.0
+"""Proportional gain of the altitude hold: climb rate (m/s) per metre of altitude error."""
+MAX_CLIMB_M_S = 0.5
+DEFAULT_ORIGIN = GeoOrigin(0.0, 0.0, 0.0)
+LAND_SPEED_M_S = 0.5
+DISARM_S = 2.0
+"""Landing budget at x_B (descent at the autopilots' default land speed, then touchdown and disarm)."""
+
+
+class TlogSink(Protocol):
+    def write_datagram(self, datagram: bytes, timestamp_s: float) -> None: ...
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """One commanded velocity, kept for the invariants and the latency figures."""
+
+    system_id: int
+    t_s: float
+    vel_ned_m_s: tuple[float, float, float]
+
+
+class GroundStation:
+    """The whole ground side for one mission; see the module docstring for the call pattern."""
+
+    def __init__(self, cfg: MissionConfig, tlog: TlogSink | None = None, tlog_offset_s: float = 0.0,
+                 metrics_period_s: float = 1.0) -> None:
+        self.cfg = cfg
+        self.codec = MavlinkCodec(src_system=cfg.link.gcs_system_id)
+        sig = cfg.link.signing
+        self.signing = None if sig is None else LinkSigner(sig.key, link_id=sig.link_id, require=sig.require)
+        """MAVLink 2 signing of everything sent and received (None: off, and no cost)."""
+        self.signing_epoch_unix_s = DEFAULT_SIGNING_EPOCH_UNIX_S
+        self.signing_unix_s_per_s = 1.0
+        """Signing time = ``signing_epoch_unix_s + now_s * signing_unix_s_per_s`` (Unix seconds)."""
+        self.tlog, self.tlog_offset_s = tlog, tlog_offset_s
+        self.region = build_region(cfg)
+        self.density = build_density(cfg)
+        ctl = cfg.control
+        self.params = ControlParams(law=ctl.law, gamma=ctl.gamma, kappa=ctl.kappa,  # type: ignore[arg-type]
+                                    gamma_alpha=ctl.gamma_alpha, v_s_v=ctl.v_s_v, eps=ctl.eps)
+        origin = cfg.origin
+        self.origin = DEFAULT_ORIGIN if origin is None else GeoOrigin(origin.lat_deg, origin.lon_deg, origin.alt_m)
+        # Without a geodetic origin, each vehicle's EKF origin is taken to be its base station.
+        specs = [VehicleSpec(v.system_id, None if origin is not None else (v.base_ned_m[0], v.base_ned_m[1], 0.0))
+                 for v in cfg.vehicles]
+        self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
+                           allow_roaming=cfg.link.allow_roaming)
+        self.commands = CommandTracker(self.codec)
+        rate = cfg.link.telemetry_rate_hz
+        # only the position message the fleet reads comes at the telemetry rate (GLOBAL_POSITION_INT
+        # with a geodetic origin, else LOCAL_POSITION_NED); the other at 1 Hz, for the logs
+        global_rate, local_rate = (rate, min(rate, 1.0)) if origin is not None else (min(rate, 1.0), rate)
+        self.streams = StreamManager(self.codec, self.commands,
+                                     rates_hz={33: global_rate, 32: local_rate, 147: 2.0, 1: 1.0, 245: 1.0},
+                                     heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
+                                     command_timeout_s=cfg.link.command_timeout_s)
+        self.planner = MissionPlanner(cfg)
+
+        self.system_ids = np.array([v.system_id for v in cfg.vehicles], dtype=np.int64)
+        self.cfg_ids = frozenset(int(s) for s in self.system_ids)
+        self.access_ned_m = np.array([v.access_ned_m for v in cfg.vehicles], dtype=float)
+        self.base_ned_m = np.array([v.base_ned_m for v in cfg.vehicles], dtype=float)
+        self.speed_limit_m_s = np.array([v.speed_limit_m_s for v in cfg.vehicles], dtype=float)
+        models: dict[Path, VoltageModel] = {}
+        for v in cfg.vehicles:
+            if v.battery_model not in models:
+                models[v.battery_model] = load_voltage_model(v.battery_model)
+        self.models = [models[v.battery_model] for v in cfg.vehicles]
+        self._model_groups = [(m, np.array([i for i, mv in enumerate(self.models) if mv is m]))
+                              for m in models.values()]
+        ctl = cfg.control
+        self._v_crit_groups = [(idx, FleetCriticalVoltage(
+            model, ctl.v_empty_v, self.access_ned_m[idx], self.base_ned_m[idx], ctl.kappa,
+            self.speed_limit_m_s[idx], ctl.arrive_radius_m, ctl.margin_s)) for model, idx in self._model_groups]
+        self._slope_volts = np.full(len(self.models), np.nan)
+        """The voltages the cached model slopes ``_slopes`` are of (NaN: none yet)."""
+        self._slopes = np.zeros(len(self.models))
+        self._rows_cache: tuple[NDArray[np.int64], NDArray[np.intp]] | None = None
+        self._system_id_list = [int(s) for s in self.system_ids]
+
+        landing_s = np.array([v.altitude_m / LAND_SPEED_M_S + DISARM_S for v in cfg.vehicles])
+        self.health = BatteryHealth(self.system_ids, self.models, cfg.control.v_empty_v, TravelBudget(
+            self.access_ned_m, self.base_ned_m, cfg.control.kappa, self.speed_limit_m_s, cfg.control.arrive_radius_m,
+            landing_s))
+        """Model-rate ratios (battery model disagreement), the scaled v_crit, the sensor-bias bound."""
+
+        self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
+        self._outbox: list[tuple[bytes, int | None]] = []
+        self._actions: dict[int, tuple[Action, CommandHandle]] = {}
+        self._events: list[dict[str, Any]] = []
+        self._metrics: list[dict[str, Any]] = []
+        self.metrics_period_s = metrics_period_s
+        self._next_heartbeat_s = -math.inf
+        self._next_metrics_s = -math.inf
+        self.started = False
+        self.last_step: ControlStep | None = None
+        self.last_metrics: dict[str, Any] | None = None
+        self.last_snapshot: FleetSnapshot | None = None
+        self.last_setpoint_s: dict[int, float] = {}
+        self.first_setpoint_s: dict[int, float] = {}
+        self.counters: Counter[str] = Counter()
+        self.min_air_voltage_v = math.inf
+        self.max_setpoint_speed_m_s = 0.0
+        self.invariants = InvariantMonitor(self.system_ids, self.speed_limit_m_s,
+                                           [SETPOINT_TIMEOUT_S[v.autopilot] for v in cfg.vehicles],
+                                           cfg.control.v_empty_v)
+        self._tick_s = 0.0
+        """Mission time of the latest tick (when its outbox leaves)."""
+
+    # ----------------------------------------------------------------- input
+    def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> None:
+        """Decode a datagram (or, with ``stream``, a chunk of a byte stream) and fold it in."""
+        if stream:
+            decoder = self._decoders.setdefault(source, MavlinkStreamDecoder(self.codec))
+            frames = decoder.feed(data)
+        else:
+            frames = self.codec.decode_frames(data)
+        self.counters["datagrams_in"] += 1
+        if self.signing is not None:
+            frames = self._authenticated(frames, source, now_s)
+        for frame in frames:
+            if self.tlog is not None:
+                self.tlog.write_datagram(frame.raw, self.tlog_offset_s + now_s)
+            message = frame.message
+            if not self.fleet.apply(message, source, now_s):
+                continue
+            if isinstance(message, (CommandAck, Heartbeat)):
+                self.commands.handle_message(message, now_s)
+            self.streams.handle_message(message, now_s)
+
+    # ----------------------------------------------------------------- the tick
+    def start(self, now_s: float) -> None:
+        """Start the mission clock (the first launch becomes due)."""
+        self.planner.start(now_s)
+        self.started = True
+
+    def tick(self, now_s: float) -> None:
+        """One control tick at mission time ``now_s``."""
+        self.fleet.watchdog(now_s)  # its events come out of take_events() with the others
+        for event in self.fleet.take_events():
+            self._event(event.t_s, f"link_{event.kind}", event.system_id, {"detail": event.detail} if event.detail else {})
+            if event.kind == "reboot" and event.system_id in self.cfg_ids:
+                self.planner.handle_reboot(event.system_id, now_s)
+        if now_s >= self._next_heartbeat_s:
+            self._outbox.append((self.codec.encode_heartbeat(), None))
+            self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+        self.streams.poll(now_s)
+        self.commands.poll(now_s)
+
+        snap = self.fleet.snapshot(now_s)
+        self.last_snapshot = snap
+        rows = self._rows(snap)
+        snap = self._battery_health(snap, rows, now_s)
+        view = self.planner.control_view()
+        alive = snap.alive[rows] & snap.has_position[rows]
+        pos = np.where(np.isfinite(snap.positions_ned_m[rows]), snap.positions_ned_m[rows], self.base_ned_m)
+        volts = snap.voltages_v[rows]
+        volts_ok = np.where(np.isfinite(volts), volts, self.cfg.control.v_s_v + 10.0)
+        v_crit = self.health.scale_v_crit(self._critical_voltages(pos), pos, self.cfg.control.margin_s)
+        slopes = self._voltage_slopes(volts_ok, snap.voltage_slopes_v_s[rows])
+        covering = view.covering & alive & np.isfinite(volts)
+        docking = view.docking & alive
+        step = compute_step(ControlInputs(
+            positions_ned_m=pos, voltages_v=volts_ok, voltage_slopes_v_s=slopes,
+            access_points_ned_m=self.access_ned_m, covering=covering, docking=docking,
+            v_crit_v=np.nan_to_num(v_crit, nan=-1.0),  # unknown position: not covering anyway
+            speed_limit_m_s=self.speed_limit_m_s, region=self.region, density=self.density), self.params)
+        self.last_step = step
+
+        if self.started:
+            observations = self._observations(snap, rows, step, v_crit)
+            for action in self.planner.update(now_s, observations):
+                self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
+        for record in self.planner.drain_events():
+            if record["event"] == "mission_end":
+                record["invariants"] = self.invariants.summary()
+            self._events.append(record)
+
+        view = self.planner.control_view()
+        self._send_setpoints(now_s, view, step, pos, snap, rows, alive)
+        self._tick_s = now_s
+        airborne = ~snap.landed[rows] & (snap.heartbeat_age_s[rows] < math.inf)
+        for violation in self.invariants.check_tick(now_s, snap.alive[rows], airborne, snap.voltages_v[rows],
+                                                    view.streaming):
+            self._events.append(violation.to_event())
+        if now_s >= self._next_metrics_s:
+            self._next_metrics_s = now_s + self.metrics_period_s
+            self.last_metrics = self._metrics_row(now_s, snap, rows, step, v_crit)
+            self.last_metrics["violations"] = self.invariants.total
+            self._metrics.append(self.last_metrics)
+
+    # ----------------------------------------------------------------- pieces of the tick
+    def _index(self, system_id: int) -> int:
+        return int(np.flatnonzero(self.system_ids == system_id)[0])
+
+    def _critical_voltages(self, pos: NDArray[np.float64]) -> NDArray[np.float64]:
+        """v_crit (eq 24) per vehicle from its position (``gcs.battery.vehicle_critical_voltage_v``)."""
+        if len(self._v_crit_groups) == 1:
+            return self._v_crit_groups[0][1](pos)
+        v_crit = np.empty(len(self.system_ids))
+        for idx, v_crit_of in self._v_crit_groups:
+            v_crit[idx] = v_crit_of(pos[idx])
+        return v_crit
+
+    def _voltage_slopes(self, volts: NDArray[np.float64], filtered: NDArray[np.float64]) -> NDArray[np.float64]:
+        """dv/dt from the battery model, F'(F^-1(v)); the filtered estimate where the model has none.
+
+        The model slope is elementwise in v, so it is recomputed only for the vehicles whose voltage
+        changed since the last tick (telemetry is 2 Hz, the tick 10 Hz)."""
+        changed = volts != self._slope_volts
+        if changed.any():
+            slopes = self._slopes
+            models = self.models
+            for i in np.flatnonzero(changed).tolist():
+                # the scalar path gives the array path's bits (tests/battery/test_battery_scalar_path)
+                slopes[i] = models[i].slope_v_s(float(volts[i]))
+            self._slope_volts = volts.copy()
+        slopes = self._slopes
+        if np.isfinite(slopes).all():
+            return slopes.copy()
+        return np.where(np.isfinite(slopes), slopes, np.nan_to_num(filtered, nan=0.0))
+
+    def _battery_health(self, snap: FleetSnapshot, rows: NDArray[np.intp], now_s: float) -> FleetSnapshot:
+        """Bias-corrected voltages in the snapshot; model-rate ratios and the bias bound updated."""
+        health = self.health
+        for i, vm in enumerate(self.planner.vehicles):
+            r = int(rows[i])
+            if vm.phase in GROUND_PHASES and not snap.armed[r] and snap.landed[r]:
+                battery = self.fleet.records[int(self.system_ids[i])].battery
+                if battery is not None and battery.cells_measured:
+                    health.observe_rest(i, float(snap.voltages_v[r]), len(battery.cell_voltages_v), now_s)
+        if health.bias_v.any():
+            volts = snap.voltages_v.copy()
+            volts[rows] = health.correct(snap.voltages_v[rows])
+            snap = replace(snap, voltages_v=volts)
+        flying = np.array([vm.phase in FLYING_PHASES for vm in self.planner.vehicles], dtype=bool)
+        health.update(snap.vehicle_time_s[rows], snap.voltages_v[rows], flying, now_s)
+        self._events.extend(health.take_events())
+        return snap
+
+    def _rows(self, snap: FleetSnapshot) -> NDArray[np.intp]:
+        """Snapshot row of each configured vehicle (recomputed only when the fleet's ids change)."""
+        cached = self._rows_cache
+        if cached is None or not np.array_equal(cached[0], snap.system_ids):
+            rows = np.array([snap.index_of(s) for s in self._system_id_list], dtype=np.intp)
+            cached = self._rows_cache = (snap.system_ids.copy(), rows)
+        return cached[1].copy()
+
+    def _observations(self, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
+                      v_crit: NDArray[np.float64]) -> list[Observation]:
+        """What the mission machine sees of each configured vehicle (as :meth:`_observation`, in one
+        pass over plain Python values)."""
+        has_pos = snap.has_position[rows].tolist()
+        positions = snap.positions_ned_m[rows].tolist()
+        altitudes = snap.altitude_m[rows].tolist()
+        heard = (snap.heartbeat_age_s[rows] < math.inf).tolist()
+        armed, landed = snap.armed[rows].tolist(), snap.landed[rows].tolist()
+        alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
+        v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
+        switched = step.switched_to_docking.tolist()
+        isfinite = math.isfinite
+        out = []
+        for i, system_id in enumerate(self._system_id_list):
+            volt, alt, vc = volts[i], altitudes[i], v_crits[i]
+            volt_known = isfinite(volt)
+            out.append(Observation(
+                system_id=system_id, alive=alive[i],
+                position_ned_m=tuple(positions[i]) if has_pos[i] else None,  # type: ignore[arg-type]
+                altitude_m=alt if isfinite(alt) else None,
+                armed=armed[i] if heard[i] else None, landed=landed[i] if heard[i] else None,
+                voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
+                alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i]))
+        return out
+
+    def _observation(self, i: int, snap: FleetSnapshot, r: int, step: ControlStep,
+                     v_crit: NDArray[np.float64]) -> Observation:
+        has_pos = bool(snap.has_position[r])
+        volt = float(snap.voltages_v[r])
+        return Observation(
+            system_id=int(self.system_ids[i]), alive=bool(snap.alive[r]),
+            position_ned_m=tuple(map(float, snap.positions_ned_m[r])) if has_pos else None,  # type: ignore[arg-type]
+            altitude_m=float(snap.altitude_m[r]) if math.isfinite(snap.altitude_m[r]) else None,
+            armed=bool(snap.armed[r]) if snap.heartbeat_age_s[r] < math.inf else None,
+            landed=bool(snap.landed[r]) if snap.heartbeat_age_s[r] < math.inf else None,
+            voltage_v=volt if math.isfinite(volt) else None,
+            v_crit_v=float(v_crit[i]) if math.isfinite(v_crit[i]) else None,
+            alpha=float(step.alpha[i]) if math.isfinite(volt) else None,
+            switched_to_docking=bool(step.switched_to_docking[i]))
+
+    def _execute(self, action: Action, snap: FleetSnapshot, r: int, now_s: float) -> None:
+        """Turn a mission action into an acknowledged command."""
+        kind = snap.autopilot_kinds[r]
+        if kind is AutopilotKind.UNKNOWN:
+            kind = AutopilotKind.PX4 if self.cfg.vehicle(action.system_id).autopilot == "px4" else AutopilotKind.ARDUPILOT
+        profile = profile_for(kind)
+        if isinstance(action, Arm):
+            cmd, params = MAV_CMD_COMPONENT_ARM_DISARM, arm_params(True)
+        elif isinstance(action, Disarm):
+            cmd, params = MAV_CMD_COMPONENT_ARM_DISARM, arm_params(False)
+        elif isinstance(action, SetMode):
+            cmd, params = MAV_CMD_DO_SET_MODE, profile.set_mode_params(profile.guided_mode)
+        elif isinstance(action, Takeoff):
+            home_amsl = self.origin.alt_m
+            cmd, params = MAV_CMD_NAV_TAKEOFF, profile.takeoff_params(action.altitude_m, home_amsl)
+        elif isinstance(action, Land):
+            cmd, params = MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0)
+        else:  # pragma: no cover - the action union is closed
+            raise TypeError(f"unknown action {action!r}")
+
+        def done(handle: CommandHandle, action: Action = action) -> None:
+            self._actions.pop(action.action_id, None)
+            reason = "" if handle.error is None else str(handle.error)
+            self.planner.handle_result(ActionResult(action.action_id, action.system_id, handle.accepted, reason),
+                                       handle.completed_s if handle.completed_s is not None else now_s)
+            if handle.error is not None:
+                self._event(now_s, "command_failed", action.system_id, {"command": handle.name, "error": reason})
+
+        handle = self.commands.submit(action.system_id, cmd, params, now_s, timeout_s=self.cfg.link.command_timeout_s,
+                                      retries=self.cfg.link.command_retries, on_done=done)
+        if not handle.done:
+            self._actions[action.action_id] = (action, handle)
+
+    def _send_setpoints(self, now_s: float, view: Any, step: ControlStep, pos: NDArray[np.float64],
+                        snap: FleetSnapshot, rows: NDArray[np.intp], alive: NDArray[np.bool_]) -> None:
+        """One velocity setpoint to every streaming, live vehicle: the control law's where it is
+        active, else the bounded go-to law toward its goal (or hold); climb toward its altitude.
+
+        A loop over plain floats: a handful of vehicles, where numpy's per-call cost dominates."""
+        send = np.flatnonzero(view.streaming & snap.alive[rows])
+        if not send.size:
+            return
+        kappa = self.cfg.control.kappa
+        time_boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
+        encode, outbox, last, first = (self.codec.encode_velocity_setpoint, self._outbox, self.last_setpoint_s,
+                                       self.first_setpoint_s)
+        fastest = self.max_setpoint_speed_m_s
+        law = (view.covering | view.docking) & alive
+        velocities, goals, limits = step.velocities_ned_m_s, view.goal_ned_m, self.speed_limit_m_s
+        alts, targets_m, ids = snap.altitude_m[rows], view.altitude_m, self.system_ids
+        isfinite = math.isfinite
+        for i in send.tolist():
+            if not alive[i]:
+                north = east = 0.0
+            elif law[i]:
+                north, east = velocities[i].tolist()
+            else:
+                # toward the goal; a coordinate without a goal is held
+                p_n, p_e = pos[i].tolist()
+                g_n, g_e = goals[i].tolist()
+                north, east = goto_velocity_scalar((p_n, p_e), (g_n if isfinite(g_n) else p_n,
+                                                   g_e if isfinite(g_e) else p_e), kappa, float(limits[i]))
+            target_m, alt = float(targets_m[i]), float(alts[i])
+            up = min(max(ALTITUDE_GAIN_1_S * (target_m - (alt if isfinite(alt) else target_m)), -MAX_CLIMB_M_S),
+                     MAX_CLIMB_M_S)
+            sysid = int(ids[i])
+            outbox.append((encode(sysid, (north, east, -up), time_boot_ms), sysid))
+            last[sysid] = now_s
+            first.setdefault(sysid, now_s)
+            fastest = max(fastest, math.hypot(north, east))
+        self.max_setpoint_speed_m_s = fastest
+        self.counters["setpoints"] += int(send.size)
+
+    def _metrics_row(self, now_s: float, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
+                     v_crit: NDArray[np.float64]) -> dict[str, Any]:
+        phases = [vm.phase for vm in self.planner.vehicles]
+        flying = np.array([p in FLYING_PHASES for p in phases]) & snap.has_position[rows]
+        centres = snap.positions_ned_m[rows][flying]
+        cq = coverage_quality(centres, self.cfg.control.sensor_radius_m, self.region) if len(centres) else 0.0
+        volts = snap.voltages_v[rows]
+        airborne = flying & np.isfinite(volts)
+        if np.any(airborne):
+            self.min_air_voltage_v = min(self.min_air_voltage_v, float(np.min(volts[airborne])))
+        return {
+            "t_s": round(now_s, 3), "coverage": cq, "e_c": step.e_c, "e_d": step.e_d,
+            "vehicles": [
+                {"system_id": int(s), "phase": p.value, "voltage_v": _num(volts[i]), "v_crit_v": _num(v_crit[i]),
+                 "alpha": _num(step.alpha[i]), "north_m": _num(snap.positions_ned_m[rows[i], 0]),
+                 "east_m": _num(snap.positions_ned_m[rows[i], 1]), "alive": bool(snap.alive[rows[i]])}
+                for i, (s, p) in enumerate(zip(self.system_ids, phases))],
+        }
+
+    # ----------------------------------------------------------------- output
+    def route(self, system_id: int) -> Hashable | None:
+        """Where a vehicle last spoke from (None: not heard yet)."""
+        record = self.fleet.records.get(system_id)
+        return None if record is None else record.source
+
+    def take_outbox(self) -> list[tuple[bytes, int | None]]:
+        """Datagrams to send, each with its vehicle's system id (None: broadcast)."""
+        out = self._outbox
+        out += [(data, sysid) for sysid, data in self.commands.take_outbox()]
+        out += [(data, sysid) for sysid, data in self.streams.take_outbox()]
+        self._outbox = []
+        for violation in self.invariants.check_outgoing(self._tick_s, out):
+            self._events.append(violation.to_event())
+        if self.signing is not None:
+            out = self._sign_outbox(out)
+        return out
+
+    def take_events(self) -> list[dict[str, Any]]:
+        out, self._events = self._events, []
+        return out
+
+    def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
+        """The frames that pass signing; each rejection is counted and recorded as an event."""
+        signing = self.signing
+        assert signing is not None
+        unix_s = self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s
+        kept = []
+        for frame in frames:
+            reason = signing.authenticate(frame.raw, unix_s)
+            if reason is None:
+                kept.append(frame)
+                continue
+            self.counters["signing_rejected"] += 1
+            self.counters[f"signing_{reason}"] += 1
+            self._event(now_s, "signing_rejected", frame.message.system_id,
+                        {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
+                         "count": self.counters[f"signing_{reason}"]})
+        return kept
+
+    def _sign_outbox(self, out: list[tuple[bytes, int | None]]) -> list[tuple[bytes, int | None]]:
+        """Every datagram (one frame each) signed, stamped at the latest tick's time."""
+        signing = self.signing
+        assert signing is not None
+        unix_s = self.signing_epoch_unix_s + self._tick_s * self.signing_unix_s_per_s
+        signed = signing.sign_all([data for data, _ in out], unix_s)
+        return [(data, sysid) for data, (_, sysid) in zip(signed, out)]
+
+    def take_metrics(self) -> list[dict[str, Any]]:
+        out, self._metrics = self._metrics, []
+        return out
+
+    def request_shutdown(self, now_s: float, mode: str | None = None) -> None:
+        """Land or return every airborne vehicle (mission.shutdown by default)."""
+        self.planner.request_shutdown(now_s, mode)
+
+    @property
+    def finished(self) -> bool:
+        return self.planner.finished
+
+    def status_rows(self) -> list[dict[str, Any]]:
+        """One row per vehicle for the live status view."""
+        rows = self.planner.status()
+        for row in rows:
+            rec = self.fleet.records[row["system_id"]]
+            row["mode"] = rec.heartbeat.mode_name if rec.heartbeat is not None else ""
+            row["armed"] = bool(rec.heartbeat.armed) if rec.heartbeat is not None else False
+            row.update(self.health.status(self._index(row["system_id"])))
+        return rows
+
+    def _event(self, t_s: float, kind: str, system_id: int | None, detail: dict[str, Any]) -> None:
+        record: dict[str, Any] = {"t_s": t_s, "event": kind}
+        if system_id is not None:
+            record["system_id"] = system_id
+        record.update(detail)
+        self._events.append(record)
+
+
+def _num(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
