@@ -29,7 +29,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from vehicle_sim.params import VehicleParams  # noqa: E402
-from vehicle_sim.runner import SimFleet, VehicleSetup, VirtualFleet  # noqa: E402
+from vehicle_sim.fleet import VehicleSetup  # noqa: E402
+from vehicle_sim.runner import SimFleet, VirtualFleet  # noqa: E402
 
 TELEMETRY_HZ = 10.0
 TELEMETRY_IDS = (1, 32, 33, 147, 245)

@@ -124,3 +124,69 @@ def test_importing_the_pure_core_loads_no_io_modules() -> None:
             f"print(','.join(m for m in {banned!r} if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == ""
+
+
+# ---- vehicle_sim ---------------------------------------------------------------------------------
+SIM = ROOT / "vehicle_sim"
+SIM_PHYSICS_MAY_IMPORT = {"__future__", "math", "random", "dataclasses", "enum", "typing"}
+"""All the simulator's physics imports besides ``vehicle_sim.params`` and itself: no MAVLink, no
+pymavlink, no sockets, no asyncio, no clocks."""
+SIM_IO = {"socket", "asyncio", "selectors", "select", "subprocess", "threading", "time", "signal"}
+SIM_IO_OWNERS = {"runner.py": {"asyncio", "time"}, "clock.py": {"asyncio", "time"}, "__main__.py": {"asyncio", "time"}}
+"""The simulator's I/O edge and what each part of it uses: sockets and pacing (runner), the real and
+scaled clocks (clock), the CLI. Everything else in vehicle_sim is sans-I/O."""
+SIM_FLOORS = ("physics", "autopilot", "telemetry", "vehicle", "fleet", "runner", "__main__")
+"""The simulator's own floors, bottom first: a module imports none above its own."""
+
+
+def _sim_floor(name: str) -> str | None:
+    """Floor of a vehicle_sim file (relative path) or module (dotted), None if it has none."""
+    parts = name.removesuffix(".py").replace("/", ".").split(".")
+    if parts[0] == "vehicle_sim":
+        parts = parts[1:]
+    return parts[0] if parts and parts[0] in SIM_FLOORS else None
+
+
+def test_sim_physics_imports_only_arithmetic_and_params() -> None:
+    files = sorted((SIM / "physics").rglob("*.py"))
+    assert {p.name for p in files} >= {"__init__.py", "dynamics.py", "battery.py"}
+    for path in files:
+        for line, module in _imports(path):
+            where = f"{path.relative_to(ROOT)}:{line} imports {module}"
+            if module.startswith("vehicle_sim."):
+                assert module == "vehicle_sim.params" or module.startswith("vehicle_sim.physics"), where
+            else:
+                assert module.split(".")[0] in SIM_PHYSICS_MAY_IMPORT, where
+
+
+def test_only_the_sim_runner_clock_and_cli_do_io() -> None:
+    for path in sorted(SIM.rglob("*.py")):
+        rel = str(path.relative_to(SIM))
+        tops = {module.split(".")[0] for _, module in _imports(path)}
+        if rel in SIM_IO_OWNERS:
+            assert SIM_IO_OWNERS[rel] <= tops, f"vehicle_sim/{rel} no longer uses {SIM_IO_OWNERS[rel] - tops}"
+            continue
+        assert not tops & SIM_IO, f"vehicle_sim/{rel} imports {sorted(tops & SIM_IO)}"
+
+
+def test_sim_modules_import_no_floor_above_their_own() -> None:
+    seen = set()
+    for path in sorted(SIM.rglob("*.py")):
+        floor = _sim_floor(str(path.relative_to(ROOT)))
+        if floor is None:
+            continue
+        seen.add(floor)
+        for line, module in _imports(path):
+            target = _sim_floor(module) if module.startswith("vehicle_sim.") else None
+            assert target is None or SIM_FLOORS.index(target) <= SIM_FLOORS.index(floor), \
+                f"{path.relative_to(ROOT)}:{line} ({floor}) imports {module} ({target})"
+    assert seen == set(SIM_FLOORS)
+
+
+def test_importing_the_sim_core_loads_no_io_modules() -> None:
+    banned = ("asyncio", "socket", "selectors", "yaml")
+    code = ("import sys\n"
+            "import vehicle_sim.fleet, vehicle_sim.vehicle, vehicle_sim.telemetry, vehicle_sim.autopilot.commands\n"
+            f"print(','.join(m for m in {banned!r} if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == ""

@@ -1,8 +1,6 @@
-"""Running simulated vehicles: the only module with sockets and pacing.
+"""Running simulated vehicles: the only module with sockets and pacing (clocks: `clock`).
 
-- `FleetStepper`: sans-I/O. Holds the vehicles and their two fault channels each; `deliver()`
-  offers a datagram from the ground side, `step(now_s)` hands each vehicle what has arrived,
-  advances it to `now_s` and returns what reaches the ground side, as `(system_id, datagram)`.
+It drives the sans-I/O `fleet.FleetStepper` (vehicles and their fault channels):
 - `VirtualFleet` / `run_virtual()`: a `FleetStepper` on a `VirtualClock`, lockstep, no sockets;
   the same seed gives the same bytes.
 - `SimFleet`: asyncio UDP endpoints and a pacing loop on a real or scaled clock. Two modes:
@@ -21,20 +19,26 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-import random
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any
 
 from vehicle_sim.clock import Clock, ScaledClock, VirtualClock
-from vehicle_sim.faults import PERFECT_LINK, Direction, Faults, FaultyChannel
+from vehicle_sim.fleet import (
+    FleetStepper,
+    VehicleFactory,
+    VehicleSetup,
+    as_setups,
+    setups_from_config,
+)
 from vehicle_sim.fleet_config import FleetConfig, load_fleet_config
+from vehicle_sim.params import VehicleParams
+from vehicle_sim.vehicle import SimVehicle
 
-if TYPE_CHECKING:
-    from vehicle_sim.params import VehicleParams
-    from vehicle_sim.vehicle import SimVehicle
+__all__ = ["MAX_CATCHUP_TICKS", "MAX_LEARNED_PEERS", "MIN_REAL_TICK_S", "PacingStats", "SimFleet", "VirtualFleet",
+           "parse_address", "run_virtual"]
 
 log = logging.getLogger(__name__)
 
@@ -42,128 +46,6 @@ Address = tuple[str, int]
 MAX_LEARNED_PEERS = 8
 MIN_REAL_TICK_S = 0.002  # at a high speedup the tick grows so that the loop runs <= 500 Hz real
 MAX_CATCHUP_TICKS = 5  # vehicle time one tick may advance, in ticks, when the loop runs late
-
-
-class VehicleLike(Protocol):
-    """The sans-I/O vehicle interface the runner drives (`SimVehicle`)."""
-
-    def receive(self, datagram: bytes, now_s: float) -> None: ...
-
-    def advance(self, now_s: float) -> list[bytes]: ...
-
-
-VehicleFactory = Callable[[Any, int], VehicleLike]
-
-
-def _default_factory() -> VehicleFactory:
-    from vehicle_sim.vehicle import SimVehicle
-
-    return SimVehicle
-
-
-@dataclass(frozen=True)
-class VehicleSetup:
-    """One vehicle to simulate: its parameters, its link faults and (optionally) a fixed port."""
-
-    params: "VehicleParams"
-    faults: Faults = PERFECT_LINK
-    port: int | None = None
-
-    @property
-    def system_id(self) -> int:
-        return int(self.params.system_id)
-
-
-def as_setups(items: Sequence[VehicleSetup | VehicleParams]) -> list[VehicleSetup]:
-    """Bare `VehicleParams` become setups on a perfect link with an ephemeral port."""
-    return [item if isinstance(item, VehicleSetup) else VehicleSetup(item) for item in items]
-
-
-def setups_from_config(config: FleetConfig) -> list[VehicleSetup]:
-    """The fleet YAML's vehicles as `VehicleSetup`s."""
-    return [VehicleSetup(params=spec.vehicle_params, faults=spec.faults, port=spec.port) for spec in config.vehicles]
-
-
-def _channel_rng(seed: int, system_id: int, direction: Direction) -> random.Random:
-    return random.Random(f"vehicle_sim/{seed}/{system_id}/{direction.value}")
-
-
-def vehicle_seed(seed: int, system_id: int) -> int:
-    """The seed each vehicle gets from the fleet seed."""
-    return seed * 1000 + system_id
-
-
-@dataclass
-class SimLink:
-    """One vehicle and the two directions of its link."""
-
-    system_id: int
-    vehicle: "SimVehicle"
-    uplink: FaultyChannel
-    downlink: FaultyChannel
-    receive_errors: int = 0  # datagrams the vehicle raised on (logged; the fleet goes on)
-
-    def counters(self) -> dict[str, Any]:
-        return {"uplink": self.uplink.counters.as_dict(), "downlink": self.downlink.counters.as_dict(),
-                "receive_errors": self.receive_errors}
-
-
-class FleetStepper:
-    """Vehicles plus fault channels, stepped by the caller's time. Sans-I/O."""
-
-    def __init__(self, setups: Sequence[VehicleSetup | VehicleParams], seed: int = 1,
-                 vehicle_factory: VehicleFactory | None = None) -> None:
-        setups = as_setups(setups)
-        ids = [setup.system_id for setup in setups]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"system ids must be unique, got {ids}")
-        if not setups:
-            raise ValueError("a fleet needs at least one vehicle")
-        self.seed = seed
-        factory = vehicle_factory if vehicle_factory is not None else _default_factory()
-        self.links: dict[int, SimLink] = {}
-        for setup in setups:
-            sid = setup.system_id
-            self.links[sid] = SimLink(
-                system_id=sid,
-                vehicle=factory(setup.params, vehicle_seed(seed, sid)),  # type: ignore[arg-type]
-                uplink=FaultyChannel(setup.faults, _channel_rng(seed, sid, Direction.UPLINK), Direction.UPLINK),
-                downlink=FaultyChannel(setup.faults, _channel_rng(seed, sid, Direction.DOWNLINK), Direction.DOWNLINK),
-            )
-        self._links = list(self.links.values())
-
-    @property
-    def vehicles(self) -> dict[int, "SimVehicle"]:
-        return {sid: link.vehicle for sid, link in self.links.items()}
-
-    def deliver(self, datagram: bytes, now_s: float, system_id: int | None = None) -> None:
-        """A datagram from the ground side reaches one vehicle's link (None: every vehicle's)."""
-        if system_id is None:
-            for link in self._links:
-                link.uplink.push(datagram, now_s)
-        else:
-            self.links[system_id].uplink.push(datagram, now_s)
-
-    def step(self, now_s: float) -> list[tuple[int, bytes]]:
-        """Feed arrived datagrams, advance every vehicle to `now_s`, return what the ground gets."""
-        out: list[tuple[int, bytes]] = []
-        for link in self._links:
-            vehicle = link.vehicle
-            for datagram in link.uplink.pop_ready(now_s):
-                try:
-                    vehicle.receive(datagram, now_s)
-                except Exception:  # one bad datagram must not stop the fleet
-                    link.receive_errors += 1
-                    log.exception("vehicle %d: receive failed on %r", link.system_id, datagram[:32])
-            sent = link.downlink.relay(vehicle.advance(now_s), now_s)
-            if sent:
-                sid = link.system_id
-                out += [(sid, datagram) for datagram in sent]
-        return out
-
-    def counters(self) -> dict[int, dict[str, Any]]:
-        """Per vehicle, per direction, what the fault channels did (plus receive errors)."""
-        return {sid: link.counters() for sid, link in self.links.items()}
 
 
 # --------------------------------------------------------------------------- virtual (lockstep)
@@ -196,7 +78,7 @@ class VirtualFleet:
         return cls(setups_from_config(config), **kwargs)
 
     @property
-    def vehicles(self) -> dict[int, "SimVehicle"]:
+    def vehicles(self) -> dict[int, SimVehicle]:
         return self.stepper.vehicles
 
     def now_s(self) -> float:
@@ -393,7 +275,7 @@ class SimFleet:
     # -- what callers look at
 
     @property
-    def vehicles(self) -> dict[int, "SimVehicle"]:
+    def vehicles(self) -> dict[int, SimVehicle]:
         return self.stepper.vehicles
 
     @property

@@ -25,7 +25,7 @@ from gcs.config.schema import MissionConfig
 from gcs.station.ground_station import GroundStation, TlogSink
 from vehicle_sim.faults import PERFECT_LINK, Faults
 from vehicle_sim.params import BatteryParams, SigningParams, VehicleParams
-from vehicle_sim.runner import FleetStepper, VehicleSetup
+from vehicle_sim.fleet import FleetStepper, VehicleSetup
 
 DEFAULT_SIM_ORIGIN = GeoOrigin(47.3977, 8.5456, 0.0)
 """Where the simulated fleet lives when the mission has no geodetic origin (local frames)."""

@@ -26,7 +26,7 @@ from gcs.edge.journal import (
 from gcs.lab.harness import sim_setups
 from gcs.mission.types import Phase
 from gcs.station.ground_station import GroundStation
-from vehicle_sim.runner import FleetStepper
+from vehicle_sim.fleet import FleetStepper
 
 DT_S = 0.05
 

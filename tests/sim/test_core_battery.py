@@ -1,4 +1,4 @@
-"""The simulator's LiPo pack (vehicle_sim/battery.py) against the bundled hover curve and SPEC section 5."""
+"""The simulator's LiPo pack (vehicle_sim/physics/battery.py) against the bundled hover curve and SPEC section 5."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from vehicle_sim import battery as bat
+from vehicle_sim.physics import battery as bat
 from vehicle_sim.params import BatteryParams
 
 CSV_PATH = Path(__file__).resolve().parents[2] / "gcs" / "data" / "lipo3s-hover-discharge.csv"

@@ -1,4 +1,4 @@
-"""vehicle_sim/dynamics.py: first-order tracking against its closed form, limits, ground, noise."""
+"""vehicle_sim/physics/dynamics.py: first-order tracking against its closed form, limits, ground, noise."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from vehicle_sim import dynamics as dyn
-from vehicle_sim.dynamics import Command, CommandKind, DynState
+from vehicle_sim.physics import dynamics as dyn
+from vehicle_sim.physics.dynamics import Command, CommandKind, DynState
 from vehicle_sim.params import DynamicsParams
 
 P = DynamicsParams(max_accel_m_s2=100.0)   # effectively unsaturated unless a test says otherwise

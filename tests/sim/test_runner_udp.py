@@ -12,7 +12,8 @@ import pytest
 from conftest import MavClient, fleet_setups
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from vehicle_sim.runner import MAX_CATCHUP_TICKS, SimFleet, VehicleSetup, parse_address
+from vehicle_sim.fleet import VehicleSetup
+from vehicle_sim.runner import MAX_CATCHUP_TICKS, SimFleet, parse_address
 
 REPO = Path(__file__).resolve().parents[2]
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED

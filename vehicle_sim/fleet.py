@@ -1,0 +1,148 @@
+"""A fleet of simulated vehicles and their links, sans-I/O: datagrams and the time in, datagrams out.
+
+`FleetStepper` holds the vehicles and two fault channels each (`faults.FaultyChannel`, uplink and
+downlink); `deliver()` offers a datagram from the ground side, `step(now_s)` hands each vehicle what
+has arrived, advances it to `now_s` and returns what reaches the ground side, as
+`(system_id, datagram)`. `VehicleSetup` is one vehicle to build (its parameters, its link faults,
+and the UDP port a runner binds for it). Seeds: the fleet seed gives every vehicle its own
+(`vehicle_seed`) and every channel its own random stream, so the same seed gives the same bytes.
+No sockets, no clocks, no sleeping: `runner` drives this on a virtual, real or scaled clock, and
+`gcs.lab.harness` wires it to a ground station in one loop.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Protocol
+
+from vehicle_sim.faults import PERFECT_LINK, Direction, Faults, FaultyChannel
+from vehicle_sim.params import VehicleParams
+from vehicle_sim.vehicle import SimVehicle
+
+if TYPE_CHECKING:
+    from vehicle_sim.fleet_config import FleetConfig
+
+__all__ = ["FleetStepper", "SimLink", "VehicleFactory", "VehicleLike", "VehicleSetup", "as_setups",
+           "setups_from_config", "vehicle_seed"]
+
+log = logging.getLogger(__name__)
+
+
+class VehicleLike(Protocol):
+    """The sans-I/O vehicle interface the fleet drives (`SimVehicle`)."""
+
+    def receive(self, datagram: bytes, now_s: float) -> None: ...
+
+    def advance(self, now_s: float) -> list[bytes]: ...
+
+
+VehicleFactory = Callable[[Any, int], VehicleLike]
+
+
+@dataclass(frozen=True)
+class VehicleSetup:
+    """One vehicle to simulate: its parameters, its link faults and (optionally) a fixed port."""
+
+    params: VehicleParams
+    faults: Faults = PERFECT_LINK
+    port: int | None = None
+
+    @property
+    def system_id(self) -> int:
+        return int(self.params.system_id)
+
+
+def as_setups(items: Sequence[VehicleSetup | VehicleParams]) -> list[VehicleSetup]:
+    """Bare `VehicleParams` become setups on a perfect link with an ephemeral port."""
+    return [item if isinstance(item, VehicleSetup) else VehicleSetup(item) for item in items]
+
+
+def setups_from_config(config: FleetConfig) -> list[VehicleSetup]:
+    """The fleet YAML's vehicles as `VehicleSetup`s."""
+    return [VehicleSetup(params=spec.vehicle_params, faults=spec.faults, port=spec.port) for spec in config.vehicles]
+
+
+def _channel_rng(seed: int, system_id: int, direction: Direction) -> random.Random:
+    return random.Random(f"vehicle_sim/{seed}/{system_id}/{direction.value}")
+
+
+def vehicle_seed(seed: int, system_id: int) -> int:
+    """The seed each vehicle gets from the fleet seed."""
+    return seed * 1000 + system_id
+
+
+@dataclass
+class SimLink:
+    """One vehicle and the two directions of its link."""
+
+    system_id: int
+    vehicle: SimVehicle
+    uplink: FaultyChannel
+    downlink: FaultyChannel
+    receive_errors: int = 0  # datagrams the vehicle raised on (logged; the fleet goes on)
+
+    def counters(self) -> dict[str, Any]:
+        return {"uplink": self.uplink.counters.as_dict(), "downlink": self.downlink.counters.as_dict(),
+                "receive_errors": self.receive_errors}
+
+
+class FleetStepper:
+    """Vehicles plus fault channels, stepped by the caller's time. Sans-I/O."""
+
+    def __init__(self, setups: Sequence[VehicleSetup | VehicleParams], seed: int = 1,
+                 vehicle_factory: VehicleFactory | None = None) -> None:
+        setups = as_setups(setups)
+        ids = [setup.system_id for setup in setups]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"system ids must be unique, got {ids}")
+        if not setups:
+            raise ValueError("a fleet needs at least one vehicle")
+        self.seed = seed
+        factory: VehicleFactory = vehicle_factory if vehicle_factory is not None else SimVehicle
+        self.links: dict[int, SimLink] = {}
+        for setup in setups:
+            sid = setup.system_id
+            self.links[sid] = SimLink(
+                system_id=sid,
+                vehicle=factory(setup.params, vehicle_seed(seed, sid)),  # type: ignore[arg-type]
+                uplink=FaultyChannel(setup.faults, _channel_rng(seed, sid, Direction.UPLINK), Direction.UPLINK),
+                downlink=FaultyChannel(setup.faults, _channel_rng(seed, sid, Direction.DOWNLINK), Direction.DOWNLINK),
+            )
+        self._links = list(self.links.values())
+
+    @property
+    def vehicles(self) -> dict[int, SimVehicle]:
+        return {sid: link.vehicle for sid, link in self.links.items()}
+
+    def deliver(self, datagram: bytes, now_s: float, system_id: int | None = None) -> None:
+        """A datagram from the ground side reaches one vehicle's link (None: every vehicle's)."""
+        if system_id is None:
+            for link in self._links:
+                link.uplink.push(datagram, now_s)
+        else:
+            self.links[system_id].uplink.push(datagram, now_s)
+
+    def step(self, now_s: float) -> list[tuple[int, bytes]]:
+        """Feed arrived datagrams, advance every vehicle to `now_s`, return what the ground gets."""
+        out: list[tuple[int, bytes]] = []
+        for link in self._links:
+            vehicle = link.vehicle
+            for datagram in link.uplink.pop_ready(now_s):
+                try:
+                    vehicle.receive(datagram, now_s)
+                except Exception:  # one bad datagram must not stop the fleet
+                    link.receive_errors += 1
+                    log.exception("vehicle %d: receive failed on %r", link.system_id, datagram[:32])
+            sent = link.downlink.relay(vehicle.advance(now_s), now_s)
+            if sent:
+                sid = link.system_id
+                out += [(sid, datagram) for datagram in sent]
+        return out
+
+    def counters(self) -> dict[int, dict[str, Any]]:
+        """Per vehicle, per direction, what the fault channels did (plus receive errors)."""
+        return {sid: link.counters() for sid, link in self.links.items()}
+
