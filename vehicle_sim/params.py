@@ -1,7 +1,7 @@
 """Parameters of one simulated vehicle: dynamics, battery and autopilot settings (frozen dataclasses).
 
 `VehicleParams` is what a runner or a test builds; `DynamicsParams` and `BatteryParams` are the
-parts the pure modules (`dynamics.py`, `battery.py`) see. Home is the base station: the vehicle
+parts the pure modules (`physics.dynamics`, `physics.battery`) see. Home is the base station: the vehicle
 boots landed there, LOCAL_POSITION_NED is relative to it and battery swaps happen within
 `swap_radius_m` of it.
 """

@@ -1,0 +1,29 @@
+"""The vehicle's dispatch tables, as assembled from the autopilot's, the telemetry's and its own."""
+
+from __future__ import annotations
+
+from vehicle_sim import telemetry, vehicle
+from vehicle_sim.autopilot import commands
+from vehicle_sim.mavframe import mavlink as M
+from vehicle_sim.protocol import ON_REQUEST_ONLY, STREAMABLE_MESSAGES
+
+OWN_MESSAGES = {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_TIMESYNC, M.MAVLINK_MSG_ID_COMMAND_LONG,
+                M.MAVLINK_MSG_ID_COMMAND_INT}
+OWN_COMMANDS = {M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN}
+
+
+def test_no_table_shadows_another() -> None:
+    """Merged with ** a duplicate id would silently replace a handler: every id has one owner."""
+    messages = [OWN_MESSAGES, set(commands.MESSAGES), set(telemetry.MESSAGES)]
+    assert sum(map(len, messages)) == len(set().union(*messages)) == len(vehicle._HANDLERS)
+    cmds = [OWN_COMMANDS, set(commands.COMMANDS), set(telemetry.COMMANDS)]
+    assert sum(map(len, cmds)) == len(set().union(*cmds)) == len(vehicle._COMMANDS)
+
+
+def test_what_follows_an_ack_belongs_to_a_command() -> None:
+    assert set(vehicle._AFTER_ACK) <= set(vehicle._COMMANDS)
+    assert set(telemetry.AFTER_ACK) <= set(telemetry.COMMANDS)
+
+
+def test_every_streamable_or_requestable_message_has_a_builder() -> None:
+    assert set(telemetry._BUILDERS) == set(STREAMABLE_MESSAGES) | set(ON_REQUEST_ONLY)
