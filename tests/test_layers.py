@@ -1,6 +1,7 @@
 """The import layers hold: each package imports only the floors below it, the pure packages import
 no I/O, no yaml and no asyncio, ``vehicle_sim`` knows nothing of ``gcs``, and nothing sits directly
-under ``gcs/`` but ``__init__``/``__main__``.
+under ``gcs/`` but ``__init__``/``__main__``. ``mavwire``, the wire layer under both, imports the
+standard library only (and, optionally, fastcrc); both may import it, and only it computes a CRC.
 
 Read from the source (ast), so a lazy import inside a function counts as much as one at the top.
 """
@@ -30,7 +31,10 @@ ALLOWED: dict[str, set[str]] = {
     "cli": {"common", "control", "battery", "config", "mavlink", "mission", "station", "edge", "lab"},
 }
 OUTSIDE = {"lab": {"vehicle_sim"}, "cli": {"vehicle_sim"}}
-"""Project packages other than gcs a gcs package may import."""
+"""Project packages other than gcs a gcs package may import (besides ``mavwire``, which all may)."""
+WIRE = "mavwire"
+WIRE_OPTIONAL = {"fastcrc"}
+"""What ``mavwire`` may import beyond the standard library (each import guarded, the package works without)."""
 PURE = ("common", "control", "battery", "mavlink", "mission", "station")
 IO_MODULES = {"socket", "asyncio", "selectors", "select", "subprocess", "threading", "time", "signal",
               "yaml", "os", "io", "shutil", "tempfile", "pathlib", "json", "rich", "matplotlib"}
@@ -83,8 +87,7 @@ def test_package_imports_only_lower_floors(package: str) -> None:
                 parts = module.split(".")
                 assert len(parts) > 1 and parts[1] in allowed, where
             else:
-                assert top not in ("vehicle_sim", "mavwire") or top in OUTSIDE.get(package, set()) \
-                    or top == "mavwire", where
+                assert top != "vehicle_sim" or top in OUTSIDE.get(package, set()), where
 
 
 @pytest.mark.parametrize("package", PURE)
@@ -114,6 +117,68 @@ def test_vehicle_sim_knows_nothing_of_gcs() -> None:
     for path in sorted((ROOT / "vehicle_sim").rglob("*.py")):
         for line, module in _imports(path):
             assert module.split(".")[0] != "gcs", f"{path.relative_to(ROOT)}:{line} imports {module}"
+
+
+def test_mavwire_imports_the_standard_library_only() -> None:
+    files = sorted((ROOT / WIRE).rglob("*.py"))
+    assert files, "mavwire is missing"
+    for path in files:
+        for line, module in _imports(path):
+            top = module.split(".")[0]
+            where = f"{path.relative_to(ROOT)}:{line} imports {module}"
+            assert top in sys.stdlib_module_names or top in WIRE_OPTIONAL or top == WIRE, where
+            assert top not in IO_MODULES, where
+    doc = ast.get_docstring(ast.parse((ROOT / WIRE / "__init__.py").read_text()))
+    assert doc and "import" in doc.lower()
+
+
+def _guarded_imports(tree: ast.Module) -> set[str]:
+    """Top-level modules imported in the body of a ``try`` that catches ImportError."""
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Try) and any(isinstance(h.type, ast.Name) and h.type.id == "ImportError"
+                                             for h in node.handlers):
+            for stmt in node.body:
+                if isinstance(stmt, ast.Import):
+                    out |= {a.name.split(".")[0] for a in stmt.names}
+                elif isinstance(stmt, ast.ImportFrom) and stmt.module:
+                    out.add(stmt.module.split(".")[0])
+    return out
+
+
+def test_mavwire_imports_its_optional_modules_guarded() -> None:
+    for path in sorted((ROOT / WIRE).rglob("*.py")):
+        guarded = _guarded_imports(ast.parse(path.read_text()))
+        for line, module in _imports(path):
+            top = module.split(".")[0]
+            assert top not in WIRE_OPTIONAL or top in guarded, f"{path.relative_to(ROOT)}:{line} imports {module}"
+
+
+def test_importing_mavwire_loads_neither_gcs_vehicle_sim_nor_pymavlink() -> None:
+    code = ("import sys\nimport mavwire\n"
+            "print(','.join(sorted({m.split('.')[0] for m in sys.modules} & {'gcs', 'vehicle_sim', 'pymavlink'})))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == ""
+
+
+def test_only_mavwire_computes_the_frame_checksum() -> None:
+    """No copy of the CRC comes back: outside mavwire nothing imports fastcrc or calls pymavlink's x25crc."""
+    for package in ("gcs", "vehicle_sim"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            tree = ast.parse(path.read_text())
+            where = str(path.relative_to(ROOT))
+            assert all(m.split(".")[0] != "fastcrc" for _, m in _imports(path)), where
+            assert not any(isinstance(n, ast.Attribute) and n.attr == "x25crc" for n in ast.walk(tree)), where
+
+
+def test_gcs_and_vehicle_sim_share_the_wire_layer() -> None:
+    """The codec, fast decoders, signing, invariants and fuzzer of gcs and the simulator's frame
+    encoder, fast decoder and signing build on mavwire."""
+    users = ["gcs/mavlink/codec.py", "gcs/mavlink/fastwire.py", "gcs/mavlink/signing.py", "gcs/mavlink/fuzz.py",
+             "gcs/station/invariants.py", "vehicle_sim/mavframe.py", "vehicle_sim/mavdecode.py",
+             "vehicle_sim/signing.py", "vehicle_sim/protocol.py"]
+    for rel in users:
+        assert WIRE in {m.split(".")[0] for _, m in _imports(ROOT / rel)}, rel
 
 
 def test_importing_the_pure_core_loads_no_io_modules() -> None:

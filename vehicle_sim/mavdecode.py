@@ -8,7 +8,7 @@ truncated of trailing zeros is zero-padded back), else None: the caller then han
 pymavlink, which stays the reference for everything else (other messages, signed frames, bad CRCs,
 several frames or garbage in one datagram). The message has the field attributes and the
 `get_type`/`get_msgId`/`get_srcSystem`/`get_srcComponent`/`get_seq`/`get_msgbuf` methods of
-pymavlink's, with the same values.
+pymavlink's, with the same values. Frame layout, CRC and CRC_EXTRA are `mavwire`'s.
 """
 
 from __future__ import annotations
@@ -16,7 +16,22 @@ from __future__ import annotations
 import struct
 from typing import Any, Callable
 
-from vehicle_sim.mavframe import crc16, mavlink
+from mavwire import (
+    CHECKSUM_LEN,
+    CRC_EXTRA_BYTE,
+    HEADER_LEN_V1,
+    HEADER_LEN_V2,
+    MIN_FRAME_LEN_V1,
+    MIN_FRAME_LEN_V2,
+    OFS_V1_SEQ,
+    OFS_V1_SYSID,
+    OFS_V2_SEQ,
+    OFS_V2_SYSID,
+    STX_V1,
+    STX_V2,
+    x25crc,
+)
+from vehicle_sim.mavframe import mavlink
 
 __all__ = ["FAST_MESSAGE_IDS", "FastMessage", "decode_single"]
 
@@ -25,7 +40,6 @@ FAST_MESSAGE_IDS: tuple[int, ...] = (
     M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_COMMAND_LONG,
     M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
 )
-_V1, _V2 = 0xFE, 0xFD
 _CRC = struct.Struct("<H")
 
 
@@ -73,7 +87,7 @@ class _Plan:
         if any(lengths[n] for n in cls.fieldnames) or "char" in types.values():
             raise ValueError(f"{cls.msgname}: arrays and strings are left to pymavlink")
         self.size: int = cls.unpacker.size
-        self.crc_extra = bytes((cls.crc_extra,))
+        self.crc_extra = CRC_EXTRA_BYTE[cls.id]
         names = tuple(cls.fieldnames)
         msg_cls = type(f"Fast_{cls.msgname}", (FastMessage,),
                        {"__slots__": names, "_type": cls.msgname, "_msg_id": cls.id})
@@ -94,28 +108,29 @@ _PLANS: dict[int, _Plan] = {mid: _Plan(M.mavlink_map[mid]) for mid in FAST_MESSA
 def decode_single(datagram: bytes) -> FastMessage | None:
     """The message if datagram is one valid unsigned frame of a fast message type, else None."""
     n = len(datagram)
-    if n < 8:
+    if n < MIN_FRAME_LEN_V1:
         return None
     magic = datagram[0]
-    if magic == _V2:
-        if n < 12 or datagram[2] != 0 or n != 12 + datagram[1]:
+    if magic == STX_V2:
+        if n < MIN_FRAME_LEN_V2 or datagram[2] != 0 or n != MIN_FRAME_LEN_V2 + datagram[1]:
             return None  # short, signed / unknown incompat flags, or not exactly one frame
         plan = _PLANS.get(datagram[7] | (datagram[8] << 8) | (datagram[9] << 16))
-        start, src, seq = 10, 5, 4
-    elif magic == _V1:
-        if n != 8 + datagram[1]:
+        start, src, seq = HEADER_LEN_V2, OFS_V2_SYSID, OFS_V2_SEQ
+    elif magic == STX_V1:
+        if n != MIN_FRAME_LEN_V1 + datagram[1]:
             return None
         plan = _PLANS.get(datagram[5])
-        start, src, seq = 6, 3, 2
+        start, src, seq = HEADER_LEN_V1, OFS_V1_SYSID, OFS_V1_SEQ
     else:
         return None
     if plan is None:
         return None
     frame = bytes(datagram)
-    payload = frame[start:n - 2]
+    end = n - CHECKSUM_LEN
+    payload = frame[start:end]
     if len(payload) > plan.size:
         return None  # longer than the message: pymavlink's call
-    if crc16(frame[1:n - 2] + plan.crc_extra) != _CRC.unpack_from(frame, n - 2)[0]:
+    if x25crc(frame[1:end] + plan.crc_extra) != _CRC.unpack_from(frame, end)[0]:
         return None
     if len(payload) < plan.size:
         payload += bytes(plan.size - len(payload))

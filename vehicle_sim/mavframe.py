@@ -5,7 +5,7 @@ frames, so `FrameEncoder.encode(msg_class, *fields)` packs the payload with the 
 `struct.Struct`, trims trailing zeros as MAVLink 2 requires and appends the X.25 CRC with the
 message's CRC_EXTRA. Fields are passed in declaration order (as pymavlink's `*_encode` takes them),
 arrays as sequences, char fields as bytes or str. The dialect is fixed here: pymavlink's MAVLink 2
-`ardupilotmega` (a superset of `common`).
+`ardupilotmega` (a superset of `common`); frame layout, CRC and CRC_EXTRA are `mavwire`'s.
 """
 
 from __future__ import annotations
@@ -15,21 +15,15 @@ from typing import Any, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from mavwire import CRC_EXTRA_BYTE, STX_V2, x25crc
+
 __all__ = ["mavlink", "FrameEncoder", "new_parser", "crc16"]
 
 _CRC = struct.Struct("<H")
 _HEAD = struct.Struct("<BxxB")  # len, incompat 0, compat 0, seq
-_crc_fn: Callable[[bytes], int]
+_STX = bytes((STX_V2,))
 
-try:  # pymavlink's own fast path (fastcrc is a pymavlink dependency)
-    import fastcrc as _fastcrc
-
-    _crc_fn = _fastcrc.crc16.mcrf4xx  # an int already
-except ImportError:  # pragma: no cover - fallback to pymavlink's implementation
-    def _crc_fn(data: bytes) -> int:
-        return int(mavlink.x25crc(data).crc)
-
-crc16 = _crc_fn  # the X.25 (MCRF4XX) CRC of MAVLink frames: crc16(header[1:] + payload + crc_extra)
+crc16 = x25crc  # the X.25 (MCRF4XX) CRC of MAVLink frames: crc16(header[1:] + payload + crc_extra)
 
 
 def _as_bytes(v: Any) -> bytes:
@@ -43,7 +37,7 @@ class _Plan:
 
     def __init__(self, cls: Any) -> None:
         self.msg_id: int = cls.id
-        self.crc_extra = bytes((cls.crc_extra,))
+        self.crc_extra = CRC_EXTRA_BYTE[cls.id]
         names = list(cls.fieldnames)
         lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
         types = dict(zip(cls.fieldnames, cls.fieldtypes))
@@ -84,7 +78,7 @@ class FrameEncoder:
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
         body = _HEAD.pack(len(payload), seq) + tail + payload
-        return b"\xfd" + body + _CRC.pack(_crc_fn(body + crc_extra))
+        return _STX + body + _CRC.pack(x25crc(body + crc_extra))
 
     def _tail(self, cls: Any) -> tuple[Callable[[tuple[Any, ...]], bytes], bytes, bytes]:
         """(payload packer, system/component/message-id header bytes, CRC_EXTRA) of cls, cached."""

@@ -3,9 +3,7 @@ SYS_STATUS sensor bits, capabilities, SET_POSITION_TARGET bits, and a raw-frame 
 
 from __future__ import annotations
 
-import re
-import struct
-
+from mavwire import HEADER_LEN_V2, IFLAG_SIGNED, MIN_FRAME_LEN_V2, SIGNATURE_LEN, STX_V2, TARGET_SYSTEM_OFFSET
 from vehicle_sim.mavframe import mavlink
 
 M = mavlink
@@ -58,28 +56,6 @@ SETPOINT_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FR
            M.MAV_FRAME_BODY_OFFSET_NED)
 
 
-def _target_offsets() -> dict[int, int]:
-    """Byte offset of target_system in the MAVLink 2 payload, per message id that has one."""
-    table: dict[int, int] = {}
-    for msg_id, cls in M.mavlink_map.items():
-        if "target_system" not in cls.fieldnames:
-            continue
-        tokens = re.findall(r"(\d*)([a-zA-Z?])", cls.unpacker.format)
-        if len(tokens) != len(cls.ordered_fieldnames):
-            continue
-        offset = 0
-        for name, (count, code) in zip(cls.ordered_fieldnames, tokens):
-            if name == "target_system":
-                table[msg_id] = offset
-                break
-            offset += struct.calcsize("<" + count + code)
-    return table
-
-
-TARGET_OFFSET = _target_offsets()
-
-
-
 SEVERITY = {"swap": M.MAV_SEVERITY_INFO, "depleted": M.MAV_SEVERITY_EMERGENCY,
              "crash": M.MAV_SEVERITY_EMERGENCY, "low_battery": M.MAV_SEVERITY_WARNING,
              "critical_battery": M.MAV_SEVERITY_CRITICAL, "failsafe": M.MAV_SEVERITY_WARNING,
@@ -92,13 +68,13 @@ def addressed_elsewhere(data: bytes, system_id: int) -> bool:
     """True if data is exactly one MAVLink 2 frame whose target_system is neither 0 nor system_id
     (read from the raw payload, without a full parse; the CRC is not checked)."""
     n = len(data)
-    if n < 12 or data[0] != 0xFD:
+    if n < MIN_FRAME_LEN_V2 or data[0] != STX_V2:
         return False
     plen = data[1]
-    if n != 12 + plen + (13 if data[2] & 0x01 else 0):
+    if n != MIN_FRAME_LEN_V2 + plen + (SIGNATURE_LEN if data[2] & IFLAG_SIGNED else 0):
         return False
-    offset = TARGET_OFFSET.get(data[7] | (data[8] << 8) | (data[9] << 16))
+    offset = TARGET_SYSTEM_OFFSET.get(data[7] | (data[8] << 8) | (data[9] << 16))
     if offset is None or offset >= plen:
         return False  # no target field, or truncated to 0 (broadcast)
-    target = data[10 + offset]
+    target = data[HEADER_LEN_V2 + offset]
     return target != 0 and target != system_id

@@ -1,5 +1,6 @@
 """MAVLink 2 message signing for the simulated vehicles (the spec as ``gcs.mavlink.signing`` has it;
-vehicle_sim does not import gcs, and tests check both against pymavlink's implementation).
+vehicle_sim does not import gcs, and tests check both against pymavlink's implementation). The
+bytes (signing a frame, checking a signature) are ``mavwire.sign``'s, shared with the ground side.
 
 A signed frame carries incompatibility flag 0x01 and, after its CRC, link_id (1 byte), a 48-bit
 timestamp (10 us units since 2015-01-01 UTC) and SHA-256(key + frame up to the timestamp)[:6].
@@ -15,38 +16,30 @@ QGroundControl derive it); a file readable by group or others is refused (``chmo
 from __future__ import annotations
 
 import hashlib
-import hmac
 import stat
 import string
-import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from vehicle_sim.mavframe import mavlink
+from mavwire import (
+    IFLAG_SIGNED,
+    MIN_FRAME_LEN_V2,
+    SIGNATURE_LEN,
+    STX_V2,
+    sign_frame,
+    signature_fields,
+    signature_matches,
+)
+from mavwire.sign import MAVLINK_EPOCH_UNIX_S, NEW_STREAM_WINDOW, TIMESTAMP_UNITS_PER_S
 from vehicle_sim.params import SigningParams
 
-try:  # pymavlink's own fast CRC (fastcrc is a pymavlink dependency)
-    from fastcrc import crc16 as _fastcrc16
-
-    def crc16(data: bytes) -> int:
-        return int(_fastcrc16.mcrf4xx(data))
-except ImportError:  # pragma: no cover - pure-Python fallback
-    def crc16(data: bytes) -> int:
-        return int(mavlink.x25crc(data).crc)
+__all__ = ["DEFAULT_EPOCH_UNIX_S", "KEY_LEN", "VehicleSigner", "key_from_bytes", "load_key_file", "sign_frame",
+           "timestamp_from_unix_s"]
 
 KEY_LEN = 32
-SIGNATURE_LEN = 13
-IFLAG_SIGNED = 0x01
-MAVLINK_EPOCH_UNIX_S = 1_420_070_400
-UNITS_PER_S = 100_000
-NEW_STREAM_WINDOW = 60 * UNITS_PER_S
 DEFAULT_EPOCH_UNIX_S = 1_767_225_600.0
 """Unix time at vehicle time 0 unless the runner sets the real one (2026-01-01T00:00:00Z)."""
-
-_SIG_TAIL = struct.Struct("<BQ")
-_CRC = struct.Struct("<H")
-_CRC_EXTRA = {msg_id: bytes((t.crc_extra,)) for msg_id, t in mavlink.mavlink_map.items()}
 
 
 def key_from_bytes(data: bytes) -> bytes:
@@ -82,17 +75,7 @@ def load_key_file(path: str | Path) -> bytes:
 
 
 def timestamp_from_unix_s(unix_s: float) -> int:
-    return max(0, int((unix_s - MAVLINK_EPOCH_UNIX_S) * UNITS_PER_S))
-
-
-def sign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
-    """One unsigned (or signed: re-signed) MAVLink 2 frame, signed; flag set and CRC redone."""
-    body = frame[1:10 + frame[1]]
-    if not body[1] & IFLAG_SIGNED:
-        body = bytes((body[0], body[1] | IFLAG_SIGNED)) + body[2:]
-    signed = b"\xfd" + body + _CRC.pack(crc16(body + _CRC_EXTRA[frame[7] | frame[8] << 8 | frame[9] << 16])) \
-        + _SIG_TAIL.pack(link_id, timestamp)[:7]
-    return signed + hashlib.sha256(key + signed).digest()[:6]
+    return max(0, int((unix_s - MAVLINK_EPOCH_UNIX_S) * TIMESTAMP_UNITS_PER_S))
 
 
 @dataclass
@@ -130,14 +113,13 @@ class VehicleSigner:
         return reason
 
     def _reason(self, frame: bytes, now_s: float) -> str | None:
-        if len(frame) < 12 or frame[0] != 0xFD or not frame[2] & IFLAG_SIGNED:
+        if len(frame) < MIN_FRAME_LEN_V2 or frame[0] != STX_V2 or not frame[2] & IFLAG_SIGNED:
             return "unsigned" if self.params.require else None
-        if len(frame) != 10 + frame[1] + 2 + SIGNATURE_LEN:
+        if len(frame) != MIN_FRAME_LEN_V2 + frame[1] + SIGNATURE_LEN:
             return "bad_signature"
-        expected = hashlib.sha256(self.params.key + frame[:-6]).digest()[:6]
-        if not hmac.compare_digest(expected, frame[-6:]):
+        if not signature_matches(frame, self.params.key):
             return "bad_signature"
-        link_id, ts = _SIG_TAIL.unpack(frame[-SIGNATURE_LEN:-6] + b"\x00\x00")
+        link_id, ts = signature_fields(frame)
         stream = (frame[5], frame[6], link_id)
         last = self.streams.get(stream)
         if last is None:

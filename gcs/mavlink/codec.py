@@ -1,9 +1,10 @@
 """Pure MAVLink codec: datagrams -> typed telemetry, and the encoders the ground side sends.
 
 Dialect ardupilotmega, MAVLink 2.0, imported explicitly from ``pymavlink.dialects.v20`` (no
-environment variables). The decoder scans each datagram itself: bytes that are not part of a
-valid MAVLink 2 frame are skipped and counted, never raised. Each maximal run of skipped bytes
-counts once, under the reason of the first frame candidate in it:
+environment variables). The decoder splits each datagram with ``mavwire.scan_frames``: bytes
+that are not part of a valid MAVLink 2 frame are skipped and counted, never raised. Each maximal
+run of skipped bytes counts once, under the reason of the first frame candidate in it
+(``DECODE_REASONS``; see ``mavwire.scan``):
 
 - ``not_mavlink``: no frame start in the run (boot banners, NMEA, noise);
 - ``truncated``: a frame header whose frame runs past the end of the datagram;
@@ -37,7 +38,7 @@ from gcs.mavlink.autopilots import (
     detect_autopilot,
     mode_name,
 )
-from gcs.mavlink.fastwire import FAST_DECODERS, encode_frame, frame_crc
+from gcs.mavlink.fastwire import FAST_DECODERS, encode_frame
 from gcs.mavlink.messages import (
     UINT16_MAX,
     AutopilotVersion,
@@ -56,15 +57,19 @@ from gcs.mavlink.messages import (
     SysStatus,
     battery_pack_voltage_v,
 )
-
-MAGIC_V2 = 0xFD
-MAGIC_V1 = 0xFE
-HEADER_V2_LEN = 10
-HEADER_V1_LEN = 6
-CHECKSUM_LEN = 2
-SIGNATURE_LEN = 13
-IFLAG_SIGNED = 0x01
-MIN_V2_FRAME_LEN = HEADER_V2_LEN + CHECKSUM_LEN
+from mavwire import (
+    CHECKSUM_LEN,
+    CRC_EXTRA_BYTE,
+    HEADER_LEN_V2,
+    IFLAG_SIGNED,
+    MIN_FRAME_LEN_V2,
+    PAYLOAD_LEN,
+    SCAN_REASONS,
+    SIGNATURE_LEN,
+    STX_V2,
+    scan_frames,
+    x25crc,
+)
 
 MAV_TYPE_GCS = 6
 MAV_COMP_ID_MISSIONPLANNER = 190
@@ -77,10 +82,7 @@ TYPE_MASK_VELOCITY_ONLY = 0x0DC7
 TYPE_MASK_POSITION_VELOCITY = 0x0DC0
 """SET_POSITION_TARGET_LOCAL_NED: position and velocity used; acceleration, yaw, yaw rate not."""
 
-DECODE_REASONS = (
-    "not_mavlink", "truncated", "bad_header", "bad_crc", "bad_length", "unknown_msg_id",
-    "decode_error",
-)
+DECODE_REASONS = (*SCAN_REASONS, "decode_error")
 
 _MAP: dict[int, Any] = mavlink2.mavlink_map
 
@@ -94,20 +96,13 @@ class Frame:
     message: Message
 
 
-_CRC_EXTRA: dict[int, bytes] = {msg_id: bytes((t.crc_extra,)) for msg_id, t in _MAP.items()}
 _FAST_SIZES: dict[int, tuple[int, bytes, Callable[[bytes, int], Message]]] = {
-    msg_id: (_MAP[msg_id].unpacker.size, _CRC_EXTRA[msg_id], decode) for msg_id, decode in FAST_DECODERS.items()
+    msg_id: (PAYLOAD_LEN[msg_id], CRC_EXTRA_BYTE[msg_id], decode) for msg_id, decode in FAST_DECODERS.items()
 }
 """msg_id -> (full payload size, CRC_EXTRA byte, fast decoder) of the hot messages."""
 _SET_POSITION_TARGET_LOCAL_NED = _MAP[mavlink2.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED]
 _HEARTBEAT = _MAP[mavlink2.MAVLINK_MSG_ID_HEARTBEAT]
 _COMMAND_LONG = _MAP[mavlink2.MAVLINK_MSG_ID_COMMAND_LONG]
-
-
-def _crc_ok(frame: bytes, crc_extra: int) -> bool:
-    body_end = len(frame) - CHECKSUM_LEN
-    crc = frame_crc(frame[1:body_end] + bytes((crc_extra,)))
-    return crc == frame[body_end] | frame[body_end + 1] << 8
 
 
 def _text(value: Any) -> str:
@@ -226,15 +221,15 @@ class MavlinkCodec:
         n = len(data)
         # Fast path: the datagram is exactly one valid frame of a hot message (a vehicle sends one
         # frame per datagram). Anything else, or any doubt, takes the scan, which counts it.
-        if n >= MIN_V2_FRAME_LEN and data[0] == MAGIC_V2:
+        if n >= MIN_FRAME_LEN_V2 and data[0] == STX_V2:
             plen, incompat = data[1], data[2]
-            end = HEADER_V2_LEN + plen
+            end = HEADER_LEN_V2 + plen
             if (n == end + CHECKSUM_LEN or (incompat == IFLAG_SIGNED and n == end + CHECKSUM_LEN + SIGNATURE_LEN)) \
                     and incompat <= IFLAG_SIGNED:
                 msg_id = data[7] | data[8] << 8 | data[9] << 16
                 fast = self._fast_decoders.get(msg_id)
                 if fast is not None and plen <= fast[0] \
-                        and frame_crc(data[1:end] + fast[1]) == data[end] | data[end + 1] << 8:
+                        and x25crc(data[1:end] + fast[1]) == data[end] | data[end + 1] << 8:
                     try:
                         message = fast[2](data, plen)
                     except Exception:  # noqa: BLE001 - let the scan (pymavlink) decide and count
@@ -248,91 +243,7 @@ class MavlinkCodec:
     def _scan(self, data: bytes, keep_tail: bool) -> tuple[list[Frame], bytes]:
         """Frames of ``data``; with ``keep_tail`` an incomplete trailing frame is returned, not
         counted, so a byte stream can complete it with the next chunk."""
-        frames: list[Frame] = []
-        n = len(data)
-        i = 0
-        run_start = 0
-        run_reason: str | None = None
-        run_reason_at = 0
-        truncated_at: int | None = None
-
-        def flush(end: int, reason: str | None) -> None:
-            if end > run_start:
-                self.counters[reason or "not_mavlink"] += 1
-                self.counters["skipped_bytes"] += end - run_start
-
-        while i < n:
-            byte = data[i]
-            if byte == MAGIC_V2:
-                length, reason = self._check_v2(data, i)
-            elif byte == MAGIC_V1:
-                length, reason = self._check_v1(data, i)
-                if reason is None:
-                    flush(i, run_reason)
-                    self.counters["mavlink1"] += 1
-                    i += length
-                    run_start, run_reason, truncated_at = i, None, None
-                    continue
-                i += 1  # a 0xFE that starts no good v1 frame is just a stray byte
-                continue
-            else:
-                i += 1
-                continue
-            if reason is None:
-                frame = self._build(data[i:i + length])
-                if isinstance(frame, Frame):
-                    flush(i, run_reason)
-                    frames.append(frame)
-                    self.counters["frames"] += 1
-                    i += length
-                    run_start, run_reason, truncated_at = i, None, None
-                    continue
-                reason = frame
-            if run_reason is None:
-                run_reason, run_reason_at = reason, i
-            if reason == "truncated" and truncated_at is None:
-                truncated_at = i
-            i += 1
-        if keep_tail and truncated_at is not None:
-            flush(truncated_at, run_reason if run_reason_at < truncated_at else None)
-            return frames, data[truncated_at:]
-        flush(n, run_reason)
-        return frames, b""
-
-    @staticmethod
-    def _check_v2(data: bytes, i: int) -> tuple[int, str | None]:
-        """Frame length at ``i`` and why it is not a valid frame (None when it is)."""
-        if len(data) - i < MIN_V2_FRAME_LEN:
-            return 0, "truncated"
-        payload_len, incompat = data[i + 1], data[i + 2]
-        if incompat & ~IFLAG_SIGNED:
-            return 0, "bad_header"
-        total = HEADER_V2_LEN + payload_len + CHECKSUM_LEN
-        total += SIGNATURE_LEN if incompat & IFLAG_SIGNED else 0
-        if i + total > len(data):
-            return total, "truncated"
-        msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-        msg_type = _MAP.get(msg_id)
-        if msg_type is None:
-            return total, "unknown_msg_id"
-        end = i + HEADER_V2_LEN + payload_len + CHECKSUM_LEN
-        if not _crc_ok(data[i:end], msg_type.crc_extra):
-            return total, "bad_crc"
-        if payload_len > msg_type.unpacker.size:
-            return total, "bad_length"
-        return total, None
-
-    @staticmethod
-    def _check_v1(data: bytes, i: int) -> tuple[int, str | None]:
-        if len(data) - i < HEADER_V1_LEN + CHECKSUM_LEN:
-            return 0, "truncated"
-        total = HEADER_V1_LEN + data[i + 1] + CHECKSUM_LEN
-        msg_type = _MAP.get(data[i + 5])
-        if i + total > len(data) or msg_type is None:
-            return total, "truncated" if msg_type is not None else "unknown_msg_id"
-        if not _crc_ok(data[i:i + total], msg_type.crc_extra):
-            return total, "bad_crc"
-        return total, None
+        return scan_frames(data, self._build, self.counters, keep_tail)
 
     def _build(self, raw: bytes) -> Frame | str:
         """A typed frame from checked bytes, or the reason it failed."""

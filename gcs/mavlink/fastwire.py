@@ -13,7 +13,8 @@ it only after its own checks (frame bounds, flags, CRC with CRC_EXTRA, payload l
   (the codec then takes pymavlink's path for it).
 - ``encode_frame(mav, msg_type, *wire_fields)``: the frame pymavlink's ``msg.pack(mav)`` builds
   (trailing payload zeros trimmed, at least one byte kept; seq from ``mav.seq``; unsigned).
-- ``frame_crc(body)``: X.25 (CRC-16/MCRF4XX) of ``body`` (bytes 1.. of the frame plus CRC_EXTRA).
+
+Frame layout, checksum and CRC_EXTRA are ``mavwire``'s.
 """
 
 from __future__ import annotations
@@ -41,35 +42,12 @@ from gcs.mavlink.messages import (
     SysStatus,
     battery_pack_voltage_v,
 )
+from mavwire import CRC_EXTRA_BYTE, HEADER_LEN_V2, STX_V2, x25crc
 
-__all__ = ["FAST_DECODERS", "encode_frame", "frame_crc", "wire_layout_ok"]
+__all__ = ["FAST_DECODERS", "encode_frame", "wire_layout_ok"]
 
-try:  # pymavlink's own dependency, a C implementation of the same CRC
-    import fastcrc as _fastcrc
-
-    _mcrf4xx = _fastcrc.crc16.mcrf4xx
-
-    def frame_crc(body: bytes) -> int:
-        """X.25 CRC (MCRF4XX) of ``body``."""
-        return int(_mcrf4xx(body))
-except ImportError:  # pragma: no cover - pymavlink requires fastcrc; a table keeps it correct
-    _TABLE = []
-    for _b in range(256):
-        _c = _b
-        for _ in range(8):
-            _c = (_c >> 1) ^ 0x8408 if _c & 1 else _c >> 1
-        _TABLE.append(_c)
-
-    def frame_crc(body: bytes) -> int:
-        """X.25 CRC (MCRF4XX) of ``body``."""
-        crc = 0xFFFF
-        table = _TABLE
-        for byte in body:
-            crc = (crc >> 8) ^ table[(crc ^ byte) & 0xFF]
-        return crc
-
-HEADER_LEN = 10
 _CRC = struct.Struct("<H")
+_STX = bytes((STX_V2,))
 _ZEROS = bytes(256)
 
 _LANDED: dict[int, LandedState] = {int(s): s for s in LandedState}
@@ -94,8 +72,8 @@ def _unpacker(msg_id: int) -> Callable[[bytes, int], tuple[Any, ...]]:
 
     def payload(frame: bytes, plen: int) -> tuple[Any, ...]:
         if plen == size:
-            return unpack_from(frame, HEADER_LEN)
-        return unpack(frame[HEADER_LEN:HEADER_LEN + plen] + _ZEROS[:size - plen])
+            return unpack_from(frame, HEADER_LEN_V2)
+        return unpack(frame[HEADER_LEN_V2:HEADER_LEN_V2 + plen] + _ZEROS[:size - plen])
 
     return payload
 
@@ -196,4 +174,4 @@ def encode_frame(mav: Any, msg_type: Any, *wire_fields: Any) -> bytes:
     msg_id = msg_type.id
     body = bytes((len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
                   msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16)) + payload
-    return b"\xfd" + body + _CRC.pack(frame_crc(body + bytes((msg_type.crc_extra,))))
+    return _STX + body + _CRC.pack(x25crc(body + CRC_EXTRA_BYTE[msg_id]))

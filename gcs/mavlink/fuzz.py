@@ -27,10 +27,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-_MAGIC_V1, _MAGIC_V2 = 0xFE, 0xFD
+from mavwire import CRC_EXTRA, IFLAG_SIGNED, SIGNATURE_LEN, STX_V1, STX_V2
+
 _KINDS = ("random", "bad_crc", "truncated", "bad_length", "unknown_id", "flipped", "concatenated", "benign")
 _WEIGHTS = (15, 20, 15, 10, 10, 15, 5, 10)
-UNKNOWN_V1_IDS = tuple(i for i in range(256) if i not in mavlink2.mavlink_map)
+UNKNOWN_V1_IDS = tuple(i for i in range(256) if i not in CRC_EXTRA)
 """Message ids (0..255) the ardupilotmega dialect does not define."""
 STRANGER_SYSTEM_ID = 201
 """The system id of the benign frames: outside every fleet the tests fly."""
@@ -106,12 +107,12 @@ class MavlinkFuzzer:
 
     def _one(self, kind: str, rng: random.Random) -> bytes:
         if kind == "random":
-            head = bytes([rng.choice((_MAGIC_V1, _MAGIC_V2))]) if rng.random() < 0.5 else b""
+            head = bytes([rng.choice((STX_V1, STX_V2))]) if rng.random() < 0.5 else b""
             return head + rng.randbytes(rng.randint(1, 300))
         frame = bytearray(rng.choice(self.seeds))
-        v2 = frame[0] == _MAGIC_V2
-        if kind == "bad_crc":
-            frame[-1 if not v2 or not frame[2] & 1 else -14] ^= rng.randint(1, 255)
+        v2 = frame[0] == STX_V2
+        if kind == "bad_crc":  # the checksum's high byte
+            frame[-1 if not v2 or not frame[2] & IFLAG_SIGNED else -1 - SIGNATURE_LEN] ^= rng.randint(1, 255)
         elif kind == "truncated":
             del frame[rng.randint(1, len(frame) - 1):]
         elif kind == "bad_length":

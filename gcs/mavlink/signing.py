@@ -7,7 +7,7 @@ The MAVLink 2 signing spec (mavlink.io, "Message Signing"): a signed frame has i
     signature = SHA-256(secret_key (32) + header + payload + CRC + link_id + timestamp)[:6]
 
 The CRC is computed over the header *with* the signed flag set, so signing an unsigned frame
-rewrites byte 2 and the CRC. Replay protection is per stream (system id, component id, link id):
+rewrites byte 2 and the CRC; those bytes are ``mavwire.sign``'s, shared with the simulator. Replay protection is per stream (system id, component id, link id):
 a timestamp must be strictly greater than the last accepted one of its stream, and a stream seen
 for the first time must not be more than one minute older than the receiver's own timestamp.
 Unlike pymavlink, a stream's timestamp advances only once the signature has been checked, so a
@@ -29,50 +29,31 @@ timestamps come from ``timestamp_from_unix_s(now)`` with the caller's time.
 from __future__ import annotations
 
 import hashlib
-import hmac
 import os
 import stat
 import string
-import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from pymavlink.dialects.v20 import ardupilotmega as _mavlink2
-
 from gcs.common.errors import GcsError
+from mavwire import CRC_EXTRA, IFLAG_SIGNED, SIGNATURE_LEN, frame_len_v2, signature_matches
+from mavwire import sign_frame as _sign
+from mavwire import signature_fields as _signature_tail
+from mavwire.sign import MAVLINK_EPOCH_UNIX_S, NEW_STREAM_WINDOW, TIMESTAMP_MAX, TIMESTAMP_UNITS_PER_S
+
+__all__ = [
+    "IFLAG_SIGNED", "KEY_LEN", "MAVLINK_EPOCH_UNIX_S", "NEW_STREAM_WINDOW", "REASONS", "SIGNATURE_LEN",
+    "TIMESTAMP_MAX", "TIMESTAMP_UNITS_PER_S", "LinkSigner", "ReplayGuard", "SigningKey", "SigningKeyError",
+    "frame_length", "sign_frame", "signature_fields", "timestamp_from_unix_s", "verify_frame",
+]
 
 KEY_LEN = 32
-SIGNATURE_LEN = 13
-IFLAG_SIGNED = 0x01
-MAGIC_V2 = 0xFD
-HEADER_LEN = 10
-CHECKSUM_LEN = 2
-MAVLINK_EPOCH_UNIX_S = 1_420_070_400
-"""2015-01-01T00:00:00Z as Unix seconds: timestamp 0 of MAVLink signing."""
-TIMESTAMP_UNITS_PER_S = 100_000
-"""The signing timestamp counts 10 us units."""
-NEW_STREAM_WINDOW = 60 * TIMESTAMP_UNITS_PER_S
-"""How much older than our own timestamp a new stream's first timestamp may be (one minute)."""
-TIMESTAMP_MAX = (1 << 48) - 1
 
 REASONS = ("unsigned", "bad_signature", "replay", "old_stream", "malformed")
 """Why a frame is rejected: no signature; a signature that does not match the key (wrong key or
 tampered bytes); a timestamp not above its stream's last one; a new stream's timestamp more than a
 minute behind ours; not a whole MAVLink 2 frame."""
-
-_SIG_TAIL = struct.Struct("<BQ")
-_CRC = struct.Struct("<H")
-_CRC_EXTRA: dict[int, bytes] = {msg_id: bytes((t.crc_extra,)) for msg_id, t in _mavlink2.mavlink_map.items()}
-
-try:  # pymavlink's own fast CRC (fastcrc is a pymavlink dependency)
-    from fastcrc import crc16 as _fastcrc16
-
-    def _x25(data: bytes) -> int:
-        return int(_fastcrc16.mcrf4xx(data))
-except ImportError:  # pragma: no cover - pure-Python fallback
-    def _x25(data: bytes) -> int:
-        return int(_mavlink2.x25crc(data).crc)
 
 
 class SigningKeyError(GcsError, ValueError):
@@ -150,17 +131,14 @@ def timestamp_from_unix_s(unix_s: float) -> int:
 
 def frame_length(frame: bytes) -> int | None:
     """Length a MAVLink 2 frame at the start of ``frame`` claims (with its signature), or None."""
-    if len(frame) < HEADER_LEN + CHECKSUM_LEN or frame[0] != MAGIC_V2:
-        return None
-    return HEADER_LEN + frame[1] + CHECKSUM_LEN + (SIGNATURE_LEN if frame[2] & IFLAG_SIGNED else 0)
+    return frame_len_v2(frame)
 
 
 def signature_fields(frame: bytes) -> tuple[int, int] | None:
     """(link_id, timestamp) of a signed frame, None if it is not one whole signed frame."""
     if frame_length(frame) != len(frame) or not frame[2] & IFLAG_SIGNED:
         return None
-    link_id, ts = _SIG_TAIL.unpack(frame[-SIGNATURE_LEN:-6] + b"\x00\x00")
-    return link_id, ts
+    return _signature_tail(frame)
 
 
 def sign_frame(frame: bytes, key: SigningKey, link_id: int, timestamp: int) -> bytes:
@@ -173,20 +151,9 @@ def sign_frame(frame: bytes, key: SigningKey, link_id: int, timestamp: int) -> b
         raise ValueError(f"not one whole MAVLink 2 frame ({len(frame)} bytes)")
     if not 0 <= link_id <= 255 or not 0 <= timestamp <= TIMESTAMP_MAX:
         raise ValueError(f"link_id {link_id} or timestamp {timestamp} out of range")
-    if (frame[7] | frame[8] << 8 | frame[9] << 16) not in _CRC_EXTRA:
+    if (frame[7] | frame[8] << 8 | frame[9] << 16) not in CRC_EXTRA:
         raise ValueError(f"unknown message id {frame[7] | frame[8] << 8 | frame[9] << 16}")
     return _sign(frame, key.secret, link_id, timestamp)
-
-
-def _sign(frame: bytes, secret: bytes, link_id: int, timestamp: int) -> bytes:
-    """:func:`sign_frame` without its checks (for frames our own encoders built)."""
-    # The header from byte 1 with the signed flag set, then the payload: what the CRC covers.
-    body = frame[1:HEADER_LEN + frame[1]]
-    if not body[1] & IFLAG_SIGNED:
-        body = bytes((body[0], body[1] | IFLAG_SIGNED)) + body[2:]
-    crc_extra = _CRC_EXTRA[frame[7] | frame[8] << 8 | frame[9] << 16]
-    signed = b"\xfd" + body + _CRC.pack(_x25(body + crc_extra)) + _SIG_TAIL.pack(link_id, timestamp)[:7]
-    return signed + hashlib.sha256(secret + signed).digest()[:6]
 
 
 def verify_frame(frame: bytes, key: SigningKey) -> tuple[bool, str]:
@@ -199,8 +166,7 @@ def verify_frame(frame: bytes, key: SigningKey) -> tuple[bool, str]:
         return False, "malformed"
     if not frame[2] & IFLAG_SIGNED:
         return False, "unsigned"
-    expected = hashlib.sha256(key.secret + frame[:-6]).digest()[:6]
-    if not hmac.compare_digest(expected, frame[-6:]):
+    if not signature_matches(frame, key.secret):
         return False, "bad_signature"
     return True, "ok"
 
@@ -274,7 +240,7 @@ class LinkSigner:
         if not ok:
             self.counters[reason] += 1
             return reason
-        link_id, ts = _SIG_TAIL.unpack(frame[-SIGNATURE_LEN:-6] + b"\x00\x00")
+        link_id, ts = _signature_tail(frame)
         stream = (frame[5], frame[6], link_id)
         own = max(self.timestamp, timestamp_from_unix_s(now_unix_s))
         reason_ts = self.guard.check(stream, ts, own)

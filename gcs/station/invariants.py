@@ -19,7 +19,6 @@ setpoint.
 from __future__ import annotations
 
 import math
-import re
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -27,7 +26,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # type: ignore[import-untyped]
+
+from mavwire import HEADER_LEN_V1, HEADER_LEN_V2, MIN_FRAME_LEN_V1, STX_V1, STX_V2, TARGET_SYSTEM_OFFSET
 
 INVARIANTS = ("air_voltage", "setpoint_speed", "foreign_target", "setpoint_gap")
 SETPOINT_TIMEOUT_S = {"arducopter": 3.0, "px4": 1.0}
@@ -37,25 +37,12 @@ SPEED_TOLERANCE_M_S = 1e-6
 """Float slack on the speed limit (setpoints travel as float32)."""
 
 MSG_ID_SET_POSITION_TARGET_LOCAL_NED = 84
-_STX_V2, _STX_V1 = 0xFD, 0xFE
 _VXVY = struct.Struct("<ff")
 _VXVY_OFFSET = 16
 """SET_POSITION_TARGET_LOCAL_NED payload: time_boot_ms (4), x, y, z (12), then vx, vy."""
-_TARGET_OFFSETS: dict[int, int | None] = {}
-
-
-def _target_offset(msg_id: int) -> int | None:
-    """Byte offset of ``target_system`` in a message's wire payload (None: it has none)."""
-    if msg_id in _TARGET_OFFSETS:
-        return _TARGET_OFFSETS[msg_id]
-    offset: int | None = None
-    cls = mavlink2.mavlink_map.get(msg_id)
-    if cls is not None and "target_system" in cls.ordered_fieldnames:
-        tokens = re.findall(r"\d*[a-zA-Z?]", cls.unpacker.format.lstrip("<"))
-        k = cls.ordered_fieldnames.index("target_system")
-        offset = struct.calcsize("<" + "".join(tokens[:k]))
-    _TARGET_OFFSETS[msg_id] = offset
-    return offset
+_SETPOINT_TARGET_OFFSET = TARGET_SYSTEM_OFFSET[MSG_ID_SET_POSITION_TARGET_LOCAL_NED]
+"""Payload offset of the setpoint's target_system (50: after the 12 floats and the type mask)."""
+_SETPOINT_TARGET_AT = HEADER_LEN_V2 + _SETPOINT_TARGET_OFFSET
 
 
 @dataclass(frozen=True)
@@ -73,16 +60,16 @@ def decode_outgoing(datagram: bytes) -> OutgoingFrame | None:
     """Header, target and (for setpoints) velocity of a MAVLink 1 or 2 frame; None if not one.
 
     MAVLink 2 drops trailing zero bytes of a payload; they are restored before reading."""
-    if len(datagram) < 8:
+    if len(datagram) < MIN_FRAME_LEN_V1:
         return None
-    if datagram[0] == _STX_V2 and len(datagram) >= 10:
-        length, msg_id, start = datagram[1], datagram[7] | datagram[8] << 8 | datagram[9] << 16, 10
-    elif datagram[0] == _STX_V1:
-        length, msg_id, start = datagram[1], datagram[5], 6
+    if datagram[0] == STX_V2 and len(datagram) >= HEADER_LEN_V2:
+        length, msg_id, start = datagram[1], datagram[7] | datagram[8] << 8 | datagram[9] << 16, HEADER_LEN_V2
+    elif datagram[0] == STX_V1:
+        length, msg_id, start = datagram[1], datagram[5], HEADER_LEN_V1
     else:
         return None
     payload = datagram[start:start + length]
-    offset = _target_offset(msg_id)
+    offset = TARGET_SYSTEM_OFFSET.get(msg_id)
     target = None
     if offset is not None:
         target = payload[offset] if offset < len(payload) else 0
@@ -191,9 +178,10 @@ class InvariantMonitor:
         streamed: list[int] = []
         for data, routed_to in datagrams:
             # Fast path (the bulk: MAVLink 2 setpoints, whole payload): no parsing beyond the header.
-            if len(data) > 60 and data[0] == _STX_V2 and data[7] == MSG_ID_SET_POSITION_TARGET_LOCAL_NED \
-                    and data[8] == 0 and data[9] == 0 and data[1] > 50:
-                target, vel = data[60], _VXVY.unpack_from(data, 10 + _VXVY_OFFSET)
+            if len(data) > _SETPOINT_TARGET_AT and data[0] == STX_V2 \
+                    and data[7] == MSG_ID_SET_POSITION_TARGET_LOCAL_NED and data[8] == 0 and data[9] == 0 \
+                    and data[1] > _SETPOINT_TARGET_OFFSET:
+                target, vel = data[_SETPOINT_TARGET_AT], _VXVY.unpack_from(data, HEADER_LEN_V2 + _VXVY_OFFSET)
             else:
                 frame = decode_outgoing(data)
                 if frame is None or frame.target_system is None:
@@ -201,7 +189,7 @@ class InvariantMonitor:
                 target, vel = frame.target_system, frame.vel_xy_m_s
             i = index.get(target)
             if i is None or (routed_to is not None and routed_to != target):
-                msg_id = data[7] | data[8] << 8 | data[9] << 16 if data[0] == _STX_V2 else data[5]
+                msg_id = data[7] | data[8] << 8 | data[9] << 16 if data[0] == STX_V2 else data[5]
                 out.append(self._violation("foreign_target", now_s, None, {
                     "target_system": target, "routed_to": routed_to, "msg_id": msg_id}))
                 continue

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.mavlink import codec as codec_module
 from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
-from gcs.mavlink.fastwire import FAST_DECODERS, encode_frame, frame_crc
+from gcs.mavlink.fastwire import FAST_DECODERS, encode_frame
 
 HOT_IDS = (0, 1, 32, 33, 77, 147, 245)
 
@@ -117,7 +117,7 @@ def test_overlong_payload_with_valid_crc_is_bad_length() -> None:
     size = mavlink2.mavlink_map[33].unpacker.size
     payload = bytes(range(size + 3))
     header = bytes([0xFD, len(payload), 0, 0, 0, 7, 1, 33, 0, 0])
-    crc = frame_crc(header[1:] + payload + bytes([mavlink2.mavlink_map[33].crc_extra]))
+    crc = mavlink2.x25crc(header[1:] + payload + bytes([mavlink2.mavlink_map[33].crc_extra])).crc
     codec = MavlinkCodec()
     assert codec.decode(header + payload + bytes([crc & 0xFF, crc >> 8])) == []
     assert codec.counters["bad_length"] == 1
