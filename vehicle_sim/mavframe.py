@@ -5,7 +5,7 @@ frames, so `FrameEncoder.encode(msg_class, *fields)` packs the payload with the 
 `struct.Struct`, trims trailing zeros as MAVLink 2 requires and appends the X.25 CRC with the
 message's CRC_EXTRA. Fields are passed in declaration order (as pymavlink's `*_encode` takes them),
 arrays as sequences, char fields as bytes or str. The dialect is fixed here: pymavlink's MAVLink 2
-`ardupilotmega` (a superset of `common`); frame layout, CRC and CRC_EXTRA are `mavwire`'s.
+`ardupilotmega` (a superset of `common`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ _CRC = struct.Struct("<H")
 _HEAD = struct.Struct("<BxxB")  # len, incompat 0, compat 0, seq
 _STX = bytes((STX_V2,))
 
-crc16 = x25crc  # the X.25 (MCRF4XX) CRC of MAVLink frames: crc16(header[1:] + payload + crc_extra)
+crc16 = x25crc  # mavwire's X.25 (MCRF4XX) CRC of MAVLink frames: crc16(header[1:] + payload + crc_extra)
 
 
 def _as_bytes(v: Any) -> bytes:
