@@ -6,6 +6,7 @@
 - ``commands``: ``CommandTracker``, acknowledged commands with timeouts and retries;
 - ``streams``: ``StreamManager``, telemetry stream requests with fallback and re-requests;
 
-Imports ``gcs.common``, ``mavwire`` (frame layout, CRC, frame iteration, signing bytes) and pymavlink; nothing here opens a socket or reads a clock: callers pass bytes in, take bytes out, and hand
+Imports ``gcs.common``, ``mavwire`` (frame layout, CRC, frame iteration, signing bytes) and pymavlink;
+nothing here opens a socket or reads a clock: callers pass bytes in, take bytes out, and hand
 every state machine the current time.
 """

@@ -7,7 +7,7 @@ The MAVLink 2 signing spec (mavlink.io, "Message Signing"): a signed frame has i
     signature = SHA-256(secret_key (32) + header + payload + CRC + link_id + timestamp)[:6]
 
 The CRC is computed over the header *with* the signed flag set, so signing an unsigned frame
-rewrites byte 2 and the CRC; those bytes are ``mavwire.sign``'s, shared with the simulator. Replay protection is per stream (system id, component id, link id):
+rewrites byte 2 and the CRC. Replay protection is per stream (system id, component id, link id):
 a timestamp must be strictly greater than the last accepted one of its stream, and a stream seen
 for the first time must not be more than one minute older than the receiver's own timestamp.
 Unlike pymavlink, a stream's timestamp advances only once the signature has been checked, so a
@@ -41,12 +41,6 @@ from mavwire import CRC_EXTRA, IFLAG_SIGNED, SIGNATURE_LEN, frame_len_v2, signat
 from mavwire import sign_frame as _sign
 from mavwire import signature_fields as _signature_tail
 from mavwire.sign import MAVLINK_EPOCH_UNIX_S, NEW_STREAM_WINDOW, TIMESTAMP_MAX, TIMESTAMP_UNITS_PER_S
-
-__all__ = [
-    "IFLAG_SIGNED", "KEY_LEN", "MAVLINK_EPOCH_UNIX_S", "NEW_STREAM_WINDOW", "REASONS", "SIGNATURE_LEN",
-    "TIMESTAMP_MAX", "TIMESTAMP_UNITS_PER_S", "LinkSigner", "ReplayGuard", "SigningKey", "SigningKeyError",
-    "frame_length", "sign_frame", "signature_fields", "timestamp_from_unix_s", "verify_frame",
-]
 
 KEY_LEN = 32
 
