@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import difflib
 import math
-import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 from gcs.common.errors import ConfigError
+from gcs.config.connection import EXPECTED, parse_connection
 
 MISSING: Any = object()
 """Sentinel: the key is required (no default)."""
@@ -166,29 +166,13 @@ def check_point(value: object, field: str) -> tuple[float, float]:
 
 # --- connection strings ------------------------------------------------------------------------
 
-_NET_RE = re.compile(r"^(udpin|udpout|udp|udpbcast|tcp|tcpin):([A-Za-z0-9._-]+):(\d{1,6})$")
-_SERIAL_RE = re.compile(r"^(/dev/[^,\s]+|COM\d+)(?:,(\d+))?$")
-LISTENING_SCHEMES = ("udpin", "udp", "tcpin")
-
-
 def check_connection(value: object, field: str) -> str:
-    """A pymavlink connection string: ``udpin:HOST:PORT``, ``udpout:``, ``udp:``, ``udpbcast:``,
-    ``tcp:``, ``tcpin:``, or a serial device ``/dev/ttyX[,BAUD]`` (``COMn`` on Windows)."""
-    expected = ("expected a pymavlink connection string such as 'udpin:0.0.0.0:14550', "
-                "'udpout:127.0.0.1:14551', 'tcp:127.0.0.1:5760' or '/dev/ttyUSB0,57600'")
+    """``value`` if it is a connection string the link can open (the grammar:
+    ``gcs.config.connection``), else a ConfigError naming ``field``."""
     if not isinstance(value, str):
-        raise ConfigError(field, f"{expected}, got {type_name(value)}")
-    net = _NET_RE.match(value)
-    if net:
-        if int(net.group(3)) > 65535:
-            raise ConfigError(field, f"port {net.group(3)} is out of range 0-65535 in '{value}'")
-        return value
-    serial = _SERIAL_RE.match(value)
-    if serial:
-        if serial.group(2) is not None and int(serial.group(2)) <= 0:
-            raise ConfigError(field, f"baud rate must be positive in '{value}'")
-        return value
-    raise ConfigError(field, f"{expected}, got '{value}'")
+        raise ConfigError(field, f"{EXPECTED}, got {type_name(value)}")
+    parse_connection(value, field)
+    return value
 
 
 def check_connections_consistent(connections: Sequence[tuple[str, str]]) -> None:
@@ -201,20 +185,17 @@ def check_connections_consistent(connections: Sequence[tuple[str, str]]) -> None
     bound: dict[tuple[str, int], tuple[str, str]] = {}
     serial: dict[str, tuple[str, str]] = {}
     for field, conn in connections:
-        net = _NET_RE.match(conn)
-        if net and net.group(1) in LISTENING_SCHEMES:
-            proto = "tcp" if net.group(1) == "tcpin" else "udp"
-            key = (proto, int(net.group(3)))
+        spec = parse_connection(conn, field)
+        if spec.listening:
+            key = (spec.protocol, spec.port)
             if key in bound and bound[key][1] != conn and key[1] != 0:
                 other_field, other = bound[key]
-                raise ConfigError(field, f"'{conn}' binds {proto} port {key[1]}, already bound by "
+                raise ConfigError(field, f"'{conn}' binds {key[0]} port {key[1]}, already bound by "
                                          f"'{other}' at {other_field}; use the same string to share "
                                          "one endpoint, or another port")
             bound.setdefault(key, (field, conn))
-            continue
-        ser = _SERIAL_RE.match(conn)
-        if ser:
-            device = ser.group(1)
+        elif spec.kind == "serial":
+            device = spec.device
             if device in serial and serial[device][1] != conn:
                 other_field, other = serial[device]
                 raise ConfigError(field, f"serial device {device} is opened as '{conn}' and as "

@@ -1,13 +1,9 @@
 """Byte transports at the edge: pymavlink-style connection strings -> asyncio endpoints.
 
-Supported forms (as pymavlink/MAVProxy users write them):
-
-- ``udpin:HOST:PORT`` (also legacy ``udp:``): bind and listen; every peer that sends to us is a
-  source, and replies go back to the address a vehicle last spoke from. Port 0 picks a free port.
-- ``udpout:HOST:PORT``: send to that address from an ephemeral port; replies arrive on it.
-- ``tcp:HOST:PORT``: connect as a client (SITL's default ``tcp:127.0.0.1:5760``).
-- ``tcpin:HOST:PORT``: listen for one or more TCP clients.
-- ``/dev/ttyUSB0,57600`` or ``/dev/ttyACM0:115200``: a serial device (termios, no pyserial).
+Connection strings follow the one grammar of ``gcs.config.connection`` (the config validator's):
+``udpin:``/``udp:`` listen (replies go back to the address a vehicle last spoke from; port 0
+picks a free port), ``udpout:`` sends to a fixed peer, ``tcp:`` connects, ``tcpin:`` listens for
+clients, ``/dev/...[,BAUD]`` is a serial device (termios, no pyserial).
 
 An endpoint hands every chunk of bytes it receives to ``on_bytes(data, source)``, where
 ``source`` is a hashable ``(endpoint_index, peer)`` key; ``send(data, source)`` writes back to that
@@ -19,56 +15,13 @@ from __future__ import annotations
 
 import asyncio
 import os
-import re
 from collections.abc import Callable, Hashable
-from dataclasses import dataclass
 
 from gcs.common.errors import LinkError
+from gcs.config.connection import ConnectionSpec, parse_connection
 
 Source = tuple[int, Hashable]
 OnBytes = Callable[[bytes, Source], None]
-
-_SERIAL_RE = re.compile(r"^(?P<device>/dev/[^,:]+|COM\d+)(?:[,:](?P<baud>\d+))?$")
-_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 500000, 921600, 1500000)
-
-
-@dataclass(frozen=True)
-class ConnectionSpec:
-    """A parsed connection string."""
-
-    kind: str  # "udpin" | "udpout" | "tcp" | "tcpin" | "serial"
-    host: str = ""
-    port: int = 0
-    device: str = ""
-    baud: int = 115200
-
-    def __str__(self) -> str:
-        if self.kind == "serial":
-            return f"{self.device},{self.baud}"
-        return f"{self.kind}:{self.host}:{self.port}"
-
-
-def parse_connection(text: str) -> ConnectionSpec:
-    """Parse a pymavlink-style connection string; raises LinkError naming what is wrong."""
-    text = text.strip()
-    serial = _SERIAL_RE.match(text)
-    if serial:
-        baud = int(serial.group("baud") or 115200)
-        if baud not in _BAUDS:
-            raise LinkError(f"connection {text!r}: unsupported baud rate {baud} (one of {_BAUDS})")
-        return ConnectionSpec(kind="serial", device=serial.group("device"), baud=baud)
-    kind, sep, rest = text.partition(":")
-    if not sep:
-        raise LinkError(f"connection {text!r}: expected udpin:/udpout:/tcp:/tcpin:HOST:PORT or /dev/...")
-    kind = {"udp": "udpin"}.get(kind, kind)
-    if kind not in ("udpin", "udpout", "tcp", "tcpin"):
-        raise LinkError(f"connection {text!r}: unknown kind {kind!r} (udpin, udpout, tcp, tcpin, serial)")
-    host, sep, port_text = rest.rpartition(":")
-    if not sep or not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
-        raise LinkError(f"connection {text!r}: expected HOST:PORT with a port in 0..65535")
-    if kind in ("udpout", "tcp") and int(port_text) == 0:
-        raise LinkError(f"connection {text!r}: {kind} needs the peer's port, not 0")
-    return ConnectionSpec(kind=kind, host=host or "0.0.0.0", port=int(port_text))
 
 
 class Endpoint:
@@ -249,7 +202,7 @@ class StreamEndpoint(Endpoint):
 
 
 async def open_endpoint(index: int, connection: str, on_bytes: OnBytes) -> Endpoint:
-    """Open the endpoint a connection string names."""
+    """Open the endpoint a connection string names (``ConfigError`` if it is not one)."""
     spec = parse_connection(connection)
     if spec.kind in ("udpin", "udpout"):
         return await UdpEndpoint.open(index, spec, on_bytes)

@@ -8,8 +8,9 @@ import tty
 
 import pytest
 
-from gcs.common.errors import LinkError
-from gcs.edge.link import ConnectionSpec, open_endpoint, parse_connection
+from gcs.common.errors import ConfigError, LinkError
+from gcs.config.connection import ConnectionSpec, parse_connection
+from gcs.edge.link import open_endpoint
 
 
 @pytest.mark.parametrize(
@@ -32,8 +33,8 @@ def test_parse_connection(text: str, spec: ConnectionSpec) -> None:
 @pytest.mark.parametrize(
     ("text", "match"),
     [
-        ("udpin:0.0.0.0", "HOST:PORT"),
-        ("udpin:0.0.0.0:70000", "0..65535"),
+        ("udpin:0.0.0.0", "expected a pymavlink connection string"),
+        ("udpin:0.0.0.0:70000", "out of range 0-65535"),
         ("carrier:host:1", "unknown kind"),
         ("udpout:127.0.0.1:0", "needs the peer's port"),
         ("/dev/ttyUSB0,12345", "unsupported baud"),
@@ -41,8 +42,16 @@ def test_parse_connection(text: str, spec: ConnectionSpec) -> None:
     ],
 )
 def test_parse_connection_errors(text: str, match: str) -> None:
-    with pytest.raises(LinkError, match=match):
+    with pytest.raises(ConfigError, match=match):
         parse_connection(text)
+
+
+def test_open_endpoint_refuses_what_the_grammar_refuses() -> None:
+    async def scenario() -> None:
+        with pytest.raises(ConfigError, match="unknown kind 'udpbcast'"):
+            await open_endpoint(0, "udpbcast:127.0.0.1:14550", lambda d, s: None)
+
+    asyncio.run(scenario())
 
 
 async def _wait_for(predicate, timeout_s: float = 5.0) -> None:
