@@ -22,7 +22,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gcs.config.loader import load_config  # noqa: E402
-from gcs.config.schema import LAWS
+from gcs.control.laws import LAWS  # noqa: E402
 from gcs.lab.experiments import run_persistent  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "persistent-7.yaml"

@@ -19,7 +19,8 @@ from typing import Any
 
 from gcs.common.errors import ConfigError
 from gcs.config.loader import load_config
-from gcs.config.schema import LAWS, MissionConfig
+from gcs.config.schema import MissionConfig
+from gcs.control.laws import LAWS
 from gcs.lab.experiments import (
     PersistentResult,
     experiment_config,

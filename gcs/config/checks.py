@@ -205,16 +205,6 @@ def check_connections_consistent(connections: Sequence[tuple[str, str]]) -> None
 
 # --- geometry ----------------------------------------------------------------------------------
 
-def latlon_to_ned_m(lat_deg: float, lon_deg: float, lat0_deg: float,
-                    lon0_deg: float) -> tuple[float, float]:
-    """Equirectangular tangent plane at (lat0, lon0) (DESIGN.md, ``gcs.geo``): (north_m, east_m)."""
-    from gcs.common.geo import GeoOrigin
-    from gcs.common.geo import latlon_to_ned_m as project
-
-    ned = project(lat_deg, lon_deg, GeoOrigin(lat_deg=lat0_deg, lon_deg=lon0_deg))
-    return (float(ned[0]), float(ned[1]))
-
-
 def _point_segment_distance_m(p: tuple[float, float], a: Sequence[float],
                               b: Sequence[float]) -> float:
     ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])

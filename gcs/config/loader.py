@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 from gcs.common.errors import ConfigError, GcsError, GeometryError
+from gcs.common.geo import GeoOrigin, latlon_to_ned_m
 from gcs.config import checks as cc
 
 if TYPE_CHECKING:
@@ -24,7 +25,6 @@ from gcs.config.schema import (
     AUTOPILOTS,
     DENSITY_KINDS,
     HANDOVER_MODES,
-    LAWS,
     SHUTDOWN_MODES,
     ControlConfig,
     DensityConfig,
@@ -40,6 +40,7 @@ from gcs.config.schema import (
     SimVehicleConfig,
     VehicleConfig,
 )
+from gcs.control.laws import LAWS
 
 TOP_KEYS = ("mission", "region", "origin", "density", "control", "link", "battery_model",
             "vehicles", "sim")
@@ -221,9 +222,14 @@ def _parse_region(sec: cc.Section, origin: OriginConfig | None) -> RegionConfig:
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
             raise ConfigError(f"region.vertices_latlon_deg[{i}]",
                               f"expected [lat_deg, lon_deg] in range, got {[lat, lon]}")
-    ned = tuple(cc.latlon_to_ned_m(lat, lon, origin.lat_deg, origin.lon_deg)
-                for lat, lon in latlon)
+    ned = tuple(_project(lat, lon, origin) for lat, lon in latlon)
     return RegionConfig(vertices_ned_m=ned, vertices_latlon_deg=latlon)
+
+
+def _project(lat_deg: float, lon_deg: float, origin: OriginConfig) -> Point:
+    """(north_m, east_m) of a geodetic point in the mission frame (``gcs.common.geo``)."""
+    ned = latlon_to_ned_m(lat_deg, lon_deg, GeoOrigin(lat_deg=origin.lat_deg, lon_deg=origin.lon_deg))
+    return (float(ned[0]), float(ned[1]))
 
 
 def _make_region(region: RegionConfig) -> ConvexRegion:
@@ -285,7 +291,7 @@ def _vehicle_point(sec: cc.Section, what: str, origin: OriginConfig | None) -> P
     if origin is None:
         raise ConfigError(sec.field(ll), "needs the top-level origin to convert lat/lon")
     lat, lon = _pt(sec.point(ll))
-    return cc.latlon_to_ned_m(lat, lon, origin.lat_deg, origin.lon_deg)
+    return _project(lat, lon, origin)
 
 
 def _parse_vehicles(root: cc.Section, base: Path, region: Any, control: ControlConfig,

@@ -11,7 +11,6 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from gcs.mavlink.signing import SigningKey
 
-LAWS = ("paper", "shared-gain", "lloyd")
 AUTOPILOTS = ("arducopter", "px4")
 DENSITY_KINDS = ("uniform", "gaussian", "grid")
 SHUTDOWN_MODES = ("return", "land")

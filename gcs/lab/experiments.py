@@ -30,8 +30,9 @@ from numpy.typing import NDArray
 from gcs.battery.files import load_voltage_model
 from gcs.battery.model import VoltageModel
 from gcs.config.loader import build_density, build_region
-from gcs.config.schema import LAWS, MissionConfig
+from gcs.config.schema import MissionConfig
 from gcs.control import ControlInputs, ControlParams, compute_step
+from gcs.control.laws import LAWS
 from gcs.edge.outputs import RunOutputs
 from gcs.lab.harness import VirtualMission
 from gcs.station.ground_station import GroundStation
