@@ -40,9 +40,6 @@ FILE_READERS = {
     "gcs/config/loader.py": {"yaml", "pathlib"},
 }
 """The modules of lower packages whose one job is a file format, and what each may use for it."""
-PENDING = {"gcs/control/density.py": {"pathlib"}, "gcs/mavlink/signing.py": {"os", "pathlib"},
-           "gcs/station/ground_station.py": {"pathlib"}}
-"""Leaks the config resolution (issue 10) removes; each entry must still be a real leak."""
 
 
 def _imports(path: Path) -> list[tuple[int, str]]:
@@ -93,15 +90,9 @@ def test_pure_packages_import_no_io(package: str) -> None:
         rel = str(path.relative_to(ROOT))
         for line, module in _imports(path):
             top = module.split(".")[0]
-            if top in FILE_READERS.get(rel, set()) | PENDING.get(rel, set()):
+            if top in FILE_READERS.get(rel, set()):
                 continue
             assert top not in IO_MODULES, f"{rel}:{line} imports {module}"
-
-
-def test_pending_leaks_are_still_leaks() -> None:
-    for rel, modules in PENDING.items():
-        found = {m.split(".")[0] for _, m in _imports(ROOT / rel)}
-        assert modules <= found, f"{rel} no longer imports {modules - found}: drop it from PENDING"
 
 
 def test_package_docstrings_say_what_they_may_import() -> None:
@@ -117,7 +108,7 @@ def test_vehicle_sim_knows_nothing_of_gcs() -> None:
 
 
 def test_importing_the_pure_core_loads_no_io_modules() -> None:
-    banned = ("asyncio", "rich", "matplotlib") + (() if PENDING else ("yaml",))
+    banned = ("asyncio", "rich", "matplotlib", "yaml")
     code = ("import sys\n"
             "import gcs.control.laws, gcs.battery.budget, gcs.battery.health, gcs.mission.planner, "
             "gcs.station.ground_station\n"

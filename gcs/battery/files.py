@@ -172,6 +172,13 @@ def load_voltage_model(path: str | Path) -> VoltageModel:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(str(p), f"cannot read battery model: {exc.strerror or exc}") from exc
+    return voltage_model_from_file_text(text, p)
+
+
+def voltage_model_from_file_text(text: str, path: str | Path) -> VoltageModel:
+    """Validate the text of the model file at ``path`` (already read: ``gcs.config`` reads its
+    files itself); errors are ``load_voltage_model``'s, the file named in the message."""
+    p = Path(path)
     try:
         return voltage_model_from_yaml(text, origin=str(p))
     except ConfigError as exc:

@@ -1,5 +1,8 @@
-"""The mission config: frozen dataclasses (``schema``), the field checks and the one
-connection-string grammar (``checks``), and ``load_config`` (``loader``), which reads every file
-a mission names and validates everything before anything flies. Imports ``gcs.common``,
-``gcs.control``, ``gcs.battery`` and ``gcs.mavlink.signing`` (to build what the files hold);
-nothing above it. The loader is the only module here that reads files (yaml)."""
+"""The mission config, resolved: frozen dataclasses (``schema``) that carry the built objects the
+rest of the station uses (``cfg.region.shape``, ``cfg.density.phi``,
+``cfg.vehicles[i].voltage_model``, ``cfg.link.signing.key``), the field checks (``checks``), the
+one connection-string grammar shared with the link (``connection``), and ``load_config``
+(``loader``), which validates everything before anything flies and reads every file a mission
+names exactly once (through ``files``: regular files only, size-limited). Imports
+``gcs.common``, ``gcs.control``, ``gcs.battery`` and ``gcs.mavlink.signing`` (to build what the
+files hold); nothing above it. Only ``loader`` and ``files`` touch the file system."""

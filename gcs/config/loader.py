@@ -2,25 +2,31 @@
 anything flies (schema in docs/DESIGN.md; mission frame NED, points are ``(north_m, east_m)``).
 
 Each failure is a :class:`gcs.errors.ConfigError` naming the dotted field (``vehicles[2].access_ned_m``).
-Paths in the file (battery models, density grids) are relative to the config file's directory.
+Paths in the file (battery models, density grids, key files) are relative to the config file's
+directory. Every file is read here, once (``gcs.config.files``), and what it holds is returned
+built (``cfg.region.shape``, ``cfg.density.phi``, ``cfg.vehicles[i].voltage_model``,
+``cfg.link.signing.key``): nothing above the config layer opens a file of the mission.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
 
 import yaml
 
+from gcs.battery.files import voltage_model_from_file_text
+from gcs.battery.model import VoltageModel
 from gcs.common.errors import ConfigError, GcsError, GeometryError
 from gcs.common.geo import GeoOrigin, latlon_to_ned_m
 from gcs.config import checks as cc
-
-if TYPE_CHECKING:
-    from gcs.control.density import Density
-    from gcs.control.region import ConvexRegion
-
+from gcs.config.files import (
+    FileRefused,
+    SigningKeyError,
+    read_density_grid,
+    read_signing_key,
+    read_text_file,
+)
 from gcs.config.schema import (
     AUTOPILOTS,
     DENSITY_KINDS,
@@ -40,19 +46,21 @@ from gcs.config.schema import (
     SimVehicleConfig,
     VehicleConfig,
 )
+from gcs.control.density import Density, GaussianMixtureDensity, UniformDensity
 from gcs.control.laws import LAWS
+from gcs.control.region import ConvexRegion
 
 TOP_KEYS = ("mission", "region", "origin", "density", "control", "link", "battery_model",
             "vehicles", "sim")
 
 
 def load_config(path: str | Path) -> MissionConfig:
-    """Read and validate a mission YAML file."""
+    """Read and validate a mission YAML file and read, once, every file it names."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError("<file>", f"cannot read config file {p}: {exc.strerror or exc}") from exc
+        text = read_text_file(p)
+    except FileRefused as exc:
+        raise ConfigError("<file>", f"cannot read config file {p}: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError("<file>", f"{p} is not UTF-8 text: {exc}") from exc
     try:
@@ -63,7 +71,8 @@ def load_config(path: str | Path) -> MissionConfig:
 
 
 def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
-    """Validate a parsed YAML mapping; relative paths resolve against ``base_dir``."""
+    """Validate a parsed YAML mapping; relative paths resolve against ``base_dir``; the files it
+    names are read here, once each."""
     base = Path(base_dir)
     root = cc.Section(mapping, "", TOP_KEYS)
     control = _parse_control(cc.Section(root.raw("control", {}), "control", _fields(ControlConfig)))
@@ -74,47 +83,18 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
         origin = OriginConfig(lat_deg=_f(sec.number("lat_deg", ge=-90.0, le=90.0)),
                               lon_deg=_f(sec.number("lon_deg", ge=-180.0, le=180.0)),
                               alt_m=_f(sec.number("alt_m", 0.0)))
-    region_cfg = _parse_region(cc.Section(root.raw("region"), "region",
-                                          ("vertices_ned_m", "vertices_latlon_deg")), origin)
-    region = _make_region(region_cfg)
+    region = _parse_region(cc.Section(root.raw("region"), "region",
+                                      ("vertices_ned_m", "vertices_latlon_deg")), origin)
     density = _parse_density(cc.Section(root.raw("density", {}), "density",
                                         ("kind", "floor", "components", "file")), base)
     default_model = _path(root, "battery_model", base, optional=True)
-    vehicles = _parse_vehicles(root, base, region, control, link, default_model, origin)
+    vehicles = _parse_vehicles(root, base, region.shape, control, link, default_model, origin)
     mission = _parse_mission(cc.Section(root.raw("mission"), "mission", _fields(MissionSettings)),
                              len(vehicles), control)
     sim = _parse_sim(root, {v.system_id for v in vehicles})
-    cfg = MissionConfig(mission=mission, region=region_cfg, density=density, control=control,
-                        link=link, vehicles=vehicles, sim=sim, origin=origin,
-                        battery_model=default_model, base_dir=base)
-    build_density(cfg)  # a grid that does not load, or a density the core rejects, fails here
-    return cfg
-
-
-def build_region(cfg: MissionConfig) -> ConvexRegion:
-    """The control core's ``ConvexRegion`` for Q."""
-    return _make_region(cfg.region)
-
-
-def build_density(cfg: MissionConfig) -> Density:
-    """The control core's density object for ``cfg.density``."""
-    from gcs.control import density as dens
-
-    d = cfg.density
-    if d.kind == "uniform":
-        return dens.UniformDensity()
-    if d.kind == "gaussian":
-        try:
-            return dens.GaussianMixtureDensity([c.centre_ned_m for c in d.components],
-                                               [c.sigma_m for c in d.components],
-                                               [c.weight for c in d.components], floor=d.floor)
-        except GeometryError as exc:
-            raise ConfigError("density.components", f"density rejected: {exc}") from exc
-    assert d.file is not None
-    try:
-        return dens.GridDensity.from_file(d.file)
-    except (GcsError, OSError, ValueError) as exc:
-        raise ConfigError("density.file", f"cannot load density grid {d.file}: {exc}") from exc
+    return MissionConfig(mission=mission, region=region, density=density, control=control,
+                         link=link, vehicles=vehicles, sim=sim, origin=origin,
+                         battery_model=default_model, base_dir=base)
 
 
 # --- sections ----------------------------------------------------------------------------------
@@ -165,8 +145,6 @@ def _parse_control(sec: cc.Section) -> ControlConfig:
 
 
 def _parse_signing(raw: object, base: Path) -> SigningConfig | None:
-    from gcs.mavlink.signing import SigningKey, SigningKeyError
-
     if raw is None:
         return None
     if isinstance(raw, dict) and "key" in raw:
@@ -177,7 +155,7 @@ def _parse_signing(raw: object, base: Path) -> SigningConfig | None:
     key_file = _path(sec, "key_file", base)
     assert key_file is not None
     try:
-        key = SigningKey.from_file(key_file)
+        key = read_signing_key(key_file)
     except SigningKeyError as exc:
         raise ConfigError("link.signing.key_file", str(exc)) from None
     require = sec.raw("require", True)
@@ -213,7 +191,8 @@ def _parse_region(sec: cc.Section, origin: OriginConfig | None) -> RegionConfig:
     if has_ned == has_ll:
         raise ConfigError("region", "give exactly one of vertices_ned_m or vertices_latlon_deg")
     if has_ned:
-        return RegionConfig(vertices_ned_m=sec.points("vertices_ned_m"))
+        ned = sec.points("vertices_ned_m")
+        return RegionConfig(vertices_ned_m=ned, shape=_make_region(ned, "region.vertices_ned_m"))
     latlon = sec.points("vertices_latlon_deg")
     if origin is None:
         raise ConfigError("origin", "required when region.vertices_latlon_deg is given "
@@ -223,7 +202,8 @@ def _parse_region(sec: cc.Section, origin: OriginConfig | None) -> RegionConfig:
             raise ConfigError(f"region.vertices_latlon_deg[{i}]",
                               f"expected [lat_deg, lon_deg] in range, got {[lat, lon]}")
     ned = tuple(_project(lat, lon, origin) for lat, lon in latlon)
-    return RegionConfig(vertices_ned_m=ned, vertices_latlon_deg=latlon)
+    return RegionConfig(vertices_ned_m=ned, vertices_latlon_deg=latlon,
+                        shape=_make_region(ned, "region.vertices_latlon_deg"))
 
 
 def _project(lat_deg: float, lon_deg: float, origin: OriginConfig) -> Point:
@@ -232,16 +212,11 @@ def _project(lat_deg: float, lon_deg: float, origin: OriginConfig) -> Point:
     return (float(ned[0]), float(ned[1]))
 
 
-def _make_region(region: RegionConfig) -> ConvexRegion:
-    from gcs.control.region import ConvexRegion
-
-    field = "region.vertices_ned_m" if region.vertices_latlon_deg is None \
-        else "region.vertices_latlon_deg"
-    if len(region.vertices_ned_m) < 3:
-        raise ConfigError(field, f"a region needs at least 3 vertices, got "
-                                 f"{len(region.vertices_ned_m)}")
+def _make_region(vertices_ned_m: tuple[Point, ...], field: str) -> ConvexRegion:
+    if len(vertices_ned_m) < 3:
+        raise ConfigError(field, f"a region needs at least 3 vertices, got {len(vertices_ned_m)}")
     try:
-        return ConvexRegion(region.vertices_ned_m)
+        return ConvexRegion(vertices_ned_m)
     except GeometryError as exc:
         raise ConfigError(field, f"region is not a usable convex polygon: {exc}") from exc
 
@@ -255,9 +230,15 @@ def _parse_density(sec: cc.Section, base: Path) -> DensityConfig:
             raise ConfigError(sec.field(key), f"not used by density kind '{kind}' "
                                               f"(allowed: {', '.join(sorted(allowed))})")
     if kind == "uniform":
-        return DensityConfig()
+        return DensityConfig(phi=UniformDensity())
     if kind == "grid":
-        return DensityConfig(kind="grid", file=_path(sec, "file", base))
+        path = _path(sec, "file", base)
+        assert path is not None
+        try:
+            grid: Density = read_density_grid(path)
+        except GcsError as exc:
+            raise ConfigError("density.file", f"cannot load density grid {path}: {exc}") from exc
+        return DensityConfig(kind="grid", file=path, phi=grid)
     comps_raw = sec.raw("components")
     if not isinstance(comps_raw, list) or not comps_raw:
         raise ConfigError("density.components",
@@ -268,8 +249,13 @@ def _parse_density(sec: cc.Section, base: Path) -> DensityConfig:
         comps.append(GaussianComponent(centre_ned_m=_pt(c.point("centre_ned_m")),
                                        sigma_m=_f(c.number("sigma_m", gt=0.0)),
                                        weight=_f(c.number("weight", 1.0, gt=0.0))))
-    return DensityConfig(kind="gaussian", floor=_f(sec.number("floor", 0.0, ge=0.0)),
-                         components=tuple(comps))
+    floor = _f(sec.number("floor", 0.0, ge=0.0))
+    try:
+        phi = GaussianMixtureDensity([c.centre_ned_m for c in comps], [c.sigma_m for c in comps],
+                                     [c.weight for c in comps], floor=floor)
+    except GeometryError as exc:
+        raise ConfigError("density.components", f"density rejected: {exc}") from exc
+    return DensityConfig(kind="gaussian", floor=floor, components=tuple(comps), phi=phi)
 
 
 def _pt(p: Point | None) -> Point:
@@ -294,13 +280,13 @@ def _vehicle_point(sec: cc.Section, what: str, origin: OriginConfig | None) -> P
     return _project(lat, lon, origin)
 
 
-def _parse_vehicles(root: cc.Section, base: Path, region: Any, control: ControlConfig,
+def _parse_vehicles(root: cc.Section, base: Path, region: ConvexRegion, control: ControlConfig,
                     link: LinkConfig, default_model: Path | None,
                     origin: OriginConfig | None) -> tuple[VehicleConfig, ...]:
     raw = root.raw("vehicles")
     if not isinstance(raw, list) or not raw:
         raise ConfigError("vehicles", f"expected a non-empty list of vehicles, got {raw!r}")
-    models: dict[Path, Any] = {}
+    models: dict[Path, VoltageModel] = {}
     out: list[VehicleConfig] = []
     seen_ids: dict[int, str] = {}
     for i, item in enumerate(raw):
@@ -329,14 +315,14 @@ def _parse_vehicles(root: cc.Section, base: Path, region: Any, control: ControlC
             raise ConfigError(sec.field("battery_model"), "no battery model: set it here or set "
                                                           "the top-level battery_model")
         speed = _f(sec.number("speed_limit_m_s", 1.0, gt=0.0))
+        if model_path not in models:
+            models[model_path] = _load_model(model_path, sec.field("battery_model"))
         vehicle = VehicleConfig(
             system_id=sysid, base_ned_m=base_pt, access_ned_m=access,
             altitude_m=_f(sec.number("altitude_m", gt=0.0)), speed_limit_m_s=speed,
             connection=str(conn), battery_model=model_path,
             autopilot=str(sec.string("autopilot", "arducopter", choices=AUTOPILOTS)),
-            access_edge=edge)
-        if model_path not in models:
-            models[model_path] = _load_model(model_path, sec.field("battery_model"))
+            access_edge=edge, voltage_model=models[model_path])
         cc.check_v_crit(vehicle, models[model_path], control, path)
         out.append(vehicle)
     cc.check_fleet_geometry(out, control.arrive_radius_m)
@@ -346,12 +332,10 @@ def _parse_vehicles(root: cc.Section, base: Path, region: Any, control: ControlC
     return tuple(out)
 
 
-def _load_model(path: Path, field: str) -> Any:
-    from gcs.battery.files import load_voltage_model
-
+def _load_model(path: Path, field: str) -> VoltageModel:
     try:
-        return load_voltage_model(path)
-    except (GcsError, OSError, ValueError, KeyError, TypeError) as exc:
+        return voltage_model_from_file_text(read_text_file(path), path)
+    except (GcsError, ValueError, KeyError, TypeError) as exc:
         raise ConfigError(field, f"battery model {path} does not load: {exc}") from exc
 
 

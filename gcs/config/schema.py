@@ -1,5 +1,11 @@
 """The mission config as frozen dataclasses (schema in docs/DESIGN.md; mission frame NED,
-points are ``(north_m, east_m)``). Built and validated by ``gcs.config.loader``."""
+points are ``(north_m, east_m)``). Built and validated by ``gcs.config.loader``.
+
+Resolved: besides what the file says, a config carries what the rest of the ground station
+uses, built once by the loader from the files it names, so that nothing above reads a file:
+``cfg.region.shape`` (the ``ConvexRegion``), ``cfg.density.phi`` (the density object),
+``cfg.vehicles[i].voltage_model`` (each vehicle's ``VoltageModel``; vehicles naming one file share
+one object) and ``cfg.link.signing.key`` (the ``SigningKey``). The paths stay as provenance."""
 
 from __future__ import annotations
 
@@ -9,6 +15,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from gcs.battery.model import VoltageModel
+    from gcs.control.density import Density
+    from gcs.control.region import ConvexRegion
     from gcs.mavlink.signing import SigningKey
 
 AUTOPILOTS = ("arducopter", "px4")
@@ -50,9 +59,11 @@ class OriginConfig:
 
 @dataclass(frozen=True)
 class RegionConfig:
-    """Q as NED vertices; ``vertices_latlon_deg`` kept when the file gave lat/lon."""
+    """Q as NED vertices; ``vertices_latlon_deg`` kept when the file gave lat/lon; ``shape`` the
+    control core's ``ConvexRegion`` of the vertices."""
     vertices_ned_m: tuple[Point, ...]
     vertices_latlon_deg: tuple[Point, ...] | None = None
+    shape: ConvexRegion = field(kw_only=True, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -64,11 +75,13 @@ class GaussianComponent:
 
 @dataclass(frozen=True)
 class DensityConfig:
-    """phi on Q: ``uniform``, ``gaussian`` (components + floor) or ``grid`` (a file)."""
+    """phi on Q: ``uniform``, ``gaussian`` (components + floor) or ``grid`` (a file, read once
+    into ``phi``); ``phi`` is the control core's density object."""
     kind: str = "uniform"
     floor: float = 0.0
     components: tuple[GaussianComponent, ...] = ()
     file: Path | None = None
+    phi: Density = field(kw_only=True, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -90,7 +103,7 @@ class ControlConfig:
 class SigningConfig:
     """MAVLink 2 signing (``link.signing``): the key file (never a key inline; see
     ``gcs.mavlink.signing`` for its formats and the permission check), whether unsigned telemetry
-    is refused, and the link id we sign with. ``key`` is loaded from the file at validation."""
+    is refused, and the link id we sign with. ``key`` is read from the file by the loader."""
     key_file: Path
     key: SigningKey = field(repr=False, compare=False)
     require: bool = True
@@ -116,7 +129,8 @@ class LinkConfig:
 
 @dataclass(frozen=True)
 class VehicleConfig:
-    """One vehicle; ``connection`` and ``battery_model`` are resolved (never None)."""
+    """One vehicle; ``connection`` and ``battery_model`` are resolved (never None);
+    ``voltage_model`` is the model read from ``battery_model`` (the path is not read again)."""
     system_id: int
     base_ned_m: Point
     access_ned_m: Point
@@ -126,6 +140,7 @@ class VehicleConfig:
     battery_model: Path
     autopilot: str = "arducopter"
     access_edge: int = 0
+    voltage_model: VoltageModel = field(kw_only=True, repr=False, compare=False)
 
 
 @dataclass(frozen=True)

@@ -11,20 +11,13 @@ rule on the collapsed square of each sub-triangle (n = 3..8 by sub-triangle size
 field, not exact integration: its kinks at cell-centre lines limit the accuracy (tests:
 Jacobians vs differences to ~3e-4).
 
-Grid file formats (``GridDensity.from_file``):
-
-* ``.npz`` with arrays ``values`` (H, W), ``origin_ned_m`` (2,) and ``cell_m`` (scalar);
-* ``.npy`` holding ``values`` (H, W): ``origin_ned_m`` and ``cell_m`` must be passed;
-* ``.csv``: H rows of W comma-separated values (row r = north index r, column c = east index c);
-  optional leading comment lines ``# origin_ned_m: <north>, <east>`` and ``# cell_m: <size>``
-  (arguments passed to ``from_file`` take precedence).
+Grid files are read by ``gcs.config.files.read_density_grid``; ``GridDensity`` takes the arrays.
 """
 
 from __future__ import annotations
 
 import math
 from functools import lru_cache
-from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -194,55 +187,6 @@ class GridDensity:
     def length_scale_m(self) -> float:
         """The grid cell size (m)."""
         return self.cell_m
-
-    @classmethod
-    def from_file(
-        cls,
-        path: str | Path,
-        origin_ned_m: ArrayLike | None = None,
-        cell_m: float | None = None,
-    ) -> GridDensity:
-        """Load a grid from ``.npz``, ``.npy`` or ``.csv`` (formats in the module docstring)."""
-        p = Path(path)
-        suffix = p.suffix.lower()
-        origin: ArrayLike | None = origin_ned_m
-        cell: float | None = cell_m
-        try:
-            if suffix == ".npz":
-                with np.load(p) as data:
-                    values = np.array(data["values"], dtype=np.float64)
-                    if origin is None and "origin_ned_m" in data:
-                        origin = np.array(data["origin_ned_m"], dtype=np.float64)
-                    if cell is None and "cell_m" in data:
-                        cell = float(data["cell_m"])
-            elif suffix == ".npy":
-                values = np.array(np.load(p), dtype=np.float64)
-            elif suffix == ".csv":
-                rows: list[list[float]] = []
-                for line in p.read_text().splitlines():
-                    s = line.strip()
-                    if not s:
-                        continue
-                    if s.startswith("#"):
-                        key, _, val = s[1:].partition(":")
-                        if key.strip() == "origin_ned_m" and origin is None:
-                            origin = [float(x) for x in val.split(",")]
-                        elif key.strip() == "cell_m" and cell is None:
-                            cell = float(val)
-                        continue
-                    rows.append([float(x) for x in s.split(",")])
-                if not rows or len({len(r) for r in rows}) != 1:
-                    raise GeometryError(f"{p}: grid CSV rows must be non-empty and of equal length")
-                values = np.array(rows)
-            else:
-                raise GeometryError(f"{p}: unknown grid file type {suffix!r} (.npz, .npy, .csv)")
-        except (OSError, KeyError, ValueError) as exc:
-            if isinstance(exc, GeometryError):
-                raise
-            raise GeometryError(f"{p}: cannot read density grid: {exc}") from exc
-        if origin is None or cell is None:
-            raise GeometryError(f"{p}: grid origin_ned_m and cell_m are required")
-        return cls(origin, float(cell), values)
 
     def evaluate(self, points_ned_m: ArrayLike) -> FloatArray:
         """Bilinear phi at points (..., 2) -> (...)."""

@@ -27,9 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.battery.files import load_voltage_model
 from gcs.battery.model import VoltageModel
-from gcs.config.loader import build_density, build_region
 from gcs.config.schema import MissionConfig
 from gcs.control import ControlInputs, ControlParams, compute_step
 from gcs.control.laws import LAWS
@@ -393,7 +391,7 @@ def fig4_start(cfg: MissionConfig, model: VoltageModel, *, n_robots: int = 8, n_
     """Random start: positions (N, 2) in Q, voltages (N,) (``n_above`` in (v_crit + 0.3, F(0)),
     the others just below v_crit), and access points (N, 2) at random on Q's boundary."""
     rng = np.random.default_rng(seed)
-    region = build_region(cfg)
+    region = cfg.region.shape
     verts = region.vertices_ned_m
     lo, hi = verts.min(axis=0), verts.max(axis=0)
     pos: list[NDArray[np.float64]] = []
@@ -422,8 +420,8 @@ def run_fig4(cfg: MissionConfig, *, laws: Sequence[str] = LAWS, duration_s: floa
     E_C is recorded every ``record_every`` steps. ``speed_limit_m_s`` defaults to no practical
     limit (the paper's Fig. 4 has none). No MAVLink: this is the control law alone.
     """
-    model = load_voltage_model(cfg.vehicles[0].battery_model)
-    region, density = build_region(cfg), build_density(cfg)
+    model = cfg.vehicles[0].voltage_model
+    region, density = cfg.region.shape, cfg.density.phi
     ctl = cfg.control
     x0, v0, access = fig4_start(cfg, model, n_robots=n_robots, n_above=n_above, v_crit_v=v_crit_v, seed=seed)
     t_batt0 = np.asarray(model.time_at_voltage_s(v0), dtype=float)

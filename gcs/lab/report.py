@@ -31,7 +31,6 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
-from gcs.config.loader import build_density, build_region  # noqa: E402
 from gcs.config.schema import MissionConfig
 from gcs.control import compute_partition  # noqa: E402
 from gcs.lab.experiments import (
@@ -102,7 +101,7 @@ def snapshot_times(result: PersistentResult, count: int = 6) -> list[float]:
 def plot_formation(ax: Axes, cfg: MissionConfig, series: dict[str, NDArray[Any]], t_s: float) -> None:
     """One snapshot at mission time ``t_s``: Q, the covering vehicles' clipped Voronoi cells,
     sensor discs of every vehicle in the air, bases (squares), access points (triangles), trails."""
-    region, density = build_region(cfg), build_density(cfg)
+    region, density = cfg.region.shape, cfg.density.phi
     k: int = int(np.clip(np.searchsorted(series["t_s"], t_s), 0, len(series["t_s"]) - 1))
     north, east, phase = series["north_m"][k], series["east_m"][k], series["phase"][k]
     q = region.vertices_ned_m

@@ -13,8 +13,8 @@ for the first time must not be more than one minute older than the receiver's ow
 Unlike pymavlink, a stream's timestamp advances only once the signature has been checked, so a
 forged frame cannot push a genuine stream into "replay".
 
-Key files (``SigningKey.from_file``), the formats MAVProxy, QGroundControl and Mission Planner
-produce or accept:
+Key file contents (``SigningKey.from_bytes``; ``gcs.config.files.read_signing_key`` reads the
+file), the formats MAVProxy, QGroundControl and Mission Planner produce or accept:
 
 - exactly 32 bytes: the raw secret key;
 - 64 hexadecimal digits (surrounding whitespace and a trailing newline allowed): the key in hex;
@@ -22,25 +22,20 @@ produce or accept:
   SHA-256(passphrase) as MAVProxy's ``signing setup PASSPHRASE`` and QGC derive it. A passphrase
   of exactly 32 bytes with no newline reads as a raw key: end the file with a newline.
 
-A key file readable by group or others (``mode & 0o077``) is refused. Nothing here reads a clock:
-timestamps come from ``timestamp_from_unix_s(now)`` with the caller's time.
+Nothing here reads a file or a clock: timestamps come from ``timestamp_from_unix_s(now)`` with
+the caller's time.
 """
 
 from __future__ import annotations
 
 import hashlib
 import hmac
-import os
-import stat
 import string
 import struct
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as _mavlink2
-
-from gcs.common.errors import GcsError
 
 KEY_LEN = 32
 SIGNATURE_LEN = 13
@@ -73,14 +68,6 @@ try:  # pymavlink's own fast CRC (fastcrc is a pymavlink dependency)
 except ImportError:  # pragma: no cover - pure-Python fallback
     def _x25(data: bytes) -> int:
         return int(_mavlink2.x25crc(data).crc)
-
-
-class SigningKeyError(GcsError, ValueError):
-    """A signing key file cannot be used (missing, unreadable, too open, empty); names the path."""
-
-    def __init__(self, path: Path | str, message: str) -> None:
-        self.path = Path(path)
-        super().__init__(f"signing key file {path}: {message}")
 
 
 @dataclass(frozen=True)
@@ -116,30 +103,6 @@ class SigningKey:
         if not passphrase.strip():
             raise ValueError("the file is empty (expected 32 raw bytes, 64 hex digits or a passphrase)")
         return cls.from_passphrase(passphrase)
-
-    @classmethod
-    def from_file(cls, path: str | os.PathLike[str]) -> SigningKey:
-        """Read a key file, refusing one that group or others may read (fix: ``chmod 600``)."""
-        p = Path(path)
-        try:
-            st = p.stat()
-        except FileNotFoundError:
-            raise SigningKeyError(p, "does not exist") from None
-        except OSError as exc:
-            raise SigningKeyError(p, f"cannot stat: {exc.strerror or exc}") from exc
-        if not stat.S_ISREG(st.st_mode):
-            raise SigningKeyError(p, "is not a regular file")
-        if st.st_mode & 0o077:
-            raise SigningKeyError(p, f"is readable by group or others (mode {stat.S_IMODE(st.st_mode):04o}); "
-                                     f"run 'chmod 600 {p}' so that only its owner can read it")
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise SigningKeyError(p, f"cannot read: {exc.strerror or exc}") from exc
-        try:
-            return cls.from_bytes(data)
-        except ValueError as exc:
-            raise SigningKeyError(p, str(exc)) from None
 
 
 def timestamp_from_unix_s(unix_s: float) -> int:

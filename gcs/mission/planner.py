@@ -76,12 +76,11 @@ class MissionPlanner:
 
     def __init__(self, cfg: MissionConfig, models: Mapping[int, VoltageModel] | None = None) -> None:
         """``models``: each vehicle's voltage model by system id, used by the predictive
-        hand-over; when it is needed and not given, the config's model files are read once."""
+        hand-over; by default the config's (``cfg.vehicles[i].voltage_model``)."""
         self.cfg = cfg
         self.settings = cfg.mission
-        if models is None and self.settings.handover == "predictive":
-            models = _load_models(cfg)
-        self.models: Mapping[int, VoltageModel] = models or {}
+        self.models: Mapping[int, VoltageModel] = (
+            {v.system_id: v.voltage_model for v in cfg.vehicles} if models is None else models)
         self.entry_s: dict[int, float] = {}
         """Per vehicle, its last measured launch-to-COVER time (s)."""
         self.vehicles = [VehicleMission(v) for v in cfg.vehicles]
@@ -369,16 +368,3 @@ class MissionPlanner:
                          zip(cfg.vehicles, data["vehicles"])]
         plan._by_id = {vm.system_id: vm for vm in plan.vehicles}
         return plan
-
-
-def _load_models(cfg: MissionConfig) -> dict[int, VoltageModel]:
-    """Each vehicle's voltage model, reading every model file once."""
-    from gcs.battery.files import load_voltage_model
-
-    by_path: dict[Any, VoltageModel] = {}
-    out: dict[int, VoltageModel] = {}
-    for v in cfg.vehicles:
-        if v.battery_model not in by_path:
-            by_path[v.battery_model] = load_voltage_model(v.battery_model)
-        out[v.system_id] = by_path[v.battery_model]
-    return out

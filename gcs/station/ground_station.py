@@ -18,18 +18,14 @@ import math
 from collections import Counter
 from collections.abc import Hashable
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gcs.battery.budget import FleetCriticalVoltage
-from gcs.battery.files import load_voltage_model
 from gcs.battery.health import BatteryHealth, TravelBudget
-from gcs.battery.model import VoltageModel
 from gcs.common.geo import GeoOrigin
-from gcs.config.loader import build_density, build_region
 from gcs.config.schema import MissionConfig
 from gcs.control import (
     ControlInputs,
@@ -105,8 +101,8 @@ class GroundStation:
         self.signing_unix_s_per_s = 1.0
         """Signing time = ``signing_epoch_unix_s + now_s * signing_unix_s_per_s`` (Unix seconds)."""
         self.tlog, self.tlog_offset_s = tlog, tlog_offset_s
-        self.region = build_region(cfg)
-        self.density = build_density(cfg)
+        self.region = cfg.region.shape
+        self.density = cfg.density.phi
         ctl = cfg.control
         self.params = ControlParams(law=ctl.law, gamma=ctl.gamma, kappa=ctl.kappa,  # type: ignore[arg-type]
                                     gamma_alpha=ctl.gamma_alpha, v_s_v=ctl.v_s_v, eps=ctl.eps)
@@ -133,11 +129,8 @@ class GroundStation:
         self.access_ned_m = np.array([v.access_ned_m for v in cfg.vehicles], dtype=float)
         self.base_ned_m = np.array([v.base_ned_m for v in cfg.vehicles], dtype=float)
         self.speed_limit_m_s = np.array([v.speed_limit_m_s for v in cfg.vehicles], dtype=float)
-        models: dict[Path, VoltageModel] = {}
-        for v in cfg.vehicles:
-            if v.battery_model not in models:
-                models[v.battery_model] = load_voltage_model(v.battery_model)
-        self.models = [models[v.battery_model] for v in cfg.vehicles]
+        self.models = [v.voltage_model for v in cfg.vehicles]
+        models = {id(m): m for m in self.models}  # each model once (one per file), in fleet order
         self._model_groups = [(m, np.array([i for i, mv in enumerate(self.models) if mv is m]))
                               for m in models.values()]
         ctl = cfg.control

@@ -1,8 +1,6 @@
-"""Densities: evaluation, validation, grid files, and the accuracy of cell moments."""
+"""Densities: evaluation, validation, and the accuracy of cell moments (grid files: tests/mission/test_config_files.py)."""
 
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,39 +138,13 @@ def test_grid_bilinear_reproduces_linear_field_and_moments() -> None:
     np.testing.assert_allclose(part.masses, expect, rtol=1e-10)
 
 
-def test_grid_from_files_round_trip(tmp_path: Path) -> None:
+def test_grid_centre_values_and_errors() -> None:
     rng = np.random.default_rng(5)
     values = rng.uniform(0.5, 2.0, (6, 8))
     origin = np.array([-2.0, 1.0])
-    np.savez(tmp_path / "g.npz", values=values, origin_ned_m=origin, cell_m=0.75)
-    np.save(tmp_path / "g.npy", values)
-    lines = ["# origin_ned_m: -2.0, 1.0", "# cell_m: 0.75"]
-    lines += [",".join(f"{v:.17g}" for v in row) for row in values]
-    (tmp_path / "g.csv").write_text("\n".join(lines) + "\n")
-    pts = rng.uniform([-2, 1], [2.5, 7], (50, 2))
-    ref = GridDensity(origin, 0.75, values).evaluate(pts)
-    for grid in (
-        GridDensity.from_file(tmp_path / "g.npz"),
-        GridDensity.from_file(tmp_path / "g.npy", origin_ned_m=origin, cell_m=0.75),
-        GridDensity.from_file(tmp_path / "g.csv"),
-    ):
-        np.testing.assert_allclose(grid.evaluate(pts), ref, rtol=1e-14)
     # centre of cell (r, c) holds values[r, c]
     centre = origin + (np.array([2, 5]) + 0.5) * 0.75
     assert GridDensity(origin, 0.75, values).evaluate(centre[None])[0] == pytest.approx(values[2, 5])
-
-
-def test_grid_file_errors(tmp_path: Path) -> None:
-    np.save(tmp_path / "g.npy", np.ones((3, 3)))
-    with pytest.raises(GeometryError, match="origin_ned_m and cell_m are required"):
-        GridDensity.from_file(tmp_path / "g.npy")
-    (tmp_path / "bad.csv").write_text("1,2\n3\n")
-    with pytest.raises(GeometryError, match="equal length"):
-        GridDensity.from_file(tmp_path / "bad.csv", origin_ned_m=[0, 0], cell_m=1.0)
-    with pytest.raises(GeometryError, match="unknown grid file type"):
-        GridDensity.from_file(tmp_path / "g.txt", origin_ned_m=[0, 0], cell_m=1.0)
-    with pytest.raises(GeometryError, match="cannot read"):
-        GridDensity.from_file(tmp_path / "missing.npz")
     with pytest.raises(GeometryError, match="> 0"):
         GridDensity([0, 0], 1.0, [[1.0, 0.0]])
     with pytest.raises(GeometryError, match="cell size"):

@@ -47,7 +47,9 @@ def _battery_cfg(model: Path, capacity: float, bias_v: float = 0.0) -> MissionCo
     # v_s 10.0 V: alpha never sends it home first, so the fail-safe (eq 20) is what brings it back;
     # margin 10 s: the budget is mostly travel, so a wrong travel budget would show.
     cfg = short_cfg(demo_cfg(), capacity={1: capacity}, bias_v={1: bias_v}, v_s_v=10.0)
-    cfg = dataclasses.replace(cfg, vehicles=tuple(dataclasses.replace(v, battery_model=model) for v in cfg.vehicles),
+    ground = load_voltage_model(model)
+    cfg = dataclasses.replace(cfg, vehicles=tuple(dataclasses.replace(v, battery_model=model, voltage_model=ground)
+                                                  for v in cfg.vehicles),
                               control=dataclasses.replace(cfg.control, margin_s=10.0))
     return _solo(cfg)
 

@@ -12,7 +12,7 @@ from mission_helpers import CONFIG_DIR, demo_mapping
 
 from gcs.common.errors import ConfigError
 from gcs.config.checks import check_connection, segments_cross
-from gcs.config.loader import build_density, build_region, load_config, parse_config
+from gcs.config.loader import load_config, parse_config
 
 Mut = Callable[[dict[str, Any]], None]
 
@@ -197,7 +197,7 @@ def test_grid_density_file_loads_and_bad_grid_fails(tmp_path: Path) -> None:
     data["battery_model"] = str(CONFIG_DIR / "battery" / "lipo3s-hover.yaml")
     cfg = parse_config(data, tmp_path)
     assert cfg.density.file == good
-    phi = build_density(cfg).evaluate([[1.0, 1.0]])
+    phi = cfg.density.phi.evaluate([[1.0, 1.0]])
     assert phi.shape == (1,) and phi[0] > 0
     (tmp_path / "phi.csv").write_text("no grid here\n")
     with pytest.raises(ConfigError, match=r"cannot load density grid") as info:
@@ -210,7 +210,7 @@ def test_gaussian_density_builds() -> None:
     data["density"] = {"kind": "gaussian", "floor": 0.1, "components": [
         {"centre_ned_m": [1.0, 2.0], "sigma_m": 0.5, "weight": 2.0}]}
     cfg = parse_config(data, CONFIG_DIR)
-    phi = build_density(cfg).evaluate([[1.0, 2.0], [3.0, 4.5]])
+    phi = cfg.density.phi.evaluate([[1.0, 2.0], [3.0, 4.5]])
     assert phi[0] == pytest.approx(2.1) and 0.1 <= phi[1] < phi[0]
 
 
@@ -225,7 +225,7 @@ def test_latlon_region_is_projected_equirectangular() -> None:
     cfg = parse_config(data, CONFIG_DIR)
     for got, want in zip(cfg.region.vertices_ned_m, ned):
         assert got == pytest.approx(want, abs=1e-6)
-    assert build_region(cfg).area_m2 == pytest.approx(4.854 * 3.236, rel=1e-6)
+    assert cfg.region.shape.area_m2 == pytest.approx(4.854 * 3.236, rel=1e-6)
 
 
 @pytest.mark.parametrize("conn", ["udpin:0.0.0.0:14550", "udpout:127.0.0.1:14551",

@@ -8,16 +8,15 @@ import pytest
 from mission_helpers import CONFIG_DIR
 
 from gcs.battery.budget import critical_voltage_v, travel_time_s
-from gcs.battery.files import load_voltage_model
 from gcs.config.checks import segments_cross
-from gcs.config.loader import build_region, load_config
+from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig
 
 
 @pytest.mark.parametrize("name", ["persistent-7.yaml", "demo-3.yaml"])
 def test_shipped_config_loads(name: str) -> None:
     cfg = load_config(CONFIG_DIR / name)
-    region = build_region(cfg)
+    region = cfg.region.shape
     assert cfg.battery_model == CONFIG_DIR / "battery" / "lipo3s-hover.yaml"
     assert all(v.battery_model == cfg.battery_model for v in cfg.vehicles)
     for v in cfg.vehicles:
@@ -41,10 +40,10 @@ def test_persistent_7_is_the_papers_experiment() -> None:
     assert cfg.mission.launch_interval_s == 120 and cfg.mission.swap_s == 25
     c = cfg.control
     assert (c.gamma, c.kappa, c.gamma_alpha, c.sensor_radius_m) == (1.0, 1.0, 10.0, 1.0)
-    region = build_region(cfg)
+    region = cfg.region.shape
     assert region.area_m2 == pytest.approx(5 * math.pi, rel=1e-4)
     assert len({v.access_edge for v in cfg.vehicles}) == 4  # access points on every side
-    model = load_voltage_model(cfg.battery_model)
+    model = cfg.vehicles[0].voltage_model
     v = cfg.vehicles[0]
     t_b = travel_time_s(1.0, c.kappa, v.speed_limit_m_s, c.arrive_radius_m)
     assert critical_voltage_v(model, c.v_empty_v, 0.0, t_b, c.margin_s) < c.v_s_v

@@ -8,6 +8,7 @@ import dataclasses
 import os
 from pathlib import Path
 
+from gcs.config.files import read_signing_key
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig, SigningConfig
 from gcs.edge.status import summary_line
@@ -26,7 +27,7 @@ def signed_cfg(tmp_path: Path) -> MissionConfig:
     path = tmp_path / "mission.key"
     path.write_bytes(bytes(range(32)))
     os.chmod(path, 0o600)
-    signing = SigningConfig(key_file=path, key=SigningKey.from_file(path))
+    signing = SigningConfig(key_file=path, key=read_signing_key(path))
     return dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, signing=signing))
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.config.files import SigningKeyError, read_signing_key
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.signing import (
     MAVLINK_EPOCH_UNIX_S,
@@ -17,7 +18,6 @@ from gcs.mavlink.signing import (
     LinkSigner,
     ReplayGuard,
     SigningKey,
-    SigningKeyError,
     sign_frame,
     signature_fields,
     timestamp_from_unix_s,
@@ -175,7 +175,7 @@ def write_key(path: Path, data: bytes, mode: int = 0o600) -> Path:
     (b"correct horse battery staple\n", "passphrase"),
 ])
 def test_key_file_formats(tmp_path: Path, data: bytes, fmt: str) -> None:
-    key = SigningKey.from_file(write_key(tmp_path / "k", data))
+    key = read_signing_key(write_key(tmp_path / "k", data))
     expected = hashlib.sha256(b"correct horse battery staple").digest() if fmt == "passphrase" else bytes(range(32))
     assert key.secret == expected and key.fmt == fmt
     assert simsign.load_key_file(tmp_path / "k") == expected
@@ -186,19 +186,19 @@ def test_key_file_formats(tmp_path: Path, data: bytes, fmt: str) -> None:
 def test_key_file_readable_by_others_is_refused_naming_path_and_fix(tmp_path: Path, mode: int) -> None:
     path = write_key(tmp_path / "fleet.key", b"passphrase\n", mode)
     with pytest.raises(SigningKeyError, match=r"chmod 600") as info:
-        SigningKey.from_file(path)
+        read_signing_key(path)
     assert str(path) in str(info.value)
     with pytest.raises(ValueError, match=r"chmod 600"):
         simsign.load_key_file(path)
 
 
 def test_key_file_0600_accepted_missing_and_empty_refused(tmp_path: Path) -> None:
-    assert SigningKey.from_file(write_key(tmp_path / "ok", b"pass\n", 0o600)).fmt == "passphrase"
-    assert SigningKey.from_file(write_key(tmp_path / "ro", b"pass\n", 0o400)).fmt == "passphrase"
+    assert read_signing_key(write_key(tmp_path / "ok", b"pass\n", 0o600)).fmt == "passphrase"
+    assert read_signing_key(write_key(tmp_path / "ro", b"pass\n", 0o400)).fmt == "passphrase"
     with pytest.raises(SigningKeyError, match="does not exist"):
-        SigningKey.from_file(tmp_path / "missing")
+        read_signing_key(tmp_path / "missing")
     with pytest.raises(SigningKeyError, match="empty"):
-        SigningKey.from_file(write_key(tmp_path / "empty", b"\n"))
+        read_signing_key(write_key(tmp_path / "empty", b"\n"))
 
 
 def test_sign_all_matches_sign_frame_with_consecutive_timestamps() -> None:

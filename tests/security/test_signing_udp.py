@@ -15,6 +15,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.config.files import read_signing_key
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig, SigningConfig
 from gcs.edge.clock import ScaledClock
@@ -142,7 +143,7 @@ def write_key(path: Path, text: str) -> Path:
 def signed_cfg(tmp_path: Path, require: bool = True) -> MissionConfig:
     cfg = load_config(CONFIG_DIR / "demo-3.yaml")
     key_file = write_key(tmp_path / "mission.key", "the fleet's passphrase")
-    signing = SigningConfig(key_file=key_file, key=SigningKey.from_file(key_file), require=require)
+    signing = SigningConfig(key_file=key_file, key=read_signing_key(key_file), require=require)
     assert signing.key == KEY
     return sim_config(dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, signing=signing)), 0)
 
