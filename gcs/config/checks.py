@@ -127,7 +127,11 @@ def check_number(value: object, field: str, *, gt: float | None = None,
     """``value`` as a finite float within the bounds, or a ConfigError naming ``field``."""
     if not is_number(value):
         raise ConfigError(field, f"expected a number, got {type_name(value)}")
-    out = float(value)  # type: ignore[arg-type]
+    try:
+        out = float(value)  # type: ignore[arg-type]
+    except OverflowError:  # an integer of hundreds of digits
+        raise ConfigError(field, "expected a finite number, got an integer too large for "
+                                 "a float") from None
     if not math.isfinite(out):
         raise ConfigError(field, f"expected a finite number, got {out}")
     if gt is not None and not out > gt:

@@ -10,6 +10,7 @@ built (``cfg.region.shape``, ``cfg.density.phi``, ``cfg.vehicles[i].voltage_mode
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -63,11 +64,36 @@ def load_config(path: str | Path) -> MissionConfig:
         raise ConfigError("<file>", f"cannot read config file {p}: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError("<file>", f"{p} is not UTF-8 text: {exc}") from exc
+    return parse_config(_parse_yaml(text, p), p.resolve().parent)
+
+
+MAX_FLOW_DEPTH = 64
+"""Deepest nesting of flow brackets (``[``, ``{``) a config file may have (the shipped ones: 2).
+PyYAML's scanner is quadratic in it (5 000 ``[`` take 10 s before a RecursionError)."""
+
+
+def _flow_depth(text: str) -> int:
+    """Deepest nesting of ``[``/``{`` in the raw text (brackets in strings count too)."""
+    depth = deepest = 0
+    for m in re.finditer(r"[\[\]{}]", text):
+        depth = depth + 1 if m.group() in "[{" else max(depth - 1, 0)
+        deepest = max(deepest, depth)
+    return deepest
+
+
+def _parse_yaml(text: str, p: Path) -> object:
+    """The YAML document in ``text``; every parser failure is one ConfigError on ``<file>``."""
+    if _flow_depth(text) > MAX_FLOW_DEPTH:
+        raise ConfigError("<file>", f"{p} nests brackets deeper than {MAX_FLOW_DEPTH} levels; "
+                                    "a mission config is a few levels deep")
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError("<file>", f"{p} is not valid YAML: {exc}") from exc
-    return parse_config(data, p.resolve().parent)
+    except RecursionError:
+        raise ConfigError("<file>", f"{p} nests too deeply to be a mission config") from None
+    except ValueError as exc:  # an integer beyond Python's digit limit (4300), and the like
+        raise ConfigError("<file>", f"{p} holds a value that cannot be read: {exc}") from None
 
 
 def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
@@ -119,7 +145,7 @@ def _path(sec: cc.Section, key: str, base: Path, optional: bool = False) -> Path
         return None
     p = Path(value)
     p = p if p.is_absolute() else base / p
-    if not p.is_file():
+    if not p.exists():  # what is there but not a regular file is refused by the reader
         raise ConfigError(sec.field(key), f"file '{value}' does not exist (looked for {p}; "
                                           "paths are relative to the config file's directory)")
     return p
@@ -335,7 +361,7 @@ def _parse_vehicles(root: cc.Section, base: Path, region: ConvexRegion, control:
 def _load_model(path: Path, field: str) -> VoltageModel:
     try:
         return voltage_model_from_file_text(read_text_file(path), path)
-    except (GcsError, ValueError, KeyError, TypeError) as exc:
+    except (GcsError, ValueError, KeyError, TypeError, RecursionError) as exc:
         raise ConfigError(field, f"battery model {path} does not load: {exc}") from exc
 
 

@@ -213,3 +213,49 @@ def test_grid_file_errors(tmp_path: Path) -> None:
     for name in ("obj.npy", "empty.npy", "torn.npz"):  # no pickles; broken files are one error
         with pytest.raises(GeometryError, match="cannot read density grid"):
             read_density_grid(tmp_path / name, origin_ned_m=[0, 0], cell_m=1.0)
+
+
+# --- hostile config text (issue 12): one ConfigError, fast ---------------------------------------
+
+def _demo_text() -> str:
+    model = (CONFIG_DIR / "battery" / "lipo3s-hover.yaml").resolve()
+    return (CONFIG_DIR / "demo-3.yaml").read_text().replace("battery/lipo3s-hover.yaml", str(model))
+
+
+@pytest.mark.parametrize(("name", "text", "field", "match"), [
+    ("401 digits", _demo_text().replace("duration_s: 420", "duration_s: " + "9" * 401),
+     "mission.duration_s", r"integer too large for a float"),
+    ("5001 digits", _demo_text().replace("duration_s: 420", "duration_s: " + "9" * 5001),
+     "<file>", r"holds a value that cannot be read"),
+    ("5000 [", "[" * 5000, "<file>", r"nests brackets deeper than 64 levels"),
+    ("5000 {a:", "{a: " * 5000, "<file>", r"nests brackets deeper than 64 levels"),
+    ("5000 block levels", "- " * 5000 + "x\n", "<file>", r"nests too deeply"),
+])
+def test_hostile_config_text_is_one_config_error(tmp_path: Path, name: str, text: str, field: str,
+                                                 match: str) -> None:
+    (tmp_path / "m.yaml").write_text(text)
+    with pytest.raises(ConfigError, match=match) as info:
+        load_config(tmp_path / "m.yaml")
+    assert info.value.field == field
+
+
+def test_flow_depth_counts_brackets_and_allows_64_levels(tmp_path: Path) -> None:
+    from gcs.config.loader import MAX_FLOW_DEPTH, _flow_depth
+
+    assert _flow_depth("a: [[1, 2], {b: [3]}]\nc: [4]\n") == 3
+    assert _flow_depth("]]] [") == 1 and _flow_depth("no brackets") == 0
+    assert _flow_depth(_demo_text()) == 2
+    (tmp_path / "m.yaml").write_text("control: " + "[" * MAX_FLOW_DEPTH + "]" * MAX_FLOW_DEPTH + "\n")
+    with pytest.raises(ConfigError, match=r"expected a mapping, got a list") as info:  # parsed
+        load_config(tmp_path / "m.yaml")
+    assert info.value.field == "control"
+
+
+def test_battery_model_that_is_a_fifo_is_refused(tmp_path: Path) -> None:
+    os.mkfifo(tmp_path / "model.yaml")
+    text = _demo_text().replace(str((CONFIG_DIR / "battery" / "lipo3s-hover.yaml").resolve()),
+                                str(tmp_path / "model.yaml"))
+    (tmp_path / "m.yaml").write_text(text)
+    with pytest.raises(ConfigError, match=r"does not load: is not a regular file") as info:
+        load_config(tmp_path / "m.yaml")
+    assert info.value.field == "vehicles[0].battery_model"
