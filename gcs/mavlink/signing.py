@@ -13,8 +13,8 @@ for the first time must not be more than one minute older than the receiver's ow
 Unlike pymavlink, a stream's timestamp advances only once the signature has been checked, so a
 forged frame cannot push a genuine stream into "replay".
 
-Key files (``SigningKey.from_file``), the formats MAVProxy, QGroundControl and Mission Planner
-produce or accept:
+Key file contents (``SigningKey.from_bytes``; ``gcs.config.files.read_signing_key`` reads the
+file), the formats MAVProxy, QGroundControl and Mission Planner produce or accept:
 
 - exactly 32 bytes: the raw secret key;
 - 64 hexadecimal digits (surrounding whitespace and a trailing newline allowed): the key in hex;
@@ -22,22 +22,18 @@ produce or accept:
   SHA-256(passphrase) as MAVProxy's ``signing setup PASSPHRASE`` and QGC derive it. A passphrase
   of exactly 32 bytes with no newline reads as a raw key: end the file with a newline.
 
-A key file readable by group or others (``mode & 0o077``) is refused. Nothing here reads a clock:
-timestamps come from ``timestamp_from_unix_s(now)`` with the caller's time.
+Nothing here reads a file or a clock: timestamps come from ``timestamp_from_unix_s(now)`` with
+the caller's time.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
-import stat
 import string
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 
-from gcs.common.errors import GcsError
-from mavwire import CRC_EXTRA, IFLAG_SIGNED, SIGNATURE_LEN, frame_len_v2, signature_matches
+from mavwire import CRC_EXTRA, IFLAG_SIGNED, frame_len_v2, signature_matches
 from mavwire import sign_frame as _sign
 from mavwire import signature_fields as _signature_tail
 from mavwire.sign import MAVLINK_EPOCH_UNIX_S, NEW_STREAM_WINDOW, TIMESTAMP_MAX, TIMESTAMP_UNITS_PER_S
@@ -48,14 +44,6 @@ REASONS = ("unsigned", "bad_signature", "replay", "old_stream", "malformed")
 """Why a frame is rejected: no signature; a signature that does not match the key (wrong key or
 tampered bytes); a timestamp not above its stream's last one; a new stream's timestamp more than a
 minute behind ours; not a whole MAVLink 2 frame."""
-
-
-class SigningKeyError(GcsError, ValueError):
-    """A signing key file cannot be used (missing, unreadable, too open, empty); names the path."""
-
-    def __init__(self, path: Path | str, message: str) -> None:
-        self.path = Path(path)
-        super().__init__(f"signing key file {path}: {message}")
 
 
 @dataclass(frozen=True)
@@ -91,30 +79,6 @@ class SigningKey:
         if not passphrase.strip():
             raise ValueError("the file is empty (expected 32 raw bytes, 64 hex digits or a passphrase)")
         return cls.from_passphrase(passphrase)
-
-    @classmethod
-    def from_file(cls, path: str | os.PathLike[str]) -> SigningKey:
-        """Read a key file, refusing one that group or others may read (fix: ``chmod 600``)."""
-        p = Path(path)
-        try:
-            st = p.stat()
-        except FileNotFoundError:
-            raise SigningKeyError(p, "does not exist") from None
-        except OSError as exc:
-            raise SigningKeyError(p, f"cannot stat: {exc.strerror or exc}") from exc
-        if not stat.S_ISREG(st.st_mode):
-            raise SigningKeyError(p, "is not a regular file")
-        if st.st_mode & 0o077:
-            raise SigningKeyError(p, f"is readable by group or others (mode {stat.S_IMODE(st.st_mode):04o}); "
-                                     f"run 'chmod 600 {p}' so that only its owner can read it")
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise SigningKeyError(p, f"cannot read: {exc.strerror or exc}") from exc
-        try:
-            return cls.from_bytes(data)
-        except ValueError as exc:
-            raise SigningKeyError(p, str(exc)) from None
 
 
 def timestamp_from_unix_s(unix_s: float) -> int:
