@@ -40,6 +40,9 @@ FILE_READERS = {
     "gcs/config/loader.py": {"yaml", "pathlib"},
 }
 """The modules of lower packages whose one job is a file format, and what each may use for it."""
+ENVIRONMENT_READERS = {"gcs/common/fastpaths.py": {"os"}}
+"""The one module of the pure packages that reads the environment: the fast-path switch
+(``ECG_FAST_PATHS``, once at import); it reads ``os.environ`` and nothing else of ``os``."""
 PENDING = {"gcs/control/density.py": {"pathlib"}, "gcs/mavlink/signing.py": {"os", "pathlib"},
            "gcs/station/ground_station.py": {"pathlib"}}
 """Leaks the config resolution (issue 10) removes; each entry must still be a real leak."""
@@ -93,9 +96,17 @@ def test_pure_packages_import_no_io(package: str) -> None:
         rel = str(path.relative_to(ROOT))
         for line, module in _imports(path):
             top = module.split(".")[0]
-            if top in FILE_READERS.get(rel, set()) | PENDING.get(rel, set()):
+            if top in FILE_READERS.get(rel, set()) | PENDING.get(rel, set()) | ENVIRONMENT_READERS.get(rel, set()):
                 continue
             assert top not in IO_MODULES, f"{rel}:{line} imports {module}"
+
+
+def test_the_environment_reader_uses_only_os_environ() -> None:
+    for rel in ENVIRONMENT_READERS:
+        tree = ast.parse((ROOT / rel).read_text())
+        used = {node.attr for node in ast.walk(tree)
+                if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "os"}
+        assert used == {"environ"}, f"{rel} uses os.{sorted(used)}"
 
 
 def test_pending_leaks_are_still_leaks() -> None:
