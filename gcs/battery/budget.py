@@ -1,24 +1,24 @@
 """Travel-time budgets and the critical voltage (eq 23-24, SPEC §4), pure numpy.
 
-- ``travel_time_s``: time for the bounded docking law to reach a tolerance ball;
-- ``critical_voltage_v`` (eq 24 with v_empty for F^-1(0)), ``vehicle_critical_voltage_v``
-  per vehicle from its position, and ``FleetCriticalVoltage`` for the control tick.
+- ``travel_time_s``: time for the bounded docking law to reach a tolerance ball (the one
+  definition; ``_travel_time_one`` is its plain-float path, the same operations and bits, taken
+  only by ``TravelBudget.to_access_one``);
+- ``critical_voltage_v`` (eq 24 with v_empty for F^-1(0)) and ``vehicle_critical_voltage_v`` per
+  vehicle from its position: the array references;
+- ``TravelBudget``: a fixed fleet's t_E, t_B and landing time, from which
+  ``gcs.battery.health.BatteryHealth.critical_voltages_v`` computes the control tick's v_crit
+  (eq 24, or its budget scaled by a measured model rate).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from gcs.battery.model import (
-    SCALAR_FLEET_MAX,
-    FloatArray,
-    VoltageModel,
-    _as_float_array,
-    _scalar_or_array,
-)
+from gcs.battery.model import FloatArray, VoltageModel, _as_float_array, _scalar_or_array
 from gcs.common.errors import BatteryModelError
 
 
@@ -57,14 +57,19 @@ def travel_time_s(
     return _scalar_or_array(np.where(np.isnan(d), np.nan, t))
 
 
-def travel_time_scalar_s(distance_m: float, kappa: float, speed_limit_m_s: float, tolerance_m: float) -> float:
+_log = np.log
+"""numpy's log ufunc: on one Python float it runs the array loop, so it gives the array path's bits."""
+
+
+def _travel_time_one(distance_m: float, kappa: float, speed_limit_m_s: float, tolerance_m: float) -> float:
     """``travel_time_s`` for one finite distance >= 0 with valid (already checked) parameters, on
-    Python floats (the same operations; ``math.log`` may differ from numpy's by one ulp)."""
+    Python floats: the same IEEE operations in the same order, and numpy's ``log`` (``math.log``
+    may differ from it by an ulp), so the same bits."""
     if distance_m <= tolerance_m:
         return 0.0
     d_knee = max(min(distance_m, 2.0 * speed_limit_m_s / kappa), tolerance_m)
     t_const = 0.0 if math.isinf(speed_limit_m_s) else (distance_m - d_knee) / speed_limit_m_s
-    return t_const + (2.0 / kappa) * math.log(d_knee / tolerance_m)
+    return t_const + (2.0 / kappa) * float(_log(d_knee / tolerance_m))
 
 
 def critical_voltage_v(
@@ -123,78 +128,60 @@ def vehicle_critical_voltage_v(
     return np.atleast_1d(np.asarray(critical_voltage_v(model, v_empty_v, t_e, t_b, margin_s)))
 
 
-class FleetCriticalVoltage:
-    """``vehicle_critical_voltage_v`` for a fixed fleet sharing one model, for the control tick.
+@dataclass(frozen=True, eq=False)
+class TravelBudget:
+    """Seconds each of N vehicles needs to get home from where it is: t_E (to its access point x_E
+    under the bounded docking law), t_B (the leg x_E -> x_B, the same law) and ``landing_s``
+    (descent and disarm at x_B). access_ned_m, base_ned_m : (N, 2); speed_limit_m_s, landing_s :
+    (N,) or scalar. Invalid law parameters raise ``BatteryModelError`` (as ``travel_time_s``).
 
-    What does not move is computed once: F^-1(v_empty), the leg times t_B = travel_time(|x_B - x_E|)
-    and the law's saturation distances. ``__call__(pos_ned_m (N, 2)) -> (N,)`` then does only the
-    per-tick part (t_E from the distance to x_E, then F), with the same operations in the same
-    order: on Python floats for a monotone model (a few microseconds a vehicle; ``math.log``
-    may differ from numpy's by one ulp), else on arrays, bit for bit those of
-    ``vehicle_critical_voltage_v``. Positions that are not all finite take that function itself
-    (its checks and errors).
+    ``leg_s`` (N,) is t_B and ``fixed_s`` (N,) t_B + t_land; ``to_access_s`` gives t_E for (N, 2)
+    positions on arrays, ``to_access_one`` for one vehicle on Python floats (the same bits).
     """
 
-    def __init__(self, model: VoltageModel, v_empty_v: float, access_ned_m: ArrayLike, base_ned_m: ArrayLike,
-                 kappa: float, speed_limit_m_s: ArrayLike, tolerance_m: float, margin_s: float) -> None:
-        self.model = model
-        self.v_empty_v = v_empty_v
-        self.access = np.atleast_2d(_as_float_array(access_ned_m, "access_ned_m"))
-        self.base = np.atleast_2d(_as_float_array(base_ned_m, "base_ned_m"))
-        self.kappa, self.tolerance_m, self.margin_s = kappa, tolerance_m, margin_s
-        self.speed_limit_m_s = speed_limit_m_s
-        # a probe through the reference keeps the argument checks (and raises like it would)
-        vehicle_critical_voltage_v(model, v_empty_v, self.access, self.access, self.base, kappa, speed_limit_m_s,
-                                   tolerance_m, margin_s)
-        # travel_time_s's broadcast operands for (N,) distances, and its constant parts
-        k, vmax, tol = np.broadcast_arrays(_as_float_array(kappa, "kappa"), _as_float_array(speed_limit_m_s, "speed"),
-                                           _as_float_array(tolerance_m, "tolerance_m"), np.empty(len(self.access)))[:3]
-        self._vmax, self._tol = vmax, tol
-        self._d_sat = 2.0 * vmax / k
-        self._two_over_k = 2.0 / k
-        self._vmax_inf = np.isinf(vmax)
-        self._t_empty = np.asarray(model.time_at_voltage_s(v_empty_v, clip=False))
-        self._t_b = np.asarray(travel_time_s(np.linalg.norm(self.base - self.access, axis=1), kappa,
-                                             speed_limit_m_s, tolerance_m))
-        self._margin = _as_float_array(margin_s, "margin_s")
-        n = len(self.access)
-        self._rows = list(zip(
-            self.access[:, 0].tolist(), self.access[:, 1].tolist(),
-            np.broadcast_to(self._t_b, (n,)).tolist(), np.broadcast_to(self._margin, (n,)).tolist(),
-            vmax.tolist(), np.broadcast_to(k, (n,)).tolist(), tol.tolist(),
-        ))
+    access_ned_m: FloatArray
+    base_ned_m: FloatArray
+    kappa: float
+    speed_limit_m_s: FloatArray
+    tolerance_m: float
+    landing_s: FloatArray
+    leg_s: FloatArray = field(init=False, repr=False)
+    fixed_s: FloatArray = field(init=False, repr=False)
+    _rows: list[tuple[float, float, float]] = field(init=False, repr=False)
+    _law: tuple[float, float] = field(init=False, repr=False)
 
-    def _scalar_call(self, pos: FloatArray) -> FloatArray:
-        scalar = self.model._scalar
-        assert scalar is not None
-        t0 = self.model.window_s[0]
-        t_empty = float(self._t_empty)
-        out = []
-        for (px, py), (ax, ay, t_b, margin, vmax, kappa, tol) in zip(pos.tolist(), self._rows):
-            dx, dy = px - ax, py - ay
-            t_e = travel_time_scalar_s(math.sqrt(dx * dx + dy * dy), kappa, vmax, tol)
-            t_arg = t_empty - t_e - t_b - margin
-            out.append(math.nan if math.isnan(t_arg) else scalar.voltage_v(max(t_arg, t0)))
-        return np.array(out)
+    def __post_init__(self) -> None:
+        access = np.atleast_2d(_as_float_array(self.access_ned_m, "access_ned_m"))
+        base = np.atleast_2d(_as_float_array(self.base_ned_m, "base_ned_m"))
+        if access.ndim != 2 or access.shape[1] != 2 or base.shape != access.shape:
+            raise BatteryModelError(f"access_ned_m, base_ned_m: must both be (N, 2), got {access.shape}, {base.shape}")
+        n = len(access)
+        leg = np.asarray(travel_time_s(np.linalg.norm(base - access, axis=1), self.kappa, self.speed_limit_m_s,
+                                       self.tolerance_m))
+        fixed = np.broadcast_to(leg + _as_float_array(self.landing_s, "landing_s"), (n,)).copy()
+        for name, value in (("access_ned_m", access), ("base_ned_m", base), ("leg_s", np.broadcast_to(leg, (n,))),
+                            ("fixed_s", fixed)):
+            object.__setattr__(self, name, value)
+        limits = np.broadcast_to(_as_float_array(self.speed_limit_m_s, "speed_limit_m_s"), (n,))
+        object.__setattr__(self, "_rows", list(zip(access[:, 0].tolist(), access[:, 1].tolist(), limits.tolist())))
+        object.__setattr__(self, "_law", (float(self.kappa), float(self.tolerance_m)))
 
-    def _travel_time_s(self, d: FloatArray) -> FloatArray:
-        """travel_time_s(d, kappa, v_max, tol) for finite d >= 0 (N,)."""
-        d_knee = np.maximum(np.minimum(d, self._d_sat), self._tol)
-        with np.errstate(invalid="ignore"):
-            t_const = np.where(self._vmax_inf, 0.0, (d - d_knee) / self._vmax)
-        t = t_const + self._two_over_k * np.log(d_knee / self._tol)
-        t = np.where(d <= self._tol, 0.0, t)
-        return np.where(np.isnan(d), np.nan, t)
+    def to_access_s(self, pos_ned_m: ArrayLike) -> FloatArray:
+        """t_E (N,) from positions (N, 2): NaN for a row with a NaN, ``BatteryModelError`` for an
+        infinite one (``travel_time_s``)."""
+        pos = _as_float_array(pos_ned_m, "pos_ned_m")
+        if pos.shape != self.access_ned_m.shape:
+            raise BatteryModelError(f"pos_ned_m: must be {self.access_ned_m.shape}, got {pos.shape}")
+        d_m = np.linalg.norm(pos - self.access_ned_m, axis=1)
+        return np.atleast_1d(np.asarray(travel_time_s(d_m, self.kappa, self.speed_limit_m_s, self.tolerance_m)))
 
-    def __call__(self, pos_ned_m: FloatArray) -> FloatArray:
-        pos = np.asarray(pos_ned_m, dtype=np.float64)
-        if pos.shape != self.access.shape or not np.isfinite(pos).all():
-            return vehicle_critical_voltage_v(self.model, self.v_empty_v, pos, self.access, self.base, self.kappa,
-                                              self.speed_limit_m_s, self.tolerance_m, self.margin_s)
-        if self.model._scalar is not None and len(pos) <= SCALAR_FLEET_MAX:
-            return self._scalar_call(pos)
-        t_e = self._travel_time_s(np.linalg.norm(pos - self.access, axis=1))
-        t_arg = self._t_empty - t_e - self._t_b - self._margin
-        t0 = self.model.window_s[0]
-        v = np.asarray(self.model.voltage_v(np.where(np.isnan(t_arg), t0, np.maximum(t_arg, t0))))
-        return np.atleast_1d(np.where(np.isnan(t_arg), np.nan, v))
+    def to_access_one(self, i: int, north_m: float, east_m: float) -> float:
+        """t_E of vehicle ``i`` at one finite position, on Python floats (``to_access_s``'s bits)."""
+        ax, ay, vmax = self._rows[i]
+        kappa, tolerance_m = self._law
+        dx, dy = north_m - ax, east_m - ay
+        return _travel_time_one(math.sqrt(dx * dx + dy * dy), kappa, vmax, tolerance_m)
+
+    def seconds(self, pos_ned_m: ArrayLike) -> FloatArray:
+        """t_E + t_B + t_land (N,) from positions (N, 2)."""
+        return self.to_access_s(pos_ned_m) + self.fixed_s

@@ -17,7 +17,8 @@ model at hover, about 1/capacity_scale for a worn one, a little more while movin
 - **v_crit made safe**: the travel-time budget t_E + t_B is spent at ``model_rate`` model seconds
   per second, so once a rate above 1 is measured it is scaled by it, and the descent and disarm
   at x_B (``landing_s``, which eq 24 leaves to the margin) join the budget:
-  v_crit' = F(F^-1(v_empty) - rate (t_E + t_B + t_land) - margin). ``margin_s`` stays on the
+  v_crit' = F(F^-1(v_empty) - rate (t_E + t_B + t_land) - margin); ``critical_voltages_v`` is
+  the tick's one v_crit computation, eq 24 where no rate above 1 is measured. ``margin_s`` stays on the
   model's time axis, as SPEC eq 24 reads it (scaling it too would put v_crit above v_s for the
   deliberately small packs of the demo missions: every sortie would end in the fail-safe).
   The last measured rate is kept across sorties (the next pack is likely alike), samples are not.
@@ -43,45 +44,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.battery.budget import travel_time_s, travel_time_scalar_s
+from gcs.battery.budget import TravelBudget
 from gcs.battery.model import SCALAR_FLEET_MAX, VoltageModel
+from gcs.common.errors import BatteryModelError
 
 FloatArray = NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class TravelBudget:
-    """Seconds each vehicle needs to get home from where it is: t_E (to x_E under the bounded
-    docking law) + t_B (x_E -> x_B) + ``landing_s`` (descent and disarm). Arrays are (N,) / (N, 2)."""
-
-    access_ned_m: FloatArray
-    base_ned_m: FloatArray
-    kappa: float
-    speed_limit_m_s: FloatArray
-    tolerance_m: float
-    landing_s: FloatArray
-
-    def __post_init__(self) -> None:
-        leg_m = np.linalg.norm(self.base_ned_m - self.access_ned_m, axis=1)
-        t_b = travel_time_s(leg_m, self.kappa, self.speed_limit_m_s, self.tolerance_m)
-        fixed = np.asarray(t_b) + self.landing_s
-        object.__setattr__(self, "_fixed_s", fixed)
-        n = len(self.access_ned_m)
-        object.__setattr__(self, "_rows", list(zip(
-            self.access_ned_m[:, 0].tolist(), self.access_ned_m[:, 1].tolist(),
-            np.broadcast_to(self.speed_limit_m_s, (n,)).tolist(), np.broadcast_to(fixed, (n,)).tolist())))
-
-    def seconds_one(self, i: int, north_m: float, east_m: float) -> float:
-        """``seconds`` for vehicle ``i`` at one finite position, on Python floats."""
-        ax, ay, vmax, fixed = self._rows[i]  # type: ignore[attr-defined]
-        dx, dy = north_m - ax, east_m - ay
-        return travel_time_scalar_s(math.sqrt(dx * dx + dy * dy), self.kappa, vmax, self.tolerance_m) + fixed
-
-    def seconds(self, pos_ned_m: FloatArray) -> FloatArray:
-        """t_E + t_B + t_land (N,) from positions (N, 2) (finite rows only are meaningful)."""
-        d_m = np.linalg.norm(np.nan_to_num(pos_ned_m - self.access_ned_m), axis=1)
-        t_e = np.asarray(travel_time_s(d_m, self.kappa, self.speed_limit_m_s, self.tolerance_m))
-        return t_e + self._fixed_s  # type: ignore[attr-defined, no-any-return]
 
 
 @dataclass(frozen=True)
@@ -104,8 +71,9 @@ class BatteryHealth:
     """
 
     def __init__(self, system_ids: Sequence[int], models: Sequence[VoltageModel], v_empty_v: float,
-                 budget: TravelBudget | None = None, params: BatteryHealthParams | None = None) -> None:
-        """``budget``: how long each vehicle needs from where it is to its base (None: no scaling)."""
+                 budget: TravelBudget, params: BatteryHealthParams | None = None) -> None:
+        """``budget``: how long each vehicle needs from where it is to its base (its N rows in the
+        order of ``models``)."""
         self.params = params or BatteryHealthParams()
         self.budget = budget
         self.system_ids = [int(s) for s in system_ids]
@@ -124,10 +92,13 @@ class BatteryHealth:
         for i, m in enumerate(self.models):
             by_model.setdefault(id(m), []).append(i)
         self._groups = [(self.models[ix[0]], np.array(ix)) for ix in by_model.values()]
-        self._t_empty_list = self._t_empty.tolist()
-        # few vehicles with monotone models: per-tick work on Python floats (numpy's per-call
-        # overhead dominates arrays this small; math.log may differ from numpy's by one ulp)
-        self._scalar_ok = n <= SCALAR_FLEET_MAX and all(m._scalar is not None for m in self.models)
+        if len(budget.access_ned_m) != n:
+            raise BatteryModelError(f"budget: {len(budget.access_ned_m)} vehicles for {n} models")
+        # few vehicles whose models have their plain-float path: the per-tick v_crit on Python floats
+        # (numpy's per-call overhead dominates arrays this small), the same bits as on arrays
+        self._scalar_ok = n <= SCALAR_FLEET_MAX and all(m.scalar_path for m in self.models)
+        self._rows = list(zip(self._t_empty.tolist(), budget.leg_s.tolist(), budget.fixed_s.tolist(),
+                              [m.window_s[0] for m in self.models]))
 
     # ----------------------------------------------------------------- per tick
     def correct(self, voltages_v: FloatArray) -> FloatArray:
@@ -180,45 +151,56 @@ class BatteryHealth:
                 self._events.append({"t_s": now_s, "event": "battery_model_agreement",
                                      "system_id": self.system_ids[i], "ratio": round(rate, 3), "voltage_v": v})
 
-    def scale_v_crit(self, v_crit_v: FloatArray, pos_ned_m: FloatArray, margin_s: float) -> FloatArray:
-        """v_crit (N,) with the budget t_E + t_B + t_land spent at the measured model rate where
-        that rate exceeds 1 (elsewhere ``v_crit_v`` as given). ``pos_ned_m`` : (N, 2)."""
-        rate = self.model_rate
-        if self.budget is None:
-            return v_crit_v
+    def critical_voltages_v(self, pos_ned_m: FloatArray, margin_s: float) -> FloatArray:
+        """v_crit (N,) of every vehicle at ``pos_ned_m`` (N, 2): F(max(t_arg, t0)) with
+
+            t_arg = F^-1(v_empty) - t_E - t_B - margin                   (eq 24: model rate <= 1
+                                                                          or not measured yet)
+            t_arg = F^-1(v_empty) - rate (t_E + t_B + t_land) - margin   (a measured rate > 1)
+
+        i.e. eq 24 is the rate-1 case of the scaled budget, with the landing left to the margin
+        as SPEC reads it (``critical_voltage_v``'s numbers, bit for bit). A position with a NaN
+        gives NaN, an infinite one raises ``BatteryModelError`` (``vehicle_critical_voltage_v``)."""
+        if margin_s < 0.0:
+            raise BatteryModelError("margin_s: must be >= 0")
         if self._scalar_ok:
-            return self._scale_v_crit_scalar(v_crit_v, pos_ned_m, margin_s)
-        sel = np.isfinite(rate) & (rate > 1.0) & np.isfinite(v_crit_v) & np.isfinite(pos_ned_m).all(axis=1)
-        if not sel.any():
-            return v_crit_v
-        out = np.array(v_crit_v, dtype=float)
-        travel_s = self.budget.seconds(pos_ned_m)
-        t_arg = self._t_empty - np.where(sel, rate, 1.0) * travel_s - margin_s
+            out = self._critical_voltages_scalar(pos_ned_m, margin_s)
+            if out is not None:
+                return out
+        return self._critical_voltages_array(pos_ned_m, margin_s)
+
+    def _critical_voltages_array(self, pos_ned_m: FloatArray, margin_s: float) -> FloatArray:
+        budget, rate = self.budget, self.model_rate
+        t_e = budget.to_access_s(pos_ned_m)
+        scaled = np.isfinite(rate) & (rate > 1.0)
+        t_arg = np.where(scaled, self._t_empty - rate * (t_e + budget.fixed_s) - margin_s,
+                         self._t_empty - t_e - budget.leg_s - margin_s)
+        out = np.empty(len(t_arg))
         for model, idx in self._groups:
-            chosen = idx[sel[idx]]
-            if chosen.size:
-                t0 = model.window_s[0]
-                out[chosen] = np.asarray(model.voltage_v(np.maximum(t_arg[chosen], t0)))
+            t0 = model.window_s[0]
+            t_model = t_arg[idx]
+            unknown = np.isnan(t_model)
+            out[idx] = np.where(unknown, np.nan, model.voltage_v(np.where(unknown, t0, np.maximum(t_model, t0))))
         return out
 
-    def _scale_v_crit_scalar(self, v_crit_v: FloatArray, pos_ned_m: FloatArray, margin_s: float) -> FloatArray:
-        """``scale_v_crit`` on Python floats (few vehicles, monotone models: their scalar path)."""
-        budget = self.budget
-        assert budget is not None
-        out: FloatArray | None = None
-        isfinite = math.isfinite
-        for i, rate in enumerate(self.model_rate.tolist()):
-            if not (isfinite(rate) and rate > 1.0):
-                continue
-            north, east = pos_ned_m[i].tolist()
-            if not (isfinite(float(v_crit_v[i])) and isfinite(north) and isfinite(east)):
-                continue
-            model = self.models[i]
-            t_arg = self._t_empty_list[i] - rate * budget.seconds_one(i, north, east) - margin_s
-            if out is None:
-                out = np.array(v_crit_v, dtype=float)
-            out[i] = model.voltage_v(max(t_arg, model.window_s[0]))
-        return v_crit_v if out is None else out
+    def _critical_voltages_scalar(self, pos_ned_m: FloatArray, margin_s: float) -> FloatArray | None:
+        """``critical_voltages_v`` on Python floats (the same operations); None unless every
+        position is finite and there is one per vehicle (the array path then decides)."""
+        if not (isinstance(pos_ned_m, np.ndarray) and pos_ned_m.shape == (len(self._rows), 2)):
+            return None
+        to_access, models, isfinite = self.budget.to_access_one, self.models, math.isfinite
+        out = []
+        for i, ((north_m, east_m), (t_empty, leg, fixed, t0), rate) in enumerate(zip(
+                pos_ned_m.tolist(), self._rows, self.model_rate.tolist())):
+            if not (isfinite(north_m) and isfinite(east_m)):
+                return None
+            t_e = to_access(i, north_m, east_m)
+            if isfinite(rate) and rate > 1.0:
+                t_arg = t_empty - rate * (t_e + fixed) - margin_s
+            else:
+                t_arg = t_empty - t_e - leg - margin_s
+            out.append(models[i].voltage_v(max(t_arg, t0)))
+        return np.array(out)
 
     def take_events(self) -> list[dict[str, Any]]:
         out, self._events = self._events, []

@@ -1,16 +1,17 @@
-"""Battery model on the ground side (SPEC §4-5): F(t), its inverse, slope, runtime left, v_crit.
+"""Battery model on the ground side (SPEC §4-5): F(t), its inverse, slope, runtime left.
 
-Pure numpy/scipy: no I/O, no clocks (YAML lives in ``gcs.battery_io``).
+Pure numpy/scipy: no I/O, no clocks (YAML lives in ``gcs.battery.files``).
 
 - ``VoltageModel``: F(t) = sum_k c_k s^k with s = (2 t - t0 - t1) / (t1 - t0) on the fit window
   [t0, t1] (a power series in the scaled variable; raw-t Vandermonde is ill-conditioned).
 - ``fit_voltage_model``: degree-9 least squares, with a ``FitReport`` (RMSE, max error, monotone).
-- ``travel_time_s``: the time the bounded docking law u = sat((kappa/2)(x_goal - x), v_max)
-  needs to reach a tolerance ball (eq 23 plus a constant-speed leg).
-- ``critical_voltage_v`` (eq 24 with v_empty for F^-1(0)) and ``vehicle_critical_voltage_v``.
-- ``SlopeEstimator``: a filtered dv/dt for when no model is used.
+- One float in, one float out: ``voltage_v``, ``time_at_voltage_s`` (clipped) and ``slope_v_s`` of
+  a Python float take a plain-float path with the array path's bits (``scalar_path``: whether
+  this model has it: a monotone model while ``gcs.common.fastpaths.ENABLED``).
 
-Errors: every invalid argument or unusable model raises ``gcs.errors.BatteryModelError``.
+Travel times and the critical voltage are in ``gcs.battery.budget``.
+
+Errors: every invalid argument or unusable model raises ``gcs.common.errors.BatteryModelError``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from numpy.polynomial import Polynomial
 from numpy.polynomial import polynomial as P
 from numpy.typing import ArrayLike, NDArray
 
+from gcs.common import fastpaths
 from gcs.common.errors import BatteryModelError
 
 FloatArray = NDArray[np.float64]
@@ -98,7 +100,14 @@ class VoltageModel:
         table_v = P.polyval(_TABLE_S[::-1], c)
         monotone = bool(np.all(np.diff(table_v) > 0.0))
         object.__setattr__(self, "_table_v", table_v if monotone else None)
-        object.__setattr__(self, "_scalar", _ScalarModel(self) if monotone else None)
+        scalar = _ScalarModel(self) if monotone and fastpaths.ENABLED else None
+        object.__setattr__(self, "_scalar", scalar)
+
+    @property
+    def scalar_path(self) -> bool:
+        """True if one Python float in takes the plain-float path (same bits as the array path,
+        a few microseconds instead of tens): a model monotone on its table, with fast paths on."""
+        return self._scalar is not None
 
     @property
     def degree(self) -> int:

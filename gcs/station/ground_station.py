@@ -24,9 +24,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.battery.budget import FleetCriticalVoltage
+from gcs.battery.budget import TravelBudget
 from gcs.battery.files import load_voltage_model
-from gcs.battery.health import BatteryHealth, TravelBudget
+from gcs.battery.health import BatteryHealth
 from gcs.battery.model import VoltageModel
 from gcs.common.geo import GeoOrigin
 from gcs.config.loader import build_density, build_region
@@ -138,12 +138,6 @@ class GroundStation:
             if v.battery_model not in models:
                 models[v.battery_model] = load_voltage_model(v.battery_model)
         self.models = [models[v.battery_model] for v in cfg.vehicles]
-        self._model_groups = [(m, np.array([i for i, mv in enumerate(self.models) if mv is m]))
-                              for m in models.values()]
-        ctl = cfg.control
-        self._v_crit_groups = [(idx, FleetCriticalVoltage(
-            model, ctl.v_empty_v, self.access_ned_m[idx], self.base_ned_m[idx], ctl.kappa,
-            self.speed_limit_m_s[idx], ctl.arrive_radius_m, ctl.margin_s)) for model, idx in self._model_groups]
         self._slope_volts = np.full(len(self.models), np.nan)
         """The voltages the cached model slopes ``_slopes`` are of (NaN: none yet)."""
         self._slopes = np.zeros(len(self.models))
@@ -228,7 +222,7 @@ class GroundStation:
         pos = np.where(np.isfinite(snap.positions_ned_m[rows]), snap.positions_ned_m[rows], self.base_ned_m)
         volts = snap.voltages_v[rows]
         volts_ok = np.where(np.isfinite(volts), volts, self.cfg.control.v_s_v + 10.0)
-        v_crit = self.health.scale_v_crit(self._critical_voltages(pos), pos, self.cfg.control.margin_s)
+        v_crit = self.health.critical_voltages_v(pos, self.cfg.control.margin_s)
         slopes = self._voltage_slopes(volts_ok, snap.voltage_slopes_v_s[rows])
         covering = view.covering & alive & np.isfinite(volts)
         docking = view.docking & alive
@@ -264,15 +258,6 @@ class GroundStation:
     # ----------------------------------------------------------------- pieces of the tick
     def _index(self, system_id: int) -> int:
         return int(np.flatnonzero(self.system_ids == system_id)[0])
-
-    def _critical_voltages(self, pos: NDArray[np.float64]) -> NDArray[np.float64]:
-        """v_crit (eq 24) per vehicle from its position (``gcs.battery.vehicle_critical_voltage_v``)."""
-        if len(self._v_crit_groups) == 1:
-            return self._v_crit_groups[0][1](pos)
-        v_crit = np.empty(len(self.system_ids))
-        for idx, v_crit_of in self._v_crit_groups:
-            v_crit[idx] = v_crit_of(pos[idx])
-        return v_crit
 
     def _voltage_slopes(self, volts: NDArray[np.float64], filtered: NDArray[np.float64]) -> NDArray[np.float64]:
         """dv/dt from the battery model, F'(F^-1(v)); the filtered estimate where the model has none.

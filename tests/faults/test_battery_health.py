@@ -44,15 +44,16 @@ def test_scaled_v_crit_is_eq_24_with_the_budget_times_the_rate() -> None:
     health = _health()
     _fly(health, (1.0, 2.0))
     pos = np.array([[1.5, 0.5], [1.0, 0.0]])
-    given = np.array([11.0, 11.0])
-    out = health.scale_v_crit(given, pos, 30.0)
-    rate = health.model_rate[1]
-    t_e = travel_time_s(np.linalg.norm(pos[1] - ACCESS[1]), 1.0, 1.0, 0.1)
+    out = health.critical_voltages_v(pos, 30.0)
     t_b = travel_time_s(1.0, 1.0, 1.0, 0.1)
-    expected = critical_voltage_v(MODEL, V_EMPTY_V, rate * (t_e + t_b + 6.0), 0.0, 30.0)
-    assert out[1] == pytest.approx(expected, abs=1e-9)
-    assert out[0] == given[0] or health.model_rate[0] > 1.0  # no measured excess: eq 24 as given
-    assert out[1] > critical_voltage_v(MODEL, V_EMPTY_V, t_e, t_b, 30.0)
+    for i, rate in enumerate(health.model_rate.tolist()):
+        t_e = travel_time_s(np.linalg.norm(pos[i] - ACCESS[i]), 1.0, 1.0, 0.1)
+        eq_24 = critical_voltage_v(MODEL, V_EMPTY_V, t_e, t_b, 30.0)
+        scaled = critical_voltage_v(MODEL, V_EMPTY_V, rate * (t_e + t_b + 6.0), 0.0, 30.0)
+        assert out[i] == pytest.approx(scaled if rate > 1.0 else eq_24, abs=1e-9)
+        if rate > 1.5:
+            assert out[i] > eq_24
+    assert health.model_rate[1] > 1.5
 
 
 def test_ground_time_resets_the_samples_and_a_swap_keeps_the_rate() -> None:
