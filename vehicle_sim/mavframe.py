@@ -4,7 +4,8 @@ pymavlink builds a message object per frame (~6 us); a fleet simulated for hours
 frames, so `FrameEncoder.encode(msg_class, *fields)` packs the payload with the message's own
 `struct.Struct`, trims trailing zeros as MAVLink 2 requires and appends the X.25 CRC with the
 message's CRC_EXTRA. Fields are passed in declaration order (as pymavlink's `*_encode` takes them),
-arrays as sequences, char fields as bytes or str. The dialect is fixed here: pymavlink's MAVLink 2
+arrays as sequences, char fields as bytes or str. A fast path: with `vehicle_sim.fastpaths` off,
+pymavlink's message object packs the frame. The dialect is fixed here: pymavlink's MAVLink 2
 `ardupilotmega` (a superset of `common`).
 """
 
@@ -14,6 +15,8 @@ import struct
 from typing import Any, Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from vehicle_sim import fastpaths
 
 __all__ = ["mavlink", "FrameEncoder", "new_parser", "crc16"]
 
@@ -73,9 +76,12 @@ class FrameEncoder:
         self.component_id = component_id
         self.seq = 0
         self._tails: dict[Any, tuple[Callable[[tuple[Any, ...]], bytes], bytes, bytes]] = {}
+        self._reference: Any = None  # pymavlink's encoder, once fast paths are off
 
     def encode(self, cls: Any, *fields: Any) -> bytes:
         """One frame of message class cls (e.g. mavlink.MAVLink_heartbeat_message)."""
+        if not fastpaths.ENABLED:
+            return self._encode_reference(cls, fields)
         entry = self._tails.get(cls)
         if entry is None:
             entry = self._tail(cls)
@@ -85,6 +91,15 @@ class FrameEncoder:
         self.seq = (seq + 1) & 0xFF
         body = _HEAD.pack(len(payload), seq) + tail + payload
         return b"\xfd" + body + _CRC.pack(_crc_fn(body + crc_extra))
+
+    def _encode_reference(self, cls: Any, fields: tuple[Any, ...]) -> bytes:
+        """``encode`` by pymavlink's message object and ``pack`` (the reference; fast paths off)."""
+        mav = self._reference
+        if mav is None:
+            mav = self._reference = new_parser()
+        mav.srcSystem, mav.srcComponent, mav.seq = self.system_id, self.component_id, self.seq
+        self.seq = (self.seq + 1) & 0xFF
+        return bytes(cls(*(_as_bytes(f) if isinstance(f, str) else f for f in fields)).pack(mav))
 
     def _tail(self, cls: Any) -> tuple[Callable[[tuple[Any, ...]], bytes], bytes, bytes]:
         """(payload packer, system/component/message-id header bytes, CRC_EXTRA) of cls, cached."""

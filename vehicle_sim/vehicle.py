@@ -28,6 +28,7 @@ from typing import Any
 
 from vehicle_sim import battery as bat
 from vehicle_sim import dynamics as dyn
+from vehicle_sim import fastpaths
 from vehicle_sim.autopilot import (
     ACCEPTED,
     ARDUCOPTER,
@@ -188,7 +189,7 @@ class SimVehicle:
             self.counters.received_messages += 1
             self.counters.ignored_messages += 1
             return
-        fast = decode_single(datagram) if before == 0 else None
+        fast = decode_single(datagram) if before == 0 and fastpaths.ENABLED else None
         if fast is not None:  # one whole frame of a common uplink message: as pymavlink would parse it
             self.counters.received_messages += 1
             if self.signer is None or not self._signing_rejected(fast, now_s):

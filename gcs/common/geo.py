@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcs.common import fastpaths
 from gcs.common.errors import ConfigError
 
 EARTH_RADIUS_M = 6378137.0
@@ -75,7 +76,11 @@ def latlon_to_ned_m_scalar(lat_deg: float, lon_deg: float, origin: GeoOrigin) ->
 
     For the per-message path of the fleet (10 Hz per vehicle); float arithmetic and wrapping are
     the same IEEE operations in the same order (numpy's ``%`` is Python's floored remainder).
+    A fast path: with ``gcs.common.fastpaths`` off, :func:`latlon_to_ned_m` itself.
     """
+    if not fastpaths.ENABLED:
+        north, east = latlon_to_ned_m(lat_deg, lon_deg, origin).tolist()
+        return north, east
     north_m = math.radians(lat_deg - origin.lat_deg) * EARTH_RADIUS_M
     east_m = (
         math.radians((lon_deg - origin.lon_deg + 180.0) % 360.0 - 180.0)

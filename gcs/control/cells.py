@@ -2,11 +2,13 @@
 
 Three exact methods with the same outputs: plain-Python Sutherland-Hodgman clipping of Q by every
 other generator's bisector (up to ``_SCALAR_MAX`` generators without coincident pairs, where numpy's
-per-call overhead would dominate), vertex enumeration over each cell's candidate constraints (a
-fixed number of array operations; up to ``_ENUMERATE_MAX``) and sequential vectorised
-Sutherland-Hodgman clipping of Q by each candidate bisector (above that). Candidates are Delaunay
-neighbours (all pairs for small sets; consecutive points for collinear sets). The weak inequality
-of the paper is kept: a point on a bisector belongs to both cells.
+per-call overhead would dominate; a fast path, off with ``gcs.common.fastpaths``), vertex
+enumeration over each cell's candidate constraints (a fixed number of array operations; up to
+``_ENUMERATE_MAX``) and sequential vectorised Sutherland-Hodgman clipping of Q by each candidate
+bisector (above that). Candidates are Delaunay neighbours (all pairs for small sets; consecutive
+points for collinear sets). The three round differently: their corners agree to ~1e-13 m in a
+5 m region, not bit for bit. The weak inequality of the paper is kept: a point on a bisector
+belongs to both cells.
 
 Each polygon edge carries a label: the index ``j >= 0`` of the neighbour whose bisector it lies on,
 ``BOUNDARY`` for an edge of Q, or ``SPLIT`` for a split line between coincident generators.
@@ -22,6 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
+from gcs.common import fastpaths
 from gcs.control.region import ConvexRegion
 
 FloatArray = NDArray[np.float64]
@@ -414,7 +417,7 @@ class CellEdges:
 
 def cell_edges(positions_ned_m: FloatArray, region: ConvexRegion) -> CellEdges:
     """The clipped Voronoi cells of ``clip_cells`` as flat edges (plain Python for few generators)."""
-    if 1 < len(positions_ned_m) <= _SCALAR_MAX:
+    if 1 < len(positions_ned_m) <= _SCALAR_MAX and fastpaths.ENABLED:
         small = scalar_cells(positions_ned_m, region)
         if small is not None:
             return small
@@ -425,7 +428,7 @@ def clip_cells(
     positions_ned_m: FloatArray, region: ConvexRegion
 ) -> tuple[FloatArray, IntArray, IntArray]:
     """Padded clipped Voronoi cells: vertices (N, W, 2), counts (N,), edge labels (N, W)."""
-    if 1 < len(positions_ned_m) <= _SCALAR_MAX:
+    if 1 < len(positions_ned_m) <= _SCALAR_MAX and fastpaths.ENABLED:
         small = scalar_cells(positions_ned_m, region)
         if small is not None:
             return small.padded()

@@ -24,6 +24,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcs.common import fastpaths
 from gcs.common.errors import GeometryError
 from gcs.control.density import Density
 from gcs.control.energy import CoverageTerms, alpha, coverage_terms, predicted_e_c_rate
@@ -59,7 +60,11 @@ def goto_velocity(
 def goto_velocity_scalar(
     pos_ned_m: tuple[float, float], goal_ned_m: tuple[float, float], kappa: float, speed_limit_m_s: float
 ) -> tuple[float, float]:
-    """``goto_velocity`` for one vehicle on Python floats (the same operations, so the same bits)."""
+    """``goto_velocity`` for one vehicle on Python floats (the same operations, so the same bits);
+    a fast path: with ``gcs.common.fastpaths`` off, ``goto_velocity`` itself."""
+    if not fastpaths.ENABLED:
+        north, east = goto_velocity(pos_ned_m, goal_ned_m, kappa, speed_limit_m_s).tolist()
+        return north, east
     north = 0.5 * kappa * (goal_ned_m[0] - pos_ned_m[0])
     east = 0.5 * kappa * (goal_ned_m[1] - pos_ned_m[1])
     speed = math.sqrt(north * north + east * east)

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.common import fastpaths
 from gcs.mavlink.autopilots import (
     MAV_AUTOPILOT_INVALID,
     MAV_CMD_SET_MESSAGE_INTERVAL,
@@ -212,7 +213,7 @@ class MavlinkCodec:
         self.src_system = src_system
         self.src_component = src_component
         self.counters: Counter[str] = Counter()
-        self._fast_decoders = _FAST_SIZES
+        self._fast_decoders = _FAST_SIZES if fastpaths.ENABLED else {}
         """msg_id -> (payload size, CRC_EXTRA, decoder) taken without pymavlink ({}: pymavlink only)."""
 
     # ----------------------------------------------------------------- decoding
@@ -366,6 +367,8 @@ class MavlinkCodec:
 
     def _frame(self, msg_type: Any, *wire_fields: Any) -> bytes:
         """Like :meth:`_pack` without a pymavlink message object (fields in wire order)."""
+        if not fastpaths.ENABLED:  # the reference: pymavlink's message object
+            return self._pack(msg_type(**dict(zip(msg_type.ordered_fieldnames, wire_fields))))
         mav = self._mav
         data = encode_frame(mav, msg_type, *wire_fields)
         mav.seq = (mav.seq + 1) % 256

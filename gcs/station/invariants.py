@@ -29,6 +29,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # type: ignore[import-untyped]
 
+from gcs.common import fastpaths
+
 INVARIANTS = ("air_voltage", "setpoint_speed", "foreign_target", "setpoint_gap")
 SETPOINT_TIMEOUT_S = {"arducopter": 3.0, "px4": 1.0}
 """Setpoint-loss timeout (s) of each autopilot personality: ArduPilot's GUIDED velocity timeout
@@ -189,9 +191,10 @@ class InvariantMonitor:
         out: list[Violation] = []
         index, limits = self._index, self._limits_m_s
         streamed: list[int] = []
+        fast = fastpaths.ENABLED  # off: every datagram through decode_outgoing
         for data, routed_to in datagrams:
             # Fast path (the bulk: MAVLink 2 setpoints, whole payload): no parsing beyond the header.
-            if len(data) > 60 and data[0] == _STX_V2 and data[7] == MSG_ID_SET_POSITION_TARGET_LOCAL_NED \
+            if fast and len(data) > 60 and data[0] == _STX_V2 and data[7] == MSG_ID_SET_POSITION_TARGET_LOCAL_NED \
                     and data[8] == 0 and data[9] == 0 and data[1] > 50:
                 target, vel = data[60], _VXVY.unpack_from(data, 10 + _VXVY_OFFSET)
             else:

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs.common import fastpaths
 from gcs.mavlink import codec as codec_module
 from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
 from gcs.mavlink.fastwire import FAST_DECODERS, encode_frame, frame_crc
@@ -164,7 +165,9 @@ def test_encode_frame_equals_pymavlink_pack() -> None:
             assert encode_frame(mav, msg_type, *flat) == bytes(msg.pack(mav))
 
 
-def test_codec_encoders_equal_pymavlink_pack() -> None:
+@pytest.mark.parametrize("fast", [True, False])
+def test_codec_encoders_equal_pymavlink_pack(fast: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(fastpaths, "ENABLED", fast)  # off: pymavlink's objects from the wire-order fields
     codec = MavlinkCodec(src_system=255)
     ref = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
 

@@ -114,3 +114,37 @@ def test_restore_continues_the_counts() -> None:
     mon = _monitor()
     mon.restore({"setpoint_gap": 2, "air_voltage": 1})
     assert mon.summary()["total"] == 3
+
+
+def test_the_setpoint_header_peek_gives_what_decode_outgoing_gives(monkeypatch: pytest.MonkeyPatch) -> None:
+    """check_outgoing's fast path (SET_POSITION_TARGET read from the header) against the full
+    decode it stands for (``gcs.common.fastpaths`` off): the same violations and setpoint times."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    from gcs.common import fastpaths
+
+    codec, v1 = MavlinkCodec(src_system=255), mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    rng = np.random.default_rng(11)
+    batches = []
+    for k in range(60):
+        batch = []
+        for sid in (1, 2, 3, 42, 0):
+            vel = tuple(float(x) for x in rng.normal(0.0, 0.8, 3)) if k % 5 else (0.0, 0.0, 0.0)  # 0: truncated
+            routed = [sid, None, 1][k % 3]
+            batch.append((codec.encode_velocity_setpoint(sid, vel, k), routed))
+            if k % 7 == 0:  # MAVLink 1, and a command
+                batch.append((bytes(v1.set_position_target_local_ned_encode(
+                    0, sid, 1, 1, 0x0DC7, 0, 0, 0, *vel, 0, 0, 0, 0, 0).pack(v1, force_mavlink1=True)), sid))
+                batch.append((codec.encode_command_long(sid, 400, (1.0,)), routed))
+        batch.append((codec.encode_heartbeat(), None))
+        batches.append(batch)
+
+    def run() -> tuple[list[dict[str, object]], list[float]]:
+        mon = _monitor()
+        found = [v.to_event() for k, batch in enumerate(batches) for v in mon.check_outgoing(0.1 * k, batch)]
+        return found, mon.last_setpoint_s.tolist()
+
+    fast = run()
+    monkeypatch.setattr(fastpaths, "ENABLED", False)
+    assert run() == fast
+    assert {e["invariant"] for e in fast[0]} == {"setpoint_speed", "foreign_target"}

@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
+from vehicle_sim import fastpaths
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.mavframe import FrameEncoder, new_parser
 from vehicle_sim.mavframe import mavlink as M
@@ -242,7 +243,9 @@ def test_same_seed_same_bytes() -> None:
     assert a != c
 
 
-def test_frame_encoder_matches_pymavlink_bytes() -> None:
+@pytest.mark.parametrize("fast", [True, False])
+def test_frame_encoder_matches_pymavlink_bytes(fast: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(fastpaths, "ENABLED", fast)  # off: the encoder's own pymavlink reference
     enc = FrameEncoder(7, 1)
     ref = new_parser(7, 1)
     cases = [

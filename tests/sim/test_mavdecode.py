@@ -15,7 +15,7 @@ from typing import Any
 
 import pytest
 
-from vehicle_sim import vehicle as vehicle_mod
+from vehicle_sim import fastpaths
 from vehicle_sim.mavdecode import FAST_MESSAGE_IDS, decode_single
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.mavframe import new_parser
@@ -129,8 +129,7 @@ def test_fast_decoder_takes_unsigned_v1_v2_and_truncated_frames_and_declines_the
 
 
 def _run(datagrams: list[bytes], fast: bool, personality: str, monkeypatch: pytest.MonkeyPatch) -> tuple:
-    if not fast:
-        monkeypatch.setattr(vehicle_mod, "decode_single", lambda datagram: None)
+    monkeypatch.setattr(fastpaths, "ENABLED", fast)  # off: pymavlink parses and packs every frame
     v = SimVehicle(VehicleParams(system_id=1, personality=personality), seed=3)
     out: list[bytes] = []
     for i, datagram in enumerate(datagrams):
