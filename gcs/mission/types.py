@@ -155,8 +155,10 @@ class PendingAction:
 
 
 def alpha_of(voltage_v: float, v_s_v: float, gamma_alpha: float) -> float:
-    """Energy weight alpha(v) = 1 / (1 + exp(-gamma_alpha (v - v_s))) (eq 7, SPEC §3)."""
+    """Energy weight alpha(v) = 1 / (1 + exp(-gamma_alpha (v - v_s))) (eq 7, SPEC §3), on one float:
+    ``gcs.control.energy.alpha``'s bits (scipy's expit), which the mission layer may not import."""
     z = -gamma_alpha * (voltage_v - v_s_v)
-    if z > 700.0:
+    try:
+        return 1.0 / (1.0 + math.exp(z))
+    except OverflowError:  # exp(z) beyond the floats: 1 / (1 + inf), as expit gives
         return 0.0
-    return 1.0 / (1.0 + math.exp(z))
