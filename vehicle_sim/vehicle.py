@@ -34,7 +34,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from vehicle_sim import telemetry
+from vehicle_sim import fastpaths, telemetry
 from vehicle_sim.autopilot import commands
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
@@ -166,7 +166,7 @@ class SimVehicle:
             self.counters.received_messages += 1
             self.counters.ignored_messages += 1
             return
-        fast = decode_single(datagram) if before == 0 else None
+        fast = decode_single(datagram) if before == 0 and fastpaths.ENABLED else None
         if fast is not None:  # one whole frame of a common uplink message: as pymavlink would parse it
             self.counters.received_messages += 1
             if self.signer is None or not self._signing_rejected(fast, now_s):

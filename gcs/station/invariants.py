@@ -29,6 +29,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from mavwire import HEADER_LEN_V1, HEADER_LEN_V2, MIN_FRAME_LEN_V1, STX_V1, STX_V2, TARGET_SYSTEM_OFFSET
 
+from gcs.common import fastpaths
+
 INVARIANTS = ("air_voltage", "setpoint_speed", "foreign_target", "setpoint_gap")
 SETPOINT_TIMEOUT_S = {"arducopter": 3.0, "px4": 1.0}
 """Setpoint-loss timeout (s) of each autopilot personality: ArduPilot's GUIDED velocity timeout
@@ -176,9 +178,10 @@ class InvariantMonitor:
         out: list[Violation] = []
         index, limits = self._index, self._limits_m_s
         streamed: list[int] = []
+        fast = fastpaths.ENABLED  # off: every datagram through decode_outgoing
         for data, routed_to in datagrams:
             # Fast path (the bulk: MAVLink 2 setpoints, whole payload): no parsing beyond the header.
-            if len(data) > _SETPOINT_TARGET_AT and data[0] == STX_V2 \
+            if fast and len(data) > _SETPOINT_TARGET_AT and data[0] == STX_V2 \
                     and data[7] == MSG_ID_SET_POSITION_TARGET_LOCAL_NED and data[8] == 0 and data[9] == 0 \
                     and data[1] > _SETPOINT_TARGET_OFFSET:
                 target, vel = data[_SETPOINT_TARGET_AT], _VXVY.unpack_from(data, HEADER_LEN_V2 + _VXVY_OFFSET)
