@@ -102,7 +102,7 @@ class ControlConfig:
 @dataclass(frozen=True)
 class SigningConfig:
     """MAVLink 2 signing (``link.signing``): the key file (never a key inline; see
-    ``gcs.mavlink.signing`` for its formats and the permission check), whether unsigned telemetry
+    ``gcs.config.files`` for its formats and the permission check), whether unsigned telemetry
     is refused, and the link id we sign with. ``key`` is read from the file by the loader."""
     key_file: Path
     key: SigningKey = field(repr=False, compare=False)
