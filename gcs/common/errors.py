@@ -5,7 +5,6 @@
     ├── GeometryError        a region, density or generator set the control core cannot use
     ├── BatteryModelError    a voltage model cannot be fitted, loaded or inverted
     ├── LinkError            a MAVLink endpoint cannot be opened or used
-    │   └── DecodeError      a datagram or frame could not be decoded (names the packet)
     └── CommandError         a command was denied, failed or timed out (names command and vehicle)
         └── CommandTimeout   no COMMAND_ACK after every retry
 """
@@ -35,10 +34,6 @@ class BatteryModelError(GcsError, ValueError):
 
 class LinkError(GcsError):
     """A MAVLink link cannot be opened or used."""
-
-
-class DecodeError(LinkError):
-    """A datagram or frame could not be decoded."""
 
 
 class CommandError(GcsError):

@@ -40,9 +40,15 @@ from gcs.config.schema import (
     SimVehicleConfig,
     VehicleConfig,
 )
+from gcs.mavlink.autopilots import AutopilotKind
 
 TOP_KEYS = ("mission", "region", "origin", "density", "control", "link", "battery_model",
             "vehicles", "sim")
+REMOVED_KEYS = {
+    "mission.action_retries": "the mission no longer retries a failed command: the link resends "
+                              "each command up to link.command_retries times (set that instead)",
+}
+"""Keys that were valid once, with why they are gone: refused, naming the replacement."""
 
 
 def load_config(path: str | Path) -> MissionConfig:
@@ -80,8 +86,8 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
                                         ("kind", "floor", "components", "file")), base)
     default_model = _path(root, "battery_model", base, optional=True)
     vehicles = _parse_vehicles(root, base, region, control, link, default_model, origin)
-    mission = _parse_mission(cc.Section(root.raw("mission"), "mission", _fields(MissionSettings)),
-                             len(vehicles), control)
+    mission = _parse_mission(_section(root.raw("mission"), "mission", _fields(MissionSettings)),
+                             len(vehicles), control, link)
     sim = _parse_sim(root, {v.system_id for v in vehicles})
     cfg = MissionConfig(mission=mission, region=region_cfg, density=density, control=control,
                         link=link, vehicles=vehicles, sim=sim, origin=origin,
@@ -184,6 +190,16 @@ def _parse_signing(raw: object, base: Path) -> SigningConfig | None:
         raise ConfigError("link.signing.require", f"expected true or false, got {cc.type_name(require)}")
     return SigningConfig(key_file=key_file, key=key, require=require,
                          link_id=_i(sec.integer("link_id", 0, ge=0, le=255)))
+
+
+def _section(data: object, path: str, allowed: tuple[str, ...]) -> cc.Section:
+    """``cc.Section``, refusing the keys of :data:`REMOVED_KEYS` with their reason first."""
+    if isinstance(data, Mapping):
+        for key in data:
+            why = REMOVED_KEYS.get(f"{path}.{key}")
+            if why is not None:
+                raise ConfigError(f"{path}.{key}", f"removed: {why}")
+    return cc.Section(data, path, allowed)
 
 
 def _parse_link(sec: cc.Section, base: Path) -> LinkConfig:
@@ -327,7 +343,7 @@ def _parse_vehicles(root: cc.Section, base: Path, region: Any, control: ControlC
             system_id=sysid, base_ned_m=base_pt, access_ned_m=access,
             altitude_m=_f(sec.number("altitude_m", gt=0.0)), speed_limit_m_s=speed,
             connection=str(conn), battery_model=model_path,
-            autopilot=str(sec.string("autopilot", "arducopter", choices=AUTOPILOTS)),
+            autopilot=AutopilotKind(sec.string("autopilot", AutopilotKind.ARDUCOPTER.value, choices=AUTOPILOTS)),
             access_edge=edge)
         if model_path not in models:
             models[model_path] = _load_model(model_path, sec.field("battery_model"))
@@ -349,7 +365,7 @@ def _load_model(path: Path, field: str) -> Any:
         raise ConfigError(field, f"battery model {path} does not load: {exc}") from exc
 
 
-def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig) -> MissionSettings:
+def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig, link: LinkConfig) -> MissionSettings:
     d = MissionSettings(duration_s=None, cycles=None, field_count=n_vehicles)
     duration = sec.number("duration_s", None, gt=0.0, optional=True)
     cycles = sec.integer("cycles", None, ge=1, optional=True)
@@ -372,11 +388,21 @@ def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig) -> 
         charged_voltage_v=charged,
         altitude_tolerance_m=_f(sec.number("altitude_tolerance_m", d.altitude_tolerance_m,
                                            gt=0.0)),
-        action_retries=_i(sec.integer("action_retries", d.action_retries, ge=0)),
         action_backoff_s=_f(sec.number("action_backoff_s", d.action_backoff_s, ge=0.0)),
-        action_timeout_s=_f(sec.number("action_timeout_s", d.action_timeout_s, gt=0.0)),
+        action_timeout_s=_action_timeout_s(sec, d.action_timeout_s, link),
         shutdown=str(sec.string("shutdown", d.shutdown, choices=SHUTDOWN_MODES)),
         handover=str(sec.string("handover", d.handover, choices=HANDOVER_MODES)))
+
+
+def _action_timeout_s(sec: cc.Section, default: float, link: LinkConfig) -> float:
+    """The mission's bound on an action without a result: beyond the link's last resend of it."""
+    timeout_s = _f(sec.number("action_timeout_s", default, gt=0.0))
+    sends = 1 + link.command_retries
+    if not timeout_s > sends * link.command_timeout_s:
+        raise ConfigError(sec.field("action_timeout_s"), f"must be > the link's {sends} sends x "
+                          f"link.command_timeout_s {link.command_timeout_s:g} s (the mission waits for "
+                          f"the link's verdict), got {timeout_s:g} s")
+    return timeout_s
 
 
 def _parse_sim(root: cc.Section, system_ids: set[int]) -> SimConfig:

@@ -8,11 +8,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from gcs.mavlink.autopilots import AutopilotKind
+
 if TYPE_CHECKING:
     from gcs.mavlink.signing import SigningKey
 
 LAWS = ("paper", "shared-gain", "lloyd")
-AUTOPILOTS = ("arducopter", "px4")
+AUTOPILOTS = tuple(k.value for k in AutopilotKind if k is not AutopilotKind.UNKNOWN)
+"""The config's spellings of ``vehicles[].autopilot`` ("arducopter", "px4")."""
 DENSITY_KINDS = ("uniform", "gaussian", "grid")
 SHUTDOWN_MODES = ("return", "land")
 HANDOVER_MODES = ("reactive", "predictive")
@@ -25,7 +28,12 @@ class MissionSettings:
 
     ``handover``: 'reactive' (the paper: a standby vehicle is released when a returning one
     reaches its access point) or 'predictive' (released early, from the battery model, so that it
-    enters Q as the returning one starts to leave; see ``gcs.mission``)."""
+    enters Q as the returning one starts to leave; see ``gcs.mission``).
+
+    Commands are resent by the link only (``link.command_retries``); ``action_backoff_s`` is how
+    long the mission waits before it sends a new land to a vehicle in the air whose landing
+    failed; ``action_timeout_s`` bounds every wait (climb, touchdown, disarm) and every action
+    without a result."""
     duration_s: float | None
     cycles: int | None
     field_count: int
@@ -34,7 +42,6 @@ class MissionSettings:
     swap_s: float = 25.0
     charged_voltage_v: float = 12.0
     altitude_tolerance_m: float = 0.3
-    action_retries: int = 3
     action_backoff_s: float = 2.0
     action_timeout_s: float = 30.0
     shutdown: str = "return"
@@ -110,7 +117,11 @@ class LinkConfig:
     heartbeat_timeout_s: float = 3.0
     telemetry_rate_hz: float = 10.0
     command_timeout_s: float = 1.0
-    command_retries: int = 3
+    command_retries: int = 15
+    """How often a command is resent (same COMMAND_LONG, confirmation + 1) after no ack within
+    ``command_timeout_s`` or a temporary rejection: at most 1 + this many sends of each, the only
+    resends there are (16 by default: as many as the 4 x 4 of the link's and the mission's retries
+    before, so that a 30 % lossy link still gets each command through)."""
     signing: SigningConfig | None = None
     allow_roaming: bool = False
 
@@ -125,7 +136,7 @@ class VehicleConfig:
     speed_limit_m_s: float
     connection: str
     battery_model: Path
-    autopilot: str = "arducopter"
+    autopilot: AutopilotKind = AutopilotKind.ARDUCOPTER
     access_edge: int = 0
 
 

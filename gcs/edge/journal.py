@@ -21,22 +21,20 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from gcs.common.errors import ConfigError
 from gcs.config.schema import MissionConfig
 from gcs.mission.planner import MissionPlanner
 from gcs.mission.types import Observation, Phase
-
-if TYPE_CHECKING:
-    from gcs.station.ground_station import GroundStation
+from gcs.station.ground_station import GroundStation, autopilot_profiles
 
 JOURNAL_VERSION = 1
 
 
 def fleet_signature(cfg: MissionConfig) -> list[dict[str, Any]]:
     """What identifies a fleet in a journal: system id, autopilot and base of every vehicle."""
-    return [{"system_id": v.system_id, "autopilot": v.autopilot,
+    return [{"system_id": v.system_id, "autopilot": v.autopilot.value,
              "base_ned_m": [float(v.base_ned_m[0]), float(v.base_ned_m[1])]} for v in cfg.vehicles]
 
 
@@ -120,7 +118,7 @@ def load_journal(path: str | Path, cfg: MissionConfig) -> JournalRecord:
             station_counters={str(k): int(v) for k, v in data["station_counters"].items()},
             invariants={str(k): int(v) for k, v in data["invariants"].items()},
             restarts=int(data.get("restarts", 0)))
-        MissionPlanner.from_dict(cfg, record.planner)  # refuses state of another fleet
+        MissionPlanner.from_dict(cfg, record.planner, launch=autopilot_profiles(cfg))  # refuses another fleet's
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError("journal", f"{path}: invalid journal: {exc}") from exc
     return record
@@ -141,7 +139,7 @@ def resume_station(station: GroundStation, record: JournalRecord, now_s: float,
     between the two writes of its last tick (the ``resumed`` event says how many are unjournaled:
     that tick's transitions may be logged again)."""
     cfg = station.cfg
-    plan = MissionPlanner.from_dict(cfg, record.planner)
+    plan = MissionPlanner.from_dict(cfg, record.planner, launch=station.profiles)
     unjournaled = 0 if logged_events is None else max(0, logged_events - record.event_seq)
     plan.event(now_s, "resumed", None, {"journal_t_s": record.t_s, "down_s": now_s - record.t_s,
                                         "event_seq": record.event_seq, "unjournaled_events": unjournaled,

@@ -44,7 +44,7 @@ def sim_setups(cfg: MissionConfig, faults: Mapping[int, Faults] | None = None,
         battery = BatteryParams()
         if knobs is not None:
             battery = replace(battery, capacity_scale=knobs.capacity_scale, voltage_bias_v=knobs.voltage_bias_v)
-        params = VehicleParams(system_id=v.system_id, personality=v.autopilot, home_lat_deg=float(lat),
+        params = VehicleParams(system_id=v.system_id, personality=v.autopilot.value, home_lat_deg=float(lat),
                                home_lon_deg=float(lon), home_alt_m=origin.alt_m, battery=battery,
                                swap_s=cfg.mission.swap_s, gcs_system_id=cfg.link.gcs_system_id,
                                signing=signing)

@@ -1,22 +1,19 @@
-"""Autopilot personalities: ArduPilot vs PX4 mode tables, mode commands and flows.
+"""Autopilot identities and mode tables: the ``AutopilotKind`` enum (from the config and from
+HEARTBEAT.autopilot), ArduCopter's and PX4's flight modes, and the MAV_CMD ids the ground side
+sends. What the ground side does with them per firmware is ``gcs.mavlink.profiles``.
 
 Tables follow pymavlink's ``mavutil.mode_mapping_acm`` (ArduCopter) and ``mavutil.px4_map`` /
-PX4's ``px4_custom_mode.h``; ``tests/mavlink/test_autopilots.py`` checks them against pymavlink.
+PX4's ``px4_custom_mode.h``; ``tests/mavlink/test_mav_geo_autopilots.py`` checks them against
+pymavlink.
 
-- ArduPilot: ``custom_mode`` is the flight mode number (Copter GUIDED 4, LAND 9, RTL 6, BRAKE 17).
-  Mode via MAV_CMD_DO_SET_MODE (176) p1 = 1 (custom mode enabled), p2 = custom mode. Velocity
-  setpoints fly in GUIDED and stop the vehicle after 3 s without a new one.
-- PX4: ``custom_mode = main << 16 | sub << 24``. DO_SET_MODE p1 = 1, p2 = main, p3 = sub.
-  Setpoints fly in OFFBOARD (main 6); they must stream (> 2 Hz) before the switch and while in it;
-  offboard is lost after COM_OF_LOSS_T (1 s by default).
+- ArduCopter: ``custom_mode`` is the flight mode number (GUIDED 4, LAND 9, RTL 6, BRAKE 17).
+- PX4: ``custom_mode = main << 16 | sub << 24`` (OFFBOARD: main 6; AUTO.LOITER: main 4, sub 3).
 """
 
 from __future__ import annotations
 
 import enum
-import math
-from dataclasses import dataclass
-from typing import Mapping
+from collections.abc import Mapping
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
@@ -29,20 +26,19 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
-MAV_CMD_REQUEST_MESSAGE = 512
-
-ARM_FORCE_MAGIC = 21196.0
-"""COMPONENT_ARM_DISARM p2 that forces arming/disarming past pre-arm checks (both stacks)."""
 
 Params7 = tuple[float, float, float, float, float, float, float]
 
 
 class AutopilotKind(enum.Enum):
-    """Which firmware family a vehicle runs, from HEARTBEAT.autopilot."""
+    """Which firmware a vehicle runs: the config's ``autopilot`` (its value is the config's
+    spelling), and what a HEARTBEAT.autopilot says (UNKNOWN: neither of the two).
 
-    ARDUPILOT = "ardupilot"
+    ArduPilot's MAV_AUTOPILOT (3) is shared by its vehicle types; the ground side flies
+    multicopters, so it reads as ArduCopter (its mode table)."""
+
+    ARDUCOPTER = "arducopter"
     PX4 = "px4"
     UNKNOWN = "unknown"
 
@@ -50,7 +46,7 @@ class AutopilotKind(enum.Enum):
 def detect_autopilot(heartbeat_autopilot: int) -> AutopilotKind:
     """Personality from HEARTBEAT.autopilot (MAV_AUTOPILOT)."""
     if heartbeat_autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA:
-        return AutopilotKind.ARDUPILOT
+        return AutopilotKind.ARDUCOPTER
     if heartbeat_autopilot == MAV_AUTOPILOT_PX4:
         return AutopilotKind.PX4
     return AutopilotKind.UNKNOWN
@@ -102,81 +98,6 @@ def px4_main_sub(custom_mode: int) -> tuple[int, int]:
     return (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
 
 
-@dataclass(frozen=True)
-class AutopilotProfile:
-    """What the ground side needs to know to fly one firmware family with velocity setpoints.
-
-    ``guided_mode``: the mode in which SET_POSITION_TARGET_LOCAL_NED velocity setpoints fly.
-    ``setpoint_timeout_s``: vehicle time after the last setpoint at which the autopilot stops
-    following (ArduPilot: stops after 3 s; PX4: leaves offboard after COM_OF_LOSS_T).
-    ``stream_setpoints_before_mode``: PX4 rejects OFFBOARD unless setpoints already stream.
-    """
-
-    kind: AutopilotKind
-    guided_mode: str
-    land_mode: str
-    rtl_mode: str
-    hold_mode: str
-    setpoint_timeout_s: float
-    stream_setpoints_before_mode: bool
-    min_setpoint_rate_hz: float
-
-    def mode_number(self, name: str) -> int:
-        """HEARTBEAT.custom_mode of the named mode; raises KeyError naming the mode."""
-        key = name.upper()
-        if self.kind is AutopilotKind.PX4:
-            if key not in PX4_MODES:
-                raise KeyError(f"unknown PX4 mode {name!r}")
-            return px4_custom_mode(*PX4_MODES[key])
-        if key not in ARDUCOPTER_MODES:
-            raise KeyError(f"unknown ArduCopter mode {name!r}")
-        return ARDUCOPTER_MODES[key]
-
-    def mode_name(self, custom_mode: int) -> str:
-        """Mode name of a HEARTBEAT.custom_mode, or ``"MODE(<n>)"`` when unknown."""
-        return mode_name(self.kind, custom_mode)
-
-    def set_mode_params(self, name: str) -> Params7:
-        """MAV_CMD_DO_SET_MODE (176) params for the named mode."""
-        if self.kind is AutopilotKind.PX4:
-            main, sub = px4_main_sub(self.mode_number(name))
-            return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub), 0.0, 0.0, 0.0, 0.0)
-        return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(self.mode_number(name)), 0.0, 0.0, 0.0, 0.0, 0.0)
-
-    def takeoff_params(self, altitude_rel_m: float, home_amsl_m: float | None = None) -> Params7:
-        """MAV_CMD_NAV_TAKEOFF (22) params.
-
-        ArduPilot takes p7 as altitude above home; PX4 as AMSL altitude (NaN: its default
-        MIS_TAKEOFF_ALT), so PX4 needs the home altitude to climb to ``altitude_rel_m``.
-        """
-        if self.kind is AutopilotKind.PX4:
-            p7 = math.nan if home_amsl_m is None else home_amsl_m + altitude_rel_m
-            return (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, p7)
-        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(altitude_rel_m))
-
-
-def arm_params(arm: bool, force: bool = False) -> Params7:
-    """MAV_CMD_COMPONENT_ARM_DISARM (400) params."""
-    return (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-
-
-ARDUPILOT_PROFILE = AutopilotProfile(
-    kind=AutopilotKind.ARDUPILOT, guided_mode="GUIDED", land_mode="LAND", rtl_mode="RTL",
-    hold_mode="BRAKE", setpoint_timeout_s=3.0, stream_setpoints_before_mode=False,
-    min_setpoint_rate_hz=1.0,
-)
-PX4_PROFILE = AutopilotProfile(
-    kind=AutopilotKind.PX4, guided_mode="OFFBOARD", land_mode="LAND", rtl_mode="RTL",
-    hold_mode="LOITER", setpoint_timeout_s=1.0, stream_setpoints_before_mode=True,
-    min_setpoint_rate_hz=2.0,
-)
-
-
-def profile_for(kind: AutopilotKind) -> AutopilotProfile:
-    """The profile of a personality; UNKNOWN is flown as ArduPilot (the common MAVLink subset)."""
-    return PX4_PROFILE if kind is AutopilotKind.PX4 else ARDUPILOT_PROFILE
-
-
 _ARDUCOPTER_BY_NUMBER = {number: name for name, number in ARDUCOPTER_MODES.items()}
 _PX4_BY_MAIN_SUB = {main_sub: name for name, main_sub in PX4_MODES.items()}
 
@@ -189,6 +110,6 @@ def mode_name(kind: AutopilotKind, custom_mode: int) -> str:
         if name is None and main != PX4_MAIN_AUTO:
             name = _PX4_BY_MAIN_SUB.get((main, 0))
         return name if name is not None else f"MODE({custom_mode})"
-    if kind is AutopilotKind.ARDUPILOT:
+    if kind is AutopilotKind.ARDUCOPTER:
         return _ARDUCOPTER_BY_NUMBER.get(custom_mode, f"MODE({custom_mode})")
     return f"MODE({custom_mode})"

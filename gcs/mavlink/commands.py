@@ -11,6 +11,13 @@ never waits for an ack. Per COMMAND_ACK result (SPEC §7):
 - no ack within ``timeout_s``: resent with ``confirmation`` incremented, up to ``retries`` times,
   then ``CommandTimeout``.
 
+The one retry policy of the ground station: this tracker is the only place a command is sent
+again. Each submitted command goes on the wire at most ``1 + retries`` times (the station passes
+``link.command_retries``), always the same COMMAND_LONG with ``confirmation`` 0, 1, 2, ... as
+MAVLink asks, and then it is definitively done: accepted, failed or timed out. What a definitive
+failure means (abort a launch, land, fault the vehicle) is the mission machine's decision
+(``gcs.mission.vehicle``); it never resends a failed command itself.
+
 Only one command per (vehicle, component, command id) is in flight at a time, because
 COMMAND_ACK does not say which of two identical commands it answers; later ones wait queued.
 The alternative mode path sends the SET_MODE message (no ack) and confirms it from the
@@ -28,13 +35,10 @@ from typing import Callable, Sequence
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.common.errors import CommandError, CommandTimeout
-from gcs.mavlink.autopilots import (
-    MAV_AUTOPILOT_INVALID,
-    MAV_CMD_DO_SET_MODE,
-    AutopilotProfile,
-)
+from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, MAV_CMD_DO_SET_MODE
 from gcs.mavlink.codec import MAV_COMP_ID_AUTOPILOT1, MavlinkCodec
 from gcs.mavlink.messages import CommandAck, Heartbeat, MavResult, Message
+from gcs.mavlink.profiles import AutopilotProfile
 
 log = logging.getLogger(__name__)
 

@@ -33,30 +33,27 @@ import numpy as np
 
 from gcs.battery.budget import travel_time_s
 from gcs.battery.model import VoltageModel
+from gcs.common.actions import Action, Arm, Disarm, Land, SetMode, Takeoff
 from gcs.config.schema import MissionConfig
 from gcs.mission.types import (
     ACTION_TYPES,
     FIELD_PHASES,
     FLYING_PHASES,
     GROUND_PHASES,
-    Action,
     ActionResult,
-    Arm,
     ControlView,
-    Disarm,
-    Land,
+    LaunchProgram,
     MissionEvent,
     Observation,
     Phase,
-    SetMode,
-    Takeoff,
     action_kind,
 )
 from gcs.mission.vehicle import VehicleMission
 
 __all__ = ["MissionPlanner", "VehicleMission", "Phase", "Observation", "ActionResult",
            "ControlView", "MissionEvent", "Action", "Arm", "Disarm", "SetMode", "Takeoff", "Land",
-           "ACTION_TYPES", "action_kind", "FIELD_PHASES", "FLYING_PHASES", "GROUND_PHASES"]
+           "ACTION_TYPES", "action_kind", "FIELD_PHASES", "FLYING_PHASES", "GROUND_PHASES",
+           "LaunchProgram"]
 
 STATE_VERSION = 1
 RATE_BASELINE_S = 60.0
@@ -74,9 +71,11 @@ _COUNTERS = ("launches", "dockings_attempted", "dockings_succeeded", "failsafe_a
 class MissionPlanner:
     """The whole fleet's mission: per-vehicle machines plus launch/release/end scheduling."""
 
-    def __init__(self, cfg: MissionConfig, models: Mapping[int, VoltageModel] | None = None) -> None:
+    def __init__(self, cfg: MissionConfig, models: Mapping[int, VoltageModel] | None = None, *,
+                 launch: Mapping[int, LaunchProgram]) -> None:
         """``models``: each vehicle's voltage model by system id, used by the predictive
-        hand-over; when it is needed and not given, the config's model files are read once."""
+        hand-over; when it is needed and not given, the config's model files are read once.
+        ``launch``: each vehicle's launch program by system id (its autopilot profile)."""
         self.cfg = cfg
         self.settings = cfg.mission
         if models is None and self.settings.handover == "predictive":
@@ -84,7 +83,11 @@ class MissionPlanner:
         self.models: Mapping[int, VoltageModel] = models or {}
         self.entry_s: dict[int, float] = {}
         """Per vehicle, its last measured launch-to-COVER time (s)."""
-        self.vehicles = [VehicleMission(v) for v in cfg.vehicles]
+        missing = [v.system_id for v in cfg.vehicles if v.system_id not in launch]
+        if missing:
+            raise ValueError(f"no launch program for vehicles {missing}")
+        self.launch = dict(launch)
+        self.vehicles = [VehicleMission(v, self.launch[v.system_id]) for v in cfg.vehicles]
         self._by_id = {vm.system_id: vm for vm in self.vehicles}
         self.swap_radius_m = max(0.5, 5.0 * cfg.control.arrive_radius_m)
         """A vehicle that lands within this distance (m) of x_B is docked (gets a swap)."""
@@ -348,7 +351,8 @@ class MissionPlanner:
                 "vehicles": [vm.to_dict() for vm in self.vehicles]}
 
     @classmethod
-    def from_dict(cls, cfg: MissionConfig, data: dict[str, Any]) -> MissionPlanner:
+    def from_dict(cls, cfg: MissionConfig, data: dict[str, Any], *,
+                  launch: Mapping[int, LaunchProgram]) -> MissionPlanner:
         """Rebuild a planner saved by ``to_dict`` for the same fleet (ValueError otherwise)."""
         if data.get("version") != STATE_VERSION:
             raise ValueError(f"mission state version {data.get('version')!r} is not "
@@ -357,7 +361,7 @@ class MissionPlanner:
         if ids != [v.system_id for v in cfg.vehicles]:
             raise ValueError(f"mission state is for vehicles {ids}, the config has "
                              f"{[v.system_id for v in cfg.vehicles]}")
-        plan = cls(cfg)
+        plan = cls(cfg, launch=launch)
         for key in ("started", "start_s", "initial_left", "next_launch_s", "pending_releases",
                     "ending", "end_reason", "end_mode", "finished"):
             setattr(plan, key, data[key])
@@ -365,7 +369,7 @@ class MissionPlanner:
         plan.entry_s = {int(k): float(v) for k, v in data.get("entry_s", {}).items()}
         for name in _COUNTERS:
             setattr(plan, name, data["counters"][name])
-        plan.vehicles = [VehicleMission.from_dict(v, d) for v, d in
+        plan.vehicles = [VehicleMission.from_dict(v, plan.launch[v.system_id], d) for v, d in
                          zip(cfg.vehicles, data["vehicles"])]
         plan._by_id = {vm.system_id: vm for vm in plan.vehicles}
         return plan

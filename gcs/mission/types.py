@@ -1,6 +1,7 @@
-"""Value types of the mission state machine (``gcs.mission``): phases, the actions it asks the
-service to execute, their results, the observations it consumes, its events and the per-tick view
-the controller reads. Pure data, no I/O.
+"""Value types of the mission state machine (``gcs.mission``): phases, the results of the actions
+it asks the service to execute (the actions themselves are ``gcs.common.actions``, shared with
+the MAVLink layer that translates them), the observations it consumes, its events, the per-tick
+view the controller reads and what it needs to know of a vehicle's autopilot. Pure data, no I/O.
 """
 
 from __future__ import annotations
@@ -8,10 +9,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from enum import Enum
-from typing import Any, Union
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+
+from gcs.common.actions import Action, Arm, Disarm, Land, SetMode, Takeoff
 
 
 class Phase(str, Enum):
@@ -36,40 +39,6 @@ FLYING_PHASES = frozenset({Phase.TRANSIT_IN, Phase.COVER, Phase.FAILSAFE, Phase.
 GROUND_PHASES = frozenset({Phase.STANDBY, Phase.SWAP, Phase.DONE, Phase.FAULTED})
 
 
-@dataclass(frozen=True)
-class Arm:
-    system_id: int
-    action_id: int
-
-
-@dataclass(frozen=True)
-class Disarm:
-    system_id: int
-    action_id: int
-
-
-@dataclass(frozen=True)
-class SetMode:
-    """``mode`` is abstract: 'guided' = ArduPilot GUIDED / PX4 OFFBOARD (the service maps it)."""
-    system_id: int
-    mode: str
-    action_id: int
-
-
-@dataclass(frozen=True)
-class Takeoff:
-    system_id: int
-    altitude_m: float
-    action_id: int
-
-
-@dataclass(frozen=True)
-class Land:
-    system_id: int
-    action_id: int
-
-
-Action = Union[Arm, Disarm, SetMode, Takeoff, Land]
 ACTION_TYPES: dict[str, type] = {"arm": Arm, "disarm": Disarm, "set_mode": SetMode,
                                  "takeoff": Takeoff, "land": Land}
 
@@ -108,6 +77,26 @@ class Observation:
     v_crit_v: float | None = None
     alpha: float | None = None
     switched_to_docking: bool = False
+
+
+LAUNCH_STEPS = ("mode", "arm", "takeoff", "climb")
+"""The steps a launch program is made of: switch to the guided mode, arm, the autopilot's own
+takeoff, and the wait until the vehicle is at its altitude."""
+
+
+class LaunchProgram(Protocol):
+    """What the mission needs of a vehicle's autopilot to launch it; the mission never names a
+    firmware (``gcs.mavlink.profiles.AutopilotProfile`` is one, passed in by the station).
+
+    ``launch_steps``: the order of :data:`LAUNCH_STEPS` this autopilot needs.
+    ``launch_streams_from``: the first of them during which setpoints stream (None: none does).
+    """
+
+    @property
+    def launch_steps(self) -> tuple[str, ...]: ...
+
+    @property
+    def launch_streams_from(self) -> str | None: ...
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,16 @@
 """One vehicle's mission state machine (pure; driven by ``gcs.mission.MissionPlanner``).
 
 A phase may run a short step program (actions such as arm/takeoff/land and waits such as "climb"
-or "touchdown"); each action waits for its :class:`ActionResult`, failures are retried with
-exponential backoff, and an exhausted retry budget faults the vehicle on the ground or lands it
-in the air. Once the program is done, the phase's own logic decides the next phase.
+or "touchdown"); each action waits for its :class:`ActionResult`. Once the program is done, the
+phase's own logic decides the next phase. The launch program is the vehicle's autopilot's
+(:class:`~gcs.mission.types.LaunchProgram`, handed in): the machine never names a firmware.
+
+Failures are not retried here: the link has already resent a failed command as often as
+``link.command_retries`` allows (``gcs.mavlink.commands``), so a failed result is definitive,
+and so is a wait that timed out. The machine decides what it means: a launch is aborted (the
+vehicle lands if it is in the air, else it is faulted), a flying vehicle whose mode cannot be
+re-asserted lands, and a vehicle in the air whose landing failed is never abandoned: it is sent a
+new land ``mission.action_backoff_s`` later, as often as it takes.
 """
 
 from __future__ import annotations
@@ -11,21 +18,18 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
+from gcs.common.actions import GUIDED, Action, Arm, Disarm, Land, SetMode, Takeoff
 from gcs.config.schema import VehicleConfig
 from gcs.mission.types import (
     FIELD_PHASES,
     FLYING_PHASES,
     GROUND_PHASES,
-    Action,
+    LAUNCH_STEPS,
     ActionResult,
-    Arm,
-    Disarm,
-    Land,
+    LaunchProgram,
     Observation,
     PendingAction,
     Phase,
-    SetMode,
-    Takeoff,
     action_kind,
     alpha_of,
 )
@@ -33,25 +37,28 @@ from gcs.mission.types import (
 if TYPE_CHECKING:
     from gcs.mission.planner import MissionPlanner
 
-LAUNCH_STEPS = {"arducopter": ("mode", "arm", "takeoff", "climb"),
-                "px4": ("arm", "takeoff", "climb", "mode")}
-"""ArduPilot: GUIDED before arming; PX4: AUTO takeoff, then OFFBOARD once setpoints stream."""
 LAND_STEPS = ("land", "touchdown", "disarm", "disarmed")
 WAIT_STEPS = frozenset({"climb", "touchdown", "disarmed"})
 
 
 class VehicleMission:
-    """One vehicle's phase, step program, pending action and counters (serialisable)."""
+    """One vehicle's phase, step program, pending action and counters (serialisable).
 
-    def __init__(self, cfg: VehicleConfig) -> None:
+    ``launch``: its autopilot's launch program (ValueError if it is not made of LAUNCH_STEPS)."""
+
+    def __init__(self, cfg: VehicleConfig, launch: LaunchProgram) -> None:
+        steps, streams_from = tuple(launch.launch_steps), launch.launch_streams_from
+        if sorted(steps) != sorted(LAUNCH_STEPS) or (streams_from is not None and streams_from not in steps):
+            raise ValueError(f"vehicle {cfg.system_id}: a launch program orders {LAUNCH_STEPS} and streams "
+                             f"from one of them or none, got {steps} streaming from {streams_from!r}")
         self.cfg = cfg
+        self.launch_steps, self.launch_streams_from = steps, streams_from
         self.phase = Phase.STANDBY
         self.resume_phase: Phase | None = None
         self.phase_since_s = 0.0
         self.steps: tuple[str, ...] = ()
         self.step = 0
         self.step_since_s = 0.0
-        self.attempts = 0
         self.retry_at_s = 0.0
         self.pending: PendingAction | None = None
         self.exit_leg = "to_base"
@@ -94,11 +101,12 @@ class VehicleMission:
         return None
 
     def streaming(self) -> bool:
-        """Whether the vehicle must get setpoints (ArduPilot: not while its takeoff runs)."""
+        """Whether the vehicle must get setpoints: in flight, and during launch from the step its
+        launch program streams from."""
         if self.phase in FLYING_PHASES:
             return True
-        if self.phase == Phase.LAUNCH and self.cfg.autopilot == "px4":
-            return self.step > self.steps.index("takeoff")
+        if self.phase == Phase.LAUNCH and self.launch_streams_from is not None:
+            return self.step >= self.steps.index(self.launch_streams_from)
         return False
 
     def _dist_m(self, point: tuple[float, float]) -> float:
@@ -130,13 +138,13 @@ class VehicleMission:
 
     def start_program(self, steps: tuple[str, ...], now_s: float) -> None:
         self.steps, self.step, self.step_since_s = steps, 0, now_s
-        self.attempts, self.retry_at_s, self.pending = 0, now_s, None
+        self.retry_at_s, self.pending = now_s, None
 
     def launch(self, now_s: float, plan: MissionPlanner, why: str) -> None:
         plan.launches += 1
         self.launch_s, self.replaced, self.cover_ref = now_s, False, None
         plan.event(now_s, "launch", self.system_id, {"why": why, "cycle": self.cycles_done + 1})
-        self.set_phase(Phase.LAUNCH, now_s, why, plan, LAUNCH_STEPS[self.cfg.autopilot])
+        self.set_phase(Phase.LAUNCH, now_s, why, plan, self.launch_steps)
 
     def go_exit(self, now_s: float, reason: str, plan: MissionPlanner, leg: str) -> None:
         self.exit_leg = leg
@@ -160,37 +168,29 @@ class VehicleMission:
         self.pending = None
         if result.ok:
             plan.event(now_s, "action_ok", self.system_id, {"action": kind})
-            self.step, self.step_since_s, self.attempts = self.step + 1, now_s, 0
+            self.step, self.step_since_s = self.step + 1, now_s
         else:
             self._fail(now_s, f"{kind} failed: {result.reason}", plan)
 
     def _fail(self, now_s: float, reason: str, plan: MissionPlanner) -> None:
-        """Retry with exponential backoff; after the last retry, hand over to ``_exhausted``."""
+        """A command definitively failed, or a wait timed out: decide what it means (see the module
+        docstring; nothing is retried)."""
         s = plan.settings
-        self.attempts += 1
-        plan.event(now_s, "action_failed", self.system_id,
-                   {"reason": reason, "attempt": self.attempts, "phase": self.phase.value})
-        if self.steps and self.steps[self.step] in WAIT_STEPS and self.step > 0:
-            self.step -= 1  # a wait that timed out: resend the action that should have done it
-        if self.attempts <= s.action_retries:
-            self.retry_at_s = now_s + s.action_backoff_s * 2.0 ** (self.attempts - 1)
+        plan.event(now_s, "action_failed", self.system_id, {"reason": reason, "phase": self.phase.value})
+        landed_at_disarm = self.steps[self.step] in ("disarm", "disarmed") and bool(self.obs.landed)
+        if self.phase == Phase.LAND and not landed_at_disarm:  # never abandon a flying vehicle
+            if self.steps[self.step] in WAIT_STEPS:
+                self.step -= 1  # a touchdown that did not come: land again
+            self.retry_at_s = now_s + s.action_backoff_s
             return
-        self._exhausted(now_s, reason, plan)
-
-    def _exhausted(self, now_s: float, reason: str, plan: MissionPlanner) -> None:
-        s = plan.settings
         plan.event(now_s, "fault", self.system_id, {"reason": reason, "phase": self.phase.value})
         if self.phase == Phase.LAUNCH:
             if self.airborne(s.altitude_tolerance_m):
                 self.go_land(now_s, f"launch aborted: {reason}", plan)
             else:
                 self.set_phase(Phase.FAULTED, now_s, reason, plan, ("disarm",))
-        elif self.phase == Phase.LAND and self.steps[self.step] in ("disarm", "disarmed") \
-                and self.obs.landed:
+        elif self.phase == Phase.LAND:
             self.set_phase(Phase.FAULTED, now_s, f"landed but {reason}", plan)
-        elif self.phase == Phase.LAND:  # never abandon a flying vehicle: keep trying to land
-            self.attempts = s.action_retries
-            self.retry_at_s = now_s + s.action_backoff_s * 2.0 ** s.action_retries
         elif self.phase in FLYING_PHASES:
             self.go_land(now_s, reason, plan)
         else:  # FAULTED's best-effort disarm: give up quietly
@@ -243,8 +243,7 @@ class VehicleMission:
             else:
                 self.set_phase(Phase.FAULTED, now_s, "landed away from base while lost", plan)
         elif prev == Phase.LAUNCH:
-            self.set_phase(prev, now_s, "link back: launch resumed", plan,
-                           LAUNCH_STEPS[self.cfg.autopilot])
+            self.set_phase(prev, now_s, "link back: launch resumed", plan, self.launch_steps)
         elif prev == Phase.LAND:
             self.go_land(now_s, "link back: landing resumed", plan)
         else:
@@ -264,7 +263,7 @@ class VehicleMission:
             self.start_program(("mode",), now_s)
             plan.event(now_s, "mode_reasserted", self.system_id, {"phase": self.phase.value})
         elif self.phase == Phase.LAUNCH:
-            self.start_program(LAUNCH_STEPS[self.cfg.autopilot], now_s)
+            self.start_program(self.launch_steps, now_s)
         elif self.phase == Phase.LAND:
             self.start_program(LAND_STEPS, now_s)
 
@@ -277,7 +276,7 @@ class VehicleMission:
                     if now_s - self.step_since_s > s.action_timeout_s:
                         self._fail(now_s, f"{name} not reached in {s.action_timeout_s:g} s", plan)
                     return []
-                self.step, self.step_since_s, self.attempts = self.step + 1, now_s, 0
+                self.step, self.step_since_s = self.step + 1, now_s
                 continue
             if self._skip(name, plan):
                 self.step, self.step_since_s = self.step + 1, now_s
@@ -311,7 +310,7 @@ class VehicleMission:
         aid, sid = plan.next_action_id(), self.system_id
         action: Action
         if name == "mode":
-            action = SetMode(sid, "guided", aid)
+            action = SetMode(sid, GUIDED, aid)
         elif name == "arm":
             action = Arm(sid, aid)
         elif name == "takeoff":
@@ -416,8 +415,7 @@ class VehicleMission:
             "system_id": self.system_id, "phase": self.phase.value,
             "resume_phase": None if self.resume_phase is None else self.resume_phase.value,
             "phase_since_s": self.phase_since_s, "steps": list(self.steps), "step": self.step,
-            "step_since_s": self.step_since_s, "attempts": self.attempts,
-            "retry_at_s": self.retry_at_s,
+            "step_since_s": self.step_since_s, "retry_at_s": self.retry_at_s,
             "pending": None if self.pending is None else self.pending.to_dict(),
             "exit_leg": self.exit_leg, "returning": self.returning,
             "cycles_done": self.cycles_done, "standby_since_s": self.standby_since_s,
@@ -432,11 +430,11 @@ class VehicleMission:
         }
 
     @classmethod
-    def from_dict(cls, cfg: VehicleConfig, data: dict[str, Any]) -> VehicleMission:
-        vm = cls(cfg)
+    def from_dict(cls, cfg: VehicleConfig, launch: LaunchProgram, data: dict[str, Any]) -> VehicleMission:
+        vm = cls(cfg, launch)
         vm.phase = Phase(data["phase"])
         vm.resume_phase = None if data["resume_phase"] is None else Phase(data["resume_phase"])
-        for key in ("phase_since_s", "step", "step_since_s", "attempts", "retry_at_s",
+        for key in ("phase_since_s", "step", "step_since_s", "retry_at_s",
                     "exit_leg", "returning", "cycles_done", "standby_since_s", "swap_saw_low",
                     "reason", "slots_freed", "seen", "flew"):
             setattr(vm, key, data[key])

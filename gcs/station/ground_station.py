@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Hashable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -28,6 +28,7 @@ from gcs.battery.budget import FleetCriticalVoltage
 from gcs.battery.files import load_voltage_model
 from gcs.battery.health import BatteryHealth, TravelBudget
 from gcs.battery.model import VoltageModel
+from gcs.common.actions import Action
 from gcs.common.geo import GeoOrigin
 from gcs.config.loader import build_density, build_region
 from gcs.config.schema import MissionConfig
@@ -37,41 +38,25 @@ from gcs.control import (
     ControlStep,
     compute_step,
     coverage_quality,
-    goto_velocity_scalar,
 )
-from gcs.mavlink.autopilots import AutopilotKind, arm_params, profile_for
+from gcs.control.setpoints import setpoint_velocities
+from gcs.mavlink.autopilots import AutopilotKind
 from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
 from gcs.mavlink.commands import CommandHandle, CommandTracker
 from gcs.mavlink.messages import CommandAck, Heartbeat
+from gcs.mavlink.profiles import AutopilotProfile, profile_for
 from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
-from gcs.mission.planner import (
-    ActionResult,
-    Arm,
-    Disarm,
-    Land,
-    MissionPlanner,
-    Observation,
-    SetMode,
-    Takeoff,
-)
-from gcs.mission.types import FLYING_PHASES, GROUND_PHASES, Action
+from gcs.mission.planner import ActionResult, MissionPlanner, Observation
+from gcs.mission.types import FLYING_PHASES, GROUND_PHASES, ControlView
 from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
-from gcs.station.invariants import SETPOINT_TIMEOUT_S, InvariantMonitor
-
-MAV_CMD_NAV_LAND = 21
-MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_SET_MODE = 176
-MAV_CMD_COMPONENT_ARM_DISARM = 400
+from gcs.station.invariants import InvariantMonitor
 
 HEARTBEAT_PERIOD_S = 1.0
 DEFAULT_SIGNING_EPOCH_UNIX_S = 1_767_225_600.0
 """Unix time at mission time 0 for signing timestamps in virtual runs (2026-01-01T00:00:00Z, as
 ``vehicle_sim.signing``); ``gcs.service`` sets the wall clock's date and pace (``signing_epoch_unix_s``,
 ``signing_unix_s_per_s``), so that timestamps keep increasing across a restart at any speedup."""
-ALTITUDE_GAIN_1_S = 1.0
-"""Proportional gain of the altitude hold: climb rate (m/s) per metre of altitude error."""
-MAX_CLIMB_M_S = 0.5
 DEFAULT_ORIGIN = GeoOrigin(0.0, 0.0, 0.0)
 LAND_SPEED_M_S = 0.5
 DISARM_S = 2.0
@@ -82,13 +67,9 @@ class TlogSink(Protocol):
     def write_datagram(self, datagram: bytes, timestamp_s: float) -> None: ...
 
 
-@dataclass(frozen=True)
-class Setpoint:
-    """One commanded velocity, kept for the invariants and the latency figures."""
-
-    system_id: int
-    t_s: float
-    vel_ned_m_s: tuple[float, float, float]
+def autopilot_profiles(cfg: MissionConfig) -> dict[int, AutopilotProfile]:
+    """Each configured vehicle's autopilot profile by system id (the config says the firmware)."""
+    return {v.system_id: profile_for(v.autopilot) for v in cfg.vehicles}
 
 
 class GroundStation:
@@ -117,6 +98,8 @@ class GroundStation:
                  for v in cfg.vehicles]
         self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
                            allow_roaming=cfg.link.allow_roaming)
+        self.profiles = autopilot_profiles(cfg)
+        """Every firmware quirk of each vehicle: launch program, mode, commands, setpoint timeout."""
         self.commands = CommandTracker(self.codec)
         rate = cfg.link.telemetry_rate_hz
         # only the position message the fleet reads comes at the telemetry rate (GLOBAL_POSITION_INT
@@ -126,7 +109,7 @@ class GroundStation:
                                      rates_hz={33: global_rate, 32: local_rate, 147: 2.0, 1: 1.0, 245: 1.0},
                                      heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
                                      command_timeout_s=cfg.link.command_timeout_s)
-        self.planner = MissionPlanner(cfg)
+        self.planner = MissionPlanner(cfg, launch=self.profiles)
 
         self.system_ids = np.array([v.system_id for v in cfg.vehicles], dtype=np.int64)
         self.cfg_ids = frozenset(int(s) for s in self.system_ids)
@@ -158,7 +141,6 @@ class GroundStation:
 
         self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
         self._outbox: list[tuple[bytes, int | None]] = []
-        self._actions: dict[int, tuple[Action, CommandHandle]] = {}
         self._events: list[dict[str, Any]] = []
         self._metrics: list[dict[str, Any]] = []
         self.metrics_period_s = metrics_period_s
@@ -174,8 +156,9 @@ class GroundStation:
         self.min_air_voltage_v = math.inf
         self.max_setpoint_speed_m_s = 0.0
         self.invariants = InvariantMonitor(self.system_ids, self.speed_limit_m_s,
-                                           [SETPOINT_TIMEOUT_S[v.autopilot] for v in cfg.vehicles],
+                                           [self.profiles[v.system_id].setpoint_timeout_s for v in cfg.vehicles],
                                            cfg.control.v_empty_v)
+        self._mismatch_reported: set[int] = set()
         self._tick_s = 0.0
         """Mission time of the latest tick (when its outbox leaves)."""
 
@@ -248,8 +231,8 @@ class GroundStation:
                 record["invariants"] = self.invariants.summary()
             self._events.append(record)
 
-        view = self.planner.control_view()
-        self._send_setpoints(now_s, view, step, pos, snap, rows, alive)
+        view = self.planner.control_view()  # after the mission's update: this tick's phases
+        self._send_setpoints(now_s, view, step, snap, rows)
         self._tick_s = now_s
         airborne = ~snap.landed[rows] & (snap.heartbeat_age_s[rows] < math.inf)
         for violation in self.invariants.check_tick(now_s, snap.alive[rows], airborne, snap.voltages_v[rows],
@@ -320,8 +303,7 @@ class GroundStation:
 
     def _observations(self, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
                       v_crit: NDArray[np.float64]) -> list[Observation]:
-        """What the mission machine sees of each configured vehicle (as :meth:`_observation`, in one
-        pass over plain Python values)."""
+        """What the mission machine sees of each configured vehicle (one pass over plain values)."""
         has_pos = snap.has_position[rows].tolist()
         positions = snap.positions_ned_m[rows].tolist()
         altitudes = snap.altitude_m[rows].tolist()
@@ -337,100 +319,55 @@ class GroundStation:
             volt_known = isfinite(volt)
             out.append(Observation(
                 system_id=system_id, alive=alive[i],
-                position_ned_m=tuple(positions[i]) if has_pos[i] else None,  # type: ignore[arg-type]
+                position_ned_m=tuple(positions[i]) if has_pos[i] else None,
                 altitude_m=alt if isfinite(alt) else None,
                 armed=armed[i] if heard[i] else None, landed=landed[i] if heard[i] else None,
                 voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i]))
         return out
 
-    def _observation(self, i: int, snap: FleetSnapshot, r: int, step: ControlStep,
-                     v_crit: NDArray[np.float64]) -> Observation:
-        has_pos = bool(snap.has_position[r])
-        volt = float(snap.voltages_v[r])
-        return Observation(
-            system_id=int(self.system_ids[i]), alive=bool(snap.alive[r]),
-            position_ned_m=tuple(map(float, snap.positions_ned_m[r])) if has_pos else None,  # type: ignore[arg-type]
-            altitude_m=float(snap.altitude_m[r]) if math.isfinite(snap.altitude_m[r]) else None,
-            armed=bool(snap.armed[r]) if snap.heartbeat_age_s[r] < math.inf else None,
-            landed=bool(snap.landed[r]) if snap.heartbeat_age_s[r] < math.inf else None,
-            voltage_v=volt if math.isfinite(volt) else None,
-            v_crit_v=float(v_crit[i]) if math.isfinite(v_crit[i]) else None,
-            alpha=float(step.alpha[i]) if math.isfinite(volt) else None,
-            switched_to_docking=bool(step.switched_to_docking[i]))
-
     def _execute(self, action: Action, snap: FleetSnapshot, r: int, now_s: float) -> None:
-        """Turn a mission action into an acknowledged command."""
-        kind = snap.autopilot_kinds[r]
-        if kind is AutopilotKind.UNKNOWN:
-            kind = AutopilotKind.PX4 if self.cfg.vehicle(action.system_id).autopilot == "px4" else AutopilotKind.ARDUPILOT
-        profile = profile_for(kind)
-        if isinstance(action, Arm):
-            cmd, params = MAV_CMD_COMPONENT_ARM_DISARM, arm_params(True)
-        elif isinstance(action, Disarm):
-            cmd, params = MAV_CMD_COMPONENT_ARM_DISARM, arm_params(False)
-        elif isinstance(action, SetMode):
-            cmd, params = MAV_CMD_DO_SET_MODE, profile.set_mode_params(profile.guided_mode)
-        elif isinstance(action, Takeoff):
-            home_amsl = self.origin.alt_m
-            cmd, params = MAV_CMD_NAV_TAKEOFF, profile.takeoff_params(action.altitude_m, home_amsl)
-        elif isinstance(action, Land):
-            cmd, params = MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0)
-        else:  # pragma: no cover - the action union is closed
-            raise TypeError(f"unknown action {action!r}")
+        """Send a mission action as its vehicle's autopilot wants it; the result comes back to the
+        planner when the command tracker is done with it (it alone resends: one retry policy)."""
+        sid = action.system_id
+        profile = self.profiles[sid]
+        heard = snap.autopilot_kinds[r]
+        if heard is not AutopilotKind.UNKNOWN and heard is not profile.kind and sid not in self._mismatch_reported:
+            self._mismatch_reported.add(sid)  # flown as configured; said once
+            self._event(now_s, "autopilot_mismatch", sid, {"config": profile.kind.value, "heartbeat": heard.value})
+        command = profile.command_for(action, home_amsl_m=self.origin.alt_m)
 
-        def done(handle: CommandHandle, action: Action = action) -> None:
-            self._actions.pop(action.action_id, None)
+        def done(handle: CommandHandle) -> None:
+            t_s = now_s if handle.completed_s is None else handle.completed_s
             reason = "" if handle.error is None else str(handle.error)
-            self.planner.handle_result(ActionResult(action.action_id, action.system_id, handle.accepted, reason),
-                                       handle.completed_s if handle.completed_s is not None else now_s)
+            self.planner.handle_result(ActionResult(action.action_id, sid, handle.accepted, reason), t_s)
             if handle.error is not None:
-                self._event(now_s, "command_failed", action.system_id, {"command": handle.name, "error": reason})
+                self._event(t_s, "command_failed", sid, {"command": handle.name, "error": reason})
 
-        handle = self.commands.submit(action.system_id, cmd, params, now_s, timeout_s=self.cfg.link.command_timeout_s,
-                                      retries=self.cfg.link.command_retries, on_done=done)
-        if not handle.done:
-            self._actions[action.action_id] = (action, handle)
+        self.commands.submit(sid, command.command_id, command.params, now_s, timeout_s=self.cfg.link.command_timeout_s,
+                             retries=self.cfg.link.command_retries, on_done=done)
 
-    def _send_setpoints(self, now_s: float, view: Any, step: ControlStep, pos: NDArray[np.float64],
-                        snap: FleetSnapshot, rows: NDArray[np.intp], alive: NDArray[np.bool_]) -> None:
-        """One velocity setpoint to every streaming, live vehicle: the control law's where it is
-        active, else the bounded go-to law toward its goal (or hold); climb toward its altitude.
-
-        A loop over plain floats: a handful of vehicles, where numpy's per-call cost dominates."""
-        send = np.flatnonzero(view.streaming & snap.alive[rows])
-        if not send.size:
+    def _send_setpoints(self, now_s: float, view: ControlView, step: ControlStep, snap: FleetSnapshot,
+                        rows: NDArray[np.intp]) -> None:
+        """One velocity setpoint (``gcs.control.setpoints``) to every streaming, live vehicle."""
+        send = np.flatnonzero(view.streaming & snap.alive[rows]).tolist()
+        if not send:
             return
-        kappa = self.cfg.control.kappa
+        velocities = setpoint_velocities(
+            send, snap.positions_ned_m[rows], snap.altitude_m[rows], view.covering | view.docking,
+            step.velocities_ned_m_s, view.goal_ned_m, view.altitude_m, self.speed_limit_m_s, self.cfg.control.kappa)
         time_boot_ms = int(now_s * 1000.0) & 0xFFFFFFFF
-        encode, outbox, last, first = (self.codec.encode_velocity_setpoint, self._outbox, self.last_setpoint_s,
-                                       self.first_setpoint_s)
+        encode, outbox, ids = self.codec.encode_velocity_setpoint, self._outbox, self._system_id_list
+        last, first = self.last_setpoint_s, self.first_setpoint_s
         fastest = self.max_setpoint_speed_m_s
-        law = (view.covering | view.docking) & alive
-        velocities, goals, limits = step.velocities_ned_m_s, view.goal_ned_m, self.speed_limit_m_s
-        alts, targets_m, ids = snap.altitude_m[rows], view.altitude_m, self.system_ids
-        isfinite = math.isfinite
-        for i in send.tolist():
-            if not alive[i]:
-                north = east = 0.0
-            elif law[i]:
-                north, east = velocities[i].tolist()
-            else:
-                # toward the goal; a coordinate without a goal is held
-                p_n, p_e = pos[i].tolist()
-                g_n, g_e = goals[i].tolist()
-                north, east = goto_velocity_scalar((p_n, p_e), (g_n if isfinite(g_n) else p_n,
-                                                   g_e if isfinite(g_e) else p_e), kappa, float(limits[i]))
-            target_m, alt = float(targets_m[i]), float(alts[i])
-            up = min(max(ALTITUDE_GAIN_1_S * (target_m - (alt if isfinite(alt) else target_m)), -MAX_CLIMB_M_S),
-                     MAX_CLIMB_M_S)
-            sysid = int(ids[i])
-            outbox.append((encode(sysid, (north, east, -up), time_boot_ms), sysid))
+        for i, vel in zip(send, velocities):
+            sysid = ids[i]
+            outbox.append((encode(sysid, vel, time_boot_ms), sysid))
             last[sysid] = now_s
             first.setdefault(sysid, now_s)
-            fastest = max(fastest, math.hypot(north, east))
+            fastest = max(fastest, math.hypot(vel[0], vel[1]))
         self.max_setpoint_speed_m_s = fastest
-        self.counters["setpoints"] += int(send.size)
+        self.counters["setpoints"] += len(send)
 
     def _metrics_row(self, now_s: float, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
                      v_crit: NDArray[np.float64]) -> dict[str, Any]:

@@ -30,9 +30,6 @@ from numpy.typing import ArrayLike, NDArray
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # type: ignore[import-untyped]
 
 INVARIANTS = ("air_voltage", "setpoint_speed", "foreign_target", "setpoint_gap")
-SETPOINT_TIMEOUT_S = {"arducopter": 3.0, "px4": 1.0}
-"""Setpoint-loss timeout (s) of each autopilot personality: ArduPilot's GUIDED velocity timeout
-(then it brakes), PX4's COM_OF_LOSS_T (then it leaves OFFBOARD for hold)."""
 SPEED_TOLERANCE_M_S = 1e-6
 """Float slack on the speed limit (setpoints travel as float32)."""
 
@@ -115,7 +112,7 @@ class InvariantMonitor:
     """The four invariants over one fleet, in config order.
 
     system_ids : (N,) int. speed_limits_m_s : (N,) float. setpoint_timeouts_s : (N,) float, each
-    vehicle's autopilot setpoint timeout (see :data:`SETPOINT_TIMEOUT_S`).
+    vehicle's autopilot setpoint timeout (``AutopilotProfile.setpoint_timeout_s``).
     """
 
     def __init__(self, system_ids: ArrayLike, speed_limits_m_s: ArrayLike, setpoint_timeouts_s: ArrayLike,

@@ -16,6 +16,8 @@ from fault_helpers import (
 
 from gcs.config.schema import MissionConfig
 from gcs.lab.harness import VirtualMission
+from gcs.mavlink.autopilots import AutopilotKind
+from gcs.mavlink.profiles import profile_for
 from gcs.mission.planner import LOST_RELEASE_S
 from gcs.station.ground_station import GroundStation
 from vehicle_sim.faults import Faults
@@ -102,9 +104,9 @@ def test_a_vehicle_silent_for_good_hands_its_slot_to_the_standby_vehicle(long_pa
     assert rec.vm.station.planner.vehicle(2).phase.value == "lost"  # its record stays, slot given up
 
 
-@pytest.mark.parametrize("autopilot", ["arducopter", "px4"])
+@pytest.mark.parametrize("autopilot", [AutopilotKind.ARDUCOPTER, AutopilotKind.PX4])
 def test_a_reboot_in_the_air_renews_streams_reasserts_the_mode_and_keeps_the_mission(
-        long_packs: MissionConfig, autopilot: str) -> None:
+        long_packs: MissionConfig, autopilot: AutopilotKind) -> None:
     vehicles = tuple(dataclasses.replace(v, autopilot=autopilot) if v.system_id == 1 else v for v in long_packs.vehicles)
     cfg = dataclasses.replace(long_packs, vehicles=vehicles)
     reboot_s = 30.0
@@ -120,7 +122,7 @@ def test_a_reboot_in_the_air_renews_streams_reasserts_the_mode_and_keeps_the_mis
 
     rec = run_recorded(cfg, 50.0, before_tick=before_tick)
     sim = rec.vm.vehicles[1]
-    guided = "GUIDED" if autopilot == "arducopter" else "OFFBOARD"
+    guided = profile_for(autopilot).guided_mode
     assert seen["mode_before"] == guided and seen["mode"] != guided  # the reboot dropped it to a hold mode
     assert rec.kinds("link_reboot", 1) and rec.kinds("mode_reasserted", 1)
     assert sim.mode_name == guided and sim.armed and not sim.landed

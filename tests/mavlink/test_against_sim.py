@@ -13,13 +13,8 @@ import numpy as np
 import pytest
 
 from gcs.common.geo import GeoOrigin
-from gcs.mavlink.autopilots import (
-    MAV_CMD_COMPONENT_ARM_DISARM,
-    MAV_CMD_NAV_TAKEOFF,
-    AutopilotKind,
-    arm_params,
-    profile_for,
-)
+from gcs.mavlink.autopilots import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, AutopilotKind
+from gcs.mavlink.profiles import ARDUCOPTER_PROFILE, profile_for
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandTracker
 from gcs.mavlink.streams import StreamManager, StreamMethod
@@ -103,7 +98,7 @@ def test_streams_voltage_position_then_flight(personality: str) -> None:
     rig.run_until(lambda: bool(rig.snap().has_position[0]) and np.isfinite(rig.snap().voltages_v[0]), 10.0)
     rig.run_until(lambda: rig.now_s > 6.0, 10.0)
     snap = rig.snap()
-    kind = AutopilotKind.PX4 if personality == "px4" else AutopilotKind.ARDUPILOT
+    kind = AutopilotKind(personality)
     assert snap.autopilot_kinds == (kind,)
     assert snap.alive[0] and not snap.armed[0] and snap.landed[0]
     assert rig.streams.method(rig.system_id) is StreamMethod.MESSAGE_INTERVAL
@@ -118,7 +113,7 @@ def test_streams_voltage_position_then_flight(personality: str) -> None:
     profile = profile_for(kind)
     if kind is AutopilotKind.PX4:
         # PX4: setpoints stream before the switch to OFFBOARD; climb in OFFBOARD with vz < 0.
-        rig.command(MAV_CMD_COMPONENT_ARM_DISARM, arm_params(True))
+        rig.command(MAV_CMD_COMPONENT_ARM_DISARM, profile.arm_params(True))
         rig.setpoint = (0.0, 0.0, -1.0)
         rig.run_until(lambda: rig.now_s > 9.0, 2.0)
         handle = rig.tracker.submit_set_mode(rig.system_id, profile, "OFFBOARD", rig.now_s)
@@ -129,7 +124,7 @@ def test_streams_voltage_position_then_flight(personality: str) -> None:
         handle = rig.tracker.submit_set_mode(rig.system_id, profile, "GUIDED", rig.now_s)
         rig.run_until(lambda: handle.done, 5.0)
         handle.raise_for_error()
-        rig.command(MAV_CMD_COMPONENT_ARM_DISARM, arm_params(True))
+        rig.command(MAV_CMD_COMPONENT_ARM_DISARM, profile.arm_params(True))
         takeoff = rig.command(MAV_CMD_NAV_TAKEOFF, profile.takeoff_params(2.5))
         assert takeoff.accepted
         rig.run_until(lambda: rig.snap().altitude_m[0] > 2.3, 15.0)
@@ -151,7 +146,7 @@ def test_denied_command_and_lost_vehicle_back() -> None:
     rig = GroundRig("arducopter")
     rig.run_until(lambda: rig.now_s > 3.0, 5.0)
     # takeoff while disarmed is refused: a typed error naming the command and the vehicle
-    handle = rig.tracker.submit(rig.system_id, MAV_CMD_NAV_TAKEOFF, profile_for(AutopilotKind.ARDUPILOT).takeoff_params(2.0), rig.now_s)
+    handle = rig.tracker.submit(rig.system_id, MAV_CMD_NAV_TAKEOFF, ARDUCOPTER_PROFILE.takeoff_params(2.0), rig.now_s)
     rig.run_until(lambda: handle.done, 5.0)
     assert handle.error is not None and "MAV_CMD_NAV_TAKEOFF" in str(handle.error) and "vehicle 3" in str(handle.error)
     # the vehicle goes silent (its output is dropped) and comes back on its own
@@ -173,11 +168,11 @@ def test_lossy_link_with_garbage_still_flies() -> None:
     rig.run_until(lambda: rig.now_s > 10.0, 12.0)
     snap = rig.snap()
     assert snap.alive[0] and snap.has_position[0] and np.isfinite(snap.voltages_v[0])
-    profile = profile_for(AutopilotKind.ARDUPILOT)
+    profile = ARDUCOPTER_PROFILE
     handle = rig.tracker.submit_set_mode(rig.system_id, profile, "GUIDED", rig.now_s, retries=8)
     rig.run_until(lambda: handle.done, 15.0)
     handle.raise_for_error()
-    arm = rig.tracker.submit(rig.system_id, MAV_CMD_COMPONENT_ARM_DISARM, arm_params(True), rig.now_s, retries=8)
+    arm = rig.tracker.submit(rig.system_id, MAV_CMD_COMPONENT_ARM_DISARM, profile.arm_params(True), rig.now_s, retries=8)
     rig.run_until(lambda: arm.done, 15.0)
     arm.raise_for_error()
     rig.run_until(lambda: bool(rig.snap().armed[0]), 3.0)  # the heartbeat confirms it

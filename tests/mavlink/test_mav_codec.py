@@ -41,7 +41,7 @@ def test_heartbeat_ardupilot_guided_armed() -> None:
     hb = decode_one(V.heartbeat(custom_mode=4, armed=True))
     assert isinstance(hb, Heartbeat)
     assert (hb.system_id, hb.component_id, hb.custom_mode) == (7, 1, 4)
-    assert hb.armed and hb.autopilot_kind is AutopilotKind.ARDUPILOT and hb.mode_name == "GUIDED"
+    assert hb.armed and hb.autopilot_kind is AutopilotKind.ARDUCOPTER and hb.mode_name == "GUIDED"
 
 
 def test_heartbeat_px4_offboard_disarmed() -> None:

@@ -8,10 +8,10 @@ import pytest
 from mav_helpers import VehicleEncoder, parse
 
 from gcs.common.errors import CommandError, CommandTimeout
-from gcs.mavlink.autopilots import ARDUPILOT_PROFILE, arm_params
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandState, CommandTracker
 from gcs.mavlink.messages import CommandAck, Heartbeat, MavResult
+from gcs.mavlink.profiles import ARDUCOPTER_PROFILE, PX4_PROFILE
 
 ARM = 400
 TAKEOFF = 22
@@ -35,7 +35,7 @@ def sent(tracker: CommandTracker) -> list[object]:
 def test_accepted_first_try() -> None:
     tracker, vehicle, _ = setup()
     done: list[CommandHandle] = []
-    handle = tracker.submit(2, ARM, arm_params(True), now_s=10.0, on_done=done.append)
+    handle = tracker.submit(2, ARM, ARDUCOPTER_PROFILE.arm_params(True), now_s=10.0, on_done=done.append)
     (out,) = sent(tracker)
     assert (out.command, out.param1, out.confirmation, out.target_system) == (ARM, 1.0, 0, 2)
     assert handle.state is CommandState.PENDING
@@ -47,7 +47,7 @@ def test_accepted_first_try() -> None:
 
 def test_timeout_retries_with_confirmation_then_command_timeout() -> None:
     tracker, _, _ = setup()
-    handle = tracker.submit(2, TAKEOFF, ARDUPILOT_PROFILE.takeoff_params(2.0), now_s=0.0, timeout_s=1.0, retries=3)
+    handle = tracker.submit(2, TAKEOFF, ARDUCOPTER_PROFILE.takeoff_params(2.0), now_s=0.0, timeout_s=1.0, retries=3)
     confirmations = [m.confirmation for m in sent(tracker)]
     for t in (0.5, 1.0, 2.0, 3.0):
         assert tracker.poll(t) == []
@@ -63,7 +63,7 @@ def test_timeout_retries_with_confirmation_then_command_timeout() -> None:
 
 def test_ack_after_a_retry_completes() -> None:
     tracker, vehicle, _ = setup()
-    handle = tracker.submit(2, ARM, arm_params(True), now_s=0.0)
+    handle = tracker.submit(2, ARM, ARDUCOPTER_PROFILE.arm_params(True), now_s=0.0)
     tracker.poll(1.0)
     assert len(tracker.take_outbox()) == 2
     tracker.handle_ack(ack(vehicle, ARM, 0), now_s=1.1)
@@ -74,7 +74,7 @@ def test_ack_after_a_retry_completes() -> None:
 @pytest.mark.parametrize(("result", "reason"), [(2, "denied"), (3, "unsupported"), (4, "failed")])
 def test_refusals_fail_with_command_error(result: int, reason: str) -> None:
     tracker, vehicle, _ = setup()
-    handle = tracker.submit(2, ARM, arm_params(True), now_s=0.0)
+    handle = tracker.submit(2, ARM, ARDUCOPTER_PROFILE.arm_params(True), now_s=0.0)
     tracker.handle_ack(ack(vehicle, ARM, result), now_s=0.1)
     assert handle.state is CommandState.FAILED and handle.result == MavResult(result)
     with pytest.raises(CommandError, match=rf"vehicle 2: MAV_CMD_COMPONENT_ARM_DISARM: {reason}") as info:
@@ -85,7 +85,7 @@ def test_refusals_fail_with_command_error(result: int, reason: str) -> None:
 
 def test_temporarily_rejected_is_retried_then_fails() -> None:
     tracker, vehicle, _ = setup()
-    handle = tracker.submit(2, ARM, arm_params(True), now_s=0.0, retries=1)
+    handle = tracker.submit(2, ARM, ARDUCOPTER_PROFILE.arm_params(True), now_s=0.0, retries=1)
     tracker.take_outbox()
     tracker.handle_ack(ack(vehicle, ARM, 1), now_s=0.1)
     assert handle.state is CommandState.PENDING and not handle.done
@@ -161,8 +161,8 @@ def test_cancel_and_failing_callback(caplog: pytest.LogCaptureFixture) -> None:
     def boom(_: CommandHandle) -> None:
         raise RuntimeError("callback bug")
 
-    handle = tracker.submit(2, ARM, arm_params(True), now_s=0.0, on_done=boom)
-    queued = tracker.submit(2, ARM, arm_params(False), now_s=0.0)
+    handle = tracker.submit(2, ARM, ARDUCOPTER_PROFILE.arm_params(True), now_s=0.0, on_done=boom)
+    queued = tracker.submit(2, ARM, ARDUCOPTER_PROFILE.arm_params(False), now_s=0.0)
     tracker.cancel(queued, 0.1)
     with caplog.at_level(logging.ERROR):
         tracker.handle_ack(ack(vehicle, ARM, 0), now_s=0.2)
@@ -180,8 +180,6 @@ def test_bad_submit_arguments() -> None:
 
 
 def test_submit_set_mode_both_paths() -> None:
-    from gcs.mavlink.autopilots import PX4_PROFILE
-
     tracker, _, _ = setup()
     tracker.submit_set_mode(2, PX4_PROFILE, "OFFBOARD", now_s=0.0)
     tracker.submit_set_mode(3, PX4_PROFILE, "OFFBOARD", now_s=0.0, use_set_mode_message=True)

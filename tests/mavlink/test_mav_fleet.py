@@ -137,7 +137,7 @@ def test_modes_armed_landed_and_personality() -> None:
     feed(fleet, b.heartbeat(custom_mode=px4_custom_mode(4, 6), autopilot=PX4), 0.0, source=SRC_B)
     snap = fleet.snapshot(0.0)
     assert snap.mode_names == ("GUIDED", "LAND")
-    assert snap.autopilot_kinds == (AutopilotKind.ARDUPILOT, AutopilotKind.PX4)
+    assert snap.autopilot_kinds == (AutopilotKind.ARDUCOPTER, AutopilotKind.PX4)
     assert snap.armed.tolist() == [True, False]
     assert snap.landed_state.tolist() == [int(LandedState.IN_AIR), 0]
     assert snap.landed.tolist() == [False, True]  # no landed state known: disarmed counts as landed

@@ -1,4 +1,4 @@
-"""Mission-frame projection against its closed form; mode tables against pymavlink."""
+"""Mission-frame projection against its closed form; mode tables against pymavlink (the profiles' commands: test_mav_profiles)."""
 
 from __future__ import annotations
 
@@ -12,14 +12,10 @@ from gcs.common.errors import ConfigError
 from gcs.common.geo import EARTH_RADIUS_M, GeoOrigin, latlon_to_ned_m, ned_m_to_latlon
 from gcs.mavlink.autopilots import (
     ARDUCOPTER_MODES,
-    ARDUPILOT_PROFILE,
     PX4_MODES,
-    PX4_PROFILE,
     AutopilotKind,
-    arm_params,
     detect_autopilot,
     mode_name,
-    profile_for,
     px4_custom_mode,
     px4_main_sub,
 )
@@ -70,27 +66,12 @@ def test_px4_table_matches_pymavlink() -> None:
     assert mavutil.interpret_px4_mode(0, px4_custom_mode(*PX4_MODES["POSCTL"])) == "POSCTL"
 
 
-def test_detect_and_profiles() -> None:
-    assert detect_autopilot(3) is AutopilotKind.ARDUPILOT
+def test_detect_autopilot_and_unknown_modes() -> None:
+    assert detect_autopilot(3) is AutopilotKind.ARDUCOPTER
     assert detect_autopilot(12) is AutopilotKind.PX4
     assert detect_autopilot(0) is AutopilotKind.UNKNOWN
-    assert profile_for(AutopilotKind.PX4) is PX4_PROFILE
-    assert (ARDUPILOT_PROFILE.guided_mode, ARDUPILOT_PROFILE.setpoint_timeout_s) == ("GUIDED", 3.0)
-    assert (PX4_PROFILE.guided_mode, PX4_PROFILE.setpoint_timeout_s) == ("OFFBOARD", 1.0)
-    assert PX4_PROFILE.stream_setpoints_before_mode and not ARDUPILOT_PROFILE.stream_setpoints_before_mode
-
-
-def test_set_mode_and_takeoff_params() -> None:
-    assert ARDUPILOT_PROFILE.set_mode_params("guided")[:2] == (1.0, 4.0)
-    assert PX4_PROFILE.set_mode_params("RTL")[:3] == (1.0, 4.0, 5.0)
-    assert PX4_PROFILE.set_mode_params("OFFBOARD")[:3] == (1.0, 6.0, 0.0)
-    assert ARDUPILOT_PROFILE.takeoff_params(2.0)[6] == 2.0
-    assert PX4_PROFILE.takeoff_params(2.0, home_amsl_m=488.0)[6] == 490.0
-    assert math.isnan(PX4_PROFILE.takeoff_params(2.0)[6])
-    assert arm_params(True) == (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) and arm_params(False, force=True)[1] == 21196.0
-    with pytest.raises(KeyError, match="FLYAWAY"):
-        PX4_PROFILE.set_mode_params("FLYAWAY")
-    assert mode_name(AutopilotKind.ARDUPILOT, 99) == "MODE(99)"
+    assert mode_name(AutopilotKind.ARDUCOPTER, 99) == "MODE(99)"
+    assert mode_name(AutopilotKind.UNKNOWN, 4) == "MODE(4)"
 
 
 def test_projection_agrees_with_the_simulator_formula() -> None:

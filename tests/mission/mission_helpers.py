@@ -12,6 +12,7 @@ import yaml
 
 from gcs.config.loader import parse_config
 from gcs.config.schema import MissionConfig
+from gcs.mission.types import LaunchProgram
 from gcs.mission.planner import (
     Action,
     ActionResult,
@@ -37,6 +38,13 @@ def make_config(**mission: Any) -> MissionConfig:
     data = demo_mapping()
     data["mission"].update(mission)
     return parse_config(data, CONFIG_DIR)
+
+
+def launch_programs(cfg: MissionConfig) -> dict[int, LaunchProgram]:
+    """Each vehicle's launch program: its autopilot profile, as the ground station hands it in."""
+    from gcs.station.ground_station import autopilot_profiles
+
+    return dict(autopilot_profiles(cfg))
 
 
 
@@ -74,7 +82,7 @@ class FakeFleet:
 
     @classmethod
     def build(cls, cfg: MissionConfig) -> FakeFleet:
-        fleet = cls(cfg, MissionPlanner(cfg))
+        fleet = cls(cfg, MissionPlanner(cfg, launch=launch_programs(cfg)))
         for v in cfg.vehicles:
             fleet.vehicles[v.system_id] = FakeVehicle(v.system_id, v.base_ned_m)
         return fleet

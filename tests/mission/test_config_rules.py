@@ -261,3 +261,39 @@ def test_crossing_paths_at_one_altitude_rejected() -> None:
     assert info.value.field == "vehicles[1].base_ned_m"
     b.altitude_m = 3.0  # separated in altitude: fine
     check_fleet_geometry([a, b], 0.1)
+
+
+def test_removed_mission_action_retries_is_refused_naming_its_replacement() -> None:
+    data = demo_mapping()
+    data["mission"]["action_retries"] = 3
+    with pytest.raises(ConfigError, match=r"mission\.action_retries: removed: .*link\.command_retries") as info:
+        parse_config(data, CONFIG_DIR)
+    assert info.value.field == "mission.action_retries"
+    data["mission"].pop("action_retries")
+    data["link"] = {**data.get("link", {}), "command_retries": 5}
+    data["mission"]["action_backoff_s"] = 4.0  # still a key: the wait before a new land in the air
+    cfg = parse_config(data, CONFIG_DIR)
+    assert (cfg.link.command_retries, cfg.mission.action_backoff_s) == (5, 4.0)
+
+
+def test_mission_waits_beyond_the_links_last_resend() -> None:
+    data = demo_mapping()
+    assert parse_config(data, CONFIG_DIR).mission.action_timeout_s > 16 * 1.0  # the defaults agree
+    data["link"] = {**data.get("link", {}), "command_retries": 9, "command_timeout_s": 2.0}
+    data["mission"]["action_timeout_s"] = 20.0
+    with pytest.raises(ConfigError, match=r"mission\.action_timeout_s: must be > the link's 10 sends x "
+                                          r"link\.command_timeout_s 2 s .* got 20 s"):
+        parse_config(data, CONFIG_DIR)
+    data["mission"]["action_timeout_s"] = 20.5
+    assert parse_config(data, CONFIG_DIR).mission.action_timeout_s == 20.5
+
+
+def test_autopilot_is_the_enum_from_the_config_on() -> None:
+    from gcs.mavlink.autopilots import AutopilotKind
+
+    data = demo_mapping()
+    data["vehicles"][0]["autopilot"] = "px4"
+    assert parse_config(data, CONFIG_DIR).vehicles[0].autopilot is AutopilotKind.PX4
+    data["vehicles"][0]["autopilot"] = "ardupilot"
+    with pytest.raises(ConfigError, match=r"vehicles\[0\]\.autopilot: 'ardupilot' is not one of arducopter, px4"):
+        parse_config(data, CONFIG_DIR)

@@ -12,6 +12,7 @@ from gcs.battery.files import load_voltage_model
 from gcs.config.checks import segments_cross
 from gcs.config.loader import build_region, load_config
 from gcs.config.schema import MissionConfig
+from gcs.mavlink.autopilots import AutopilotKind
 
 
 @pytest.mark.parametrize("name", ["persistent-7.yaml", "demo-3.yaml"])
@@ -53,6 +54,6 @@ def test_persistent_7_is_the_papers_experiment() -> None:
 def test_demo_3_mixes_autopilots_and_is_short() -> None:
     cfg = load_config(CONFIG_DIR / "demo-3.yaml")
     assert len(cfg.vehicles) == 3
-    assert {v.autopilot for v in cfg.vehicles} == {"arducopter", "px4"}
+    assert {v.autopilot for v in cfg.vehicles} == {AutopilotKind.ARDUCOPTER, AutopilotKind.PX4}
     assert cfg.mission.duration_s is not None and cfg.mission.duration_s <= 600
     assert set(cfg.sim.vehicles) == {1, 2, 3}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from mission_helpers import CONFIG_DIR, FakeFleet, demo_mapping, make_config
+from mission_helpers import CONFIG_DIR, FakeFleet, demo_mapping, launch_programs, make_config
 
 from gcs.battery.files import load_voltage_model
 from gcs.common.errors import ConfigError
@@ -37,7 +37,8 @@ def _rotation(handover: str) -> FakeFleet:
     """demo-3 shape (2 in the field, 1 spare); packs drain along the hover model at ``rate``
     model-seconds per second (vehicle 1 faster), so vehicle 1 is the first to turn for home."""
     fleet = FakeFleet.build(make_config(handover=handover, duration_s=400, launch_interval_s=5))
-    fleet.planner = MissionPlanner(fleet.cfg, models={v.system_id: MODEL for v in fleet.cfg.vehicles})
+    fleet.planner = MissionPlanner(fleet.cfg, models={v.system_id: MODEL for v in fleet.cfg.vehicles},
+                                   launch=launch_programs(fleet.cfg))
     for v in fleet.vehicles.values():
         v.voltage_v = 12.35
     fleet.planner.start(0.0)
@@ -107,4 +108,4 @@ def test_entry_time_is_measured_once_a_vehicle_has_entered() -> None:
     assert plan.entry_s[1] == pytest.approx(t - 1.0)  # launched at t = 1
     assert plan.entry_time_s(plan.vehicle(3)) == plan.entry_s[1]  # the fleet's, before its own
     state = plan.to_dict()
-    assert MissionPlanner.from_dict(fleet.cfg, state).entry_s == plan.entry_s
+    assert MissionPlanner.from_dict(fleet.cfg, state, launch=launch_programs(fleet.cfg)).entry_s == plan.entry_s

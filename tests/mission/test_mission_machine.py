@@ -7,9 +7,16 @@ import json
 
 import numpy as np
 import pytest
-from mission_helpers import CONFIG_DIR, FakeFleet, make_config
+from mission_helpers import (
+    CONFIG_DIR,
+    FakeFleet,
+    FakeVehicle,
+    demo_mapping,
+    launch_programs,
+    make_config,
+)
 
-from gcs.config.loader import load_config
+from gcs.config.loader import load_config, parse_config
 from gcs.mission.planner import (
     ActionResult,
     Arm,
@@ -175,36 +182,75 @@ def test_never_seen_vehicle_waits_and_is_skipped() -> None:
     assert fleet.kinds("launch")[0]["system_id"] == 2
 
 
-def test_action_failure_retries_then_faults_without_blocking_others() -> None:
-    fleet = _start(field_count=2, launch_interval_s=5, duration_s=10_000, action_retries=2,
-                   action_backoff_s=2.0)
-    fleet.fail[(1, "arm")] = "denied: pre-arm check"
+def test_failed_command_is_not_retried_by_the_mission_and_faults_without_blocking_others() -> None:
+    fleet = _start(field_count=2, launch_interval_s=5, duration_s=10_000)
+    fleet.fail[(1, "arm")] = "denied: pre-arm check"  # definitive: the link already resent it
     fleet.run(0.0, 30.0)
     arms = [a for a in fleet.log if isinstance(a, Arm) and a.system_id == 1]
-    assert len(arms) == 3  # first try + 2 retries
-    times = [e["t_s"] for e in fleet.kinds("action", 1) if e["action"] == "arm"]
-    assert np.diff(times).tolist() == [2.0, 4.0]  # exponential backoff
-    assert fleet.phase(1) == "faulted" and fleet.kinds("fault", 1)
-    assert fleet.phase(2) == "cover"  # launched on time meanwhile
-    assert fleet.kinds("launch", 2)[0]["t_s"] == 5.0
-    assert fleet.phase(3) == "cover"  # took the faulted vehicle's slot
+    assert len(arms) == 1
+    assert [e["reason"] for e in fleet.kinds("action_failed", 1)] == ["arm failed: denied: pre-arm check"]
+    assert fleet.phase(1) == "faulted" and fleet.kinds("fault", 1)[0]["t_s"] == 2.0
+    assert fleet.phase(2) == "cover" and fleet.kinds("release", 2)  # took the faulted vehicle's slot
+    assert fleet.phase(3) == "cover"  # the second initial launch, on time meanwhile
+    assert fleet.kinds("launch", 3)[0]["t_s"] == 5.0
 
 
-def test_action_without_result_times_out_and_is_resent() -> None:
-    fleet = _start(field_count=1, duration_s=10_000, action_timeout_s=5.0)
+def test_action_without_result_times_out_and_faults_on_the_ground() -> None:
+    data = demo_mapping()
+    data["mission"].update(field_count=1, duration_s=10_000, action_timeout_s=5.0)
+    data["link"]["command_retries"] = 3  # the link gives up after 4 s: the mission's 5 s is beyond
+    fleet = FakeFleet.build(parse_config(data, CONFIG_DIR))
+    fleet.planner.start(0.0)
     plan = fleet.planner
-    for v in fleet.vehicles.values():
-        v.voltage_v = 12.4
     obs = [v.observe() for v in fleet.vehicles.values()]
     first = plan.update(1.0, obs)
     assert [type(a) for a in first] == [SetMode]
     assert plan.update(3.0, obs) == []
-    assert plan.update(6.5, obs) == []  # timed out: backoff before the resend
-    again = plan.update(9.0, obs)
-    assert [type(a) for a in again] == [SetMode] and again[0].action_id != first[0].action_id
-    plan.handle_result(ActionResult(first[0].action_id, 1, True), 9.5)  # late: ignored
-    assert plan.vehicle(1).pending is not None
+    later = plan.update(6.5, obs) + plan.update(9.0, obs) + plan.update(20.0, obs)
+    assert plan.vehicle(1).phase == Phase.FAULTED  # no result in 5 s: the launch is aborted
+    assert 1 not in [a.system_id for a in later] and later[0].system_id == 2  # 2 takes its slot
+    plan.handle_result(ActionResult(first[0].action_id, 1, True), 21.5)  # late: ignored
     assert any(e["event"] == "stale_result" for e in plan.drain_events())
+
+
+def test_vehicle_in_the_air_whose_landing_fails_gets_a_new_land_until_it_lands() -> None:
+    fleet = _start(field_count=1, duration_s=10_000, action_backoff_s=3.0)
+    t = _until(fleet, 0.0, lambda: fleet.phase(1) == "cover")
+    fleet.fail[(1, "land")] = "failed"
+    fleet.vehicles[1].voltage_v = 10.9  # returning: exits at once, flies home, lands
+    t = _until(fleet, t, lambda: len([a for a in fleet.log if isinstance(a, Land)]) == 4)
+    lands = [e["t_s"] for e in fleet.kinds("action", 1) if e["action"] == "land"]
+    assert np.diff(lands).tolist() == [3.0, 3.0, 3.0]  # every action_backoff_s, never given up
+    assert fleet.phase(1) == "land" and not fleet.kinds("fault", 1)
+    del fleet.fail[(1, "land")]
+    _until(fleet, t, lambda: fleet.phase(1) == "swap")
+
+
+def test_launch_program_comes_from_the_autopilot_not_the_machine() -> None:
+    cfg = make_config(field_count=1, duration_s=10_000)
+
+    class StreamsFromArm:  # a third firmware: no mode switch needed first, setpoints once armed
+        launch_steps = ("arm", "mode", "takeoff", "climb")
+        launch_streams_from = "arm"
+
+    fleet = FakeFleet(cfg, MissionPlanner(cfg, launch={v.system_id: StreamsFromArm() for v in cfg.vehicles}))
+    for v in cfg.vehicles:
+        fleet.vehicles[v.system_id] = FakeVehicle(v.system_id, v.base_ned_m)
+    fleet.planner.start(0.0)
+    assert not fleet.planner.control_view().streaming[0]
+    fleet.step(1.0, move=False)
+    assert [type(a) for a in fleet.log] == [Arm] and fleet.planner.control_view().streaming[0]
+    _until(fleet, 1.0, lambda: fleet.phase(1) == "cover")
+    assert [type(a) for a in fleet.log] == [Arm, SetMode, Takeoff]
+
+    class NoClimb:
+        launch_steps = ("mode", "arm", "takeoff")
+        launch_streams_from = None
+
+    with pytest.raises(ValueError, match="launch program"):
+        MissionPlanner(cfg, launch={v.system_id: NoClimb() for v in cfg.vehicles})
+    with pytest.raises(ValueError, match=r"no launch program for vehicles \[2, 3\]"):
+        MissionPlanner(cfg, launch={1: StreamsFromArm()})
 
 
 def test_px4_arms_and_takes_off_before_offboard_and_streams_first() -> None:
@@ -281,7 +327,7 @@ def test_state_round_trip_and_identical_continuation() -> None:
     t = fleet.run(t, t + 1.0)
     plan = fleet.planner
     state = plan.to_dict()
-    restored = MissionPlanner.from_dict(fleet.cfg, json.loads(json.dumps(state)))
+    restored = MissionPlanner.from_dict(fleet.cfg, json.loads(json.dumps(state)), launch=launch_programs(fleet.cfg))
     assert restored.to_dict() == state
     obs = [v.observe() for v in fleet.vehicles.values()]
     assert restored.update(t + 1.0, obs) == plan.update(t + 1.0, obs)
@@ -294,7 +340,7 @@ def test_restore_rejects_another_fleet() -> None:
     state = fleet.planner.to_dict()
     state["vehicles"] = state["vehicles"][:2]
     with pytest.raises(ValueError, match=r"mission state is for vehicles \[1, 2\]"):
-        MissionPlanner.from_dict(fleet.cfg, state)
+        MissionPlanner.from_dict(fleet.cfg, state, launch=launch_programs(fleet.cfg))
 
 
 def test_reset_pending_actions_resends() -> None:

@@ -24,6 +24,7 @@ from gcs.edge.journal import (
     write_json_atomic,
 )
 from gcs.lab.harness import sim_setups
+from gcs.mavlink.autopilots import AutopilotKind
 from gcs.mission.types import Phase
 from gcs.station.ground_station import GroundStation
 from vehicle_sim.runner import FleetStepper
@@ -88,7 +89,7 @@ def test_journal_refuses_another_fleet_and_garbage(cfg: MissionConfig, tmp_path:
     other = dataclasses.replace(cfg, vehicles=cfg.vehicles[:2])
     with pytest.raises(ConfigError, match=r"journal: .* is for another fleet .*\[1, 2\]"):
         load_journal(path, other)
-    px4 = dataclasses.replace(cfg, vehicles=tuple(dataclasses.replace(v, autopilot="px4") for v in cfg.vehicles))
+    px4 = dataclasses.replace(cfg, vehicles=tuple(dataclasses.replace(v, autopilot=AutopilotKind.PX4) for v in cfg.vehicles))
     with pytest.raises(ConfigError, match="another fleet"):
         load_journal(path, px4)
     path.write_text("{not json")
@@ -97,7 +98,7 @@ def test_journal_refuses_another_fleet_and_garbage(cfg: MissionConfig, tmp_path:
     with pytest.raises(ConfigError, match="cannot read"):
         load_journal(tmp_path / "missing.json", cfg)
     path.write_text(json.dumps({"version": 1, "fleet": json.loads(json.dumps(
-        [{"system_id": v.system_id, "autopilot": v.autopilot, "base_ned_m": list(v.base_ned_m)} for v in cfg.vehicles]))}))
+        [{"system_id": v.system_id, "autopilot": v.autopilot.value, "base_ned_m": list(v.base_ned_m)} for v in cfg.vehicles]))}))
     with pytest.raises(ConfigError, match="invalid journal"):
         load_journal(path, cfg)
 

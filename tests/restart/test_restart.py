@@ -32,6 +32,7 @@ from restart_helpers import (
 
 from gcs.config.loader import load_config
 from gcs.edge.journal import load_journal
+from gcs.mavlink.autopilots import AutopilotKind
 
 SPEEDUP = 5.0
 HOLD_SPEED_M_S = 0.05
@@ -88,7 +89,7 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
             v = listener.vehicles.get(sid)
             if v is None or not v.history or v.history[-1][0] < killed_wall_s:
                 return False
-            mode_ok = v.mode == "LOITER" if cfg.vehicle(sid).autopilot == "px4" else v.mode == "GUIDED"
+            mode_ok = v.mode == "LOITER" if cfg.vehicle(sid).autopilot is AutopilotKind.PX4 else v.mode == "GUIDED"
             return mode_ok and v.armed and v.speed_m_s < HOLD_SPEED_M_S and v.altitude_m > 1.0
 
         for v in cfg.vehicles:
@@ -125,7 +126,7 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
         held_s = (time.monotonic() - killed_wall_s) * SPEEDUP
         print(f"held for {held_s:.1f} vehicle s; taken back {took_back_s * SPEEDUP:.1f} vehicle s after the restart")
         # Setpoints flow again: PX4 stays in OFFBOARD (it would drop to hold within 1 s without them).
-        px4 = [v.system_id for v in cfg.vehicles if v.autopilot == "px4"]
+        px4 = [v.system_id for v in cfg.vehicles if v.autopilot is AutopilotKind.PX4]
 
         def offboard_for(sid: int, span_s: float) -> bool:
             hist = [h for h in listener.vehicles[sid].history if h[0] > restart_wall_s]

@@ -1,0 +1,191 @@
+"""One class per autopilot firmware, holding every quirk the ground side must know to fly it with
+velocity setpoints. Everyone else asks a vehicle's profile (``profile_for(kind)``, the kind from
+the config); no other module compares firmware names.
+
+==========================  ==================================  ==================================
+quirk                       ArduCopter                          PX4
+==========================  ==================================  ==================================
+guided mode (setpoints fly) GUIDED (custom mode 4)              OFFBOARD (main mode 6, any sub)
+MAV_CMD_DO_SET_MODE (176)   p1 = 1 (custom), p2 = custom mode   p1 = 1, p2 = main mode, p3 = sub
+MAV_CMD_NAV_TAKEOFF (22)    p7 = altitude above home            p7 = AMSL (home + altitude), p4-p6
+                                                                NaN (current yaw and position)
+setpoint timeout            3 s (GUID_TIMEOUT: then it brakes)  1 s (COM_OF_LOSS_T: leaves OFFBOARD)
+launch order                mode, arm, takeoff, climb (GUIDED   arm, takeoff, climb, mode (its own
+                            first: its takeoff runs in it)      AUTO.TAKEOFF, then OFFBOARD)
+setpoints during launch     none (they would end the takeoff)   from the climb on: OFFBOARD is
+                                                                refused unless they already stream
+==========================  ==================================  ==================================
+
+Both: MAV_CMD_COMPONENT_ARM_DISARM (400) p1 = 1 arm / 0 disarm, p2 = 21196 forces past the checks;
+MAV_CMD_NAV_LAND (21) p4 = NaN (keep the yaw), p5/p6 = NaN (land where it is), p7 = 0.
+Param slots per the MAVLink common message set; ``tests/mavlink/test_mav_profiles.py`` checks each
+command of each profile against those definitions.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from gcs.common.actions import GUIDED, Action, Arm, Disarm, Land, SetMode, Takeoff
+from gcs.mavlink.autopilots import (
+    ARDUCOPTER_MODES,
+    MAV_CMD_COMPONENT_ARM_DISARM,
+    MAV_CMD_DO_SET_MODE,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    PX4_MODES,
+    AutopilotKind,
+    Params7,
+    mode_name,
+    px4_custom_mode,
+)
+
+ARM_FORCE_MAGIC = 21196.0
+"""COMPONENT_ARM_DISARM p2 that forces arming/disarming past pre-arm checks (both stacks)."""
+LAND_HERE: Params7 = (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0)
+"""MAV_CMD_NAV_LAND params: no abort altitude, normal landing, current yaw and position."""
+
+
+@dataclass(frozen=True)
+class CommandLong:
+    """One COMMAND_LONG to send: the MAV_CMD id and its seven params."""
+
+    command_id: int
+    params: Params7
+
+
+class AutopilotProfile(abc.ABC):
+    """What the ground side needs to know to fly one firmware (see the module's table).
+
+    ``guided_mode``: the mode in which SET_POSITION_TARGET_LOCAL_NED velocity setpoints fly.
+    ``setpoint_timeout_s``: vehicle time after the last setpoint at which the autopilot stops
+    following them on its own.
+    ``launch_steps`` / ``launch_streams_from``: the launch program for the mission machine (see
+    ``gcs.mission.types.LaunchProgram``): the order of mode, arm, takeoff and climb, and the
+    first step from which setpoints stream (None: not during launch). A profile whose
+    ``launch_streams_from`` comes before its "mode" step streams setpoints before the mode switch.
+    """
+
+    kind: ClassVar[AutopilotKind]
+    guided_mode: ClassVar[str]
+    setpoint_timeout_s: ClassVar[float]
+    launch_steps: ClassVar[tuple[str, ...]]
+    launch_streams_from: ClassVar[str | None]
+
+    # ----------------------------------------------------------------- modes
+    @abc.abstractmethod
+    def mode_number(self, name: str) -> int:
+        """HEARTBEAT.custom_mode of the named mode; raises KeyError naming the mode."""
+
+    @abc.abstractmethod
+    def set_mode_params(self, name: str) -> Params7:
+        """MAV_CMD_DO_SET_MODE (176) params for the named mode."""
+
+    def mode_name(self, custom_mode: int) -> str:
+        """Mode name of a HEARTBEAT.custom_mode, or ``"MODE(<n>)"`` when unknown."""
+        return mode_name(self.kind, custom_mode)
+
+    def is_guided(self, custom_mode: int) -> bool:
+        """Whether a HEARTBEAT.custom_mode is the mode our setpoints fly in (ours; any other mode
+        while the station streams is someone else's: a pilot, another GCS, a failsafe)."""
+        return self.mode_name(custom_mode) == self.guided_mode
+
+    # ----------------------------------------------------------------- commands
+    @abc.abstractmethod
+    def takeoff_params(self, altitude_rel_m: float, home_amsl_m: float | None = None) -> Params7:
+        """MAV_CMD_NAV_TAKEOFF (22) params to climb to ``altitude_rel_m`` above home."""
+
+    def arm_params(self, arm: bool, force: bool = False) -> Params7:
+        """MAV_CMD_COMPONENT_ARM_DISARM (400) params."""
+        return (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def land_params(self) -> Params7:
+        """MAV_CMD_NAV_LAND (21) params: land where it is."""
+        return LAND_HERE
+
+    def command_for(self, action: Action, home_amsl_m: float) -> CommandLong:
+        """The COMMAND_LONG that carries out a mission action (``home_amsl_m``: the vehicle's home
+        altitude AMSL, for a takeoff that takes AMSL altitudes). ValueError for a mode the
+        mission does not know."""
+        if isinstance(action, Arm):
+            return CommandLong(MAV_CMD_COMPONENT_ARM_DISARM, self.arm_params(True))
+        if isinstance(action, Disarm):
+            return CommandLong(MAV_CMD_COMPONENT_ARM_DISARM, self.arm_params(False))
+        if isinstance(action, SetMode):
+            if action.mode != GUIDED:
+                raise ValueError(f"no {self.kind.value} mode for the mission mode {action.mode!r}")
+            return CommandLong(MAV_CMD_DO_SET_MODE, self.set_mode_params(self.guided_mode))
+        if isinstance(action, Takeoff):
+            return CommandLong(MAV_CMD_NAV_TAKEOFF, self.takeoff_params(action.altitude_m, home_amsl_m))
+        if isinstance(action, Land):
+            return CommandLong(MAV_CMD_NAV_LAND, self.land_params())
+        raise TypeError(f"not an action: {action!r}")
+
+
+class ArduCopterProfile(AutopilotProfile):
+    """ArduCopter: GUIDED before arming, its takeoff in GUIDED, setpoints once it is up."""
+
+    kind = AutopilotKind.ARDUCOPTER
+    guided_mode = "GUIDED"
+    setpoint_timeout_s = 3.0
+    launch_steps = ("mode", "arm", "takeoff", "climb")
+    launch_streams_from = None
+
+    def mode_number(self, name: str) -> int:
+        key = name.upper()
+        if key not in ARDUCOPTER_MODES:
+            raise KeyError(f"unknown ArduCopter mode {name!r}")
+        return ARDUCOPTER_MODES[key]
+
+    def set_mode_params(self, name: str) -> Params7:
+        return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(self.mode_number(name)), 0.0, 0.0, 0.0, 0.0, 0.0)
+
+    def takeoff_params(self, altitude_rel_m: float, home_amsl_m: float | None = None) -> Params7:
+        """p7 is relative to home: ``home_amsl_m`` is not needed."""
+        return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(altitude_rel_m))
+
+
+class PX4Profile(AutopilotProfile):
+    """PX4: arm, AUTO.TAKEOFF, setpoints streaming, then OFFBOARD."""
+
+    kind = AutopilotKind.PX4
+    guided_mode = "OFFBOARD"
+    setpoint_timeout_s = 1.0
+    launch_steps = ("arm", "takeoff", "climb", "mode")
+    launch_streams_from = "climb"
+
+    def mode_number(self, name: str) -> int:
+        key = name.upper()
+        if key not in PX4_MODES:
+            raise KeyError(f"unknown PX4 mode {name!r}")
+        return px4_custom_mode(*PX4_MODES[key])
+
+    def set_mode_params(self, name: str) -> Params7:
+        key = name.upper()
+        if key not in PX4_MODES:
+            raise KeyError(f"unknown PX4 mode {name!r}")
+        main, sub = PX4_MODES[key]
+        return (float(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(main), float(sub), 0.0, 0.0, 0.0, 0.0)
+
+    def takeoff_params(self, altitude_rel_m: float, home_amsl_m: float | None = None) -> Params7:
+        """p7 is AMSL: without ``home_amsl_m`` it is NaN (PX4 then climbs to MIS_TAKEOFF_ALT)."""
+        p7 = math.nan if home_amsl_m is None else home_amsl_m + altitude_rel_m
+        return (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, p7)
+
+
+ARDUCOPTER_PROFILE = ArduCopterProfile()
+PX4_PROFILE = PX4Profile()
+_PROFILES: dict[AutopilotKind, AutopilotProfile] = {
+    AutopilotKind.ARDUCOPTER: ARDUCOPTER_PROFILE, AutopilotKind.PX4: PX4_PROFILE}
+
+
+def profile_for(kind: AutopilotKind) -> AutopilotProfile:
+    """The profile of a firmware; ValueError for UNKNOWN (nothing is flown without knowing it)."""
+    profile = _PROFILES.get(kind)
+    if profile is None:
+        raise ValueError(f"no autopilot profile for {kind}")
+    return profile
