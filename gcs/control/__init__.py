@@ -1,4 +1,5 @@
-"""Pure numpy control core: region, densities, partition, Jacobians, energy terms, laws, quality.
+"""Pure numpy control core: region, densities, partition, Jacobians, energy terms, laws, quality,
+and the per-vehicle velocity setpoints (``setpoints``: go-to law, altitude hold, the NaN policy).
 
 Imports ``gcs.common``, numpy and scipy only: no I/O, clocks, sockets or MAVLink here;
 everything is a function of the arrays it is handed.

@@ -1,8 +1,9 @@
 """The ground station, sans-I/O: bytes and time in, bytes out. Wiring only.
 
 ``GroundStation`` joins the MAVLink layer (codec, command tracker, stream manager), the fleet
-telemetry, the mission state machine and the control core. The edge (``gcs.service`` over real
-sockets, ``gcs.simharness`` in virtual time) calls:
+telemetry, the mission state machine and the control core; what differs per firmware it asks of
+each vehicle's ``AutopilotProfile`` (``gcs.mavlink.profiles``, chosen by the config). The edge
+(``gcs.edge.service`` over real sockets, ``gcs.lab.harness`` in virtual time) calls:
 
 - ``handle_bytes(data, source, now_s)`` for every datagram or stream chunk received;
 - ``tick(now_s)`` at the control rate: watchdog, heartbeat, stream requests, command timeouts,
@@ -182,6 +183,24 @@ class GroundStation:
             if isinstance(message, (CommandAck, Heartbeat)):
                 self.commands.handle_message(message, now_s)
             self.streams.handle_message(message, now_s)
+
+    def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
+        """The frames that pass signing; each rejection is counted and recorded as an event."""
+        signing = self.signing
+        assert signing is not None
+        unix_s = self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s
+        kept = []
+        for frame in frames:
+            reason = signing.authenticate(frame.raw, unix_s)
+            if reason is None:
+                kept.append(frame)
+                continue
+            self.counters["signing_rejected"] += 1
+            self.counters[f"signing_{reason}"] += 1
+            self._event(now_s, "signing_rejected", frame.message.system_id,
+                        {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
+                         "count": self.counters[f"signing_{reason}"]})
+        return kept
 
     # ----------------------------------------------------------------- the tick
     def start(self, now_s: float) -> None:
@@ -406,28 +425,6 @@ class GroundStation:
             out = self._sign_outbox(out)
         return out
 
-    def take_events(self) -> list[dict[str, Any]]:
-        out, self._events = self._events, []
-        return out
-
-    def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
-        """The frames that pass signing; each rejection is counted and recorded as an event."""
-        signing = self.signing
-        assert signing is not None
-        unix_s = self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s
-        kept = []
-        for frame in frames:
-            reason = signing.authenticate(frame.raw, unix_s)
-            if reason is None:
-                kept.append(frame)
-                continue
-            self.counters["signing_rejected"] += 1
-            self.counters[f"signing_{reason}"] += 1
-            self._event(now_s, "signing_rejected", frame.message.system_id,
-                        {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
-                         "count": self.counters[f"signing_{reason}"]})
-        return kept
-
     def _sign_outbox(self, out: list[tuple[bytes, int | None]]) -> list[tuple[bytes, int | None]]:
         """Every datagram (one frame each) signed, stamped at the latest tick's time."""
         signing = self.signing
@@ -435,6 +432,10 @@ class GroundStation:
         unix_s = self.signing_epoch_unix_s + self._tick_s * self.signing_unix_s_per_s
         signed = signing.sign_all([data for data, _ in out], unix_s)
         return [(data, sysid) for data, (_, sysid) in zip(signed, out)]
+
+    def take_events(self) -> list[dict[str, Any]]:
+        out, self._events = self._events, []
+        return out
 
     def take_metrics(self) -> list[dict[str, Any]]:
         out, self._metrics = self._metrics, []
