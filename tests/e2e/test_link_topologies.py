@@ -1,4 +1,5 @@
-"""How vehicles reach the service: one UDP port per vehicle, or every vehicle from one shared port."""
+"""How vehicles reach the service: one UDP port per vehicle, or every vehicle from one shared port.
+Real UDP on 127.0.0.1, in virtual time (``virtual_time``): deadlines are mission seconds."""
 
 from __future__ import annotations
 
@@ -7,15 +8,15 @@ import dataclasses
 import socket
 from typing import Any
 
+from virtual_time import loop_clocks, run_in_virtual_time
+
 from gcs.config.schema import MissionConfig
-from gcs.edge.clock import ScaledClock
 from gcs.edge.service import run_service
 from gcs.lab.harness import sim_setups
 from gcs.mission.types import Phase
 from gcs.station.ground_station import GroundStation
+from vehicle_sim.clock import Clock
 from vehicle_sim.runner import SimFleet
-
-SPEEDUP = 5.0
 
 
 def _free_udp_port() -> int:
@@ -26,15 +27,17 @@ def _free_udp_port() -> int:
 
 
 async def _fly_until_covering(cfg: MissionConfig, make_fleets: Any, want_cover: int,
-                              timeout_s: float = 40.0) -> tuple[GroundStation, list[int]]:
-    """Fly until ``want_cover`` vehicles cover Q, then land everyone; returns who was covering."""
+                              timeout_s: float = 200.0) -> tuple[GroundStation, list[int]]:
+    """Fly until ``want_cover`` vehicles cover Q, then land everyone; returns who was covering.
+    ``make_fleets(endpoints, fleet_clock)`` builds the fleets once the service's ports are open."""
     station = GroundStation(cfg)
+    clock, fleet_clock = loop_clocks()
     covering: list[int] = []
     stop = asyncio.Event()
     fleets: list[SimFleet] = []
 
     def on_endpoints(endpoints: list[Any]) -> None:
-        fleets.extend(make_fleets(endpoints))
+        fleets.extend(make_fleets(endpoints, fleet_clock))
         for fleet in fleets:
             starts.append(asyncio.get_running_loop().create_task(fleet.start()))
 
@@ -46,7 +49,7 @@ async def _fly_until_covering(cfg: MissionConfig, make_fleets: Any, want_cover: 
 
     starts: list[asyncio.Task[None]] = []
     try:
-        await asyncio.wait_for(run_service(station, ScaledClock(SPEEDUP), stop=stop, status=watch, status_period_s=0.2,
+        await asyncio.wait_for(run_service(station, clock, stop=stop, status=watch, status_period_s=0.2,
                                            install_signal_handlers=False, on_endpoints=on_endpoints), timeout_s)
     finally:
         for task in starts:
@@ -63,13 +66,13 @@ def test_one_port_per_vehicle(demo_cfg: MissionConfig) -> None:
                               mission=dataclasses.replace(demo_cfg.mission, launch_interval_s=2.0))
     setups = {s.system_id: s for s in sim_setups(cfg)}
 
-    def make_fleets(endpoints: list[Any]) -> list[SimFleet]:
+    def make_fleets(endpoints: list[Any], clock: Clock) -> list[SimFleet]:
         assert len(endpoints) == 3
         by_port = {e.local_address[1]: e for e in endpoints}
-        return [SimFleet([setups[sid]], gcs=("127.0.0.1", by_port[port].local_address[1]), speedup=SPEEDUP)
+        return [SimFleet([setups[sid]], gcs=("127.0.0.1", by_port[port].local_address[1]), clock=clock)
                 for sid, port in ports.items()]
 
-    station, covering = asyncio.run(_fly_until_covering(cfg, make_fleets, want_cover=2))
+    station, covering = run_in_virtual_time(_fly_until_covering(cfg, make_fleets, want_cover=2))
     # Each vehicle was heard on, and answered through, its own endpoint.
     sources = {sid: station.route(sid) for sid in ports}
     assert len({src[0] for src in sources.values() if src is not None}) == 3
@@ -83,10 +86,10 @@ def test_vehicles_sharing_one_port_are_told_apart_by_system_id(demo_cfg: Mission
                               link=dataclasses.replace(demo_cfg.link, connection=conn),
                               mission=dataclasses.replace(demo_cfg.mission, launch_interval_s=2.0))
 
-    def make_fleets(endpoints: list[Any]) -> list[SimFleet]:
-        return [SimFleet(sim_setups(cfg), gcs=("127.0.0.1", port), shared_port=0, speedup=SPEEDUP)]
+    def make_fleets(endpoints: list[Any], clock: Clock) -> list[SimFleet]:
+        return [SimFleet(sim_setups(cfg), gcs=("127.0.0.1", port), shared_port=0, clock=clock)]
 
-    station, covering = asyncio.run(_fly_until_covering(cfg, make_fleets, want_cover=2))
+    station, covering = run_in_virtual_time(_fly_until_covering(cfg, make_fleets, want_cover=2))
     sources = {station.route(v.system_id) for v in cfg.vehicles}
     assert len(sources) == 1  # one address for all...
     assert len(covering) >= 2 and station.finished  # ...yet each was armed, launched and flown on its own

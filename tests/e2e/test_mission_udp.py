@@ -1,4 +1,6 @@
-"""The service and the bundled fleet over real UDP on 127.0.0.1, both personalities, sped up."""
+"""The service and the bundled fleet over real UDP on 127.0.0.1, both personalities, in virtual time
+(``virtual_time``: both sides on the event loop's clock, which jumps whenever the loop is idle, so
+the mission flies as fast as the CPU allows and its course does not depend on the machine's load)."""
 
 from __future__ import annotations
 
@@ -9,9 +11,9 @@ from typing import Any
 
 from e2e_helpers import first, phases_of
 from pymavlink import mavutil
+from virtual_time import loop_clocks, run_in_virtual_time
 
 from gcs.config.schema import MissionConfig, SimVehicleConfig
-from gcs.edge.clock import ScaledClock
 from gcs.edge.outputs import RunOutputs, read_jsonl
 from gcs.edge.service import run_service
 from gcs.lab.harness import sim_config, sim_setups
@@ -19,17 +21,15 @@ from gcs.mission.types import Phase
 from gcs.station.ground_station import GroundStation
 from vehicle_sim.runner import SimFleet
 
-SPEEDUP = 6.0
 
-
-async def _fly(cfg: MissionConfig, out: Path, timeout_wall_s: float) -> tuple[GroundStation, SimFleet]:
-    clock = ScaledClock(SPEEDUP)
+async def _fly(cfg: MissionConfig, out: Path, timeout_s: float) -> tuple[GroundStation, SimFleet]:
+    clock, fleet_clock = loop_clocks()
     station_box: list[GroundStation] = []
     fleets: list[SimFleet] = []
     stop = asyncio.Event()
 
     async def start_fleet(port: int) -> None:
-        fleet = SimFleet(sim_setups(cfg), gcs=("127.0.0.1", port), speedup=SPEEDUP, seed=cfg.sim.seed)
+        fleet = SimFleet(sim_setups(cfg), gcs=("127.0.0.1", port), clock=fleet_clock, seed=cfg.sim.seed)
         fleets.append(fleet)
         await fleet.start()
 
@@ -49,7 +49,7 @@ async def _fly(cfg: MissionConfig, out: Path, timeout_wall_s: float) -> tuple[Gr
         station_box.append(station)
         await asyncio.wait_for(run_service(station, clock, outputs=outputs, stop=stop, status=watch,
                                            status_period_s=0.5, install_signal_handlers=False,
-                                           on_endpoints=on_endpoints), timeout_wall_s)
+                                           on_endpoints=on_endpoints), timeout_s)
     for task in tasks:
         await task  # re-raises if the fleet failed to start
     for fleet in fleets:
@@ -58,17 +58,14 @@ async def _fly(cfg: MissionConfig, out: Path, timeout_wall_s: float) -> tuple[Gr
 
 
 def test_full_cycle_over_udp_both_personalities(demo_cfg: MissionConfig, tmp_path: Path) -> None:
-    # Short packs so that a whole cycle and a redeploy fit in ~150 s of mission time; a generous
-    # heartbeat timeout because a loaded CI machine can stall this process for a few tenths of a
-    # second, which is several mission seconds at this speedup (link loss has its own tests).
+    # Short packs so that a whole cycle and a redeploy fit in ~150 s of mission time.
     sim = dataclasses.replace(demo_cfg.sim, vehicles={1: SimVehicleConfig(0.12), 2: SimVehicleConfig(0.14), 3: SimVehicleConfig(0.3)})
     # v_s 11.3 V: packs this small drain the hover model ~8x faster; returning at 11.0 V would leave
     # too little for t_E + t_B + landing and the ground (gcs.battery_health) would call the fail-safe.
     cfg = dataclasses.replace(demo_cfg, sim=sim, mission=dataclasses.replace(demo_cfg.mission, duration_s=None, cycles=3),
-                              link=dataclasses.replace(demo_cfg.link, heartbeat_timeout_s=10.0),
                               control=dataclasses.replace(demo_cfg.control, v_s_v=11.3))
     cfg = sim_config(cfg, 0)
-    station, fleet = asyncio.run(_fly(cfg, tmp_path, timeout_wall_s=120.0))
+    station, fleet = run_in_virtual_time(_fly(cfg, tmp_path, timeout_s=400.0))
     events = read_jsonl(tmp_path / "events.jsonl")
 
     seq = [p for _, p in phases_of(events, 1)]
@@ -78,7 +75,7 @@ def test_full_cycle_over_udp_both_personalities(demo_cfg: MissionConfig, tmp_pat
     assert fleet.vehicles[1].counters.swaps >= 1
     # The PX4 vehicle flew in OFFBOARD (accepted only once setpoints streamed), the others in GUIDED.
     assert any(p == "cover" for _, p in phases_of(events, 3))
-    assert not [e for e in events if e["event"] == "command_failed"]
+    assert not [e for e in events if e["event"] in ("command_failed", "link_lost")]
     # Shutdown on stop: nobody is left in the air.
     assert station.finished
     assert all(not v.armed for v in fleet.vehicles.values())

@@ -1,6 +1,8 @@
 """Signing over real UDP on 127.0.0.1 (port 0): the simulator (``SimFleet``) and the service
 (``run_service``) each reject unsigned, wrongly signed and replayed frames, count them, and log
-them; with both sides holding the key a mission flies from launch to cover."""
+them (in virtual time, ``virtual_time``: deadlines are mission seconds); with both sides holding
+the key a mission flies from launch to cover (on the real clock at a speedup: signing timestamps
+follow the wall clock's date and pace)."""
 
 from __future__ import annotations
 
@@ -14,12 +16,13 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from virtual_time import loop_clocks, run_in_virtual_time
 
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig, SigningConfig
 from gcs.edge.clock import ScaledClock
 from gcs.edge.outputs import RunOutputs, read_jsonl
-from gcs.edge.service import run_service
+from gcs.edge.service import ServiceResult, run_service
 from gcs.lab.harness import sim_config, sim_setups
 from gcs.mavlink.signing import (
     SigningKey,
@@ -39,13 +42,17 @@ KEY = SigningKey.from_passphrase("the fleet's passphrase")
 OTHER = SigningKey.from_passphrase("an attacker's guess")
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 GUIDED, LOITER = 4, 5
-SPEEDUP = 6.0
+SPEEDUP = 2.0  # of the real-time flight (~0.08 CPU s per mission s: 2x keeps up on a loaded machine)
+VEHICLE_DEADLINE_S = 300.0
+"""Vehicle seconds the real-time flight may take to reach cover (about 40 when the CPU keeps up)."""
 
 
 async def wait_for(condition: Callable[[], bool], timeout_s: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout_s
+    """Poll ``condition`` every 0.01 s of loop time until it holds, for at most ``timeout_s``."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
     while not condition():
-        if time.monotonic() > deadline:
+        if loop.time() > deadline:
             raise AssertionError("condition not met in time")
         await asyncio.sleep(0.01)
 
@@ -82,8 +89,9 @@ def commands(mav: mavlink2.MAVLink, mode: int = GUIDED) -> list[bytes]:
     )]
 
 
-def signed(frame: bytes, key: SigningKey, offset: int = 0) -> bytes:
-    return sign_frame(frame, key, 0, timestamp_from_unix_s(time.time()) + offset)
+def signed(frame: bytes, key: SigningKey, offset: int = 0, unix_s: float | None = None) -> bytes:
+    """``frame`` signed at ``unix_s`` (default: now) plus ``offset`` timestamp units."""
+    return sign_frame(frame, key, 0, timestamp_from_unix_s(time.time() if unix_s is None else unix_s) + offset)
 
 
 def test_simulator_requiring_signing_rejects_unsigned_forged_and_replayed_commands() -> None:
@@ -91,7 +99,7 @@ def test_simulator_requiring_signing_rejects_unsigned_forged_and_replayed_comman
         loop = asyncio.get_running_loop()
         _, gcs = await loop.create_datagram_endpoint(RawGcs, local_addr=("127.0.0.1", 0))
         params = VehicleParams(system_id=1, signing=SigningParams(key=KEY.secret, require=True))
-        fleet = SimFleet([VehicleSetup(params)], gcs=gcs.address)
+        fleet = SimFleet([VehicleSetup(params)], gcs=gcs.address, clock=loop_clocks()[1])
         await fleet.start()
         try:
             vehicle = fleet.vehicles[1]
@@ -130,7 +138,7 @@ def test_simulator_requiring_signing_rejects_unsigned_forged_and_replayed_comman
             await fleet.stop()
             gcs.transport.close()  # type: ignore[union-attr]
 
-    asyncio.run(main())
+    run_in_virtual_time(main())
 
 
 def write_key(path: Path, text: str) -> Path:
@@ -148,8 +156,9 @@ def signed_cfg(tmp_path: Path, require: bool = True) -> MissionConfig:
 
 
 async def serve(cfg: MissionConfig, out: Path, on_port: Callable[[int], Any], done: Callable[[GroundStation], bool],
-                timeout_wall_s: float = 60.0) -> GroundStation:
-    """run_service at SPEEDUP until ``done(station)``; ``on_port(port)`` starts the vehicles' side."""
+                clock: ScaledClock, duration_s: float = 60.0) -> tuple[GroundStation, ServiceResult]:
+    """run_service on ``clock`` until ``done(station)`` (result reason "stopped"), for at most
+    ``duration_s`` mission seconds; ``on_port(port)`` starts the vehicles' side."""
     stop = asyncio.Event()
     tasks: list[asyncio.Task[Any]] = []
     with RunOutputs(out) as outputs:
@@ -162,12 +171,12 @@ async def serve(cfg: MissionConfig, out: Path, on_port: Callable[[int], Any], do
             if done(station):
                 stop.set()
 
-        await asyncio.wait_for(run_service(station, ScaledClock(SPEEDUP), outputs=outputs, stop=stop, status=watch,
-                                           status_period_s=0.2, shutdown_grace_s=5.0, install_signal_handlers=False,
-                                           on_endpoints=on_endpoints), timeout_wall_s)
+        result = await run_service(station, clock, duration_s=duration_s, outputs=outputs, stop=stop, status=watch,
+                          status_period_s=0.2, shutdown_grace_s=5.0, install_signal_handlers=False,
+                          on_endpoints=on_endpoints)
     for task in tasks:
         await task
-    return station
+    return station, result
 
 
 @pytest.mark.parametrize("fleet_key", [None, OTHER], ids=["unsigned-fleet", "wrong-key-fleet"])
@@ -178,19 +187,22 @@ def test_service_requiring_signing_ignores_unsigned_or_wrongly_signed_telemetry(
     setups = [dataclasses.replace(s, params=dataclasses.replace(s.params, signing=signing)) for s in sim_setups(cfg)]
     fleets: list[SimFleet] = []
 
-    async def start_fleet(port: int) -> None:
-        fleet = SimFleet(setups, gcs=("127.0.0.1", port), speedup=SPEEDUP, seed=cfg.sim.seed)
-        fleets.append(fleet)
-        await fleet.start()
+    async def main() -> tuple[GroundStation, ServiceResult]:
+        clock, fleet_clock = loop_clocks()
 
-    async def main() -> GroundStation:
+        async def start_fleet(port: int) -> None:
+            fleet = SimFleet(setups, gcs=("127.0.0.1", port), clock=fleet_clock, seed=cfg.sim.seed)
+            fleets.append(fleet)
+            await fleet.start()
+
         try:
-            return await serve(cfg, tmp_path, start_fleet, lambda st: st.counters["signing_rejected"] >= 60)
+            return await serve(cfg, tmp_path, start_fleet, lambda st: st.counters["signing_rejected"] >= 60, clock)
         finally:
             for fleet in fleets:
                 await fleet.stop()
 
-    station = asyncio.run(main())
+    station, result = run_in_virtual_time(main())
+    assert result.reason == "stopped", result
     reason = "unsigned" if fleet_key is None else "bad_signature"
     rejected = station.counters[f"signing_{reason}"]
     assert rejected >= 60 and station.counters["signing_rejected"] == rejected
@@ -212,6 +224,7 @@ def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
     cfg = signed_cfg(tmp_path)
     sent: list[bytes] = []
     peers: list[RawGcs] = []
+    epoch_unix_s = time.time()  # the fake vehicle's signing time: this + loop time (virtual)
 
     async def fake_vehicle(port: int) -> None:
         """Vehicle 1's signed heartbeats, each sent twice (a replay of the captured datagram)."""
@@ -220,7 +233,8 @@ def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
         peers.append(peer)
         mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
         for _ in range(40):
-            frame = signed(bytes(mav.heartbeat_encode(2, 3, 81, 0, 3).pack(mav)), KEY)
+            frame = signed(bytes(mav.heartbeat_encode(2, 3, 81, 0, 3).pack(mav)), KEY,
+                           unix_s=epoch_unix_s + loop.time())
             sent.append(frame)
             for _ in range(2):
                 peer.transport.sendto(frame, ("127.0.0.1", port))  # type: ignore[union-attr]
@@ -229,14 +243,15 @@ def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
     def done(station: GroundStation) -> bool:
         return station.counters["signing_replay"] >= 40
 
-    async def main() -> GroundStation:
+    async def main() -> tuple[GroundStation, ServiceResult]:
         try:
-            return await serve(cfg, tmp_path, fake_vehicle, done, timeout_wall_s=30.0)
+            return await serve(cfg, tmp_path, fake_vehicle, done, loop_clocks()[0], duration_s=30.0)
         finally:
             for peer in peers:
                 peer.transport.close()  # type: ignore[union-attr]
 
-    station = asyncio.run(main())
+    station, result = run_in_virtual_time(main())
+    assert result.reason == "stopped", result
     assert station.counters["signing_replay"] == 40 and station.counters["signing_rejected"] == 40
     assert station.signing is not None and station.signing.counters["verified"] == 40
     assert station.fleet.records[1].heartbeat is not None  # the genuine copies were taken in
@@ -245,8 +260,11 @@ def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
     assert len(events) == 40 and all(e["reason"] == "replay" and e["system_id"] == 1 and e["msg_id"] == 0 for e in events)
 
 
+@pytest.mark.realtime
 def test_signed_flight_from_launch_to_cover_over_udp(tmp_path: Path) -> None:
     cfg = signed_cfg(tmp_path)
+    # A generous heartbeat timeout: a loaded machine can stall this process for a second, which is
+    # several mission seconds at this speedup (link loss has its own tests, in virtual time).
     cfg = dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, heartbeat_timeout_s=10.0))
     fleets: list[SimFleet] = []
 
@@ -258,14 +276,24 @@ def test_signed_flight_from_launch_to_cover_over_udp(tmp_path: Path) -> None:
     def covering(station: GroundStation) -> bool:
         return station.planner.vehicle(1).phase is Phase.COVER and station.planner.vehicle(2).phase is Phase.COVER
 
-    async def main() -> GroundStation:
+    covered_at_s: list[float] = []  # vehicle time when both were covering
+
+    def done(station: GroundStation) -> bool:
+        # The deadline is in vehicle time: a loaded machine slows the fleet down, it does not fail it.
+        if covering(station) and fleets:
+            covered_at_s.append(fleets[0].now_s())
+        return bool(covered_at_s) or (bool(fleets) and fleets[0].now_s() > VEHICLE_DEADLINE_S)
+
+    async def main() -> tuple[GroundStation, ServiceResult]:
         try:
-            return await serve(cfg, tmp_path, start_fleet, covering, timeout_wall_s=90.0)
+            station, result = await serve(cfg, tmp_path, start_fleet, done, ScaledClock(SPEEDUP), duration_s=1e6)
+            assert covered_at_s, f"1 and 2 not in cover after {fleets[0].now_s():.0f} vehicle s"
+            return station, result
         finally:
             for fleet in fleets:
                 await fleet.stop()
 
-    station = asyncio.run(main())
+    station, _ = asyncio.run(main())  # pytest-timeout bounds the wall time
     events = read_jsonl(tmp_path / "events.jsonl")
     phases = [e["to"] for e in events if e["event"] == "phase" and e.get("system_id") == 1]
     assert phases[:3] == ["launch", "transit_in", "cover"], phases
@@ -276,7 +304,7 @@ def test_signed_flight_from_launch_to_cover_over_udp(tmp_path: Path) -> None:
         assert vehicle.signer is not None and vehicle.counters.signing_rejected == 0
         assert vehicle.signer.counters["verified"] > 0 and vehicle.signer.counters["signed"] > 0
     assert fleets[0].vehicles[1].counters.received_messages > 50  # setpoints arrived, signed and accepted
-    # Both sides stamp at the wall clock's date and pace, not the 6x mission clock's (so that a
+    # Both sides stamp at the wall clock's date and pace, not the 2x mission clock's (so that a
     # restarted service's timestamps still exceed those it sent before).
     wall = timestamp_from_unix_s(time.time())
     assert abs(station.signing.timestamp - wall) < 3 * 100_000

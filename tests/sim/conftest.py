@@ -2,16 +2,18 @@
 
 `MavClient` binds 127.0.0.1 port 0 (the OS picks a free port; `address` tells which), parses
 every datagram with pymavlink's MAVLink 2 parser (ardupilotmega dialect, a superset of common),
-keeps the messages per vehicle, and waits for conditions with a timeout instead of sleeping.
+keeps the messages per vehicle, and waits for conditions with a timeout instead of sleeping. Its
+times are the event loop's (`loop.time()`): vehicle seconds on a `virtual_time` loop beside a fleet
+on `loop_clocks()`, real seconds on an ordinary loop.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import socket
-import time
 from collections import defaultdict
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 import pytest
@@ -65,7 +67,7 @@ class MavClient(asyncio.DatagramProtocol):
         self.mav.robust_parsing = True
         self.transport: asyncio.DatagramTransport | None = None
         self.messages: dict[int, dict[str, Any]] = defaultdict(dict)  # sysid -> type -> last message
-        self.history: list[tuple[float, Any]] = []  # (real arrival time, message)
+        self.history: list[tuple[float, Any]] = []  # (arrival time on the loop's clock, message)
         self.sources: dict[int, tuple[str, int]] = {}  # sysid -> address its datagrams come from
         self.raw_datagrams = 0
         self._changed = asyncio.Event()
@@ -76,6 +78,17 @@ class MavClient(asyncio.DatagramProtocol):
         client = cls()
         await loop.create_datagram_endpoint(lambda: client, local_addr=(host, port))
         return client
+
+    @classmethod
+    @contextlib.asynccontextmanager
+    async def opened(cls, host: str = "127.0.0.1", port: int = 0) -> AsyncIterator[MavClient]:
+        """`open`, and close the socket however the block ends (a test that fails or times out
+        must not leave it to the garbage collector: a ResourceWarning would fail a later test)."""
+        client = await cls.open(host, port)
+        try:
+            yield client
+        finally:
+            client.close()
 
     @property
     def address(self) -> tuple[str, int]:
@@ -100,8 +113,12 @@ class MavClient(asyncio.DatagramProtocol):
             sysid = msg.get_srcSystem()
             self.messages[sysid][msg.get_type()] = msg
             self.sources[sysid] = addr
-            self.history.append((time.monotonic(), msg))
+            self.history.append((self._now(), msg))
         self._changed.set()
+
+    @staticmethod
+    def _now() -> float:
+        return asyncio.get_running_loop().time()
 
     def last(self, sysid: int, msg_type: str) -> Any:
         return self.messages.get(sysid, {}).get(msg_type)
@@ -111,12 +128,12 @@ class MavClient(asyncio.DatagramProtocol):
 
     async def wait_for(self, condition: Callable[[], Any], timeout_s: float = 10.0, what: str = "") -> Any:
         """Wait until `condition()` is truthy (re-checked on every datagram); return its value."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self._now() + timeout_s
         while True:
             value = condition()
             if value:
                 return value
-            remaining = deadline - time.monotonic()
+            remaining = deadline - self._now()
             if remaining <= 0:
                 raise AssertionError(f"timed out after {timeout_s} s waiting for {what or condition}")
             self._changed.clear()
@@ -153,18 +170,18 @@ class MavClient(asyncio.DatagramProtocol):
 
     async def command(self, to: tuple[str, int], sysid: int, command: int, *params: float,
                       timeout_s: float = 5.0) -> int:
-        """Send COMMAND_LONG (resending every 0.5 s real) until its COMMAND_ACK; return the result."""
-        deadline = time.monotonic() + timeout_s
+        """Send COMMAND_LONG (resending every 0.5 s) until its COMMAND_ACK; return the result."""
+        deadline = self._now() + timeout_s
         while True:
             mark = len(self.history)
             self.command_long(to, sysid, command, *params)
             try:
                 ack = await self.wait_message(sysid, "COMMAND_ACK", lambda m: m.command == command,
-                                              timeout_s=min(0.5, max(0.05, deadline - time.monotonic())),
+                                              timeout_s=min(0.5, max(0.05, deadline - self._now())),
                                               after=mark)
                 return int(ack.result)
             except AssertionError:
-                if time.monotonic() > deadline:
+                if self._now() > deadline:
                     raise
 
     def request_interval(self, to: tuple[str, int], sysid: int, msg_id: int, rate_hz: float) -> None:

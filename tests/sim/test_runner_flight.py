@@ -1,8 +1,10 @@
 """A pymavlink ground station flies each personality over real UDP on 127.0.0.1 (port 0 everywhere).
 
 arm -> takeoff -> velocity legs -> land, asserting mode changes (HEARTBEAT.custom_mode, armed flag)
-and positions (LOCAL_POSITION_NED, GLOBAL_POSITION_INT). Vehicles run at a speedup; the client
-waits for conditions with real-time timeouts and streams setpoints on its own task.
+and positions (LOCAL_POSITION_NED, GLOBAL_POSITION_INT). In virtual time (``virtual_time``): the
+vehicles and the client share the loop's clock, so the client's waits time out in vehicle seconds
+and its setpoint stream (its own task) keeps its vehicle-time rate however loaded the machine is
+(ArduCopter's 3 s velocity timeout and PX4's 1 s offboard loss are vehicle seconds too).
 """
 
 from __future__ import annotations
@@ -21,13 +23,12 @@ from conftest import (
     fleet_setups,
 )
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from virtual_time import loop_clocks, run_in_virtual_time
 
 from vehicle_sim.runner import SimFleet
 
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 CUSTOM = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-SPEEDUP = 4.0  # ArduCopter's 3 s velocity timeout is 0.75 s real at this speedup
-PX4_SPEEDUP = 2.0  # PX4 drops offboard after 1 s without a setpoint: keep 0.5 s real of slack
 TAKEOFF_ALT_M = 2.0
 
 
@@ -92,10 +93,8 @@ async def _fly_velocity_leg(client: MavClient, to: tuple[str, int], sysid: int, 
 
 def test_arducopter_arm_takeoff_velocity_legs_land() -> None:
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["arducopter"]), gcs=client.address, speedup=SPEEDUP)
-        await fleet.start()
-        try:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["arducopter"]), gcs=client.address, clock=loop_clocks()[1]) as fleet:
             sysid = 1
             to = await _connect(client, fleet, sysid, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA)
 
@@ -130,19 +129,14 @@ def test_arducopter_arm_takeoff_velocity_legs_land() -> None:
             await client.wait_for(lambda: not _heartbeat(client, sysid).base_mode & ARMED
                                   and _relative_alt_m(client, sysid) < 0.1,
                                   timeout_s=20.0, what="touchdown and disarm")
-        finally:
-            await fleet.stop()
-            client.close()
 
-    asyncio.run(asyncio.wait_for(body(), 60.0))
+    run_in_virtual_time(asyncio.wait_for(body(), 120.0))
 
 
 def test_px4_arm_takeoff_offboard_velocity_legs_land() -> None:
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["px4"]), gcs=client.address, speedup=PX4_SPEEDUP)
-        await fleet.start()
-        try:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["px4"]), gcs=client.address, clock=loop_clocks()[1]) as fleet:
             sysid = 1
             to = await _connect(client, fleet, sysid, mavlink2.MAV_AUTOPILOT_PX4)
             assert await client.command(to, sysid, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
@@ -183,8 +177,5 @@ def test_px4_arm_takeoff_offboard_velocity_legs_land() -> None:
             await client.wait_for(lambda: not _heartbeat(client, sysid).base_mode & ARMED
                                   and _relative_alt_m(client, sysid) < 0.1,
                                   timeout_s=20.0, what="touchdown and disarm")
-        finally:
-            await fleet.stop()
-            client.close()
 
-    asyncio.run(asyncio.wait_for(body(), 60.0))
+    run_in_virtual_time(asyncio.wait_for(body(), 120.0))

@@ -1,5 +1,7 @@
 """SimFleet over real UDP on 127.0.0.1, port 0 everywhere: per-vehicle sockets and one shared port,
-addressing by system id, learned peers, vehicle-time stamps at a speedup, faults on the wire."""
+addressing by system id, learned peers, faults on the wire (in virtual time, ``virtual_time``:
+timeouts are vehicle seconds); vehicle-time stamps at a speedup and an overloaded fleet on the
+real clock (``realtime``)."""
 
 from __future__ import annotations
 
@@ -11,7 +13,9 @@ from typing import Any
 import pytest
 from conftest import MavClient, fleet_setups
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+from virtual_time import loop_clocks, run_in_virtual_time
 
+from vehicle_sim.clock import Clock
 from vehicle_sim.runner import MAX_CATCHUP_TICKS, SimFleet, VehicleSetup, parse_address
 
 REPO = Path(__file__).resolve().parents[2]
@@ -25,14 +29,19 @@ def _armed(client: MavClient, sysid: int) -> bool:
 
 
 def _run(body, timeout_s: float = 30.0) -> None:
-    asyncio.run(asyncio.wait_for(body(), timeout_s))
+    """``body()`` in virtual time, for at most ``timeout_s`` vehicle seconds."""
+    run_in_virtual_time(asyncio.wait_for(body(), timeout_s))
+
+
+def _clock() -> Clock:
+    """The fleet's clock on the running loop's (virtual) time."""
+    return loop_clocks()[1]
 
 
 def test_per_vehicle_sockets_from_the_fleet_yaml_send_to_the_gcs() -> None:
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet.from_config(REPO / "config" / "fleet-3.yaml", gcs=client.address, speedup=5.0)
-        async with fleet:
+        async with MavClient.opened() as client, \
+                SimFleet.from_config(REPO / "config" / "fleet-3.yaml", gcs=client.address, clock=_clock()) as fleet:
             addresses = fleet.addresses
             assert len(set(addresses.values())) == 3
             assert all(host == "127.0.0.1" and port > 0 for host, port in addresses.values())
@@ -48,17 +57,15 @@ def test_per_vehicle_sockets_from_the_fleet_yaml_send_to_the_gcs() -> None:
             await client.wait_message(1, "HEARTBEAT", after=mark)
             await client.wait_message(2, "HEARTBEAT", after=mark)
             assert not _armed(client, 1) and not _armed(client, 2)
-        client.close()
 
     _run(body)
 
 
 def test_shared_port_fans_out_and_vehicles_filter_by_target_system() -> None:
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["arducopter", "px4", "arducopter"]), gcs=client.address,
-                         shared_port=0, speedup=5.0)
-        async with fleet:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["arducopter", "px4", "arducopter"]), gcs=client.address,
+                         shared_port=0, clock=_clock()) as fleet:
             shared = fleet.addresses[1]
             assert set(fleet.addresses.values()) == {shared}
             await client.wait_for(lambda: set(client.messages) >= {1, 2, 3}, what="heartbeats from 1, 2, 3")
@@ -73,7 +80,6 @@ def test_shared_port_fans_out_and_vehicles_filter_by_target_system() -> None:
             # Every vehicle saw the datagram; two of them ignored it.
             counters = fleet.counters()
             assert all(counters[sid]["uplink"]["delivered"] >= 1 for sid in (1, 2, 3))
-        client.close()
 
     _run(body)
 
@@ -81,47 +87,44 @@ def test_shared_port_fans_out_and_vehicles_filter_by_target_system() -> None:
 @pytest.mark.parametrize("shared", [False, True])
 def test_without_a_configured_gcs_vehicles_answer_whoever_sends(shared: bool) -> None:
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["arducopter", "px4"]), gcs=None, shared_port=0 if shared else None,
-                         speedup=5.0)
-        async with fleet:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["arducopter", "px4"]), gcs=None, shared_port=0 if shared else None,
+                         clock=_clock()) as fleet:
             for sysid, address in fleet.addresses.items():
                 assert fleet.peers(sysid) == [] or shared
                 client.heartbeat(address)  # like MAVSDK's udpout:// or mavproxy --master=udpout:
             await client.wait_for(lambda: set(client.messages) >= {1, 2}, what="heartbeats after contact")
             assert fleet.peers(1) == [client.address]
-        client.close()
 
     _run(body)
 
 
+@pytest.mark.realtime
 def test_time_boot_ms_is_vehicle_time_at_a_speedup() -> None:
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["arducopter"]), gcs=client.address, speedup=20.0)
-        async with fleet:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["arducopter"]), gcs=client.address, speedup=20.0) as fleet:
             started = time.monotonic()
             to = fleet.addresses[1]
             await client.wait_message(1, "HEARTBEAT")
             client.request_telemetry(to, 1, rate_hz=10.0)
             msg = await client.wait_message(1, "GLOBAL_POSITION_INT", lambda m: m.time_boot_ms >= 10_000,
-                                            timeout_s=5.0)
+                                            timeout_s=30.0)
             real_elapsed_s = time.monotonic() - started
-            assert msg.time_boot_ms / 1000.0 > 5.0 * real_elapsed_s  # far ahead of real time
-            assert msg.time_boot_ms / 1000.0 <= fleet.now_s() + 1e-3  # stamped in the fleet's vehicle time
-        client.close()
+            # Ahead of real time (20x when the CPU keeps up; a loaded machine slows the fleet down) ...
+            assert msg.time_boot_ms / 1000.0 > 2.0 * real_elapsed_s
+            assert msg.time_boot_ms / 1000.0 <= fleet.now_s() + 1e-3  # ... stamped in the fleet's vehicle time
 
-    _run(body)
+    asyncio.run(asyncio.wait_for(body(), 60.0))
 
 
 def test_silent_vehicle_stops_talking_and_its_teammate_does_not() -> None:
     silent_after_s = 4.0
 
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["arducopter", "arducopter"], faults=[{}, {"silent_after_s": silent_after_s}]),
-                         gcs=client.address, speedup=10.0)
-        async with fleet:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["arducopter", "arducopter"], faults=[{}, {"silent_after_s": silent_after_s}]),
+                         gcs=client.address, clock=_clock()) as fleet:
             for sysid in (1, 2):
                 await client.wait_message(sysid, "HEARTBEAT")
                 client.request_telemetry(fleet.addresses[sysid], sysid, rate_hz=10.0)
@@ -130,17 +133,15 @@ def test_silent_vehicle_stops_talking_and_its_teammate_does_not() -> None:
             last_2 = max(m.time_boot_ms for m in client.of_type(2, "GLOBAL_POSITION_INT"))
             assert last_2 < 1000 * silent_after_s
             assert fleet.counters()[2]["downlink"]["silenced"] > 0
-        client.close()
 
     _run(body)
 
 
 def test_uplink_loss_leaves_commands_unanswered() -> None:
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["arducopter"], faults=[{"loss_prob": 1.0, "directions": ["uplink"]}]),
-                         gcs=client.address, speedup=5.0)
-        async with fleet:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["arducopter"], faults=[{"loss_prob": 1.0, "directions": ["uplink"]}]),
+                         gcs=client.address, clock=_clock()) as fleet:
             to = fleet.addresses[1]
             await client.wait_message(1, "HEARTBEAT")
             for _ in range(5):
@@ -149,30 +150,27 @@ def test_uplink_loss_leaves_commands_unanswered() -> None:
             mark = len(client.history)
             await client.wait_message(1, "HEARTBEAT", after=mark)  # the vehicle went on ticking
             assert not client.of_type(1, "COMMAND_ACK") and not _armed(client, 1)
-        client.close()
 
     _run(body)
 
 
 def test_a_garbage_datagram_does_not_stop_the_vehicle() -> None:
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["arducopter"]), gcs=client.address, speedup=5.0)
-        async with fleet:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["arducopter"]), gcs=client.address, clock=_clock()) as fleet:
             to = fleet.addresses[1]
             await client.wait_message(1, "HEARTBEAT")
             assert client.transport is not None
             client.transport.sendto(b"\x00garbage\xfd\x09not mavlink", to)
             assert await client.command(to, 1, ARM, 1) == mavlink2.MAV_RESULT_ACCEPTED
             assert fleet.running
-        client.close()
 
     _run(body)
 
 
 def test_stop_closes_sockets_and_is_idempotent() -> None:
     async def body() -> None:
-        fleet = SimFleet(fleet_setups(["arducopter"]), gcs=("127.0.0.1", 9), speedup=5.0)
+        fleet = SimFleet(fleet_setups(["arducopter"]), gcs=("127.0.0.1", 9), clock=_clock())
         await fleet.start()
         address = fleet.addresses[1]
         assert fleet.running
@@ -218,6 +216,7 @@ class _Params:
     system_id = 1
 
 
+@pytest.mark.realtime
 def test_an_overloaded_fleet_falls_behind_the_clock_in_bounded_steps() -> None:
     async def body() -> None:
         fleet = SimFleet([VehicleSetup(_Params())], tick_s=0.005, vehicle_factory=_SlowVehicle)  # type: ignore[arg-type]
@@ -234,4 +233,4 @@ def test_an_overloaded_fleet_falls_behind_the_clock_in_bounded_steps() -> None:
         await fleet.stop()
         assert time.monotonic() - stopping < 1.0  # ... and the fleet still stops at once
 
-    _run(body)
+    asyncio.run(asyncio.wait_for(body(), 60.0))
