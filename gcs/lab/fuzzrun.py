@@ -71,20 +71,22 @@ async def fuzz_service(cfg: MissionConfig, fuzzer: MavlinkFuzzer, n: int, answer
     ports: list[tuple[str, int]] = []
     task = asyncio.create_task(run_service(station, ScaledClock(1.0), stop=stop, install_signal_handlers=False,
                                            on_endpoints=lambda eps: ports.append(eps[0].local_address)))
-    if not await wait_until(lambda: bool(ports), 10.0):
-        raise RuntimeError("the service did not open its port")
     fuzz, vehicle = udp_socket(), udp_socket()
-    t0 = time.perf_counter()
-    sent = await flood(fuzz, ports[0], fuzzer, n)
-    wall_s = time.perf_counter() - t0
-    received = station.counters["datagrams_in"]
-    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    vehicle.sendto(mav.heartbeat_encode(2, 3, 0, 4, 3, 3).pack(mav), ports[0])
-    heard = await wait_until(lambda: station.fleet.records[1].heartbeat is not None, answer_timeout_s)
-    stop.set()
-    await asyncio.wait_for(task, 30.0)
-    fuzz.close()
-    vehicle.close()
+    try:  # the sockets and the service are closed however this ends (no ResourceWarning later)
+        if not await wait_until(lambda: bool(ports), 10.0):
+            raise RuntimeError("the service did not open its port")
+        t0 = time.perf_counter()
+        sent = await flood(fuzz, ports[0], fuzzer, n)
+        wall_s = time.perf_counter() - t0
+        received = station.counters["datagrams_in"]
+        mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        vehicle.sendto(mav.heartbeat_encode(2, 3, 0, 4, 3, 3).pack(mav), ports[0])
+        heard = await wait_until(lambda: station.fleet.records[1].heartbeat is not None, answer_timeout_s)
+    finally:
+        stop.set()
+        await asyncio.wait_for(task, 30.0)
+        fuzz.close()
+        vehicle.close()
     return {"sent": sent, "received": received, "wall_s": wall_s, "heard": heard, "station": station}
 
 
@@ -95,14 +97,13 @@ async def fuzz_sim(cfg: MissionConfig, fuzzer: MavlinkFuzzer, n: int, answer_tim
     of the flood, receive errors, rejected commands and messages received.
     """
     loop = asyncio.get_running_loop()
-    gcs = udp_socket()
+    gcs, fuzz = udp_socket(), udp_socket()
     fleet = SimFleet(sim_setups(cfg)[:1], gcs=gcs.getsockname(), speedup=1.0, seed=1)
-    await fleet.start()
     try:
+        await fleet.start()
         sim = fleet.vehicles[1]
         mode_before = sim.mode_name
         address = fleet.addresses[1]
-        fuzz = udp_socket()
         t0 = time.perf_counter()
         sent = await flood(fuzz, address, fuzzer, n)
         wall_s = time.perf_counter() - t0
@@ -123,10 +124,10 @@ async def fuzz_sim(cfg: MissionConfig, fuzzer: MavlinkFuzzer, n: int, answer_tim
                     continue
                 acked = any(isinstance(f.message, CommandAck) and f.message.command == MAV_CMD_REQUEST_MESSAGE
                             for f in codec.decode_frames(data))
-        fuzz.close()
         return {"sent": sent, "wall_s": wall_s, "acked": acked, "mode_before": mode_before, "mode": sim.mode_name,
                 "armed": sim.armed, "garbage": garbage, "errors": fleet.stepper.links[1].receive_errors,
                 "rejected": sim.counters.rejected_commands, "rx": sim.counters.received_messages}
     finally:
         await fleet.stop()
         gcs.close()
+        fuzz.close()
