@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
+import yaml
 from conftest import CONFIG_DIR
 
 from gcs.cli.demo import default_config_path, expected_mission_s
@@ -61,13 +62,21 @@ def test_experiment_persistent_reuses_a_finished_run(tmp_path: Path, capsys: pyt
     assert (tmp_path / "report" / "lloyd-reactive" / "coverage.png").is_file()
 
 
+@pytest.mark.realtime
 def test_demo_over_real_udp_writes_a_report_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # demo-3 with a generous heartbeat timeout: a loaded machine can stall this process for a
+    # second, a few mission seconds at 2x (link loss has its own tests, in virtual time); 2x: the
+    # service and the fleet need ~0.08 CPU s per mission s, which a loaded machine still has.
+    doc = yaml.safe_load((CONFIG_DIR / "demo-3.yaml").read_text())
+    doc["battery_model"] = str(CONFIG_DIR / doc["battery_model"])
+    doc["link"]["heartbeat_timeout_s"] = 10.0
+    (tmp_path / "demo-3.yaml").write_text(yaml.safe_dump(doc))
     out = tmp_path / "udp"
-    code = main(["demo", "--config", str(CONFIG_DIR / "demo-3.yaml"), "--realtime", "--speedup", "5",
+    code = main(["demo", "--config", str(tmp_path / "demo-3.yaml"), "--realtime", "--speedup", "2",
                  "--duration", "15", "--no-live", "--out", str(out)])
     printed = capsys.readouterr().out
     assert code == 0, printed
-    assert "real UDP on 127.0.0.1 at 5x" in printed and f"report: {out}" in printed
+    assert "real UDP on 127.0.0.1 at 2x" in printed and f"report: {out}" in printed
     summary = json.loads((out / "summary.json").read_text())
     assert summary["finished"] and summary["dockings"] == summary["dockings_ok"] == 2
     assert (out / "coverage.png").stat().st_size > 1000 and (out / "telemetry.tlog").stat().st_size > 1000

@@ -1,6 +1,10 @@
 """MAVLink fuzzing over real UDP on 127.0.0.1: 10^5 seeded bad datagrams at the service's port and
 at the simulator's port. No crash, no stalled reader (a valid message is still handled after the
-flood), no change of state, drops counted (and, for the service, shown in the status line)."""
+flood), no change of state, drops counted (and, for the service, shown in the status line).
+
+On the real clock (``realtime``): the service ticks and the vehicle steps while the flood goes on,
+as they would in the field; every verdict is a count, the wall limits only catch a hang (the
+flood is CPU-bound: ~20 s of CPU each, several times that on a loaded machine)."""
 
 from __future__ import annotations
 
@@ -16,12 +20,14 @@ from gcs.lab.fuzzrun import fuzz_service, fuzz_sim
 from gcs.mavlink.fuzz import MavlinkFuzzer
 
 DATAGRAMS = 100_000
+WALL_LIMIT_S = 240.0
+pytestmark = pytest.mark.realtime
 
 
 def test_fuzzing_the_service_port_changes_nothing_and_is_counted(caplog: pytest.LogCaptureFixture) -> None:
     fuzzer = MavlinkFuzzer(seed=6, fleet_system_ids=(1, 2, 3))
     with caplog.at_level(logging.ERROR):
-        out = asyncio.run(asyncio.wait_for(fuzz_service(demo_cfg(), fuzzer, DATAGRAMS), 120.0))
+        out = asyncio.run(asyncio.wait_for(fuzz_service(demo_cfg(), fuzzer, DATAGRAMS), WALL_LIMIT_S))
     station = out["station"]
     assert out["heard"]
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]  # no handler blew up
@@ -40,7 +46,7 @@ def test_fuzzing_the_service_port_changes_nothing_and_is_counted(caplog: pytest.
 def test_fuzzing_the_simulator_port_changes_nothing_and_the_vehicle_still_answers() -> None:
     cfg = demo_cfg()
     fuzzer = MavlinkFuzzer(seed=9, fleet_system_ids=(1,), gcs_system_id=cfg.link.gcs_system_id)
-    out = asyncio.run(asyncio.wait_for(fuzz_sim(cfg, fuzzer, DATAGRAMS), 120.0))
+    out = asyncio.run(asyncio.wait_for(fuzz_sim(cfg, fuzzer, DATAGRAMS), WALL_LIMIT_S))
     assert out["acked"]
     assert out["errors"] == 0  # the vehicle never raised on a datagram
     assert out["garbage"] > 10 * DATAGRAMS  # bytes skipped and counted

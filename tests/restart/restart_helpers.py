@@ -1,4 +1,5 @@
-"""Helpers of the restart test: generated mission/fleet YAML, processes, a MAVLink listener."""
+"""Helpers of the restart test: generated mission/fleet YAML, processes, a MAVLink listener that
+keeps the vehicles' own time (time_boot_ms), waits whose deadlines are in that time."""
 
 from __future__ import annotations
 
@@ -29,10 +30,11 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def write_mission_yaml(path: Path, port: int, **mission: Any) -> Path:
-    """config/demo-3.yaml on ``udpin:127.0.0.1:port`` with ``mission`` keys overridden."""
+def write_mission_yaml(path: Path, port: int, link: dict[str, Any] | None = None, **mission: Any) -> Path:
+    """config/demo-3.yaml on ``udpin:127.0.0.1:port`` with ``link`` and ``mission`` keys overridden."""
     doc = yaml.safe_load((CONFIG_DIR / "demo-3.yaml").read_text())
     doc["link"]["connection"] = f"udpin:127.0.0.1:{port}"
+    doc["link"].update(link or {})
     doc["battery_model"] = str(CONFIG_DIR / doc["battery_model"])
     doc["mission"].update(mission)
     path.write_text(yaml.safe_dump(doc))
@@ -59,10 +61,11 @@ def write_fleet_yaml(path: Path, mission_yaml: Path, seed: int = 3) -> Path:
     return path
 
 
-def start(args: list[str], log: Path) -> subprocess.Popen[bytes]:
-    """A child process with its output in ``log``."""
+def start(spawn: Callable[..., subprocess.Popen[bytes]], args: list[str], log: Path) -> subprocess.Popen[bytes]:
+    """A child process (started by the ``spawn`` fixture, which stops and waits for it at the end
+    of the test) with its output in ``log``."""
     with open(log, "ab") as f:
-        return subprocess.Popen([sys.executable, *args], stdout=f, stderr=subprocess.STDOUT, env=ENV, cwd=REPO)
+        return spawn([sys.executable, *args], stdout=f, stderr=subprocess.STDOUT, env=ENV, cwd=REPO)
 
 
 def read_events(path: Path) -> list[dict[str, Any]]:
@@ -79,14 +82,15 @@ def read_events(path: Path) -> list[dict[str, Any]]:
 
 @dataclass
 class VehicleView:
-    """What the listener last heard from one vehicle (its own time base: wall clock)."""
+    """What the listener last heard from one vehicle."""
 
     mode: str = ""
     armed: bool = False
     speed_m_s: float = math.nan
     altitude_m: float = math.nan
     history: list[tuple[float, str, bool, float, float]] = field(default_factory=list)
-    """(wall_s, mode, armed, horizontal speed m/s, altitude m) per GLOBAL_POSITION_INT."""
+    """(vehicle_s, mode, armed, horizontal speed m/s, altitude m) per GLOBAL_POSITION_INT;
+    vehicle_s is the vehicle's own time (time_boot_ms), which a loaded machine slows down."""
 
 
 class Listener:
@@ -124,23 +128,35 @@ class Listener:
         elif kind == "GLOBAL_POSITION_INT":
             view.speed_m_s = math.hypot(msg.vx, msg.vy) / 100.0
             view.altitude_m = msg.relative_alt / 1000.0
-            view.history.append((time.monotonic(), view.mode, view.armed, view.speed_m_s, view.altitude_m))
+            view.history.append((msg.time_boot_ms / 1000.0, view.mode, view.armed, view.speed_m_s, view.altitude_m))
+
+    def vehicle_s(self) -> float:
+        """The latest vehicle time heard from any vehicle (0 before any)."""
+        return max((v.history[-1][0] for v in self.vehicles.values() if v.history), default=0.0)
 
     def close(self) -> None:
         self.sock.close()
 
 
-def wait_for(what: str, predicate: Callable[[], bool], timeout_s: float, listener: Listener,
+WALL_LIMIT_S = 120.0
+"""What any one wait may take in wall time: a hang guard only (the deadlines are vehicle time)."""
+
+
+def wait_for(what: str, predicate: Callable[[], bool], until_vehicle_s: float | None, listener: Listener,
              procs: list[subprocess.Popen[bytes]], logs: list[Path]) -> float:
-    """Poll ``predicate`` (feeding the listener) until true; returns the wall time it took."""
+    """Poll ``predicate`` (feeding the listener) until true, failing once the vehicles' time
+    passes ``until_vehicle_s`` (None: no vehicle-time deadline); returns the vehicle time then."""
     t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
+    while time.monotonic() - t0 < WALL_LIMIT_S:
         listener.poll()
         if predicate():
-            return time.monotonic() - t0
+            return listener.vehicle_s()
+        if until_vehicle_s is not None and listener.vehicle_s() > until_vehicle_s:
+            break
         for proc, log in zip(procs, logs):
             if proc.poll() is not None and proc.returncode != 0:
                 raise AssertionError(f"{what}: {proc.args!r} exited {proc.returncode}:\n{log.read_text()[-3000:]}")
-        time.sleep(0.05)
+        time.sleep(0.05)  # polling other processes' output, not pacing an assertion
     tails = "\n".join(log.read_text()[-2000:] for log in logs)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}\n{tails}")
+    raise AssertionError(f"no {what} by vehicle time {until_vehicle_s} s (at {listener.vehicle_s():.1f} s, "
+                         f"{time.monotonic() - t0:.0f} s wall)\n{tails}")

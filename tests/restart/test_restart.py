@@ -7,6 +7,11 @@ dead the autopilots hold on their own timeouts (ArduCopter: GUIDED velocity time
 brakes to a stop; PX4: offboard loss, 1 s, then AUTO.LOITER); ``gcs run --resume`` then takes the
 mission back: every vehicle LOST until it is heard, mode re-asserted, setpoints flow, COVER again,
 and the mission goes on to its end with its cycle counts and events log continued.
+
+A real-time smoke test (``realtime``): every deadline is in the vehicles' own time (their
+time_boot_ms, which a loaded machine slows down with them); the wall limits only catch a hang. The
+heartbeat timeout is generous: a loaded machine can stall a child for a second, several mission
+seconds at this speedup.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import math
 import os
 import signal
 import subprocess
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -33,12 +38,15 @@ from restart_helpers import (
 from gcs.config.loader import load_config
 from gcs.edge.journal import load_journal
 
-SPEEDUP = 5.0
+SPEEDUP = 3.0  # each child needs ~0.04 CPU s per mission s: 3x keeps up on a loaded machine
 HOLD_SPEED_M_S = 0.05
 DOWN_MISSION_S = 12.0
 """How long (vehicle seconds) the service stays dead: longer than either autopilot's timeout."""
+COVER_BY_S = 200.0
+"""Vehicle time by which all three cover (about 35 s when the CPU keeps up)."""
 
-pytestmark = pytest.mark.skipif(os.name != "posix", reason="SIGKILL and UDP subprocesses: POSIX only")
+pytestmark = [pytest.mark.realtime,
+              pytest.mark.skipif(os.name != "posix", reason="SIGKILL and UDP subprocesses: POSIX only")]
 
 
 def _phase_of(events: list[dict], sid: int, after: int = 0) -> str | None:
@@ -46,23 +54,24 @@ def _phase_of(events: list[dict], sid: int, after: int = 0) -> str | None:
     return phases[-1] if phases else None
 
 
-def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
+def test_sigkill_then_resume_from_the_journal(tmp_path: Path, spawn: Callable[..., subprocess.Popen[bytes]]) -> None:
     port = free_udp_port()
-    # All three fly (the PX4 one too); a mission long enough for a docking after the restart.
-    mission = write_mission_yaml(tmp_path / "mission.yaml", port, field_count=3, launch_interval_s=2,
-                                 duration_s=170)
+    # All three fly (the PX4 one too); the mission ends well after the restart, and every vehicle
+    # docks after it (returning at the end).
+    mission = write_mission_yaml(tmp_path / "mission.yaml", port, link={"heartbeat_timeout_s": 10.0},
+                                 field_count=3, launch_interval_s=2, duration_s=120)
     cfg = load_config(mission)
     fleet = write_fleet_yaml(tmp_path / "fleet.yaml", mission)
     out = tmp_path / "run"
     events_path, journal_path = out / "events.jsonl", out / "journal.json"
     listener = Listener()
     sim_log, gcs_log = tmp_path / "vehicle-sim.log", tmp_path / "gcs.log"
-    sim = start(["-m", "vehicle_sim", "--fleet", str(fleet), "--gcs", f"127.0.0.1:{port}",
+    sim = start(spawn, ["-m", "vehicle_sim", "--fleet", str(fleet), "--gcs", f"127.0.0.1:{port}",
                  "--gcs", f"127.0.0.1:{listener.port}", "--speedup", str(SPEEDUP), "--status-interval", "0"],
                 sim_log)
     gcs_cmd = ["-m", "gcs", "run", "--config", str(mission), "--out", str(out), "--no-live",
                "--speedup", str(SPEEDUP)]
-    gcs = start(gcs_cmd, gcs_log)
+    gcs = start(spawn, gcs_cmd, gcs_log)
     procs, logs = [sim, gcs], [sim_log, gcs_log]
     try:
         # ---- 1. the mission flies: every vehicle covers
@@ -70,13 +79,14 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
             ev = read_events(events_path)
             return all(_phase_of(ev, v.system_id) == "cover" for v in cfg.vehicles)
 
-        wait_for("all three vehicles in COVER", all_cover, 60.0, listener, procs, logs)
-        wait_for("the journal", journal_path.exists, 10.0, listener, procs, logs)
+        wait_for("all three vehicles in COVER", all_cover, COVER_BY_S, listener, procs, logs)
+        covered_s = wait_for("the journal", journal_path.exists, None, listener, procs, logs)
 
         # ---- 2. SIGKILL: no shutdown, no landing, nothing flushed beyond what was written
         gcs.send_signal(signal.SIGKILL)
         gcs.wait(timeout=10)
-        killed_wall_s = time.monotonic()
+        listener.poll()
+        killed_s = max(covered_s, listener.vehicle_s())  # vehicle time at the kill
         before = read_events(events_path)
         journal = load_journal(journal_path, cfg)
         # The journal is as far as the log, or one tick behind it (killed between the two writes).
@@ -86,71 +96,67 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
 
         def holding(sid: int) -> bool:
             v = listener.vehicles.get(sid)
-            if v is None or not v.history or v.history[-1][0] < killed_wall_s:
+            if v is None or not v.history or v.history[-1][0] <= killed_s:
                 return False
             mode_ok = v.mode == "LOITER" if cfg.vehicle(sid).autopilot == "px4" else v.mode == "GUIDED"
             return mode_ok and v.armed and v.speed_m_s < HOLD_SPEED_M_S and v.altitude_m > 1.0
 
         for v in cfg.vehicles:
             wait_for(f"vehicle {v.system_id} holding", functools.partial(holding, v.system_id),
-                     DOWN_MISSION_S / SPEEDUP, listener, [sim], [sim_log])
+                     killed_s + DOWN_MISSION_S, listener, [sim], [sim_log])
         hold_after_s, speed_before_m_s = {}, {}
         for v in cfg.vehicles:  # when each came to a stop (vehicle s after the kill), from what speed
             hist = listener.vehicles[v.system_id].history
-            stopped = next(h[0] for h in hist if h[0] > killed_wall_s and h[3] < HOLD_SPEED_M_S
+            stopped = next(h[0] for h in hist if h[0] > killed_s and h[3] < HOLD_SPEED_M_S
                            and all(g[3] < HOLD_SPEED_M_S for g in hist if g[0] >= h[0]))
-            hold_after_s[v.system_id] = round((stopped - killed_wall_s) * SPEEDUP, 2)
-            speed_before_m_s[v.system_id] = round(max(h[3] for h in hist if 0 <= killed_wall_s - h[0] <= 2.0 / SPEEDUP), 3)
+            hold_after_s[v.system_id] = round(stopped - killed_s, 2)
+            speed_before_m_s[v.system_id] = round(max(h[3] for h in hist if 0 <= killed_s - h[0] <= 2.0), 3)
         # They stay put, in the air, until the service is back.
-        wait_for("the downtime", lambda: time.monotonic() - killed_wall_s >= DOWN_MISSION_S / SPEEDUP,
-                 DOWN_MISSION_S / SPEEDUP + 1.0, listener, [sim], [sim_log])
+        wait_for("the downtime", lambda: listener.vehicle_s() >= killed_s + DOWN_MISSION_S, None,
+                 listener, [sim], [sim_log])
         for v in cfg.vehicles:
             tail = [h for h in listener.vehicles[v.system_id].history
-                    if h[0] > killed_wall_s + hold_after_s[v.system_id] / SPEEDUP + 0.2]
+                    if h[0] > killed_s + hold_after_s[v.system_id] + 1.0]
             assert tail and all(armed and alt > 1.0 and speed < HOLD_SPEED_M_S for _, _, armed, speed, alt in tail), \
                 (v.system_id, tail[-5:])
         print(f"stopped after (vehicle s): {hold_after_s}; peak speed before the kill (m/s): {speed_before_m_s}")
 
         # ---- 3. restart with --resume: the vehicles are taken back
-        gcs = start([*gcs_cmd, "--resume"], gcs_log)
+        gcs = start(spawn, [*gcs_cmd, "--resume"], gcs_log)
         procs = [sim, gcs]
-        restart_wall_s = time.monotonic()
+        restart_s = listener.vehicle_s()
 
         def taken_back() -> bool:
             ev = read_events(events_path)[len(before):]
             return all(_phase_of(ev, v.system_id) == "cover" for v in cfg.vehicles) and all(
                 listener.vehicles[v.system_id].mode in ("GUIDED", "OFFBOARD") for v in cfg.vehicles)
 
-        took_back_s = wait_for("every vehicle back in COVER", taken_back, 30.0, listener, procs, logs)
-        held_s = (time.monotonic() - killed_wall_s) * SPEEDUP
-        print(f"held for {held_s:.1f} vehicle s; taken back {took_back_s * SPEEDUP:.1f} vehicle s after the restart")
+        took_back_s = wait_for("every vehicle back in COVER", taken_back, restart_s + 150.0, listener, procs, logs)
+        held_s = took_back_s - killed_s
+        print(f"held for {held_s:.1f} vehicle s; taken back {took_back_s - restart_s:.1f} vehicle s after the restart")
         # Setpoints flow again: PX4 stays in OFFBOARD (it would drop to hold within 1 s without them).
         px4 = [v.system_id for v in cfg.vehicles if v.autopilot == "px4"]
 
         def offboard_for(sid: int, span_s: float) -> bool:
-            hist = [h for h in listener.vehicles[sid].history if h[0] > restart_wall_s]
+            hist = [h for h in listener.vehicles[sid].history if h[0] > restart_s]
             run = [h for h in hist if h[1] == "OFFBOARD"]
             return bool(run) and all(h[1] == "OFFBOARD" for h in hist if h[0] >= run[0][0]) \
-                and (run[-1][0] - run[0][0]) * SPEEDUP >= span_s
+                and run[-1][0] - run[0][0] >= span_s
 
         for sid in px4:
-            wait_for(f"PX4 vehicle {sid} in OFFBOARD for 5 s", functools.partial(offboard_for, sid, 5.0), 20.0,
-                     listener, procs, logs)
+            wait_for(f"PX4 vehicle {sid} in OFFBOARD for 5 s", functools.partial(offboard_for, sid, 5.0),
+                     took_back_s + 100.0, listener, procs, logs)
 
-        # ---- 4. the mission goes on to its end (duration), nobody stranded
-        wait_for("the resumed mission to end", lambda: gcs.poll() is not None, 120.0, listener, [sim], [sim_log])
+        # ---- 4. the mission goes on to its end (duration, on the service's clock), nobody stranded
+        wait_for("the resumed mission to end", lambda: gcs.poll() is not None, None, listener, [sim], [sim_log])
         assert gcs.returncode == 0, gcs_log.read_text()[-3000:]
+        ended_s = listener.vehicle_s()
         wait_for("every vehicle disarmed", lambda: all(not listener.vehicles[v.system_id].armed for v in cfg.vehicles),
-                 10.0, listener, [sim], [sim_log])
+                 ended_s + 50.0, listener, [sim], [sim_log])
     finally:
         for proc in (gcs, sim):
             if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        for proc in (gcs, sim):
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+                proc.send_signal(signal.SIGINT)  # the spawn fixture waits for them (and kills a laggard)
         listener.close()
 
     events = read_events(events_path)
@@ -182,5 +188,5 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path) -> None:
     assert end["invariants"]["total"] == 0
     # The vehicles flew under the restarted service (home at the end of the mission).
     for v in cfg.vehicles:
-        assert max(h[3] for h in listener.vehicles[v.system_id].history if h[0] > restart_wall_s) > 0.3
+        assert max(h[3] for h in listener.vehicles[v.system_id].history if h[0] > restart_s) > 0.3
     assert math.isfinite(held_s)

@@ -4,6 +4,9 @@ MAVSDK cannot bind port 0 (`udpin://127.0.0.1:0` is CONNECTION_URL_INVALID), so 
 free port by binding port 0, reading it and closing the socket, then hands that port to MAVSDK
 (`udpin://127.0.0.1:PORT`) and to the simulator as the ground station address. The simulator's own
 sockets stay on port 0.
+
+On the real clock (``realtime``): MAVSDK runs its own threads and timers, which a virtual-time
+loop cannot hold back.
 """
 
 from __future__ import annotations
@@ -25,6 +28,8 @@ from vehicle_sim.runner import SimFleet
 
 T = TypeVar("T")
 SPEEDUP = 2.0  # MAVSDK streams offboard setpoints at 20 Hz real: 10 Hz vehicle time, above PX4's 2 Hz
+
+pytestmark = pytest.mark.realtime
 
 
 async def first(stream: AsyncIterator[T], condition: Callable[[T], bool], timeout_s: float = 15.0) -> T:

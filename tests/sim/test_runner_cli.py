@@ -1,4 +1,5 @@
-"""The `vehicle-sim` CLI: where vehicles listen, status lines, --duration, Ctrl-C, config errors."""
+"""The `vehicle-sim` CLI: where vehicles listen, status lines, --duration, Ctrl-C, config errors.
+The runs are on the real clock (``realtime``); --duration is vehicle time."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -19,6 +21,7 @@ REPO = Path(__file__).resolve().parents[2]
 FLEET_3 = str(REPO / "config" / "fleet-3.yaml")
 
 
+@pytest.mark.realtime
 def test_cli_prints_addresses_and_status_and_stops_after_duration(capsys: pytest.CaptureFixture[str]) -> None:
     gcs_port = free_udp_port()
     code = main(["--fleet", FLEET_3, "--gcs", f"127.0.0.1:{gcs_port}", "--speedup", "20", "--duration", "10",
@@ -34,6 +37,7 @@ def test_cli_prints_addresses_and_status_and_stops_after_duration(capsys: pytest
     assert out.rstrip().endswith("stopped")
 
 
+@pytest.mark.realtime
 def test_cli_shared_port(capsys: pytest.CaptureFixture[str]) -> None:
     shared = free_udp_port()
     assert main(["--fleet", FLEET_3, "--shared-port", str(shared), "--speedup", "20", "--duration", "2",
@@ -50,28 +54,24 @@ def test_cli_reports_the_bad_field_of_a_fleet_file(tmp_path: Path, capsys: pytes
     assert "vehicles[0].faults.loss_prob" in capsys.readouterr().err
 
 
-def test_ctrl_c_stops_cleanly() -> None:
+@pytest.mark.realtime
+def test_ctrl_c_stops_cleanly(spawn: Callable[..., subprocess.Popen[str]]) -> None:
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(
+    proc = spawn(
         [sys.executable, "-m", "vehicle_sim", "--fleet", FLEET_3, "--gcs", f"127.0.0.1:{free_udp_port()}",
          "--status-interval", "0.2"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=env)
-    try:
-        assert proc.stdout is not None
-        deadline = time.monotonic() + 20.0
-        lines = []
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            lines.append(line)
-            if "Ctrl-C to stop" in line or not line:
-                break
-        assert any("Ctrl-C to stop" in line for line in lines), lines
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30.0)  # generous: a loaded CI machine is slow to schedule it
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    assert proc.stdout is not None
+    deadline = time.monotonic() + 60.0
+    lines = []
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        lines.append(line)
+        if "Ctrl-C to stop" in line or not line:
+            break
+    assert any("Ctrl-C to stop" in line for line in lines), lines
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60.0)  # generous: a loaded CI machine is slow to schedule it
     assert proc.returncode == 0, err
     assert "Traceback" not in err
     assert out.rstrip().endswith("stopped")

@@ -43,6 +43,7 @@ def test_scaled_clock_rejects_bad_speedup(speedup: float) -> None:
         ScaledClock(speedup)
 
 
+@pytest.mark.realtime
 def test_scaled_clock_sleeps_in_real_time_divided_by_speedup() -> None:
     async def body() -> float:
         clock = ScaledClock(50.0)
