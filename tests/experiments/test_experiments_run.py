@@ -25,7 +25,8 @@ def test_summary_has_every_field_with_sane_values(reactive_run: PersistentResult
     assert s["dockings"] == s["dockings_ok"] == 4
     assert s["failsafe"] == 0 and s["launches"] == 4
     assert reactive_run.cfg.control.v_empty_v < s["min_air_voltage_v"] < reactive_run.cfg.control.v_s_v
-    assert s["wall_s"] > 0.0 and s["realtime_factor"] == pytest.approx(s["mission_s"] / s["wall_s"], rel=1e-3)
+    # realtime_factor is rounded to 0.01 (a loaded machine makes it small, and 0.01 large beside it)
+    assert s["wall_s"] > 0.0 and s["realtime_factor"] == pytest.approx(s["mission_s"] / s["wall_s"], rel=1e-3, abs=0.006)
     assert s["handovers"] == 1 and s["mean_handover_dip"] < s["mean_coverage"]
 
 
