@@ -16,8 +16,9 @@ import json
 import statistics
 import sys
 import timeit
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -57,8 +58,8 @@ def main() -> None:
         assert fast.decode_frames(frame) == slow.decode_frames(frame)
         f, s = [], []
         for _ in range(args.repeats):
-            f.append(_us(lambda: fast.decode_frames(frame), args.number))
-            s.append(_us(lambda: slow.decode_frames(frame), args.number))
+            f.append(_us(lambda frame=frame: fast.decode_frames(frame), args.number))
+            s.append(_us(lambda frame=frame: slow.decode_frames(frame), args.number))
         rows[f"decode {name}"] = {"fast_us": statistics.median(f), "pymavlink_us": statistics.median(s)}
     codec = MavlinkCodec()
     ref = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)

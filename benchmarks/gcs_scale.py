@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gcs.config.loader import parse_config  # noqa: E402
-from gcs.config.schema import MissionConfig
+from gcs.config.schema import MissionConfig  # noqa: E402
 from gcs.edge.clock import ScaledClock  # noqa: E402
 from gcs.edge.service import run_service  # noqa: E402
 from gcs.mission.types import Phase  # noqa: E402

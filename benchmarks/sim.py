@@ -6,7 +6,8 @@
    the pacing loop is busy <= 90% of the wall time, its mean lag is < 10% of a tick and vehicle
    time is less than a tick behind the clock at the end (an overloaded SimFleet runs slower than
    real time rather than bursting). The process's CPU share is printed too: on a machine shared with
-   other work, "busy" (wall time in the loop) exceeds "cpu" (time actually on the core). N is grown by doubling, then bisected. Fleets of up to 250 vehicles share
+   other work, "busy" (wall time in the loop) exceeds "cpu" (time actually on the core). N is grown by
+   doubling, then bisected. Fleets of up to 250 vehicles share
    the event loop (system ids are 1..254 per fleet). The process is pinned to one CPU.
 2. Virtual clock: 7 vehicles, same telemetry, lockstep at 0.1 s, no ground station in the loop.
    By default the full 4 simulated hours are run; a shorter --virtual-span-s is extrapolated
@@ -28,8 +29,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from vehicle_sim.params import VehicleParams  # noqa: E402
 from vehicle_sim.fleet import VehicleSetup  # noqa: E402
+from vehicle_sim.params import VehicleParams  # noqa: E402
 from vehicle_sim.runner import SimFleet, VirtualFleet  # noqa: E402
 
 TELEMETRY_HZ = 10.0

@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gcs.config.loader import load_config  # noqa: E402
-from gcs.config.schema import MissionConfig, SimVehicleConfig
+from gcs.config.schema import MissionConfig, SimVehicleConfig  # noqa: E402
 from gcs.lab.harness import VirtualMission  # noqa: E402
 from gcs.mission.types import GROUND_PHASES, Phase  # noqa: E402
 from gcs.station.ground_station import GroundStation  # noqa: E402

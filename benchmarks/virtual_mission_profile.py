@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import gcs.station.ground_station as gcs_core  # noqa: E402
 from gcs.config.loader import load_config  # noqa: E402
-from gcs.config.schema import MissionConfig
+from gcs.config.schema import MissionConfig  # noqa: E402
 from gcs.lab.harness import VirtualMission  # noqa: E402
 
 PARTS = ("vehicle_sim", "gcs.handle_bytes", "gcs.tick", "compute_step", "coverage_quality", "deliver")

@@ -18,8 +18,8 @@ import time
 from collections.abc import Sequence
 from typing import TextIO
 
-from vehicle_sim.fleet_config import FleetConfigError, load_fleet_config
 from vehicle_sim.fleet import setups_from_config
+from vehicle_sim.fleet_config import FleetConfigError, load_fleet_config
 from vehicle_sim.runner import SimFleet, parse_address
 from vehicle_sim.vehicle import SimVehicle
 

@@ -14,7 +14,8 @@ from __future__ import annotations
 import asyncio
 import math
 import time
-from typing import Callable, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 
 class Clock(Protocol):

@@ -13,7 +13,8 @@ parser, so both directions are real MAVLink frames.
 from __future__ import annotations
 
 from collections import defaultdict
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from vehicle_sim.mavframe import mavlink, new_parser
 from vehicle_sim.vehicle import SimVehicle
@@ -74,7 +75,7 @@ class VehicleDriver:
         self.now_s += self.dt_s
         return self._collect(self.vehicle.advance(self.now_s))
 
-    def run_until(self, t_s: float, each_step: Callable[["VehicleDriver"], None] | None = None) -> list[Any]:
+    def run_until(self, t_s: float, each_step: Callable[[VehicleDriver], None] | None = None) -> list[Any]:
         """Step to t_s (calling each_step before every step, e.g. to stream setpoints)."""
         out: list[Any] = []
         while self.now_s < t_s - 1e-9:
@@ -83,7 +84,7 @@ class VehicleDriver:
             out.extend(self.step())
         return out
 
-    def run_for(self, duration_s: float, each_step: Callable[["VehicleDriver"], None] | None = None) -> list[Any]:
+    def run_for(self, duration_s: float, each_step: Callable[[VehicleDriver], None] | None = None) -> list[Any]:
         return self.run_until(self.now_s + duration_s, each_step)
 
     def _collect(self, frames: list[bytes]) -> list[Any]:

@@ -37,9 +37,10 @@ equirectangular tangent plane of docs/DESIGN.md, the ground station's formula; n
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import yaml
 

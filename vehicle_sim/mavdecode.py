@@ -14,7 +14,8 @@ pymavlink's, with the same values. Frame layout, CRC and CRC_EXTRA are `mavwire`
 from __future__ import annotations
 
 import struct
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from mavwire import (
     CHECKSUM_LEN,
@@ -47,6 +48,10 @@ class FastMessage:
     """Base of the decoded message classes (one per message type, fields as slots)."""
 
     __slots__ = ("_src_system", "_src_component", "_seq", "_msgbuf")
+    _src_system: int
+    _src_component: int
+    _seq: int
+    _msgbuf: bytes
     _type: str = ""
     _msg_id: int = -1
 

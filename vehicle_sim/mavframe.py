@@ -12,7 +12,8 @@ pymavlink's message object packs the frame. The dialect is fixed here: pymavlink
 from __future__ import annotations
 
 import struct
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 

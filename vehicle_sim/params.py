@@ -9,8 +9,8 @@ boots landed there, LOCAL_POSITION_NED is relative to it and battery swaps happe
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 PERSONALITIES = ("arducopter", "px4")
 

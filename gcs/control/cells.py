@@ -18,7 +18,7 @@ The degenerate-input rules are described in ``gcs.control.partition``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -212,7 +212,7 @@ def _clip(
     return out, new_cnt.astype(np.intp), out_lab
 
 
-@lru_cache(maxsize=None)
+@cache
 def _pair_index(m: int) -> tuple[IntArray, IntArray]:
     """All index pairs p < q of range(m)."""
     p, q = np.triu_indices(m, k=1)

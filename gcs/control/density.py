@@ -17,7 +17,7 @@ Grid files are read by ``gcs.config.files.read_density_grid``; ``GridDensity`` t
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache
 from typing import Protocol
 
 import numpy as np
@@ -118,12 +118,13 @@ class GaussianMixtureDensity:
         self.mass_scales = 2.0 * math.pi * s * s * w  # integral of each bump over the plane
         self.total_bump_mass = float(self.mass_scales.sum())
         self.ones = np.ones(k)
-        for arr in (
+        frozen: tuple[NDArray[np.generic], ...] = (
             self.ones,
             self.centres_complex, self.inv_sigmas, self.sum_with_centres, self.sum_pairs,
             self.weight_sigmas, self.mass_scales,
-        ):
-            arr.setflags(write=False)
+        )
+        for frozen_arr in frozen:
+            frozen_arr.setflags(write=False)
 
     @property
     def length_scale_m(self) -> float:
@@ -207,21 +208,21 @@ class GridDensity:
         v = self.values
         top = v[r0, c0] * (1.0 - tc) + v[r0, c1] * tc
         bot = v[r1, c0] * (1.0 - tc) + v[r1, c1] * tc
-        return top * (1.0 - tr) + bot * tr
+        return np.asarray(top * (1.0 - tr) + bot * tr, dtype=np.float64)
 
     def __repr__(self) -> str:
         return f"GridDensity({self.origin_ned_m.tolist()}, {self.cell_m}, values{self.values.shape})"
 
 
 # --------------------------------------------------------------------------- quadrature rules
-@lru_cache(maxsize=None)
+@cache
 def gauss_legendre_01(n: int) -> tuple[FloatArray, FloatArray]:
     """n-point Gauss-Legendre nodes (n,) and weights (n,) on [0, 1] (weights sum to 1)."""
     x, w = np.polynomial.legendre.leggauss(n)
     return 0.5 * (x + 1.0), 0.5 * w
 
 
-@lru_cache(maxsize=None)
+@cache
 def triangle_rule(n: int, level: int) -> tuple[FloatArray, FloatArray]:
     """Composite rule on the reference triangle: barycentric coefficients (P, 3), weights (P,).
 
@@ -249,7 +250,7 @@ def triangle_rule(n: int, level: int) -> tuple[FloatArray, FloatArray]:
     return coef, w
 
 
-@lru_cache(maxsize=None)
+@cache
 def triangle_rule_t(n: int, level: int) -> tuple[FloatArray, FloatArray]:
     """``triangle_rule`` with the coefficients transposed and contiguous: (3, P), weights (P,)."""
     coef, w = triangle_rule(n, level)

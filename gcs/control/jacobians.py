@@ -44,7 +44,7 @@ class CentroidJacobians:
     def block(self, i: int, j: int) -> FloatArray:
         """(2, 2) dC_i/dx_j; zeros when i and j are not neighbours."""
         if i == j:
-            return self.diagonal[i].copy()
+            return np.array(self.diagonal[i], dtype=np.float64)
         hit = np.nonzero((self.pair_i == i) & (self.pair_j == j))[0]
         return self.off_diagonal[hit].sum(axis=0) if len(hit) else np.zeros((2, 2))
 

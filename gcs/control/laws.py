@@ -206,7 +206,7 @@ def coverage_velocities(
         denom = d2 + params.eps
         safe = np.where(denom > 0.0, denom, 1.0)
         p = np.where((denom > 0.0)[:, None], d / safe[:, None], 0.0)
-        return p * (num / (2.0 * gamma))[:, None]
+        return np.asarray(p * (num / (2.0 * gamma))[:, None], dtype=np.float64)
     total_d2 = float(np.sum(d * d))
     if total_d2 <= 0.0:
         return np.zeros_like(d)

@@ -127,7 +127,7 @@ class Partition:
 
     def cell(self, i: int) -> FloatArray:
         """(K_i, 2) corners of cell i, CCW (K_i = 0 for an empty cell)."""
-        return self.vertices_ned_m[i, : self.counts[i]].copy()
+        return np.array(self.vertices_ned_m[i, : self.counts[i]], dtype=np.float64)
 
     @property
     def cells(self) -> list[FloatArray]:

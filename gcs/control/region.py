@@ -98,21 +98,21 @@ class ConvexRegion:
         d = self.edges[:, 1] - self.edges[:, 0]
         n = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.linalg.norm(d, axis=1)[:, None]
         n.setflags(write=False)
-        return n
+        return np.asarray(n, dtype=np.float64)
 
     @cached_property
     def offsets_m(self) -> FloatArray:
         """(K,) float: Q = {p : normals @ p <= offsets_m}."""
         o = np.einsum("ij,ij->i", self.normals, self._vertices)
         o.setflags(write=False)
-        return o
+        return np.asarray(o, dtype=np.float64)
 
     def outward_normal(self, edge_index: int) -> FloatArray:
         """(2,) float: unit outward normal of edge ``edge_index``."""
         k = len(self._vertices)
         if not -k <= int(edge_index) < k:
             raise GeometryError(f"edge index {edge_index} out of range for {k} edges")
-        return self.normals[int(edge_index)].copy()
+        return np.array(self.normals[int(edge_index)], dtype=np.float64)
 
     @cached_property
     def _area_centroid(self) -> tuple[float, FloatArray]:
@@ -126,7 +126,7 @@ class ConvexRegion:
     @property
     def centroid_ned_m(self) -> FloatArray:
         """(2,) float: area centroid of Q."""
-        return self._area_centroid[1].copy()
+        return np.array(self._area_centroid[1], dtype=np.float64)
 
     @cached_property
     def diameter_m(self) -> float:
@@ -141,7 +141,7 @@ class ConvexRegion:
         Exact Euclidean distance inside Q; outside it is a lower bound of the true distance.
         """
         p = np.atleast_2d(np.asarray(points_ned_m, dtype=np.float64))
-        return (p @ self.normals.T - self.offsets_m).max(axis=1)
+        return np.asarray((p @ self.normals.T - self.offsets_m).max(axis=1), dtype=np.float64)
 
     def contains(self, p_ned_m: ArrayLike, tol_m: float = 1e-9) -> bool | NDArray[np.bool_]:
         """Whether a point (2,) or points (M, 2) lie in Q grown by ``tol_m`` (boundary included)."""
@@ -170,7 +170,7 @@ def _segment_distances(p: FloatArray, edges: FloatArray) -> FloatArray:
     a = edges[:, 0]
     d = edges[:, 1] - a
     t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
-    return np.linalg.norm(a + t[:, None] * d - p, axis=1)
+    return np.asarray(np.linalg.norm(a + t[:, None] * d - p, axis=1), dtype=np.float64)
 
 
 def _drop_redundant(v: FloatArray, scale: float) -> FloatArray:

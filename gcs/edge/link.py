@@ -93,12 +93,13 @@ class UdpEndpoint(Endpoint):
             transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self), local_addr=local)
         except OSError as exc:
             raise LinkError(f"connection {spec}: cannot open: {exc}") from exc
-        self.transport = transport  # type: ignore[assignment]
+        self.transport = transport
         return self
 
     @property
     def local_address(self) -> tuple[str, int]:
-        return self.transport.get_extra_info("sockname")[:2]
+        host, port = self.transport.get_extra_info("sockname")[:2]
+        return str(host), int(port)
 
     def _send(self, data: bytes, peer: Hashable) -> None:
         self.transport.sendto(data, peer)  # type: ignore[arg-type]
@@ -178,14 +179,15 @@ class StreamEndpoint(Endpoint):
     @property
     def local_address(self) -> tuple[str, int] | None:
         if self._server is not None and self._server.sockets:
-            return self._server.sockets[0].getsockname()[:2]
+            host, port = self._server.sockets[0].getsockname()[:2]
+            return str(host), int(port)
         return None
 
     def _send(self, data: bytes, peer: Hashable) -> None:
         if peer == "serial" and self._serial_fd is not None:
             os.write(self._serial_fd, data)
             return
-        protocol = self._connections.get(peer)  # type: ignore[arg-type]
+        protocol = self._connections.get(peer) if isinstance(peer, int) else None
         if protocol is not None and protocol.transport is not None:
             protocol.transport.write(data)
 

@@ -1,5 +1,6 @@
 """The live status view: one table row per vehicle (phase, mode, voltage, v_crit, alpha, the
-battery model disagreement ratio, cycles, link) under a header line with mission time, coverage quality, E_C, the link's drop counters and
+battery model disagreement ratio, cycles, link) under a header line with mission time, coverage
+quality, E_C, the link's drop counters and
 the invariant violations (``gcs.invariants``), and with signing the frames it rejected.
 
 ``render_status(station, now_s)`` builds a rich renderable from the station's state; the service

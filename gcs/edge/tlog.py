@@ -10,9 +10,10 @@ each one, so datagrams are split with the codec first.
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
-from typing import BinaryIO, Iterable
+from typing import BinaryIO
 
 from gcs.mavlink.codec import Frame, MavlinkCodec
 
@@ -81,7 +82,7 @@ class TlogWriter:
         if self._owns_file:
             self._file.close()
 
-    def __enter__(self) -> "TlogWriter":
+    def __enter__(self) -> TlogWriter:
         return self
 
     def __exit__(

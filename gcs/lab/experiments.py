@@ -286,7 +286,8 @@ def run_persistent(cfg: MissionConfig, *, duration_s: float | None = None, law: 
 
     ``duration_s``: end the mission after this many mission seconds (vehicles are then brought
     home); None keeps the config's end (cycles or duration). ``law`` overrides the control law,
-    ``predictive`` the hand-over (True: predictive, False: reactive, None: the config's). ``on_progress(station, now_s)`` is called
+    ``predictive`` the hand-over (True: predictive, False: reactive, None: the config's).
+    ``on_progress(station, now_s)`` is called
     about every ``progress_period_s`` mission seconds. ``out_dir``: the run folder for
     events.jsonl and metrics.jsonl (and telemetry.tlog with ``tlog``); None writes nothing.
     """

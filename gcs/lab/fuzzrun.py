@@ -70,7 +70,7 @@ async def fuzz_service(cfg: MissionConfig, fuzzer: MavlinkFuzzer, n: int, answer
     stop = asyncio.Event()
     ports: list[tuple[str, int]] = []
     task = asyncio.create_task(run_service(station, ScaledClock(1.0), stop=stop, install_signal_handlers=False,
-                                           on_endpoints=lambda eps: ports.append(eps[0].local_address)))
+                                           on_endpoints=lambda eps: ports.extend(a for a in [eps[0].local_address] if a)))
     fuzz, vehicle = udp_socket(), udp_socket()
     try:  # the sockets and the service are closed however this ends (no ResourceWarning later)
         if not await wait_until(lambda: bool(ports), 10.0):

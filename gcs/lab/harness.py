@@ -24,8 +24,8 @@ from gcs.common.geo import GeoOrigin, ned_m_to_latlon
 from gcs.config.schema import MissionConfig
 from gcs.station.ground_station import GroundStation, TlogSink
 from vehicle_sim.faults import PERFECT_LINK, Faults
-from vehicle_sim.params import BatteryParams, SigningParams, VehicleParams
 from vehicle_sim.fleet import FleetStepper, VehicleSetup
+from vehicle_sim.params import BatteryParams, SigningParams, VehicleParams
 
 DEFAULT_SIM_ORIGIN = GeoOrigin(47.3977, 8.5456, 0.0)
 """Where the simulated fleet lives when the mission has no geodetic origin (local frames)."""
@@ -120,8 +120,8 @@ class VirtualMission:
                 station.tick(now_s)
                 stats.ticks += 1
                 stop = on_tick(station, now_s) if on_tick is not None else None
-                for datagram, system_id in station.take_outbox():
-                    fleet.deliver(datagram, now_s, system_id)
+                for datagram, target in station.take_outbox():
+                    fleet.deliver(datagram, now_s, target)
                     stats.datagrams_up += 1
                 if stop or (stop_when_finished and station.finished):
                     break

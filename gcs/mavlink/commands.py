@@ -29,8 +29,8 @@ from __future__ import annotations
 import enum
 import logging
 from collections import Counter, deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -83,7 +83,7 @@ class CommandHandle:
     retries: int
     in_progress_timeout_s: float
     submitted_s: float
-    on_done: Callable[["CommandHandle"], None] | None = None
+    on_done: Callable[[CommandHandle], None] | None = None
     custom_mode: int | None = None
     """Set for the SET_MODE message path: the HEARTBEAT.custom_mode that confirms it."""
     base_mode: int = 1

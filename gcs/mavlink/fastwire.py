@@ -20,7 +20,8 @@ Frame layout, checksum and CRC_EXTRA are ``mavwire``'s.
 from __future__ import annotations
 
 import struct
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -65,7 +66,7 @@ def wire_layout_ok(msg_id: int, fmt: str, names: tuple[str, ...]) -> bool:
 
 def _unpacker(msg_id: int) -> Callable[[bytes, int], tuple[Any, ...]]:
     """payload(frame, payload_len) -> the wire tuple, zero padded like pymavlink's decode."""
-    st = mavlink2.mavlink_map[msg_id].unpacker
+    st: struct.Struct = mavlink2.mavlink_map[msg_id].unpacker
     size = st.size
     unpack_from = st.unpack_from
     unpack = st.unpack
@@ -169,7 +170,7 @@ FAST_DECODERS: dict[int, Callable[[bytes, int], Message]] = {
 def encode_frame(mav: Any, msg_type: Any, *wire_fields: Any) -> bytes:
     """The unsigned MAVLink 2 frame of ``msg_type`` (a pymavlink message class) from ``mav``'s
     ids and sequence number, fields in wire order; byte-identical to ``msg.pack(mav)``."""
-    full = msg_type.unpacker.pack(*wire_fields)
+    full: bytes = msg_type.unpacker.pack(*wire_fields)
     payload = full.rstrip(b"\x00") or full[:1]  # MAVLink 2 trims trailing zeros, keeps one byte
     msg_id = msg_type.id
     body = bytes((len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
-from typing import Union
 
 from gcs.mavlink.autopilots import AutopilotKind
 
@@ -194,10 +193,8 @@ class OtherMessage:
     msg_type: str
 
 
-Message = Union[
-    Heartbeat, BatteryStatus, SysStatus, GlobalPosition, LocalPosition, ExtendedSysState,
-    CommandAck, StatusText, HomePosition, AutopilotVersion, ParamValue, OtherMessage,
-]
+Message = (Heartbeat | BatteryStatus | SysStatus | GlobalPosition | LocalPosition | ExtendedSysState
+           | CommandAck | StatusText | HomePosition | AutopilotVersion | ParamValue | OtherMessage)
 
 
 def battery_pack_voltage_v(voltages_mv: list[int], voltages_ext_mv: list[int]) -> tuple[float | None, tuple[float, ...], bool]:

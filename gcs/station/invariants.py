@@ -27,9 +27,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mavwire import HEADER_LEN_V1, HEADER_LEN_V2, MIN_FRAME_LEN_V1, STX_V1, STX_V2, TARGET_SYSTEM_OFFSET
-
 from gcs.common import fastpaths
+from mavwire import HEADER_LEN_V1, HEADER_LEN_V2, MIN_FRAME_LEN_V1, STX_V1, STX_V2, TARGET_SYSTEM_OFFSET
 
 INVARIANTS = ("air_voltage", "setpoint_speed", "foreign_target", "setpoint_gap")
 SPEED_TOLERANCE_M_S = 1e-6
@@ -175,6 +174,7 @@ class InvariantMonitor:
         out: list[Violation] = []
         index, limits = self._index, self._limits_m_s
         streamed: list[int] = []
+        vel: tuple[float, ...] | None
         fast = fastpaths.ENABLED  # off: every datagram through decode_outgoing
         for data, routed_to in datagrams:
             # Fast path (the bulk: MAVLink 2 setpoints, whole payload): no parsing beyond the header.

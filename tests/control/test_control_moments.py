@@ -56,7 +56,7 @@ def quad_polygon(p: np.ndarray, density: GaussianMixtureDensity) -> tuple[float,
         p0, p1, p2 = p[0], p[k], p[k + 1]
         jac = abs((p1 - p0)[0] * (p2 - p0)[1] - (p1 - p0)[1] * (p2 - p0)[0])
 
-        def at(u: float, v: float) -> np.ndarray:
+        def at(u: float, v: float, p0: np.ndarray = p0, p1: np.ndarray = p1, p2: np.ndarray = p2) -> np.ndarray:
             return p0 + u * (p1 - p0) + v * (p2 - p0)
 
         for comp in (None, 0, 1):
@@ -109,13 +109,13 @@ def test_gaussian_segment_moments_match_quadrature_and_each_other() -> None:
         def q(t: float, e: int = e) -> np.ndarray:
             return a[e] + t * (b[e] - a[e])
 
-        def rho(t: float) -> float:
+        def rho(t: float, length: float = length) -> float:
             return float(floored.evaluate(q(t)[None])[0]) * length
 
         ref0 = integrate.quad(rho, 0, 1, epsabs=1e-14)[0]
-        ref1 = [integrate.quad(lambda t: rho(t) * q(t)[i], 0, 1, epsabs=1e-14)[0] for i in range(2)]
+        ref1 = [integrate.quad(lambda t, i=i: rho(t) * q(t)[i], 0, 1, epsabs=1e-14)[0] for i in range(2)]
         ref2 = [
-            [integrate.quad(lambda t: rho(t) * q(t)[i] * q(t)[j], 0, 1, epsabs=1e-14)[0] for j in range(2)]
+            [integrate.quad(lambda t, i=i, j=j: rho(t) * q(t)[i] * q(t)[j], 0, 1, epsabs=1e-14)[0] for j in range(2)]
             for i in range(2)
         ]
         assert m0[e] == pytest.approx(ref0, rel=1e-12, abs=1e-14)

@@ -59,7 +59,8 @@ async def _fly(cfg: MissionConfig, out: Path, timeout_s: float) -> tuple[GroundS
 
 def test_full_cycle_over_udp_both_personalities(demo_cfg: MissionConfig, tmp_path: Path) -> None:
     # Short packs so that a whole cycle and a redeploy fit in ~150 s of mission time.
-    sim = dataclasses.replace(demo_cfg.sim, vehicles={1: SimVehicleConfig(0.12), 2: SimVehicleConfig(0.14), 3: SimVehicleConfig(0.3)})
+    sim = dataclasses.replace(demo_cfg.sim, vehicles={1: SimVehicleConfig(0.12), 2: SimVehicleConfig(0.14),
+                                                      3: SimVehicleConfig(0.3)})
     # v_s 11.3 V: packs this small drain the hover model ~8x faster; returning at 11.0 V would leave
     # too little for t_E + t_B + landing and the ground (gcs.battery_health) would call the fail-safe.
     cfg = dataclasses.replace(demo_cfg, sim=sim, mission=dataclasses.replace(demo_cfg.mission, duration_s=None, cycles=3),

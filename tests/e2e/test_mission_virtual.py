@@ -16,7 +16,8 @@ from gcs.station.ground_station import GroundStation
 from vehicle_sim.faults import Faults
 
 
-def _run(cfg: MissionConfig, duration_s: float, **kwargs: Any) -> tuple[VirtualMission, list[dict[str, Any]], list[dict[str, Any]]]:
+def _run(cfg: MissionConfig, duration_s: float,
+         **kwargs: Any) -> tuple[VirtualMission, list[dict[str, Any]], list[dict[str, Any]]]:
     vm = VirtualMission(cfg, **kwargs)
     events: list[dict[str, Any]] = []
     metrics: list[dict[str, Any]] = []

@@ -7,16 +7,16 @@ and every frame ``SimVehicle.advance`` returns goes through the codec.
 from __future__ import annotations
 
 import random
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import pytest
 
 from gcs.common.geo import GeoOrigin
 from gcs.mavlink.autopilots import MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_NAV_TAKEOFF, AutopilotKind
-from gcs.mavlink.profiles import ARDUCOPTER_PROFILE, profile_for
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandTracker
+from gcs.mavlink.profiles import ARDUCOPTER_PROFILE, profile_for
 from gcs.mavlink.streams import StreamManager, StreamMethod
 from gcs.station.fleet import Fleet, FleetSnapshot
 from vehicle_sim.faults import PERFECT_LINK, Direction, Faults, FaultyChannel

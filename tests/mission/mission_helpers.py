@@ -12,7 +12,6 @@ import yaml
 
 from gcs.config.loader import parse_config
 from gcs.config.schema import MissionConfig
-from gcs.mission.types import LaunchProgram
 from gcs.mission.planner import (
     Action,
     ActionResult,
@@ -24,6 +23,7 @@ from gcs.mission.planner import (
     SetMode,
     Takeoff,
 )
+from gcs.mission.types import LaunchProgram
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 

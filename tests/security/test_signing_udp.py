@@ -35,8 +35,8 @@ from gcs.mavlink.signing import (
 from gcs.mission.types import Phase
 from gcs.station.ground_station import GroundStation
 from vehicle_sim.__main__ import status_line
-from vehicle_sim.params import SigningParams, VehicleParams
 from vehicle_sim.fleet import VehicleSetup
+from vehicle_sim.params import SigningParams, VehicleParams
 from vehicle_sim.runner import SimFleet
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"

@@ -19,8 +19,8 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from vehicle_sim.fleet_config import parse_fleet_config
 from vehicle_sim.fleet import VehicleSetup, setups_from_config
+from vehicle_sim.fleet_config import parse_fleet_config
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190

@@ -10,8 +10,8 @@ from typing import Any
 
 import pytest
 
-from vehicle_sim.physics import battery as bat
 from vehicle_sim.params import BatteryParams
+from vehicle_sim.physics import battery as bat
 
 CSV_PATH = Path(__file__).resolve().parents[2] / "gcs" / "data" / "lipo3s-hover-discharge.csv"
 

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
+from vehicle_sim.params import DynamicsParams
 from vehicle_sim.physics import dynamics as dyn
 from vehicle_sim.physics.dynamics import Command, CommandKind, DynState
-from vehicle_sim.params import DynamicsParams
 
 P = DynamicsParams(max_accel_m_s2=100.0)   # effectively unsaturated unless a test says otherwise
 AIR = DynState(pos_ned_m=(0.0, 0.0, -5.0), on_ground=False)

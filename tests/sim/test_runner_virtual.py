@@ -74,7 +74,8 @@ def _digest(seed: int, faults: list[dict] | None = None, duration_s: float = 30.
     return digest.hexdigest(), gcs
 
 
-NOISY: list[dict[str, Any]] = [{"loss_prob": 0.05, "delay_s": 0.05, "jitter_s": 0.05, "duplicate_prob": 0.05, "reorder_prob": 0.05},
+NOISY: list[dict[str, Any]] = [{"loss_prob": 0.05, "delay_s": 0.05, "jitter_s": 0.05, "duplicate_prob": 0.05,
+          "reorder_prob": 0.05},
          {}, {"blackout_windows_s": [[10.0, 12.0]]}]
 
 
