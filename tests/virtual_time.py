@@ -3,14 +3,18 @@
 ``run_in_virtual_time(main())`` runs a coroutine on an event loop whose clock, ``loop.time()``,
 starts at 0 and jumps to the next timer whenever the loop has nothing else to do: no callback ready
 and no socket readable. Real I/O still happens; a datagram sent to 127.0.0.1 is in the receiving
-socket's queue before ``sendto`` returns, so nothing is in flight when the clock jumps. A ground
+socket's queue before ``sendto`` returns (Linux delivers loopback traffic within the sender's system
+call; tests/test_virtual_time.py checks it), so nothing is in flight when the clock jumps. A ground
 station and a simulated fleet on this loop, each paced by a clock that reads ``loop.time()``
 (``loop_clocks``), fly as fast as the CPU allows, and what they do depends on mission time only,
-never on how loaded the machine is. ``asyncio.sleep``, ``wait_for`` timeouts and ``call_later`` run
+never on how loaded the machine is (the full cycle of tests/e2e/test_mission_udp.py writes the same
+events and metrics bytes on an idle machine and beside three busy loops). ``asyncio.sleep``, ``wait_for`` timeouts and ``call_later`` run
 in the same time, so a test's deadlines are in mission seconds (pytest-timeout bounds the wall).
 
-For code that runs in the loop's thread only: a thread or a child process does not hold the clock
-back (MAVSDK, ``gcs``/``vehicle-sim`` subprocesses stay on the real clock, marked ``realtime``).
+For code that runs in the loop's thread only: a thread, a child process or a pty (whose bytes the
+kernel passes on later) does not hold the clock back (MAVSDK, the ``gcs``/``vehicle-sim``
+subprocesses stay on the real clock, marked ``realtime``). Computing takes no virtual time: while
+a task keeps the loop busy (a flood that never sleeps), the clock stands still.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ from e2e_helpers import CONFIG_DIR
 
 SPEEDUP = 2.0  # the child needs ~0.08 CPU s per mission s: 2x keeps up on a loaded machine
 MISSION_DEADLINE_S = 300.0
-"""Mission seconds by which two vehicles must cover (about 40 when the CPU keeps up)."""
+"""Mission seconds by which two vehicles must cover (about 25 when the CPU keeps up)."""
 WALL_LIMIT_S = 240.0
 
 pytestmark = pytest.mark.realtime
@@ -46,6 +46,7 @@ def _config(tmp_path: Path) -> Path:
     doc = yaml.safe_load((CONFIG_DIR / "demo-3.yaml").read_text())
     doc["battery_model"] = str(CONFIG_DIR / doc["battery_model"])
     doc["link"]["heartbeat_timeout_s"] = 10.0
+    doc["mission"]["launch_interval_s"] = 2.0  # both in the air sooner: a shorter wait at 2x
     path = tmp_path / "mission.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
