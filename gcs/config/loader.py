@@ -32,6 +32,7 @@ from gcs.config.schema import (
     AUTOPILOTS,
     DENSITY_KINDS,
     HANDOVER_MODES,
+    OVERRIDE_MODES,
     SHUTDOWN_MODES,
     ControlConfig,
     DensityConfig,
@@ -218,7 +219,13 @@ def _parse_link(sec: cc.Section, base: Path) -> LinkConfig:
         telemetry_rate_hz=_f(sec.number("telemetry_rate_hz", d.telemetry_rate_hz, gt=0.0)),
         command_timeout_s=_f(sec.number("command_timeout_s", d.command_timeout_s, gt=0.0)),
         command_retries=_i(sec.integer("command_retries", d.command_retries, ge=0)),
-        allow_roaming=_flag(sec, "allow_roaming", d.allow_roaming))
+        allow_roaming=_flag(sec, "allow_roaming", d.allow_roaming),
+        position_stale_s=_opt_f(sec.number("position_stale_s", None, ge=0.3, optional=True)),
+        voltage_stale_s=_f(sec.number("voltage_stale_s", d.voltage_stale_s, gt=0.0)))
+
+
+def _opt_f(value: float | None) -> float | None:
+    return None if value is None else _f(value)
 
 
 def _flag(sec: cc.Section, key: str, default: bool) -> bool:
@@ -407,7 +414,8 @@ def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig, lin
         action_backoff_s=_f(sec.number("action_backoff_s", d.action_backoff_s, ge=0.0)),
         action_timeout_s=_action_timeout_s(sec, d.action_timeout_s, link),
         shutdown=str(sec.string("shutdown", d.shutdown, choices=SHUTDOWN_MODES)),
-        handover=str(sec.string("handover", d.handover, choices=HANDOVER_MODES)))
+        handover=str(sec.string("handover", d.handover, choices=HANDOVER_MODES)),
+        on_override=str(sec.string("on_override", d.on_override, choices=OVERRIDE_MODES)))
 
 
 def _action_timeout_s(sec: cc.Section, default: float, link: LinkConfig) -> float:

@@ -27,6 +27,7 @@ AUTOPILOTS = tuple(k.value for k in AutopilotKind if k is not AutopilotKind.UNKN
 DENSITY_KINDS = ("uniform", "gaussian", "grid")
 SHUTDOWN_MODES = ("return", "land")
 HANDOVER_MODES = ("reactive", "predictive")
+OVERRIDE_MODES = ("release", "reassert")
 Point = tuple[float, float]
 
 
@@ -41,7 +42,11 @@ class MissionSettings:
     Commands are resent by the link only (``link.command_retries``); ``action_backoff_s`` is how
     long the mission waits before it sends a new land to a vehicle in the air whose landing
     failed; ``action_timeout_s`` bounds every wait (climb, touchdown, disarm) and every action
-    without a result."""
+    without a result.
+
+    ``on_override``: what the station does when a vehicle it flies shows a flight mode it did not
+    command (an RC switch, another GCS, the autopilot's own failsafe): 'release' it (it leaves the
+    partition and is not commanded again until it is back at its base) or 'reassert' its mode."""
     duration_s: float | None
     cycles: int | None
     field_count: int
@@ -54,6 +59,7 @@ class MissionSettings:
     action_timeout_s: float = 30.0
     shutdown: str = "return"
     handover: str = "reactive"
+    on_override: str = "release"
 
 
 @dataclass(frozen=True)
@@ -136,6 +142,17 @@ class LinkConfig:
     before, so that a 30 % lossy link still gets each command through)."""
     signing: SigningConfig | None = None
     allow_roaming: bool = False
+    position_stale_s: float | None = None
+    """A position older than this (s) is stale: the vehicle is held and leaves the partition
+    (None: 3 telemetry periods, at least 0.3 s; see :meth:`position_stale_bound_s`)."""
+    voltage_stale_s: float = 5.0
+    """A voltage older than this (s) counts as v_crit (the fail-safe switch triggers)."""
+
+    def position_stale_bound_s(self) -> float:
+        """``position_stale_s``, or its default: 3 telemetry periods, at least 0.3 s."""
+        if self.position_stale_s is not None:
+            return self.position_stale_s
+        return max(0.3, 3.0 / self.telemetry_rate_hz)
 
 
 @dataclass(frozen=True)

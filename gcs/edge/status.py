@@ -1,6 +1,7 @@
 """The live status view: one table row per vehicle (phase, mode, voltage, v_crit, alpha, the
 battery model disagreement ratio, cycles, link) under a header line with mission time, coverage quality, E_C, the link's drop counters and
-the invariant violations (``gcs.invariants``), and with signing the frames it rejected.
+the invariant violations (``gcs.invariants``), and with signing the frames it rejected. A RELEASED
+vehicle (someone else flies it) shows why: override, disarmed_in_air, landed_away, crashed.
 
 ``render_status(station, now_s)`` builds a rich renderable from the station's state; the service
 shows it in a ``rich.live.Live`` on a terminal and prints a one-line summary otherwise.
@@ -19,7 +20,7 @@ from gcs.station.ground_station import GroundStation
 
 _PHASE_STYLE = {"cover": "green", "failsafe": "bold red", "exit": "yellow", "land": "yellow",
                 "swap": "cyan", "standby": "blue", "lost": "bold magenta", "faulted": "bold red",
-                "launch": "white", "transit_in": "white", "done": "dim"}
+                "launch": "white", "transit_in": "white", "done": "dim", "released": "bold yellow"}
 
 
 def _fmt(value: Any, spec: str) -> str:
@@ -34,7 +35,8 @@ def summary_line(station: GroundStation, now_s: float) -> str:
     signing = "" if station.signing is None else f"  signing_rejected={station.counters['signing_rejected']}"
     return (f"t={now_s:8.1f}s  coverage={_fmt(m.get('coverage'), '.3f')}  E_C={_fmt(m.get('e_c'), '.3g')}  "
             f"dockings={counters['dockings_succeeded']}/{counters['dockings_attempted']}  "
-            f"failsafe={counters['failsafe_activations']}  dropped={drops}  "
+            f"failsafe={counters['failsafe_activations']}  released={counters['released']}  "
+            f"overrides={counters['overrides']}  dropped={drops}  "
             f"violations={station.invariants.total}{signing}")
 
 
@@ -56,6 +58,8 @@ def render_status(station: GroundStation, now_s: float) -> Group:
         phase = row["phase"] + (f" ({row['resume_phase']})" if row.get("resume_phase") else "")
         if row.get("returning"):
             phase += " returning"
+        if row.get("release_reason"):
+            phase += f" ({row['release_reason']})"
         table.add_row(
             str(row["system_id"]), Text(phase, style=_PHASE_STYLE.get(row["phase"], "")), row["mode"],
             "yes" if row["armed"] else "no", _fmt(row["voltage_v"], ".3f"), _fmt(row["v_crit_v"], ".3f"),

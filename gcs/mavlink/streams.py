@@ -9,7 +9,12 @@ Telemetry must be requested (SPEC §7). For each vehicle, once its autopilot hea
    request is repeated while a stream stays missing);
 3. everything is requested again after a reboot (``time_boot_ms`` going backwards) or after the
    heartbeat was lost and came back, and a single message is re-requested when it does not arrive
-   within ``stale_periods`` of its period.
+   within ``stale_periods`` of its period;
+4. each requested message's received rate is measured over ``rate_window_s`` of mission time
+   (at least ``RATE_WINDOW_PERIODS`` of its period); one below ``low_rate_fraction`` of its
+   requested rate (another GCS's REQUEST_DATA_STREAM clobbered it, a reboot) is requested again,
+   at most once a window (counter ``rate_rerequests``, event ``stream_rate_low`` from
+   :meth:`StreamManager.take_events`).
 
 REQUEST_DATA_STREAM bytes go to this manager's own outbox; commands to the tracker's.
 """
@@ -18,9 +23,9 @@ from __future__ import annotations
 
 import enum
 import functools
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Any, Mapping
 
 from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL
 from gcs.mavlink.codec import MavlinkCodec, set_message_interval_params
@@ -58,6 +63,9 @@ DATA_STREAM_OF_MESSAGE: Mapping[int, int] = {
 }
 """Legacy stream group (MAV_DATA_STREAM) carrying each message, as ArduPilot groups them."""
 
+RATE_WINDOW_PERIODS = 5.0
+"""The rate of a message is measured over at least this many of its periods."""
+
 REBOOT_TOLERANCE_MS = 1000
 """time_boot_ms may step back this much (reordered datagrams) without counting as a reboot."""
 
@@ -89,6 +97,10 @@ class VehicleStreams:
     fallback_reason: str = ""
     requests: int = 0
     reboots: int = 0
+    arrivals: dict[int, deque[float]] = field(default_factory=dict)
+    """Per message id, receive times (mission s) within its rate window."""
+    rate_checked_s: dict[int, float] = field(default_factory=dict)
+    """Per message id, since when its rate may be judged (a request, or a re-request)."""
 
 
 class StreamManager:
@@ -100,6 +112,7 @@ class StreamManager:
         data_streams: Mapping[int, int] = DATA_STREAM_OF_MESSAGE,
         heartbeat_timeout_s: float = 3.0, command_timeout_s: float = 1.0, command_retries: int = 2,
         stale_periods: float = 5.0, min_stale_s: float = 2.0, rerequest_interval_s: float = 5.0,
+        rate_window_s: float = 3.0, low_rate_fraction: float = 0.5,
     ) -> None:
         self._codec = codec
         self._tracker = tracker
@@ -111,7 +124,10 @@ class StreamManager:
         self.stale_periods = stale_periods
         self.min_stale_s = min_stale_s
         self.rerequest_interval_s = rerequest_interval_s
+        self.rate_window_s = rate_window_s
+        self.low_rate_fraction = low_rate_fraction
         self.vehicles: dict[int, VehicleStreams] = {}
+        self._events: list[dict[str, Any]] = []
         self.counters: Counter[str] = Counter()
         self._outbox: list[tuple[int, bytes]] = []
 
@@ -138,7 +154,13 @@ class StreamManager:
                 vehicle.reboots += 1
                 self._restart(vehicle, "reboot", now_s)
             vehicle.last_time_boot_ms = boot_ms
-        vehicle.last_arrival_s[message_id(message)] = now_s
+        msg_id = message_id(message)
+        vehicle.last_arrival_s[msg_id] = now_s
+        if msg_id in self.rates_hz:
+            window = vehicle.arrivals.get(msg_id)
+            if window is None:
+                window = vehicle.arrivals[msg_id] = deque()
+            window.append(now_s)
 
     def poll(self, now_s: float) -> None:
         """Send the requests due now (call at the control or watchdog rate)."""
@@ -154,6 +176,55 @@ class StreamManager:
             if stale:
                 self.counters["stale_rerequests"] += len(stale)
                 self._request(vehicle, stale, now_s)
+            slow = self._slow(vehicle, now_s)
+            if slow:
+                self._request(vehicle, slow, now_s)
+
+    def take_events(self) -> list[dict[str, Any]]:
+        """``stream_rate_low`` records since the last call (t_s, system_id, msg_id, measured_hz,
+        requested_hz)."""
+        out, self._events = self._events, []
+        return out
+
+    def window_s(self, msg_id: int) -> float:
+        """The span (s) over which a message's received rate is measured."""
+        return max(self.rate_window_s, RATE_WINDOW_PERIODS / self.rates_hz[msg_id])
+
+    def measured_rate_hz(self, system_id: int, msg_id: int, now_s: float) -> float:
+        """Arrivals of ``msg_id`` from the vehicle within its window before ``now_s``, per second."""
+        window_s = self.window_s(msg_id)
+        times = self.vehicles[system_id].arrivals.get(msg_id, ())
+        return sum(1 for t in times if now_s - t < window_s) / window_s
+
+    def _slow(self, vehicle: VehicleStreams, now_s: float) -> list[int]:
+        """The messages arriving (not missing: :meth:`_stale` handles those) at under
+        ``low_rate_fraction`` of their rate over a whole window since they were last requested."""
+        out: list[int] = []
+        for msg_id, rate_hz in self.rates_hz.items():
+            times = vehicle.arrivals.get(msg_id)
+            if not times:
+                continue
+            window_s = self.window_s(msg_id)
+            while times and now_s - times[0] >= window_s:
+                times.popleft()
+            requested = vehicle.requested_s.get(msg_id)
+            if requested is None:
+                continue
+            since = max(requested, vehicle.rate_checked_s.get(msg_id, requested))
+            if now_s - since < window_s or not times:
+                continue
+            handle = vehicle.handles.get(msg_id)
+            if handle is not None and not handle.done:
+                continue
+            measured_hz = len(times) / window_s
+            if measured_hz >= self.low_rate_fraction * rate_hz:
+                continue
+            vehicle.rate_checked_s[msg_id] = now_s
+            self.counters["rate_rerequests"] += 1
+            self._events.append({"t_s": now_s, "event": "stream_rate_low", "system_id": vehicle.system_id,
+                                 "msg_id": msg_id, "measured_hz": measured_hz, "requested_hz": rate_hz})
+            out.append(msg_id)
+        return out
 
     def take_outbox(self) -> list[tuple[int, bytes]]:
         """Pending ``(system_id, REQUEST_DATA_STREAM datagram)`` pairs; empties the outbox."""
@@ -178,6 +249,8 @@ class StreamManager:
         self._cancel_all(vehicle, now_s)
         vehicle.requested_s.clear()
         vehicle.last_arrival_s.clear()
+        vehicle.arrivals.clear()
+        vehicle.rate_checked_s.clear()
         vehicle.method, vehicle.fallback_reason = StreamMethod.MESSAGE_INTERVAL, ""  # firmware may have changed
         vehicle.needs_request = True
 

@@ -65,7 +65,7 @@ ENTRY_OVERHEAD_S = 5.0
 ESTIMATED_CLIMB_M_S = 0.5
 """Launch-to-entry estimate before any is measured: commands + climb + the x_B -> x_E leg."""
 _COUNTERS = ("launches", "dockings_attempted", "dockings_succeeded", "failsafe_activations",
-             "swaps")
+             "swaps", "overrides", "released")
 
 
 class MissionPlanner:
@@ -101,6 +101,8 @@ class MissionPlanner:
         self.finished = False
         self.launches = self.dockings_attempted = self.dockings_succeeded = 0
         self.failsafe_activations = self.swaps = 0
+        self.overrides = self.released = 0
+        """Operator overrides seen (released or re-asserted); vehicles RELEASED (any reason)."""
         self._next_id = 1
         self._events: list[MissionEvent] = []
 
@@ -209,7 +211,9 @@ class MissionPlanner:
                  "resume_phase": None if vm.resume_phase is None else vm.resume_phase.value,
                  "returning": vm.returning, "cycles_done": vm.cycles_done, "reason": vm.reason,
                  "alive": vm.obs.alive, "voltage_v": vm.obs.voltage_v, "v_crit_v": vm.obs.v_crit_v,
-                 "alpha": vm.obs.alpha} for vm in self.vehicles]
+                 "alpha": vm.obs.alpha,
+                 "release_reason": vm.release_reason if vm.phase == Phase.RELEASED else ""}
+                for vm in self.vehicles]
 
     def counters(self) -> dict[str, int]:
         """Mission totals: launches, dockings attempted/succeeded, fail-safe activations, swaps."""
@@ -329,10 +333,12 @@ class MissionPlanner:
 
     def _check_end(self, now_s: float) -> None:
         phases = [self._effective(vm) for vm in self.vehicles]
-        if self.started and not self.ending and all(p in (Phase.DONE, Phase.FAULTED)
+        if self.started and not self.ending and all(p in (Phase.DONE, Phase.FAULTED, Phase.RELEASED)
                                                     for p in phases):
             self._begin_end(now_s, "cycles", "return")
-        if self.ending and not self.finished and all(p in GROUND_PHASES for p in phases):
+        # a RELEASED vehicle is someone else's: the mission never waits for it
+        if self.ending and not self.finished and all(p in GROUND_PHASES or p == Phase.RELEASED
+                                                     for p in phases):
             self.finished = True
             self.event(now_s, "mission_end", None, {"reason": self.end_reason,
                                                     **self.counters()})
@@ -367,7 +373,7 @@ class MissionPlanner:
         plan._next_id = data["next_action_id"]
         plan.entry_s = {int(k): float(v) for k, v in data.get("entry_s", {}).items()}
         for name in _COUNTERS:
-            setattr(plan, name, data["counters"][name])
+            setattr(plan, name, data["counters"].get(name, 0))
         plan.vehicles = [VehicleMission.from_dict(v, plan.launch[v.system_id], d) for v, d in
                          zip(cfg.vehicles, data["vehicles"])]
         plan._by_id = {vm.system_id: vm for vm in plan.vehicles}

@@ -31,12 +31,16 @@ class Phase(str, Enum):
     DONE = "done"              # flew its last cycle (or landed away from base): stays docked
     FAULTED = "faulted"        # actions failed on the ground, or an inconsistent state
     LOST = "lost"              # link down: overlays the phase it was in (``resume_phase``)
+    RELEASED = "released"      # someone else flies it (override, disarmed in the air, landed away,
+    #                            crashed): never commanded until seen disarmed and landed at base
 
 
 FIELD_PHASES = frozenset({Phase.LAUNCH, Phase.TRANSIT_IN, Phase.COVER, Phase.FAILSAFE})
 """Phases that hold one of the ``field_count`` slots."""
 FLYING_PHASES = frozenset({Phase.TRANSIT_IN, Phase.COVER, Phase.FAILSAFE, Phase.EXIT})
 GROUND_PHASES = frozenset({Phase.STANDBY, Phase.SWAP, Phase.DONE, Phase.FAULTED})
+RELEASE_REASONS = ("override", "disarmed_in_air", "landed_away", "crashed", "failsafe_readback")
+"""Why a vehicle is RELEASED (``VehicleMission.release_reason``)."""
 
 
 ACTION_TYPES: dict[str, type] = {"arm": Arm, "disarm": Disarm, "set_mode": SetMode,
@@ -65,7 +69,10 @@ class Observation:
     """What the service knows of one vehicle at ``now_s`` (None = unknown).
 
     ``switched_to_docking`` and ``v_crit_v`` come from the latest control step; ``alpha`` too
-    (if None the machine computes alpha from the voltage).
+    (if None the machine computes alpha from the voltage). ``landed`` is None while the vehicle
+    reported no landed state (the machine then decides from ``altitude_m``). ``guided``: the
+    HEARTBEAT's flight mode is the station's own (its autopilot's guided mode), ``mode_name`` that
+    mode, ``mode_rx_s`` when that HEARTBEAT arrived (mission time).
     """
     system_id: int
     alive: bool
@@ -77,6 +84,9 @@ class Observation:
     v_crit_v: float | None = None
     alpha: float | None = None
     switched_to_docking: bool = False
+    guided: bool | None = None
+    mode_name: str = ""
+    mode_rx_s: float | None = None
 
 
 LAUNCH_STEPS = ("mode", "arm", "takeoff", "climb")

@@ -11,6 +11,14 @@ and so is a wait that timed out. The machine decides what it means: a launch is 
 vehicle lands if it is in the air, else it is faulted), a flying vehicle whose mode cannot be
 re-asserted lands, and a vehicle in the air whose landing failed is never abandoned: it is sent a
 new land ``mission.action_backoff_s`` later, as often as it takes.
+
+Supervision (what the vehicle reports, not what the plan believes): a vehicle found disarmed in a
+flying phase, landed away from its base or crashed, or flown in a mode the station did not
+command (after its own mode step succeeded, past ``OVERRIDE_GRACE_S``; never during LAND) is
+RELEASED at once (its slot freed, never commanded again) until it is seen disarmed and on the
+ground within the swap radius of its base, then SWAP. With ``mission.on_override: reassert`` an
+override re-sends the mode instead. A vehicle disarmed during its launch after it was seen armed
+(an auto-disarm) goes back to the arm step, at most ``MAX_REARMS`` times a launch.
 """
 
 from __future__ import annotations
@@ -39,6 +47,11 @@ if TYPE_CHECKING:
 
 LAND_STEPS = ("land", "touchdown", "disarm", "disarmed")
 WAIT_STEPS = frozenset({"climb", "touchdown", "disarmed"})
+OVERRIDE_GRACE_S = 1.5
+"""Seconds after the station's own mode command succeeded during which another mode in a
+HEARTBEAT is not an override (the HEARTBEAT that shows the new mode may be on its way)."""
+MAX_REARMS = 3
+"""Arm steps a launch may redo after the vehicle disarmed itself (DISARM_DELAY) or failed."""
 
 
 class VehicleMission:
@@ -78,6 +91,14 @@ class VehicleMission:
         self.cover_ref: tuple[float, float] | None = None
         """(t_s, voltage_v) when this sortie entered COVER: the baseline of its discharge rate."""
         self.obs = Observation(system_id=cfg.system_id, alive=False)
+        self.release_reason = ""
+        """Why the vehicle is (or last was) RELEASED: one of ``RELEASE_REASONS``."""
+        self.mode_owned_s: float | None = None
+        """When the station's own mode step last succeeded (None: the station does not own the
+        mode now: before it, or while it re-asserts it, or outside the flying phases)."""
+        self.armed_seen = False
+        """This launch has seen the vehicle armed after its arm step."""
+        self.rearms = 0
 
     @property
     def system_id(self) -> int:
@@ -89,6 +110,12 @@ class VehicleMission:
         if self.obs.landed is not None:
             return not self.obs.landed
         return self.obs.altitude_m is not None and self.obs.altitude_m > settings_tol_m
+
+    def on_ground(self, settings_tol_m: float) -> bool:
+        """Known to be on the ground: its landed state, else its relative altitude."""
+        if self.obs.landed is not None:
+            return self.obs.landed
+        return self.obs.altitude_m is not None and self.obs.altitude_m <= settings_tol_m
 
     def goal_ned_m(self) -> tuple[float, float] | None:
         """The point a transit or hold phase flies to (None for the laws' own targets)."""
@@ -125,6 +152,8 @@ class VehicleMission:
         if phase != Phase.LOST:
             self.resume_phase = None
         self.phase, self.phase_since_s, self.reason = phase, now_s, reason
+        if phase not in FLYING_PHASES and phase not in (Phase.LAUNCH, Phase.LOST):
+            self.mode_owned_s = None  # LAND: the station commands LAND itself; the ground: no mode
         self.start_program(steps, now_s)
         if phase == Phase.STANDBY:
             self.standby_since_s = now_s
@@ -139,10 +168,13 @@ class VehicleMission:
     def start_program(self, steps: tuple[str, ...], now_s: float) -> None:
         self.steps, self.step, self.step_since_s = steps, 0, now_s
         self.retry_at_s, self.pending = now_s, None
+        if "mode" in steps:
+            self.mode_owned_s = None  # owned again once this mode step succeeds
 
     def launch(self, now_s: float, plan: MissionPlanner, why: str) -> None:
         plan.launches += 1
         self.launch_s, self.replaced, self.cover_ref = now_s, False, None
+        self.armed_seen, self.rearms = False, 0
         plan.event(now_s, "launch", self.system_id, {"why": why, "cycle": self.cycles_done + 1})
         self.set_phase(Phase.LAUNCH, now_s, why, plan, self.launch_steps)
 
@@ -168,6 +200,8 @@ class VehicleMission:
         self.pending = None
         if result.ok:
             plan.event(now_s, "action_ok", self.system_id, {"action": kind})
+            if kind == "mode":
+                self.mode_owned_s = now_s
             self.step, self.step_since_s = self.step + 1, now_s
         else:
             self._fail(now_s, f"{kind} failed: {result.reason}", plan)
@@ -177,11 +211,14 @@ class VehicleMission:
         docstring; nothing is retried)."""
         s = plan.settings
         plan.event(now_s, "action_failed", self.system_id, {"reason": reason, "phase": self.phase.value})
-        landed_at_disarm = self.steps[self.step] in ("disarm", "disarmed") and bool(self.obs.landed)
+        landed_at_disarm = self.steps[self.step] in ("disarm", "disarmed") and self.on_ground(s.altitude_tolerance_m)
         if self.phase == Phase.LAND and not landed_at_disarm:  # never abandon a flying vehicle
             if self.steps[self.step] in WAIT_STEPS:
                 self.step -= 1  # a touchdown that did not come: land again
             self.retry_at_s = now_s + s.action_backoff_s
+            return
+        if self.phase == Phase.LAUNCH and self.obs.armed is False and "arm" in self.steps \
+                and self.step > self.steps.index("arm") and self._rearm(now_s, reason, plan):
             return
         plan.event(now_s, "fault", self.system_id, {"reason": reason, "phase": self.phase.value})
         if self.phase == Phase.LAUNCH:
@@ -207,12 +244,85 @@ class VehicleMission:
             return []
         if self.phase == Phase.LOST:
             self._recover(now_s, plan)
+        if self._supervise(now_s, plan):
+            return []
         if plan.ending and self.phase == Phase.LAUNCH:
             self.go_land(now_s, f"mission ending ({plan.end_reason}): launch aborted", plan)
         actions = self._run_program(now_s, plan)
         if self.pending is None and self.step >= len(self.steps):
             self._advance(now_s, plan)
         return actions
+
+    # ----------------------------------------------------------------- supervision
+    def _supervise(self, now_s: float, plan: MissionPlanner) -> bool:
+        """Compare what the vehicle reports with the phase; True: it is (now) RELEASED, nothing
+        is commanded this tick."""
+        o, tol = self.obs, plan.settings.altitude_tolerance_m
+        at_base = self._dist_m(self.cfg.base_ned_m) <= plan.swap_radius_m
+        if self.phase == Phase.RELEASED:
+            if o.armed is False and self.on_ground(tol) and at_base:
+                self.set_phase(Phase.SWAP, now_s, "released vehicle disarmed and landed at its base", plan)
+            return True
+        if self.phase in FLYING_PHASES:
+            if o.armed is False:
+                crashed = self.on_ground(tol) and not at_base
+                self._release(now_s, "crashed" if crashed else "disarmed_in_air", plan)
+                return True
+            if self.on_ground(tol) and not at_base:
+                self._release(now_s, "landed_away", plan)
+                return True
+        if self.phase == Phase.LAUNCH and "arm" in self.steps and self.step > self.steps.index("arm"):
+            if o.armed is True:
+                self.armed_seen = True
+            elif o.armed is False and self.armed_seen:
+                if self.airborne(tol):
+                    self._release(now_s, "disarmed_in_air", plan)
+                    return True
+                self._rearm(now_s, "disarmed during launch", plan)
+        if self.phase in FLYING_PHASES or self.phase == Phase.LAUNCH:
+            return self._check_mode(now_s, plan)
+        return False
+
+    def _check_mode(self, now_s: float, plan: MissionPlanner) -> bool:
+        """An override: a HEARTBEAT past the grace after the station's mode step shows another mode."""
+        o, owned = self.obs, self.mode_owned_s
+        if owned is None or o.guided is not False or o.mode_rx_s is None \
+                or o.mode_rx_s < owned + OVERRIDE_GRACE_S:
+            return False
+        plan.overrides += 1
+        plan.event(now_s, "override", self.system_id, {"mode": o.mode_name, "phase": self.phase.value,
+                                                       "action": plan.settings.on_override})
+        if plan.settings.on_override == "reassert":
+            plan.event(now_s, "override_reasserted", self.system_id, {"mode": o.mode_name})
+            if self.phase == Phase.LAUNCH:
+                self.step, self.step_since_s = self.steps.index("mode"), now_s
+                self.pending, self.retry_at_s, self.mode_owned_s = None, now_s, None
+            else:
+                self.start_program(("mode",), now_s)
+            return False
+        self._release(now_s, "override", plan)
+        return True
+
+    def _release(self, now_s: float, reason: str, plan: MissionPlanner) -> None:
+        """Leave the mission at once: RELEASED, its field slot freed, no command any more."""
+        o = self.obs
+        plan.released += 1
+        if reason != "override":
+            plan.event(now_s, reason, self.system_id, {"phase": self.phase.value, "armed": o.armed,
+                                                       "landed": o.landed, "altitude_m": o.altitude_m})
+        self.release_reason, self.returning, self.flew = reason, False, False
+        self.set_phase(Phase.RELEASED, now_s, reason, plan)
+
+    def _rearm(self, now_s: float, reason: str, plan: MissionPlanner) -> bool:
+        """Redo a launch from its arm step (the vehicle disarmed itself); False: no re-arm left."""
+        if self.rearms >= MAX_REARMS or "arm" not in self.steps:
+            return False
+        self.rearms += 1
+        self.armed_seen = False
+        plan.event(now_s, "rearm", self.system_id, {"reason": reason, "rearms": self.rearms})
+        self.step, self.step_since_s = self.steps.index("arm"), now_s
+        self.pending, self.retry_at_s = None, now_s
+        return True
 
     def _enter_lost(self, now_s: float, plan: MissionPlanner) -> None:
         """Overlay LOST: the phase's timers stay (a swap goes on), actions in flight are void."""
@@ -229,7 +339,11 @@ class VehicleMission:
         tol = plan.settings.altitude_tolerance_m
         plan.event(now_s, "recovered", self.system_id, {"phase": prev.value})
         near_base = self._dist_m(self.cfg.base_ned_m) <= plan.swap_radius_m
-        if prev in GROUND_PHASES:
+        if prev == Phase.RELEASED:  # still someone else's: supervision decides when it is back
+            plan.event(now_s, "phase", self.system_id, {"from": Phase.LOST.value, "to": prev.value,
+                                                        "reason": "link back"})
+            self.phase, self.resume_phase, self.reason = prev, None, "link back"
+        elif prev in GROUND_PHASES:
             if self.obs.armed:
                 self.set_phase(Phase.FAULTED, now_s, "armed while lost though it was docked", plan)
             else:  # keep the swap timer and the standby queue position (a swap may reboot it)
@@ -423,10 +537,13 @@ class VehicleMission:
             "slots_freed": self.slots_freed, "seen": self.seen, "flew": self.flew,
             "launch_s": self.launch_s, "replaced": self.replaced, "lost_since_s": self.lost_since_s,
             "cover_ref": None if self.cover_ref is None else list(self.cover_ref),
+            "release_reason": self.release_reason, "mode_owned_s": self.mode_owned_s,
+            "armed_seen": self.armed_seen, "rearms": self.rearms,
             "obs": {"alive": o.alive, "position_ned_m": None if o.position_ned_m is None
                     else list(o.position_ned_m), "altitude_m": o.altitude_m, "armed": o.armed,
                     "landed": o.landed, "voltage_v": o.voltage_v, "v_crit_v": o.v_crit_v,
-                    "alpha": o.alpha, "switched_to_docking": o.switched_to_docking},
+                    "alpha": o.alpha, "switched_to_docking": o.switched_to_docking,
+                    "guided": o.guided, "mode_name": o.mode_name, "mode_rx_s": o.mode_rx_s},
         }
 
     @classmethod
@@ -440,6 +557,8 @@ class VehicleMission:
             setattr(vm, key, data[key])
         vm.launch_s, vm.replaced = data.get("launch_s", 0.0), data.get("replaced", False)
         vm.lost_since_s = data.get("lost_since_s", 0.0)
+        vm.release_reason, vm.mode_owned_s = data.get("release_reason", ""), data.get("mode_owned_s")
+        vm.armed_seen, vm.rearms = data.get("armed_seen", False), data.get("rearms", 0)
         ref = data.get("cover_ref")
         vm.cover_ref = None if ref is None else (float(ref[0]), float(ref[1]))
         vm.steps = tuple(data["steps"])

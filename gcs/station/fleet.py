@@ -107,6 +107,7 @@ class VehicleRecord:
     global_position: GlobalPosition | None = None
     local_position: LocalPosition | None = None
     extended_state: ExtendedSysState | None = None
+    extended_state_rx_s: float | None = None
     home: HomePosition | None = None
     statustexts: deque[tuple[float, StatusText]] = field(default_factory=lambda: deque(maxlen=32))
     position_ned_m: tuple[float, float] = (math.nan, math.nan)
@@ -143,7 +144,10 @@ class FleetSnapshot:
     """The fleet at ground time ``t_s``; row i of every array is ``system_ids[i]``.
 
     Unknown values are NaN (positions, voltages, slopes, vehicle time) or ``inf`` (ages).
-    ``landed``: EXTENDED_SYS_STATE says ON_GROUND, or (no landed state known) disarmed.
+    ``landed``: EXTENDED_SYS_STATE says ON_GROUND, or (no landed state known: ``landed_known``
+    False) the relative altitude is at most ``ground_altitude_m`` (unknown too: on the ground).
+    It is never guessed from the armed flag: a vehicle may arm before its first landed state.
+    The armed flag's age is ``heartbeat_age_s``, the landed state's ``landed_age_s``.
     """
 
     t_s: float
@@ -157,6 +161,8 @@ class FleetSnapshot:
     armed: NDArray[np.bool_]                 # (N,)
     landed: NDArray[np.bool_]                # (N,)
     landed_state: NDArray[np.int64]          # (N,) LandedState
+    landed_known: NDArray[np.bool_]          # (N,) a landed state (not UNDEFINED) was reported
+    landed_age_s: NDArray[np.float64]        # (N,) age of the last EXTENDED_SYS_STATE
     has_position: NDArray[np.bool_]          # (N,)
     mode_names: tuple[str, ...]
     autopilot_kinds: tuple[AutopilotKind, ...]
@@ -185,7 +191,11 @@ class Fleet:
         heartbeat_timeout_s: float = 3.0, battery_stale_s: float = 5.0,
         allow_roaming: bool = False, rebind_after_loss: bool = True, auto_add: bool = False,
         slope_estimator_factory: Callable[[], SlopeEstimatorLike] = SlopeEstimator,
+        ground_altitude_m: float = 0.3,
     ) -> None:
+        """``ground_altitude_m``: at or below this relative altitude (m) a vehicle whose landed
+        state is unknown is taken to be on the ground."""
+        self.ground_altitude_m = ground_altitude_m
         self.origin = origin
         self._origin_far_from_null_island = abs(origin.lat_deg) > 1.0 or abs(origin.lon_deg) > 1.0
         self.heartbeat_timeout_s = heartbeat_timeout_s
@@ -267,7 +277,7 @@ class Fleet:
             if message.voltage_v is not None and not battery_fresh:
                 self._set_voltage(record, message.voltage_v, "sys_status", now_s)
         elif isinstance(message, ExtendedSysState):
-            record.extended_state = message
+            record.extended_state, record.extended_state_rx_s = message, now_s
         elif isinstance(message, HomePosition):
             record.home = message
         elif isinstance(message, StatusText):
@@ -358,6 +368,7 @@ class Fleet:
         # One pass over the records: a row of floats each (one array conversion), plus the rest.
         floats: list[tuple[float, ...]] = []
         landed_states: list[int] = []
+        landed_ages: list[float] = []
         armed_list: list[bool] = []
         alive_list: list[bool] = []
         modes: list[str] = []
@@ -365,6 +376,7 @@ class Fleet:
         for r in recs:
             hb, ext = r.heartbeat, r.extended_state
             landed_states.append(int(ext.landed_state) if ext is not None else 0)
+            landed_ages.append(_age(now_s, r.extended_state_rx_s))
             if hb is None:
                 armed_list.append(False)
                 modes.append("")
@@ -382,7 +394,9 @@ class Fleet:
         landed_state = np.array(landed_states, dtype=np.int64)
         armed = np.array(armed_list, dtype=bool)
         known = landed_state != int(LandedState.UNDEFINED)
-        landed = np.where(known, landed_state == int(LandedState.ON_GROUND), ~armed)
+        alt = columns[0]
+        low = np.where(np.isfinite(alt), alt <= self.ground_altitude_m, True)
+        landed = np.where(known, landed_state == int(LandedState.ON_GROUND), low)
         positions = table[:, 0:2].copy()
         return FleetSnapshot(
             t_s=now_s,
@@ -396,6 +410,8 @@ class Fleet:
             armed=armed,
             landed=np.asarray(landed, dtype=bool),
             landed_state=landed_state,
+            landed_known=known,
+            landed_age_s=np.array(landed_ages, dtype=np.float64),
             has_position=np.all(np.isfinite(positions), axis=1),
             mode_names=tuple(modes),
             autopilot_kinds=tuple(kinds),

@@ -94,7 +94,8 @@ class GroundStation:
         specs = [VehicleSpec(v.system_id, None if origin is not None else (v.base_ned_m[0], v.base_ned_m[1], 0.0))
                  for v in cfg.vehicles]
         self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
-                           allow_roaming=cfg.link.allow_roaming)
+                           allow_roaming=cfg.link.allow_roaming,
+                           ground_altitude_m=cfg.mission.altitude_tolerance_m)
         self.profiles = autopilot_profiles(cfg)
         """Every firmware quirk of each vehicle: launch program, mode, commands, setpoint timeout."""
         self.commands = CommandTracker(self.codec)
@@ -146,6 +147,12 @@ class GroundStation:
                                            [self.profiles[v.system_id].setpoint_timeout_s for v in cfg.vehicles],
                                            cfg.control.v_empty_v)
         self._mismatch_reported: set[int] = set()
+        self.position_stale_s = cfg.link.position_stale_bound_s()
+        self.voltage_stale_s = cfg.link.voltage_stale_s
+        self._guided_modes = [self.profiles[v.system_id].guided_mode for v in cfg.vehicles]
+        self._stale_position: set[int] = set()
+        """System ids held on a stale position now (out of the partition, zero velocity)."""
+        self._stale_voltage: set[int] = set()
         self._tick_s = 0.0
         """Mission time of the latest tick (when its outbox leaves)."""
 
@@ -205,6 +212,7 @@ class GroundStation:
             self._outbox.append((self.codec.encode_heartbeat(), None))
             self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
         self.streams.poll(now_s)
+        self._events.extend(self.streams.take_events())
         self.commands.poll(now_s)
 
         snap = self.fleet.snapshot(now_s)
@@ -212,7 +220,8 @@ class GroundStation:
         rows = self._rows(snap)
         snap = self._battery_health(snap, rows, now_s)
         view = self.planner.control_view()
-        alive = snap.alive[rows] & snap.has_position[rows]
+        fresh = self._position_freshness(snap, rows, view, now_s)
+        alive = snap.alive[rows] & snap.has_position[rows] & fresh
         pos = np.where(np.isfinite(snap.positions_ned_m[rows]), snap.positions_ned_m[rows], self.base_ned_m)
         volts = snap.voltages_v[rows]
         volts_ok = np.where(np.isfinite(volts), volts, self.cfg.control.v_s_v + 10.0)
@@ -228,16 +237,17 @@ class GroundStation:
         self.last_step = step
 
         if self.started:
-            observations = self._observations(snap, rows, step, v_crit)
+            observations = self._observations(snap, rows, step, v_crit, now_s)
             for action in self.planner.update(now_s, observations):
                 self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
         for record in self.planner.drain_events():
             if record["event"] == "mission_end":
+                record.update(self.supervision_counters())
                 record["invariants"] = self.invariants.summary()
             self._events.append(record)
 
         view = self.planner.control_view()  # after the mission's update: this tick's phases
-        self._send_setpoints(now_s, view, step, snap, rows)
+        self._send_setpoints(now_s, view, step, snap, rows, fresh)
         self._tick_s = now_s
         airborne = ~snap.landed[rows] & (snap.heartbeat_age_s[rows] < math.inf)
         for violation in self.invariants.check_tick(now_s, snap.alive[rows], airborne, snap.voltages_v[rows],
@@ -289,6 +299,40 @@ class GroundStation:
         self._events.extend(health.take_events())
         return snap
 
+    def _position_freshness(self, snap: FleetSnapshot, rows: NDArray[np.intp], view: ControlView,
+                            now_s: float) -> NDArray[np.bool_]:
+        """(N,) bool: the position is at most ``link.position_stale_s`` old. A streaming vehicle
+        whose position goes stale is held (zero velocity) and out of the partition; each change
+        is an event (``position_stale`` / ``position_fresh``)."""
+        ages = snap.position_age_s[rows]
+        fresh = ages <= self.position_stale_s
+        if fresh.all() and not self._stale_position:
+            return fresh
+        for i in range(len(rows)):
+            sid = self._system_id_list[i]
+            if not fresh[i] and view.streaming[i] and snap.alive[rows[i]] and sid not in self._stale_position:
+                self._stale_position.add(sid)
+                self.counters["stale_position_holds"] += 1
+                self._event(now_s, "position_stale", sid, {"age_s": _num(float(ages[i])),
+                                                           "bound_s": self.position_stale_s})
+            elif fresh[i] and sid in self._stale_position:
+                self._stale_position.discard(sid)
+                self._event(now_s, "position_fresh", sid, {"age_s": float(ages[i])})
+            elif sid in self._stale_position and not view.streaming[i]:
+                self._stale_position.discard(sid)  # left the flying phases: nothing to hold
+        return fresh
+
+    @property
+    def stale_position_ids(self) -> frozenset[int]:
+        """The vehicles held now on a stale position (zero velocity, out of the partition)."""
+        return frozenset(self._stale_position)
+
+    def supervision_counters(self) -> dict[str, int]:
+        """Totals for ``mission_end``: stale-position holds and stream re-requests (the mission's
+        own counters hold the overrides and releases)."""
+        return {"stale_position_holds": int(self.counters["stale_position_holds"]),
+                "stream_rerequests": int(self.streams.counters["rate_rerequests"])}
+
     def _rows(self, snap: FleetSnapshot) -> NDArray[np.intp]:
         """Snapshot row of each configured vehicle (recomputed only when the fleet's ids change)."""
         cached = self._rows_cache
@@ -298,13 +342,19 @@ class GroundStation:
         return cached[1].copy()
 
     def _observations(self, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
-                      v_crit: NDArray[np.float64]) -> list[Observation]:
-        """What the mission machine sees of each configured vehicle (one pass over plain values)."""
+                      v_crit: NDArray[np.float64], now_s: float) -> list[Observation]:
+        """What the mission machine sees of each configured vehicle (one pass over plain values).
+
+        A flying vehicle whose voltage is older than ``link.voltage_stale_s`` is seen at v_crit
+        (``switched_to_docking``: the fail-safe switch triggers; event ``voltage_stale``)."""
         has_pos = snap.has_position[rows].tolist()
         positions = snap.positions_ned_m[rows].tolist()
         altitudes = snap.altitude_m[rows].tolist()
         heard = (snap.heartbeat_age_s[rows] < math.inf).tolist()
         armed, landed = snap.armed[rows].tolist(), snap.landed[rows].tolist()
+        landed_known = snap.landed_known[rows].tolist()
+        hb_ages, volt_ages = snap.heartbeat_age_s[rows].tolist(), snap.voltage_age_s[rows].tolist()
+        modes = [snap.mode_names[r] for r in rows.tolist()]
         alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
         v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
         switched = step.switched_to_docking.tolist()
@@ -313,13 +363,24 @@ class GroundStation:
         for i, system_id in enumerate(self._system_id_list):
             volt, alt, vc = volts[i], altitudes[i], v_crits[i]
             volt_known = isfinite(volt)
+            flying = self.planner.vehicles[i].phase in FLYING_PHASES
+            volt_stale = flying and volt_ages[i] > self.voltage_stale_s
+            if volt_stale and system_id not in self._stale_voltage:
+                self._stale_voltage.add(system_id)
+                self._event(now_s, "voltage_stale", system_id, {"age_s": _num(volt_ages[i]),
+                                                                "bound_s": self.voltage_stale_s})
+            elif not volt_stale:
+                self._stale_voltage.discard(system_id)
             out.append(Observation(
                 system_id=system_id, alive=alive[i],
                 position_ned_m=tuple(positions[i]) if has_pos[i] else None,
                 altitude_m=alt if isfinite(alt) else None,
-                armed=armed[i] if heard[i] else None, landed=landed[i] if heard[i] else None,
+                armed=armed[i] if heard[i] else None,
+                landed=landed[i] if heard[i] and landed_known[i] else None,
                 voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
-                alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i]))
+                alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
+                guided=modes[i] == self._guided_modes[i] if heard[i] else None, mode_name=modes[i],
+                mode_rx_s=now_s - hb_ages[i] if heard[i] else None))
         return out
 
     def _execute(self, action: Action, snap: FleetSnapshot, r: int, now_s: float) -> None:
@@ -344,8 +405,9 @@ class GroundStation:
                              retries=self.cfg.link.command_retries, on_done=done)
 
     def _send_setpoints(self, now_s: float, view: ControlView, step: ControlStep, snap: FleetSnapshot,
-                        rows: NDArray[np.intp]) -> None:
-        """One velocity setpoint (``gcs.control.setpoints``) to every streaming, live vehicle."""
+                        rows: NDArray[np.intp], fresh: NDArray[np.bool_]) -> None:
+        """One velocity setpoint (``gcs.control.setpoints``) to every streaming, live vehicle; zero
+        velocity to those whose position is stale (held until it is fresh)."""
         send = np.flatnonzero(view.streaming & snap.alive[rows]).tolist()
         if not send:
             return
@@ -358,6 +420,8 @@ class GroundStation:
         fastest = self.max_setpoint_speed_m_s
         for i, vel in zip(send, velocities):
             sysid = ids[i]
+            if not fresh[i]:
+                vel = (0.0, 0.0, 0.0)
             outbox.append((encode(sysid, vel, time_boot_ms), sysid))
             last[sysid] = now_s
             first.setdefault(sysid, now_s)
