@@ -22,6 +22,7 @@ from vehicle_sim.mavframe import FrameEncoder, mavlink
 STRANGER = FrameEncoder(200, 190)
 """Another GCS (system id 200)."""
 MSG_SET_POSITION_TARGET_LOCAL_NED, MSG_GLOBAL_POSITION_INT, MSG_EXTENDED_SYS_STATE = 84, 33, 245
+MSG_COMMAND_ACK = 77
 ARDUCOPTER_LOITER = 5
 
 
@@ -234,11 +235,20 @@ def test_stream_rate_cut_by_another_gcs_is_restored() -> None:
 
 
 def test_arming_before_any_landed_state_still_takes_off() -> None:
-    """No EXTENDED_SYS_STATE ever arrives (as before ArduCopter's first one): the landed state is
-    unknown, the takeoff is not skipped, the vehicles fly and the mission completes."""
+    """No EXTENDED_SYS_STATE arrives for the first 40 s, both launches included (ArduCopter SITL
+    armed before its first one): the landed state is unknown, never guessed from the armed flag,
+    so the takeoff is not skipped; the vehicles fly and the mission completes."""
     cfg = short_cfg(demo_cfg(), duration_s=120.0)
     run = Run(dataclasses.replace(cfg))
-    run.drop = lambda sid, mid, t: mid == MSG_EXTENDED_SYS_STATE
+    def drop(sid: int, mid: int, t: float) -> bool:
+        if mid == MSG_EXTENDED_SYS_STATE and t < 40.0:
+            return True
+        # the arm's COMMAND_ACK comes only after a HEARTBEAT showed the vehicle armed (SITL's order)
+        pending = run.station.planner.vehicle(sid).pending
+        hb = run.station.fleet.records[sid].heartbeat
+        return mid == MSG_COMMAND_ACK and pending is not None and pending.kind == "arm" \
+            and (hb is None or not hb.armed)
+    run.drop = drop
     run.run(400.0)
     assert run.station.finished
     assert (1, "cover") in run.phase_s and (2, "cover") in run.phase_s

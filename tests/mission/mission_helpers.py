@@ -61,12 +61,16 @@ class FakeVehicle:
     alive: bool = True
     v_crit_v: float = 10.3
     switched: bool = False
+    guided: bool | None = None
+    mode_rx_s: float | None = None
 
     def observe(self) -> Observation:
         return Observation(system_id=self.system_id, alive=self.alive, position_ned_m=self.pos,
                            altitude_m=self.alt_m, armed=self.armed, landed=self.landed,
                            voltage_v=self.voltage_v, v_crit_v=self.v_crit_v,
-                           switched_to_docking=self.switched)
+                           switched_to_docking=self.switched, guided=self.guided,
+                           mode_name="" if self.guided is None else ("GUIDED" if self.guided else "LOITER"),
+                           mode_rx_s=self.mode_rx_s)
 
 
 @dataclass

@@ -1,0 +1,108 @@
+"""Supervision in the pure mission machine: re-arm after an auto-disarm during launch, a landed
+state left unknown (never guessed from the armed flag), an override (with its grace) and the
+RELEASED phase until the vehicle is back at its base."""
+
+from __future__ import annotations
+
+from mission_helpers import FakeFleet, launch_programs, make_config
+
+from gcs.mission.planner import ActionResult, Arm, MissionPlanner, Observation, Phase, SetMode, Takeoff
+from gcs.mission.vehicle import OVERRIDE_GRACE_S
+
+
+def _until(fleet: FakeFleet, t: float, cond, limit_s: float = 200.0, dt_s: float = 0.5) -> float:
+    end = t + limit_s
+    while not cond():
+        assert t < end, f"condition not reached by t={t}: {fleet.planner.status()}"
+        t += dt_s
+        fleet.step(t)
+    return t
+
+
+def test_auto_disarm_during_launch_goes_back_to_arm_and_takeoff_is_not_skipped() -> None:
+    cfg = make_config(field_count=1, duration_s=1000)
+    plan = MissionPlanner(cfg, launch=launch_programs(cfg))
+    plan.start(0.0)
+    v = cfg.vehicles[0]
+    sid = v.system_id
+
+    def obs(armed: bool) -> list[Observation]:  # no landed state known yet: landed=None
+        return [Observation(system_id=c.system_id, alive=True, position_ned_m=c.base_ned_m, altitude_m=0.0,
+                            armed=armed and c.system_id == sid, landed=None, voltage_v=12.4, v_crit_v=10.3)
+                for c in cfg.vehicles]
+
+    def answer(actions: list, t: float) -> None:
+        for a in actions:
+            plan.handle_result(ActionResult(a.action_id, a.system_id, True), t)
+
+    first = [a for a in plan.update(0.0, obs(False)) if a.system_id == sid]
+    assert [type(a) for a in first] == [SetMode]
+    answer(first, 0.0)
+    arm = plan.update(0.1, obs(False))
+    assert [type(a) for a in arm] == [Arm]
+    answer(arm, 0.1)
+    takeoff = plan.update(0.2, obs(True))  # armed, landed unknown, at 0 m: not airborne
+    assert [type(a) for a in takeoff] == [Takeoff]
+    again = plan.update(10.2, obs(False))  # DISARM_DELAY: the autopilot disarmed itself
+    assert [type(a) for a in again] == [Arm]
+    kinds = [e["event"] for e in plan.drain_events()]
+    assert "rearm" in kinds and "fault" not in kinds
+    assert plan.vehicle(sid).phase is Phase.LAUNCH
+
+
+def _covering(on_override: str = "release") -> tuple[FakeFleet, float]:
+    fleet = FakeFleet.build(make_config(field_count=1, duration_s=10_000, on_override=on_override))
+    fleet.planner.start(0.0)
+    for v in fleet.vehicles.values():
+        v.guided = True
+    t = _until(fleet, 0.0, lambda: fleet.phase(1) == "cover")
+    return fleet, t
+
+
+def test_override_releases_frees_the_slot_and_waits_for_the_base() -> None:
+    fleet, t = _covering()
+    v = fleet.vehicles[1]
+    v.guided, v.mode_rx_s = False, t + 0.5
+    t += 0.5
+    fleet.step(t)
+    vm = fleet.planner.vehicle(1)
+    assert vm.phase is Phase.RELEASED and vm.release_reason == "override"
+    assert not fleet.planner.control_view().streaming[0]
+    assert [e for e in fleet.events if e["event"] == "override" and e["system_id"] == 1]
+    t = _until(fleet, t, lambda: any(fleet.phase(s) == "launch" for s in (2, 3)), limit_s=2.0)
+    n_actions = len([a for a in fleet.log if a.system_id == 1])
+    v.pos, v.armed, v.landed, v.alt_m = (v.pos[0] + 20.0, v.pos[1]), False, True, 0.0  # landed far away
+    fleet.run(t, t + 5.0)
+    assert fleet.phase(1) == "released"
+    v.pos = fleet.cfg.vehicles[0].base_ned_m  # carried home
+    fleet.run(t + 5.0, t + 6.0)
+    assert fleet.phase(1) == "swap"
+    assert len([a for a in fleet.log if a.system_id == 1]) == n_actions  # never commanded meanwhile
+    assert fleet.planner.counters()["overrides"] == 1 and fleet.planner.counters()["released"] == 1
+
+
+def test_reassert_re_sends_the_mode_and_honours_the_grace() -> None:
+    fleet, t = _covering("reassert")
+    v = fleet.vehicles[1]
+    v.guided, v.mode_rx_s = False, t + 0.5
+    t += 0.5
+    acts = fleet.step(t)  # override seen, mode re-sent in the same tick (executed at once)
+    assert [type(a) for a in acts if a.system_id == 1] == [SetMode]
+    owned = fleet.planner.vehicle(1).mode_owned_s
+    assert owned == t
+    v.mode_rx_s = t + OVERRIDE_GRACE_S - 0.5  # an old-mode heartbeat inside the grace: not an override
+    fleet.step(t + OVERRIDE_GRACE_S - 0.5)
+    assert fleet.planner.overrides == 1
+    v.mode_rx_s = t + OVERRIDE_GRACE_S + 0.5
+    fleet.step(t + OVERRIDE_GRACE_S + 0.5)
+    assert fleet.planner.overrides == 2 and fleet.phase(1) == "cover"
+    assert fleet.planner.counters()["released"] == 0
+
+
+def test_disarmed_in_cover_is_released_at_once() -> None:
+    fleet, t = _covering()
+    fleet.vehicles[1].armed = False
+    fleet.step(t + 0.1)
+    vm = fleet.planner.vehicle(1)
+    assert vm.phase is Phase.RELEASED and vm.release_reason == "disarmed_in_air"
+    assert [e for e in fleet.events if e["event"] == "disarmed_in_air"]
