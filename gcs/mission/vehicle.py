@@ -12,13 +12,9 @@ vehicle lands if it is in the air, else it is faulted), a flying vehicle whose m
 re-asserted lands, and a vehicle in the air whose landing failed is never abandoned: it is sent a
 new land ``mission.action_backoff_s`` later, as often as it takes.
 
-Supervision (what the vehicle reports, not what the plan believes): a vehicle found disarmed in a
-flying phase, landed away from its base or crashed, or flown in a mode the station did not
-command (after its own mode step succeeded, past ``OVERRIDE_GRACE_S``; never during LAND) is
-RELEASED at once (its slot freed, never commanded again) until it is seen disarmed and on the
-ground within the swap radius of its base, then SWAP. With ``mission.on_override: reassert`` an
-override re-sends the mode instead. A vehicle disarmed during its launch after it was seen armed
-(an auto-disarm) goes back to the arm step, at most ``MAX_REARMS`` times a launch.
+Supervision (what the vehicle reports, not what the plan believes: disarmed in the air, landed
+away, an operator override -> RELEASED; an auto-disarm during launch -> back to the arm step) runs
+first every tick: ``gcs.mission.supervision``.
 """
 
 from __future__ import annotations
@@ -41,17 +37,13 @@ from gcs.mission.types import (
     action_kind,
     alpha_of,
 )
+from gcs.mission.supervision import rearm, supervise
 
 if TYPE_CHECKING:
     from gcs.mission.planner import MissionPlanner
 
 LAND_STEPS = ("land", "touchdown", "disarm", "disarmed")
 WAIT_STEPS = frozenset({"climb", "touchdown", "disarmed"})
-OVERRIDE_GRACE_S = 1.5
-"""Seconds after the station's own mode command succeeded during which another mode in a
-HEARTBEAT is not an override (the HEARTBEAT that shows the new mode may be on its way)."""
-MAX_REARMS = 3
-"""Arm steps a launch may redo after the vehicle disarmed itself (DISARM_DELAY) or failed."""
 
 
 class VehicleMission:
@@ -218,7 +210,7 @@ class VehicleMission:
             self.retry_at_s = now_s + s.action_backoff_s
             return
         if self.phase == Phase.LAUNCH and self.obs.armed is False and "arm" in self.steps \
-                and self.step > self.steps.index("arm") and self._rearm(now_s, reason, plan):
+                and self.step > self.steps.index("arm") and rearm(self, now_s, reason, plan):
             return
         plan.event(now_s, "fault", self.system_id, {"reason": reason, "phase": self.phase.value})
         if self.phase == Phase.LAUNCH:
@@ -244,7 +236,7 @@ class VehicleMission:
             return []
         if self.phase == Phase.LOST:
             self._recover(now_s, plan)
-        if self._supervise(now_s, plan):
+        if supervise(self, now_s, plan):
             return []
         if plan.ending and self.phase == Phase.LAUNCH:
             self.go_land(now_s, f"mission ending ({plan.end_reason}): launch aborted", plan)
@@ -252,77 +244,6 @@ class VehicleMission:
         if self.pending is None and self.step >= len(self.steps):
             self._advance(now_s, plan)
         return actions
-
-    # ----------------------------------------------------------------- supervision
-    def _supervise(self, now_s: float, plan: MissionPlanner) -> bool:
-        """Compare what the vehicle reports with the phase; True: it is (now) RELEASED, nothing
-        is commanded this tick."""
-        o, tol = self.obs, plan.settings.altitude_tolerance_m
-        at_base = self._dist_m(self.cfg.base_ned_m) <= plan.swap_radius_m
-        if self.phase == Phase.RELEASED:
-            if o.armed is False and self.on_ground(tol) and at_base:
-                self.set_phase(Phase.SWAP, now_s, "released vehicle disarmed and landed at its base", plan)
-            return True
-        if self.phase in FLYING_PHASES:
-            if o.armed is False:
-                crashed = self.on_ground(tol) and not at_base
-                self._release(now_s, "crashed" if crashed else "disarmed_in_air", plan)
-                return True
-            if self.on_ground(tol) and not at_base:
-                self._release(now_s, "landed_away", plan)
-                return True
-        if self.phase == Phase.LAUNCH and "arm" in self.steps and self.step > self.steps.index("arm"):
-            if o.armed is True:
-                self.armed_seen = True
-            elif o.armed is False and self.armed_seen:
-                if self.airborne(tol):
-                    self._release(now_s, "disarmed_in_air", plan)
-                    return True
-                self._rearm(now_s, "disarmed during launch", plan)
-        if self.phase in FLYING_PHASES or self.phase == Phase.LAUNCH:
-            return self._check_mode(now_s, plan)
-        return False
-
-    def _check_mode(self, now_s: float, plan: MissionPlanner) -> bool:
-        """An override: a HEARTBEAT past the grace after the station's mode step shows another mode."""
-        o, owned = self.obs, self.mode_owned_s
-        if owned is None or o.guided is not False or o.mode_rx_s is None \
-                or o.mode_rx_s < owned + OVERRIDE_GRACE_S:
-            return False
-        plan.overrides += 1
-        plan.event(now_s, "override", self.system_id, {"mode": o.mode_name, "phase": self.phase.value,
-                                                       "action": plan.settings.on_override})
-        if plan.settings.on_override == "reassert":
-            plan.event(now_s, "override_reasserted", self.system_id, {"mode": o.mode_name})
-            if self.phase == Phase.LAUNCH:
-                self.step, self.step_since_s = self.steps.index("mode"), now_s
-                self.pending, self.retry_at_s, self.mode_owned_s = None, now_s, None
-            else:
-                self.start_program(("mode",), now_s)
-            return False
-        self._release(now_s, "override", plan)
-        return True
-
-    def _release(self, now_s: float, reason: str, plan: MissionPlanner) -> None:
-        """Leave the mission at once: RELEASED, its field slot freed, no command any more."""
-        o = self.obs
-        plan.released += 1
-        if reason != "override":
-            plan.event(now_s, reason, self.system_id, {"phase": self.phase.value, "armed": o.armed,
-                                                       "landed": o.landed, "altitude_m": o.altitude_m})
-        self.release_reason, self.returning, self.flew = reason, False, False
-        self.set_phase(Phase.RELEASED, now_s, reason, plan)
-
-    def _rearm(self, now_s: float, reason: str, plan: MissionPlanner) -> bool:
-        """Redo a launch from its arm step (the vehicle disarmed itself); False: no re-arm left."""
-        if self.rearms >= MAX_REARMS or "arm" not in self.steps:
-            return False
-        self.rearms += 1
-        self.armed_seen = False
-        plan.event(now_s, "rearm", self.system_id, {"reason": reason, "rearms": self.rearms})
-        self.step, self.step_since_s = self.steps.index("arm"), now_s
-        self.pending, self.retry_at_s = None, now_s
-        return True
 
     def _enter_lost(self, now_s: float, plan: MissionPlanner) -> None:
         """Overlay LOST: the phase's timers stay (a swap goes on), actions in flight are void."""

@@ -47,6 +47,7 @@ from gcs.mavlink.streams import StreamManager
 from gcs.mission.planner import ActionResult, MissionPlanner, Observation
 from gcs.mission.types import FLYING_PHASES, GROUND_PHASES, ControlView
 from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
+from gcs.station.freshness import Freshness
 from gcs.station.invariants import InvariantMonitor
 
 HEARTBEAT_PERIOD_S = 1.0
@@ -148,11 +149,10 @@ class GroundStation:
                                            cfg.control.v_empty_v)
         self._mismatch_reported: set[int] = set()
         self.position_stale_s = cfg.link.position_stale_bound_s()
-        self.voltage_stale_s = cfg.link.voltage_stale_s
         self._guided_modes = [self.profiles[v.system_id].guided_mode for v in cfg.vehicles]
-        self._stale_position: set[int] = set()
-        """System ids held on a stale position now (out of the partition, zero velocity)."""
-        self._stale_voltage: set[int] = set()
+        self.freshness = Freshness(self._system_id_list, self.position_stale_s, cfg.link.voltage_stale_s,
+                                   self._event)
+        """Stale positions (held, out of the partition) and stale voltages (taken as v_crit)."""
         self._tick_s = 0.0
         """Mission time of the latest tick (when its outbox leaves)."""
 
@@ -220,7 +220,7 @@ class GroundStation:
         rows = self._rows(snap)
         snap = self._battery_health(snap, rows, now_s)
         view = self.planner.control_view()
-        fresh = self._position_freshness(snap, rows, view, now_s)
+        fresh = self.freshness.positions(snap.position_age_s[rows], view.streaming, snap.alive[rows], now_s)
         alive = snap.alive[rows] & snap.has_position[rows] & fresh
         pos = np.where(np.isfinite(snap.positions_ned_m[rows]), snap.positions_ned_m[rows], self.base_ned_m)
         volts = snap.voltages_v[rows]
@@ -299,38 +299,15 @@ class GroundStation:
         self._events.extend(health.take_events())
         return snap
 
-    def _position_freshness(self, snap: FleetSnapshot, rows: NDArray[np.intp], view: ControlView,
-                            now_s: float) -> NDArray[np.bool_]:
-        """(N,) bool: the position is at most ``link.position_stale_s`` old. A streaming vehicle
-        whose position goes stale is held (zero velocity) and out of the partition; each change
-        is an event (``position_stale`` / ``position_fresh``)."""
-        ages = snap.position_age_s[rows]
-        fresh = ages <= self.position_stale_s
-        if fresh.all() and not self._stale_position:
-            return fresh
-        for i in range(len(rows)):
-            sid = self._system_id_list[i]
-            if not fresh[i] and view.streaming[i] and snap.alive[rows[i]] and sid not in self._stale_position:
-                self._stale_position.add(sid)
-                self.counters["stale_position_holds"] += 1
-                self._event(now_s, "position_stale", sid, {"age_s": _num(float(ages[i])),
-                                                           "bound_s": self.position_stale_s})
-            elif fresh[i] and sid in self._stale_position:
-                self._stale_position.discard(sid)
-                self._event(now_s, "position_fresh", sid, {"age_s": float(ages[i])})
-            elif sid in self._stale_position and not view.streaming[i]:
-                self._stale_position.discard(sid)  # left the flying phases: nothing to hold
-        return fresh
-
     @property
     def stale_position_ids(self) -> frozenset[int]:
         """The vehicles held now on a stale position (zero velocity, out of the partition)."""
-        return frozenset(self._stale_position)
+        return frozenset(self.freshness.stale_position)
 
     def supervision_counters(self) -> dict[str, int]:
         """Totals for ``mission_end``: stale-position holds and stream re-requests (the mission's
         own counters hold the overrides and releases)."""
-        return {"stale_position_holds": int(self.counters["stale_position_holds"]),
+        return {"stale_position_holds": self.freshness.stale_position_holds,
                 "stream_rerequests": int(self.streams.counters["rate_rerequests"])}
 
     def _rows(self, snap: FleetSnapshot) -> NDArray[np.intp]:
@@ -364,13 +341,7 @@ class GroundStation:
             volt, alt, vc = volts[i], altitudes[i], v_crits[i]
             volt_known = isfinite(volt)
             flying = self.planner.vehicles[i].phase in FLYING_PHASES
-            volt_stale = flying and volt_ages[i] > self.voltage_stale_s
-            if volt_stale and system_id not in self._stale_voltage:
-                self._stale_voltage.add(system_id)
-                self._event(now_s, "voltage_stale", system_id, {"age_s": _num(volt_ages[i]),
-                                                                "bound_s": self.voltage_stale_s})
-            elif not volt_stale:
-                self._stale_voltage.discard(system_id)
+            volt_stale = self.freshness.voltage_stale(i, flying, volt_ages[i], now_s)
             out.append(Observation(
                 system_id=system_id, alive=alive[i],
                 position_ned_m=tuple(positions[i]) if has_pos[i] else None,

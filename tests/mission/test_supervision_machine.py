@@ -6,8 +6,16 @@ from __future__ import annotations
 
 from mission_helpers import FakeFleet, launch_programs, make_config
 
-from gcs.mission.planner import ActionResult, Arm, MissionPlanner, Observation, Phase, SetMode, Takeoff
-from gcs.mission.vehicle import OVERRIDE_GRACE_S
+from gcs.mission.planner import (
+    ActionResult,
+    Arm,
+    MissionPlanner,
+    Observation,
+    Phase,
+    SetMode,
+    Takeoff,
+)
+from gcs.mission.supervision import OVERRIDE_GRACE_S
 
 
 def _until(fleet: FakeFleet, t: float, cond, limit_s: float = 200.0, dt_s: float = 0.5) -> float:

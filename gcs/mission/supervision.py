@@ -1,0 +1,106 @@
+"""Supervision of one vehicle's mission by what it reports (pure; called by
+``gcs.mission.vehicle.VehicleMission.update`` every tick, before its step program runs).
+
+- A vehicle found disarmed in a flying phase (TRANSIT_IN, COVER, FAILSAFE, EXIT), landed away
+  from its base, or disarmed on the ground away from it (crashed) is RELEASED at once.
+- A HEARTBEAT flight mode that is not the station's, received ``OVERRIDE_GRACE_S`` or more after
+  the station's own mode step succeeded (in flight, or in a launch past its mode step; never in
+  LAND, where the station commands LAND itself) is an operator override: RELEASED, or with
+  ``mission.on_override: reassert`` the mode is sent again.
+- RELEASED: its field slot is freed (a standby vehicle is launched), nothing is commanded, until
+  it is seen disarmed and on the ground within the swap radius of its base: then SWAP.
+- A vehicle disarmed during its launch after it was seen armed (ArduCopter's DISARM_DELAY) goes
+  back to the arm step, at most ``MAX_REARMS`` times a launch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from gcs.mission.types import FLYING_PHASES, Phase
+
+if TYPE_CHECKING:
+    from gcs.mission.planner import MissionPlanner
+    from gcs.mission.vehicle import VehicleMission
+
+OVERRIDE_GRACE_S = 1.5
+"""Seconds after the station's own mode command succeeded during which another mode in a
+HEARTBEAT is not an override (the HEARTBEAT that shows the new mode may be on its way)."""
+MAX_REARMS = 3
+"""Arm steps a launch may redo after the vehicle disarmed itself (DISARM_DELAY) or failed."""
+
+
+def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
+    """Compare what the vehicle reports with the phase; True: it is (now) RELEASED, nothing
+    is commanded this tick."""
+    o, tol = vm.obs, plan.settings.altitude_tolerance_m
+    pos = o.position_ned_m
+    at_base = pos is not None and math.dist(pos, vm.cfg.base_ned_m) <= plan.swap_radius_m
+    if vm.phase == Phase.RELEASED:
+        if o.armed is False and vm.on_ground(tol) and at_base:
+            vm.set_phase(Phase.SWAP, now_s, "released vehicle disarmed and landed at its base", plan)
+        return True
+    if vm.phase in FLYING_PHASES:
+        if o.armed is False:
+            crashed = vm.on_ground(tol) and not at_base
+            release(vm, now_s, "crashed" if crashed else "disarmed_in_air", plan)
+            return True
+        if vm.on_ground(tol) and not at_base:
+            release(vm, now_s, "landed_away", plan)
+            return True
+    if vm.phase == Phase.LAUNCH and "arm" in vm.steps and vm.step > vm.steps.index("arm"):
+        if o.armed is True:
+            vm.armed_seen = True
+        elif o.armed is False and vm.armed_seen:
+            if vm.airborne(tol):
+                release(vm, now_s, "disarmed_in_air", plan)
+                return True
+            rearm(vm, now_s, "disarmed during launch", plan)
+    if vm.phase in FLYING_PHASES or vm.phase == Phase.LAUNCH:
+        return _check_mode(vm, now_s, plan)
+    return False
+
+
+def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
+    """An override: a HEARTBEAT past the grace after the station's mode step shows another mode."""
+    o, owned = vm.obs, vm.mode_owned_s
+    if owned is None or o.guided is not False or o.mode_rx_s is None \
+            or o.mode_rx_s < owned + OVERRIDE_GRACE_S:
+        return False
+    plan.overrides += 1
+    plan.event(now_s, "override", vm.system_id, {"mode": o.mode_name, "phase": vm.phase.value,
+                                                 "action": plan.settings.on_override})
+    if plan.settings.on_override == "reassert":
+        plan.event(now_s, "override_reasserted", vm.system_id, {"mode": o.mode_name})
+        if vm.phase == Phase.LAUNCH:
+            vm.step, vm.step_since_s = vm.steps.index("mode"), now_s
+            vm.pending, vm.retry_at_s, vm.mode_owned_s = None, now_s, None
+        else:
+            vm.start_program(("mode",), now_s)
+        return False
+    release(vm, now_s, "override", plan)
+    return True
+
+
+def release(vm: VehicleMission, now_s: float, reason: str, plan: MissionPlanner) -> None:
+    """Leave the mission at once: RELEASED, its field slot freed, no command any more."""
+    o = vm.obs
+    plan.released += 1
+    if reason != "override":
+        plan.event(now_s, reason, vm.system_id, {"phase": vm.phase.value, "armed": o.armed,
+                                                 "landed": o.landed, "altitude_m": o.altitude_m})
+    vm.release_reason, vm.returning, vm.flew = reason, False, False
+    vm.set_phase(Phase.RELEASED, now_s, reason, plan)
+
+
+def rearm(vm: VehicleMission, now_s: float, reason: str, plan: MissionPlanner) -> bool:
+    """Redo a launch from its arm step (the vehicle disarmed itself); False: no re-arm left."""
+    if vm.rearms >= MAX_REARMS or "arm" not in vm.steps:
+        return False
+    vm.rearms += 1
+    vm.armed_seen = False
+    plan.event(now_s, "rearm", vm.system_id, {"reason": reason, "rearms": vm.rearms})
+    vm.step, vm.step_since_s = vm.steps.index("arm"), now_s
+    vm.pending, vm.retry_at_s = None, now_s
+    return True
