@@ -4,8 +4,17 @@ RELEASED phase until the vehicle is back at its base."""
 
 from __future__ import annotations
 
-from mission_helpers import FakeFleet, launch_programs, make_config
+import pytest
+from mission_helpers import (
+    CONFIG_DIR,
+    FakeFleet,
+    demo_mapping,
+    launch_programs,
+    make_config,
+)
 
+from gcs.common.errors import ConfigError
+from gcs.config.loader import parse_config
 from gcs.mission.planner import (
     ActionResult,
     Arm,
@@ -114,3 +123,19 @@ def test_disarmed_in_cover_is_released_at_once() -> None:
     vm = fleet.planner.vehicle(1)
     assert vm.phase is Phase.RELEASED and vm.release_reason == "disarmed_in_air"
     assert [e for e in fleet.events if e["event"] == "disarmed_in_air"]
+
+
+def test_supervision_config_keys_are_validated_and_defaulted() -> None:
+    cfg = parse_config(demo_mapping(), CONFIG_DIR)
+    assert cfg.mission.on_override == "release"
+    assert cfg.link.position_stale_bound_s() == 0.3  # 3 periods at 10 Hz, never below 0.3 s
+    assert cfg.link.voltage_stale_s == 5.0
+    data = demo_mapping()
+    data["link"]["telemetry_rate_hz"] = 2.0
+    assert parse_config(data, CONFIG_DIR).link.position_stale_bound_s() == 1.5
+    for section, key, value in (("mission", "on_override", "ignore"), ("link", "position_stale_s", 0.1),
+                                ("link", "voltage_stale_s", 0.0)):
+        data = demo_mapping()
+        data[section][key] = value
+        with pytest.raises(ConfigError, match=f"{section}.{key}"):
+            parse_config(data, CONFIG_DIR)
