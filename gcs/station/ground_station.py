@@ -332,6 +332,7 @@ class GroundStation:
         landed_known = snap.landed_known[rows].tolist()
         hb_ages, volt_ages = snap.heartbeat_age_s[rows].tolist(), snap.voltage_age_s[rows].tolist()
         modes = [snap.mode_names[r] for r in rows.tolist()]
+        records = self.fleet.records
         alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
         v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
         switched = step.switched_to_docking.tolist()
@@ -342,6 +343,11 @@ class GroundStation:
             volt_known = isfinite(volt)
             flying = self.planner.vehicles[i].phase in FLYING_PHASES
             volt_stale = self.freshness.voltage_stale(i, flying, volt_ages[i], now_s)
+            rec = records[system_id]
+            # the mode counts once a message with time_boot arrived after its HEARTBEAT: a reboot
+            # (which drops the mode, and is no override) would have shown by then
+            mode_checked = heard[i] and rec.last_time_boot_rx_s is not None and rec.heartbeat_rx_s is not None \
+                and rec.last_time_boot_rx_s >= rec.heartbeat_rx_s
             out.append(Observation(
                 system_id=system_id, alive=alive[i],
                 position_ned_m=tuple(positions[i]) if has_pos[i] else None,
@@ -350,7 +356,7 @@ class GroundStation:
                 landed=landed[i] if heard[i] and landed_known[i] else None,
                 voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
-                guided=modes[i] == self._guided_modes[i] if heard[i] else None, mode_name=modes[i],
+                guided=modes[i] == self._guided_modes[i] if mode_checked else None, mode_name=modes[i],
                 mode_rx_s=now_s - hb_ages[i] if heard[i] else None))
         return out
 
