@@ -46,7 +46,8 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
             crashed = vm.on_ground(tol) and not at_base
             release(vm, now_s, "crashed" if crashed else "disarmed_in_air", plan)
             return True
-        if vm.on_ground(tol) and not at_base:
+        low = o.altitude_m is None or o.altitude_m <= tol  # a landed state may lag the climb
+        if vm.on_ground(tol) and low and not at_base:
             release(vm, now_s, "landed_away", plan)
             return True
     if vm.phase == Phase.LAUNCH and "arm" in vm.steps and vm.step > vm.steps.index("arm"):

@@ -478,7 +478,9 @@ class VehicleMission:
             setattr(vm, key, data[key])
         vm.launch_s, vm.replaced = data.get("launch_s", 0.0), data.get("replaced", False)
         vm.lost_since_s = data.get("lost_since_s", 0.0)
-        vm.release_reason, vm.mode_owned_s = data.get("release_reason", ""), data.get("mode_owned_s")
+        # not mode_owned_s: after a restart the vehicle may have left the mode meanwhile (PX4 does,
+        # without setpoints); the station owns it again once its own mode step succeeds
+        vm.release_reason = data.get("release_reason", "")
         vm.armed_seen, vm.rearms = data.get("armed_seen", False), data.get("rearms", 0)
         ref = data.get("cover_ref")
         vm.cover_ref = None if ref is None else (float(ref[0]), float(ref[1]))
