@@ -4,12 +4,12 @@
 fleets of them over UDP or in lockstep on a virtual clock.
 
 Layout, bottom up: ``physics/`` (airframe dynamics and the pack: pure), ``autopilot/`` (what the
-firmware decides: personality tables, the mode/arm machine, failsafes, command handlers),
-``telemetry`` (what the vehicle streams), ``vehicle`` (``SimVehicle``, the join), ``fleet``
-(``FleetStepper``: vehicles and their fault channels, sans-I/O), ``runner`` and ``clock`` (sockets,
-clocks, pacing: the only I/O), ``__main__`` (the ``vehicle-sim`` CLI). Beside them: ``params``,
-``fleet_config`` (the fleet YAML), ``faults``, ``protocol`` (MAVLink tables), ``mavframe`` /
-``mavdecode`` / ``signing`` (the wire), ``geo``, ``driver`` (a test ground station).
+firmware decides: personality tables, the mode/arm machine, failsafes, fences, the mission
+protocol, command handlers), ``telemetry`` (what the vehicle streams), ``vehicle`` (``SimVehicle``,
+the join), ``fleet`` (``FleetStepper``: vehicles and their fault channels, sans-I/O), ``runner`` and
+``clock`` (sockets, clocks, pacing: the only I/O), ``__main__`` (the ``vehicle-sim`` CLI). Beside
+them: ``params``, ``fleet_config`` (the fleet YAML), ``faults``, ``protocol`` (MAVLink tables),
+``mavframe`` / ``mavdecode`` / ``signing`` (the wire), ``geo``, ``driver`` (a test ground station).
 """
 
 from vehicle_sim.params import BatteryParams, DynamicsParams, VehicleParams

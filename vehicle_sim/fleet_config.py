@@ -26,6 +26,7 @@ vehicles:
     params:                  # optional: any other VehicleParams field, by name; nested dynamics/battery
       takeoff_alt_m: 2.0
       dynamics: {max_speed_xy_m_s: 2.0}
+      firmware_params: {FS_GCS_ENABLE: 1, FENCE_ENABLE: 1}   # by the firmware's names, set at boot
 ```
 `signing` (top level, or per vehicle to override): the key file is relative to the YAML's directory
 (32 raw bytes, 64 hex digits or a passphrase; refused if group/world readable); a key inline is
@@ -44,6 +45,7 @@ from typing import Any, Mapping
 import yaml
 
 from vehicle_sim import geo
+from vehicle_sim.autopilot.personality import personality_for
 from vehicle_sim.faults import Direction, Faults
 from vehicle_sim.params import (
     PERSONALITIES,
@@ -367,6 +369,8 @@ def build_vehicle_params(system_id: int, personality: str, home: tuple[float, fl
             battery_kwargs["cell_noise_v"] = battery.cell_noise_v
         battery_kwargs.update(battery_extra)
         kwargs["battery"] = BatteryParams(**battery_kwargs)
+        if kwargs.get("firmware_params") is not None:
+            kwargs["firmware_params"] = _firmware_params(personality, kwargs["firmware_params"], f"{path}.firmware_params")
         if "stream_rates_hz" in kwargs and kwargs["stream_rates_hz"] is not None:
             kwargs["stream_rates_hz"] = {int(k): float(v) for k, v in
                                          _mapping_any(kwargs["stream_rates_hz"], f"{path}.stream_rates_hz").items()}
@@ -376,6 +380,19 @@ def build_vehicle_params(system_id: int, personality: str, home: tuple[float, fl
         raise
     except (TypeError, ValueError) as exc:
         raise FleetConfigError(path, str(exc)) from exc
+
+
+def _firmware_params(personality: str, value: Any, path: str) -> dict[str, float]:
+    """Firmware parameters by name: each one the personality has, with a finite number."""
+    spec_of = personality_for(personality).spec
+    out: dict[str, float] = {}
+    for name, raw in _mapping_any(value, path).items():
+        if not isinstance(name, str) or spec_of(name) is None:
+            raise FleetConfigError(f"{path}.{name}", f"not a {personality} parameter")
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)) or not math.isfinite(raw):
+            raise FleetConfigError(f"{path}.{name}", f"expected a finite number, got {raw!r}")
+        out[name] = float(raw)
+    return out
 
 
 def _mapping_any(value: Any, path: str) -> Mapping[Any, Any]:

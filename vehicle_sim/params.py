@@ -117,8 +117,13 @@ class VehicleParams:
     reboot) without any request; None selects the personality's default (ArduCopter: nothing but
     the 1 Hz HEARTBEAT; PX4: a modest set, as PX4 streams on its own).
     Failsafe: `low_battery_action` is "none" (default: the ground station decides), "land" or
-    "rtl"; the ArduPilot trigger is `low_voltage_v` held for `low_battery_timer_s`, the PX4 one is
-    the remaining charge below `low_remaining_frac`.
+    "rtl" (BATT_FS_LOW_ACT / COM_LOW_BAT_ACT); the ArduPilot trigger is `low_voltage_v`
+    (BATT_LOW_VOLT) held for `low_battery_timer_s`, `critical_voltage_v` (BATT_CRT_VOLT, 0 off as
+    in the firmware) likewise, the PX4 one the remaining charge below `critical_remaining_frac`
+    (BAT_CRIT_THR; `low_remaining_frac` only warns).
+    `firmware_params`: parameters by their firmware name (e.g. {"FS_GCS_ENABLE": 1,
+    "FENCE_ENABLE": 1}) set at boot over the defaults, as a SITL `--defaults` file does; a name the
+    personality does not have is a ValueError when the vehicle is built.
     `signing`: None (no signing) or the vehicle's key and policy; with it every frame sent is
     signed and, with `require`, unsigned or wrongly signed input and replays are rejected.
     """
@@ -144,13 +149,14 @@ class VehicleParams:
     disarm_delay_s: float = 10.0
     land_detect_s: float = 1.0
     low_voltage_v: float = 10.5
-    critical_voltage_v: float = 10.0
+    critical_voltage_v: float = 0.0
     low_remaining_frac: float = 0.15
     critical_remaining_frac: float = 0.07
     low_battery_timer_s: float = 10.0
     low_battery_action: str = "none"
     gcs_system_id: int = 255
     signing: SigningParams | None = None
+    firmware_params: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         if self.personality not in PERSONALITIES:

@@ -1,8 +1,13 @@
 """What one simulated vehicle streams: the message builders, their schedule and the stream requests.
 
-`Telemetry` holds, per vehicle, the stream rates (aligned to multiples of their interval in vehicle
-time, so streams of one rate share ticks), the boot time that time_boot_ms counts from, and per
-time instant the measured cells and lat/lon (so SYS_STATUS and BATTERY_STATUS of one instant agree).
+`Telemetry` holds, per vehicle, the stream rates and their schedule, the boot time that time_boot_ms
+counts from, and per time instant the measured cells and lat/lon (so SYS_STATUS and BATTERY_STATUS of
+one instant agree). Streams of one rate share ticks. PX4 aligns them to multiples of their interval
+in vehicle time (a new stream starts at the next one); ArduCopter keeps ArduPilot's deferred-message
+buckets: the first stream of a rate starts a bucket whose first tick is one interval after the
+request, and a stream asked for at a rate that already has a bucket joins its ticks. So a station
+that asks for EXTENDED_SYS_STATE at 1 Hz and arms at once has the arm acked before the first landed
+state arrives, as against ArduCopter SITL.
 `emit_due(t_us, vehicle, out)` appends every frame due at `t_us`; `build(msg_id, vehicle, t_us)` one
 on request. Builders read the vehicle through `TelemetrySource` and encode with its `FrameEncoder`
 (one sequence counter for everything the vehicle sends).
@@ -46,6 +51,7 @@ __all__ = ["AFTER_ACK", "COMMANDS", "MESSAGES", "Telemetry", "TelemetrySource"]
 M = mavlink
 _US = 1_000_000
 _NEVER_US = 1 << 62
+_GEOFENCE = int(M.MAV_SYS_STATUS_GEOFENCE)
 
 
 class TelemetrySource(Protocol):
@@ -97,6 +103,8 @@ class Telemetry:
         self.next_due_us = 0  # earliest due time of any stream
         self._streams: dict[int, int] = {}  # msg_id -> interval (us)
         self._next_due: dict[int, int] = {}
+        self._buckets = autopilot.personality.stream_buckets
+        self._bucket_phase_us: dict[int, int] = {}  # ArduCopter: interval (us) -> its bucket's first tick
         self._plan: tuple[tuple[int, int, Builder], ...] = ()  # (msg_id, interval_us, builder) by id
         self._cells_t_us = -1
         self._cells: tuple[int, ...] = ()
@@ -110,6 +118,7 @@ class Telemetry:
         self.boot_us = t_us
         self._streams.clear()
         self._next_due.clear()
+        self._bucket_phase_us.clear()
         self._plan_streams()
         rates = self._params.stream_rates_hz
         if rates is None:
@@ -129,11 +138,27 @@ class Telemetry:
             self._next_due.pop(msg_id, None)
         else:
             interval = max(1, round(_US / rate_hz))
+            unchanged = (self._buckets and self._streams.get(msg_id) == interval and msg_id in self._next_due
+                         and msg_id != M.MAVLINK_MSG_ID_HEARTBEAT)
             self._streams[msg_id] = interval
-            self._next_due[msg_id] = (t_us // interval + 1) * interval
+            if not unchanged:  # ArduPilot leaves a message in its bucket when asked for the same rate again
+                self._next_due[msg_id] = self._first_due_us(msg_id, interval, t_us)
         self.next_due_us = min(self._next_due.values()) if self._next_due else _NEVER_US
         self._plan_streams()
         return True
+
+    def _first_due_us(self, msg_id: int, interval: int, t_us: int) -> int:
+        """When a stream (re)started at t_us first sends: see the module docstring."""
+        if not self._buckets:
+            return (t_us // interval + 1) * interval
+        hb = M.MAVLINK_MSG_ID_HEARTBEAT
+        in_bucket = msg_id != hb and any(iv == interval and m not in (msg_id, hb) for m, iv in self._streams.items())
+        if not in_bucket:
+            if msg_id == hb:
+                return t_us + interval  # HEARTBEAT is a deferred message of its own
+            self._bucket_phase_us[interval] = t_us + interval
+        phase = self._bucket_phase_us[interval]
+        return phase if phase > t_us else phase + ((t_us - phase) // interval + 1) * interval
 
     def rates_hz(self) -> dict[int, float]:
         return {m: _US / iv for m, iv in self._streams.items()}
@@ -156,7 +181,7 @@ class Telemetry:
                 out.append(build(self, v, t_us))
                 d += iv
                 if d <= t_us:
-                    d = (t_us // iv + 1) * iv
+                    d += ((t_us - d) // iv + 1) * iv
                 due[msg_id] = d
             if d < next_any:  # noqa: PLR1730 - min() costs a call on the per-frame path
                 next_any = d
@@ -195,7 +220,7 @@ class Telemetry:
         fs = self._fs
         if v.battery.depleted or v.crashed:
             return int(M.MAV_STATE_EMERGENCY)
-        if fs.battery_critical_warned or fs.battery_failsafe_done:
+        if fs.battery_critical_warned or fs.battery_failsafe_done or fs.battery_latched or fs.gcs_failsafe:
             return int(M.MAV_STATE_CRITICAL)
         return int(M.MAV_STATE_ACTIVE if self._ap.armed else M.MAV_STATE_STANDBY)
 
@@ -209,8 +234,17 @@ class Telemetry:
     def _sys_status(self, v: TelemetrySource, t_us: int) -> bytes:
         cells = self._cells_mv(v, t_us)
         b = v.battery
-        health = SENSORS if not b.depleted else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY
-        return v.encoder.encode(M.MAVLink_sys_status_message, SENSORS, SENSORS, health, 200,
+        fs = self._fs
+        health = SENSORS if not (b.depleted or fs.battery_latched) else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY
+        present = enabled = SENSORS
+        fence_present, fence_enabled, fence_healthy = fs.fence_sensor_bits()
+        if fence_present:
+            present |= _GEOFENCE
+        if fence_enabled:
+            enabled |= _GEOFENCE
+        if fence_healthy:
+            health |= _GEOFENCE
+        return v.encoder.encode(M.MAVLink_sys_status_message, present, enabled, health, 200,
                                 min(sum(cells), UINT16_MAX - 1),
                                 round(b.current_a * 100.0), self._remaining_pct(b),
                                 0, 0, 0, 0, 0, 0, 0, 0, 0)

@@ -10,20 +10,22 @@ socket; the same seed and the same inputs give the same bytes.
 
 `SimVehicle` is the join of the parts, each in its own module: the airframe and the pack
 (`physics.dynamics`, `physics.battery`), the autopilot personality (`autopilot.machine.Autopilot`,
-`autopilot.failsafe.Failsafes`, the handlers of `autopilot.commands`) and what it streams
-(`telemetry.Telemetry`). It owns the time grid, the inbox, the parser, the encoder and signing;
+`autopilot.failsafe.Failsafes`, the handlers of `autopilot.commands`, the mission protocol of
+`autopilot.mission_protocol`) and what it streams (`telemetry.Telemetry`). It owns the time grid, the inbox, the parser, the encoder and signing;
 received messages go through dispatch tables (message id -> handler; COMMAND_LONG/INT by MAV_CMD
 -> handler -> COMMAND_ACK -> what follows the ack). Physics runs per `physics_step_s`; after each
-step the failsafes run and the ground crew swaps the pack of a vehicle resting at home.
+step the failsafes run (handed the GCS heartbeats as they arrive), a mission upload in progress asks
+again or times out, and the ground crew swaps the pack of a vehicle resting at home.
 
 Public surface: `receive`, `advance`, `reboot(now_s)`, `set_stream_rate(msg_id, hz)`,
 `stream_rates_hz()`; read-only views `system_id`, `time_s`, `mode_name`, `armed`, `landed`,
 `crashed`, `voltage_v` (true pack voltage), `state` (`physics.dynamics.DynState`), `battery`
-(`physics.battery.BatteryState`), `autopilot` (settings, mode), `failsafes`, `telemetry`,
+(`physics.battery.BatteryState`), `autopilot` (settings, mode), `failsafes`, `missions` (the stored
+mission, fence and rally plans), `telemetry`,
 `counters` (`SimCounters`), `events` (`SimEvent` list), `last_gcs_heartbeat_s` and `signer`
 (`signing.VehicleSigner`, None unsigned). For the handlers: `encoder`, `ack`, `reply`, `pack_used`.
 Sent from component 1: HEARTBEAT at 1 Hz and the streams of `telemetry`; COMMAND_ACK, PARAM_VALUE,
-TIMESYNC replies; STATUSTEXT for events.
+TIMESYNC and mission-protocol replies; STATUSTEXT for events.
 """
 
 from __future__ import annotations
@@ -35,9 +37,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vehicle_sim import telemetry
-from vehicle_sim.autopilot import commands
+from vehicle_sim.autopilot import commands, mission_protocol
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
+from vehicle_sim.autopilot.mission_protocol import MissionProtocol
 from vehicle_sim.autopilot.personality import ACCEPTED, DENIED, UNSUPPORTED
 from vehicle_sim.mavdecode import decode_single
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
@@ -79,8 +82,10 @@ class SimCounters:
 @dataclass(frozen=True, slots=True)
 class SimEvent:
     """t_s: caller's clock; kind: 'swap' | 'depleted' | 'low_battery' | 'critical_battery' |
-    'failsafe' | 'rejected' | 'landed' | 'disarmed' | 'crash' | 'reboot' | 'signing_rejected'
-    (not sent; text: the reason); text as in STATUSTEXT."""
+    'failsafe' (ArduCopter's battery / GCS failsafes) | 'failsafe_px4' ("Failsafe activated") |
+    'link' (PX4 datalink lost / regained) | 'fence' | 'fence_px4' (breaches) | 'mission' |
+    'mission_timeout' (mission protocol warnings) | 'rejected' | 'landed' | 'disarmed' | 'crash' |
+    'reboot' | 'signing_rejected' (not sent; text: the reason); text as in STATUSTEXT."""
 
     t_s: float
     kind: str
@@ -112,6 +117,8 @@ class SimVehicle:
         self.encoder = FrameEncoder(params.system_id, params.component_id)
         self.autopilot = Autopilot(params, self._event)
         self.failsafes = Failsafes(self.autopilot, params.battery, self.counters, self._event)
+        self.missions = MissionProtocol(self.autopilot.personality, params.home_lat_deg, params.home_lon_deg,
+                                        params.home_alt_m)
         self.state = dyn.DynState()
         self._bparams = params.battery
         self.battery = bat.fresh_state(self._bparams, bat.power_demand_w(0.0, 0.0, False, False, self._bparams))
@@ -227,6 +234,8 @@ class SimVehicle:
         self._parser = new_parser()
         self._inbox.clear()
         self.autopilot.reboot()
+        self.failsafes.reboot()
+        self.missions.reboot()
         self.telemetry.restart(self._t_us)
         self.counters.reboots += 1
         self._event("reboot", "Rebooted", send=False)
@@ -309,6 +318,8 @@ class SimVehicle:
         if battery.depleted and not was_depleted:
             self._on_depleted()
         self.failsafes.step(t_end, new, battery)
+        if self.missions.uploading:
+            self.missions.step(t_end, self)
         self._swap_pack_at_base(t_end)
 
     def _on_depleted(self) -> None:
@@ -368,8 +379,10 @@ class SimVehicle:
             handler(self, msg, self._t_us / _US)
 
     def _handle_heartbeat(self, msg: Any, now_s: float) -> None:
-        if msg.get_srcSystem() == int(self.autopilot.settings["gcs_system_id"]) or msg.type == M.MAV_TYPE_GCS:
+        sysid = msg.get_srcSystem()
+        if sysid == int(self.autopilot.settings["gcs_system_id"]) or msg.type == M.MAV_TYPE_GCS:
             self.last_gcs_heartbeat_s = self.time_s
+        self.failsafes.note_heartbeat(sysid, msg.type, now_s)
 
     def _handle_timesync(self, msg: Any, now_s: float) -> None:
         if msg.tc1 == 0:  # a request: answer with our time since boot (ns) and echo theirs
@@ -416,6 +429,7 @@ _HANDLERS: dict[int, MessageHandler] = {
     M.MAVLINK_MSG_ID_COMMAND_INT: SimVehicle._handle_command_int,
     **commands.MESSAGES,
     **telemetry.MESSAGES,
+    **mission_protocol.MESSAGES,
 }
 """Message id -> handler(vehicle, msg, now_s vehicle time); other messages are ignored."""
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from vehicle_sim import telemetry, vehicle
-from vehicle_sim.autopilot import commands
+from vehicle_sim.autopilot import commands, mission_protocol
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.protocol import ON_REQUEST_ONLY, STREAMABLE_MESSAGES
 
@@ -14,7 +14,7 @@ OWN_COMMANDS = {M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN}
 
 def test_no_table_shadows_another() -> None:
     """Merged with ** a duplicate id would silently replace a handler: every id has one owner."""
-    messages = [OWN_MESSAGES, set(commands.MESSAGES), set(telemetry.MESSAGES)]
+    messages = [OWN_MESSAGES, set(commands.MESSAGES), set(telemetry.MESSAGES), set(mission_protocol.MESSAGES)]
     assert sum(map(len, messages)) == len(set().union(*messages)) == len(vehicle._HANDLERS)
     cmds = [OWN_COMMANDS, set(commands.COMMANDS), set(telemetry.COMMANDS)]
     assert sum(map(len, cmds)) == len(set().union(*cmds)) == len(vehicle._COMMANDS)

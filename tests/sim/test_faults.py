@@ -226,9 +226,11 @@ def test_unreadable_and_invalid_yaml_files(tmp_path: Path) -> None:
 
 def test_params_pass_through_to_vehicle_params() -> None:
     doc = _doc(battery={"capacity_scale": 0.75, "voltage_bias_v": 0.05, "cell_noise_v": 0.003},
-               params={"takeoff_alt_m": 2.0, "dynamics": {"max_speed_xy_m_s": 2.0}, "battery": {"quantum_v": 0.0}})
+               params={"takeoff_alt_m": 2.0, "dynamics": {"max_speed_xy_m_s": 2.0}, "battery": {"quantum_v": 0.0},
+                       "firmware_params": {"FS_GCS_ENABLE": 5, "FENCE_ALT_MAX": 12.5}})
     params = parse_fleet_config(doc).vehicles[0].vehicle_params
     assert params.takeoff_alt_m == 2.0 and params.dynamics.max_speed_xy_m_s == 2.0
+    assert params.firmware_params == {"FS_GCS_ENABLE": 5.0, "FENCE_ALT_MAX": 12.5}
     assert params.battery.capacity_scale == 0.75 and params.battery.voltage_bias_v == 0.05
     assert params.battery.cell_noise_v == 0.003 and params.battery.quantum_v == 0.0
     assert params.home_lat_deg == parse_fleet_config(doc).vehicles[0].home_lat_deg
@@ -242,6 +244,8 @@ def test_params_pass_through_to_vehicle_params() -> None:
         ({"dynamics": {"max_speed_xy_m_s": -1.0}}, "vehicles[0].params"),
         ({"dynamics": {"gravity": 1.0}}, "vehicles[0].params.dynamics.gravity"),
         ({"low_battery_action": "explode"}, "vehicles[0].params"),
+        ({"firmware_params": {"NAV_DLL_ACT": 2}}, "vehicles[0].params.firmware_params.NAV_DLL_ACT"),  # a PX4 name
+        ({"firmware_params": {"FS_GCS_ENABLE": "on"}}, "vehicles[0].params.firmware_params.FS_GCS_ENABLE"),
     ],
 )
 def test_bad_params_name_the_field(params: dict, field: str) -> None:

@@ -172,3 +172,55 @@ async def _check_three_apart(fleet: SimFleet, telemetry: dict[int, Any], action:
     east_1 = _north_east_m(positions[1].latitude_deg, positions[1].longitude_deg,
                            positions[2].latitude_deg, positions[2].longitude_deg)[1]
     assert east_1 == pytest.approx(-2.0, abs=0.3)
+
+
+def _fence_square(lat0_deg: float, lon0_deg: float, half_m: float) -> list[Any]:
+    """A square polygon inclusion fence around (lat0, lon0) as MAVSDK raw items (MISSION_ITEM_INT)."""
+    from mavsdk.plugins.mission_raw import MissionItem
+
+    items = []
+    for seq, (north, east) in enumerate(((-half_m, -half_m), (-half_m, half_m), (half_m, half_m), (half_m, -half_m))):
+        lat = lat0_deg + math.degrees(north / EARTH_RADIUS_M)
+        lon = lon0_deg + math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))))
+        items.append(MissionItem(seq, 5, 5001, 0, 1, 4.0, 0.0, 0.0, 0.0, round(lat * 1e7), round(lon * 1e7), 0.0, 1))
+    return items
+
+
+@pytest.mark.parametrize("personality", ["arducopter", "px4"])
+def test_mavsdk_mission_raw_uploads_and_downloads_a_fence(personality: str) -> None:
+    from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+    async def body() -> None:
+        port = free_udp_port()  # see the module docstring
+        async with _mavsdk() as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            setups = fleet_setups([personality])
+            fleet = SimFleet(setups, gcs=("127.0.0.1", port), speedup=SPEEDUP)
+            async with fleet:
+                system = await mavsdk.first_autopilot(timeout_s=10.0)
+                assert system is not None
+                mission_raw = MissionRawAsync(system)
+                try:
+                    home = setups[0].params
+                    items = _fence_square(home.home_lat_deg, home.home_lon_deg, 20.0)
+                    await mission_raw.upload_geofence(items)
+                    got = await mission_raw.download_geofence()
+                    key = [(i.seq, i.frame, i.command, i.param1, i.x, i.y) for i in items]
+                    assert [(i.seq, i.frame, i.command, i.param1, i.x, i.y) for i in got] == key
+                    plan = fleet.vehicles[1].failsafes.fence_plan
+                    assert plan is not None and len(plan.inclusion_polygons) == 1
+                    # A mission (ArduPilot's item 0 is home) up, down and cleared by MISSION_CLEAR_ALL.
+                    wp = _fence_square(home.home_lat_deg, home.home_lon_deg, 10.0)
+                    for item in wp:
+                        item.command, item.frame, item.param1, item.z, item.mission_type = 16, 6, 0.0, 5.0, 0
+                    wp[0].current = 1                                 # MAVSDK wants one current item
+                    await mission_raw.upload_mission(wp)
+                    down = await mission_raw.download_mission()
+                    first = 1 if personality == "arducopter" else 0   # ArduPilot's home replaces item 0
+                    assert [(i.seq, i.x, i.y, i.z) for i in down][first:] == [(i.seq, i.x, i.y, i.z) for i in wp][first:]
+                    await mission_raw.clear_mission()
+                    assert len(await mission_raw.download_mission()) == first
+                finally:
+                    _destroy(mission_raw)
+
+    asyncio.run(asyncio.wait_for(body(), 60.0))

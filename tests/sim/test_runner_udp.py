@@ -4,6 +4,8 @@ addressing by system id, learned peers, vehicle-time stamps at a speedup, faults
 from __future__ import annotations
 
 import asyncio
+import math
+import struct
 import time
 from pathlib import Path
 from typing import Any
@@ -236,3 +238,45 @@ def test_an_overloaded_fleet_falls_behind_the_clock_in_bounded_steps() -> None:
         assert time.monotonic() - stopping < 1.0  # ... and the fleet still stops at once
 
     _run(body)
+
+
+def test_gcs_loss_failsafes_bring_both_personalities_down_over_udp() -> None:
+    """The ground station's heartbeats stop for good: ArduCopter (FS_GCS_ENABLE 1, set by PARAM_SET)
+    returns and lands, PX4 (NAV_DLL_ACT 3) holds and lands; neither crashes."""
+    async def body() -> None:
+        client = await MavClient.open()
+        fleet = SimFleet(fleet_setups(["arducopter", "px4"]), gcs=client.address, shared_port=0, speedup=20.0)
+        async with fleet:
+            to = fleet.addresses[1]
+            client.heartbeat(to)
+            await client.wait_for(lambda: client.last(1, "HEARTBEAT") and client.last(2, "HEARTBEAT"), what="both")
+            for sysid, name, value, kind in ((1, b"FS_GCS_ENABLE", 1.0, mavlink2.MAV_PARAM_TYPE_INT8),
+                                             (1, b"RTL_ALT", 400.0, mavlink2.MAV_PARAM_TYPE_INT32),
+                                             (2, b"NAV_DLL_ACT", 3.0, mavlink2.MAV_PARAM_TYPE_INT32)):
+                raw = struct.unpack("<f", struct.pack("<i", int(value)))[0] if sysid == 2 else value
+                client.send(client.mav.param_set_encode(sysid, 1, name, raw, kind), to)
+                await client.wait_message(sysid, "PARAM_VALUE", lambda m: m.param_id == name.decode())
+            assert await client.command(to, 1, mavlink2.MAV_CMD_DO_SET_MODE, 1, 4) == mavlink2.MAV_RESULT_ACCEPTED
+            for sysid in (1, 2):
+                client.heartbeat(to)
+                assert await client.command(to, sysid, ARM, 1) == mavlink2.MAV_RESULT_ACCEPTED
+                assert await client.command(to, sysid, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
+                                            math.nan, 3.0) == mavlink2.MAV_RESULT_ACCEPTED
+            deadline = time.monotonic() + 1.0            # 20 s of vehicle time with heartbeats at 1 Hz
+            while time.monotonic() < deadline:
+                client.heartbeat(to)
+                await asyncio.sleep(0.05)
+            assert all(not fleet.vehicles[s].landed for s in (1, 2))
+            mark = len(client.history)                   # silence from here
+            await client.wait_message(1, "STATUSTEXT", lambda m: m.text == "GCS Failsafe", after=mark)
+            await client.wait_message(1, "HEARTBEAT", lambda m: m.custom_mode == 6, after=mark)   # RTL
+            await client.wait_message(2, "STATUSTEXT", lambda m: m.text == "Connection to ground station lost",
+                                      after=mark)
+            await client.wait_message(2, "HEARTBEAT", lambda m: m.custom_mode == (4 << 16) | (6 << 24),
+                                      timeout_s=10.0, after=mark)                                  # AUTO.LAND
+            await client.wait_for(lambda: all(not _armed(client, s) for s in (1, 2)), timeout_s=10.0,
+                                  what="both disarmed on the ground")
+            assert all(fleet.vehicles[s].landed and not fleet.vehicles[s].crashed for s in (1, 2))
+        client.close()
+
+    _run(body, timeout_s=40.0)

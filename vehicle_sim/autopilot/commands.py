@@ -148,9 +148,8 @@ def handle_arm_disarm(v: CommandedVehicle, p: tuple[float, ...], frame: int, now
     """p1 > 0.5 arms; p2 = 21196 forces (past the battery check; a disarm in flight)."""
     arm = p[0] > 0.5
     force = abs(p[1] - 21196.0) < 0.5
-    battery = v.battery
-    ok = not battery.depleted and v.failsafes.battery_armable(battery)
-    result = v.autopilot.request_arm(arm, force, now_s, v.state, ok)
+    failure = v.failsafes.prearm_failure(v.battery, v.state) if arm else None
+    result = v.autopilot.request_arm(arm, force, now_s, v.state, failure)
     if arm and result == ACCEPTED:
         v.pack_used = True
     return result

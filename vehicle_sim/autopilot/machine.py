@@ -1,11 +1,14 @@
 """The mode/arm state machine of one vehicle's autopilot (ArduCopter or PX4 personality).
 
 `Autopilot` takes requests (arm, mode, takeoff, reposition, setpoints) and answers each with a
-MAV_RESULT code; once per physics step `update(now_s, dyn)` runs land detection, auto-disarm, the
-offboard-loss and guided-timeout fallbacks and the takeoff/RTL/land phases, and gives the
-`physics.dynamics.Command` to fly. Its settings (`settings`, the parameters the personality exposes)
-are read by the failsafes (`failsafe.Failsafes`) too. It never reads a clock and never touches bytes;
-events it reports (refusals, landing, auto-disarm) go to the `notify(kind, text)` it is handed.
+MAV_RESULT code; once per physics step `update(now_s, dyn)` runs land detection, auto-disarm
+(ArduCopter DISARM_DELAY after an arm or a landing without takeoff; PX4 COM_DISARM_PRFLT before a
+takeoff, COM_DISARM_LAND after a landing), the offboard-loss and guided-timeout fallbacks and the
+takeoff/RTL/land phases, and gives the `physics.dynamics.Command` to fly. Its settings (`settings`,
+the parameters the personality exposes: VehicleParams values, then the personality's firmware
+defaults, then `VehicleParams.firmware_params`) are read by the failsafes (`failsafe.Failsafes`),
+which act through `enter_failsafe`. It never reads a clock and never touches bytes; events it
+reports (refusals, landing, auto-disarm) go to the `notify(kind, text)` it is handed.
 """
 
 from __future__ import annotations
@@ -51,6 +54,11 @@ class _Phase(IntEnum):
     RTL_CLIMB = 2
     RTL_RETURN = 3
     DESCEND = 4
+    LAND_PAUSE = 5  # ArduCopter: a failsafe's LAND holds 4 s before it descends
+
+
+LAND_PAUSE_S = 4.0
+"""ArduCopter `set_mode_land_with_pause`: a failsafe's LAND waits this long before descending."""
 
 
 # Enum members as module constants: attribute access on an Enum class costs ~0.1 us, and the hot
@@ -58,6 +66,7 @@ class _Phase(IntEnum):
 _GUIDED, _RTL, _LAND, _OFFBOARD = FlightMode.GUIDED, FlightMode.RTL, FlightMode.LAND, FlightMode.OFFBOARD
 _NONE, _TAKEOFF, _RTL_CLIMB, _RTL_RETURN, _DESCEND = (_Phase.NONE, _Phase.TAKEOFF, _Phase.RTL_CLIMB,
                                                       _Phase.RTL_RETURN, _Phase.DESCEND)
+_LAND_PAUSE = _Phase.LAND_PAUSE
 _MOTORS_OFF, _VELOCITY, _POSITION = CommandKind.MOTORS_OFF, CommandKind.VELOCITY, CommandKind.POSITION
 
 
@@ -84,6 +93,12 @@ class Autopilot:
             "low_battery_action": float(self.personality.failsafe_map[
                 {"none": 0, "land": 1, "rtl": 2}[p.low_battery_action]]),
         }
+        self.settings.update(self.personality.defaults)
+        for name, raw in (p.firmware_params or {}).items():
+            spec = self.personality.spec(name)
+            if spec is None or not math.isfinite(float(raw)):
+                raise ValueError(f"firmware_params: {name!r} is not a finite {self.personality.name} parameter")
+            self.settings[spec.key] = float(round(raw)) / spec.scale if spec.integer else float(raw) / spec.scale
         self.offboard_min_rate_hz = p.offboard_min_rate_hz
         self._tau = dyn.time_constant_s
         self.land_detect_s = p.land_detect_s
@@ -95,6 +110,7 @@ class Autopilot:
         self._phase = _Phase.NONE
         self._hold_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._target_alt_m = 0.0
+        self._land_resume_s = 0.0
         self._setpoint: Setpoint | None = None
         self._last_sp_s = -math.inf
         self._command = Command()
@@ -116,6 +132,10 @@ class Autopilot:
         b = self.personality.base_flags[self.mode]
         return b | F_ARMED if self.armed else b
 
+    def is_landing(self) -> bool:
+        """In LAND, or in RTL's final descent (Mode::is_landing)."""
+        return self.mode == FlightMode.LAND or (self.mode == FlightMode.RTL and self._phase == _DESCEND)
+
     def landed_state(self, dyn: DynState) -> int:
         if self.landed:
             return int(mavlink.MAV_LANDED_STATE_ON_GROUND)
@@ -125,19 +145,16 @@ class Autopilot:
             return int(mavlink.MAV_LANDED_STATE_LANDING)
         return int(mavlink.MAV_LANDED_STATE_IN_AIR)
 
-    def failsafe_action(self) -> str:
-        native = int(self.settings["low_battery_action"])
-        inv = {v: k for k, v in self.personality.failsafe_map.items()}
-        return {0: "none", 1: "land", 2: "rtl"}.get(inv.get(native, 0), "none")
-
     # ---- requests (each returns a MAV_RESULT) --------------------------------------------
-    def request_arm(self, arm: bool, force: bool, now_s: float, dyn: DynState, battery_ok: bool) -> int:
+    def request_arm(self, arm: bool, force: bool, now_s: float, dyn: DynState,
+                    prearm_failure: str | None = None) -> int:
+        """Arm or disarm; `prearm_failure` is the text of a failed pre-arm check (the failsafes'
+        `prearm_failure`), which refuses an arm unless forced."""
         if arm:
             if self.armed:
                 return ACCEPTED
-            if not battery_ok and not force:
-                self.notify("rejected", "PreArm: Battery below minimum arming voltage"
-                            if self.personality is ARDUCOPTER else "Arming denied: battery too low")
+            if prearm_failure is not None and not force:
+                self.notify("rejected", prearm_failure)
                 return self.personality.refuse_result
             if self.mode in (FlightMode.RTL, FlightMode.LAND) and self.personality is ARDUCOPTER:
                 self.notify("rejected", "Arm: Mode not armable")
@@ -235,11 +252,34 @@ class Autopilot:
         self._dirty = True
         return True
 
-    def enter_failsafe(self, action: str, dyn: DynState) -> None:
+    def enter_failsafe(self, action: str, dyn: DynState, now_s: float, land_pause_s: float = 0.0) -> None:
+        """A failsafe's action: 'land', 'rtl', 'hold' (ArduCopter BRAKE, PX4 AUTO.LOITER), 'disarm'
+        or 'terminate' (motors off: it falls); 'none' does nothing. A mode already held is kept.
+        `land_pause_s`: a LAND entered now holds that long before it descends (ArduCopter's failsafe
+        LAND, `LAND_PAUSE_S`)."""
         if action == "land" and self.mode != FlightMode.LAND:
             self._enter(FlightMode.LAND, dyn)
+            if land_pause_s > 0.0 and not self.landed:
+                p = dyn.pos_ned_m
+                self._phase = _LAND_PAUSE
+                self._hold_ned_m = (p[0], p[1], p[2])
+                self._land_resume_s = now_s + land_pause_s
         elif action == "rtl" and self.mode != FlightMode.RTL:
             self._enter(FlightMode.RTL, dyn)
+        elif action == "hold" and self.mode != self.personality.hold_mode:
+            self._enter(self.personality.hold_mode, dyn)
+        elif action in ("disarm", "terminate") and self.armed:
+            self.disarm()
+
+    def rtl_alt_m(self, alt_m: float) -> float:
+        """The altitude an RTL from alt_m (above home) returns at: RTL_ALT / RTL_RETURN_ALT, or alt_m
+        if higher; ArduCopter caps it at FENCE_ALT_MAX - FENCE_MARGIN while an altitude fence is
+        enabled, never below alt_m (ModeRTL::compute_return_target)."""
+        s = self.settings
+        target = max(alt_m, s["rtl_alt_m"])
+        if (self.personality is ARDUCOPTER and s["fence_enable"] >= 0.5 and int(s["fence_type"]) & 1):
+            target = max(min(target, s["fence_alt_max_m"] - s["fence_margin_m"]), alt_m)
+        return target
 
     def fail_motors(self) -> None:
         """Depleted pack: motors stop, the vehicle is disarmed and falls."""
@@ -265,7 +305,7 @@ class Autopilot:
             self._hold_ned_m = (p[0], p[1], 0.0)
         elif mode == FlightMode.RTL:
             self._phase = _Phase.RTL_CLIMB
-            self._target_alt_m = max(-p[2], self.settings["rtl_alt_m"])
+            self._target_alt_m = self.rtl_alt_m(-p[2])
             self._hold_ned_m = (p[0], p[1], -self._target_alt_m)
         elif mode == FlightMode.LAND:
             self._phase = _Phase.DESCEND
@@ -345,6 +385,9 @@ class Autopilot:
             self._phase = _DESCEND
             self._hold_ned_m = (0.0, 0.0, 0.0)
             self._dirty = True
+        elif self._phase == _LAND_PAUSE and now_s >= self._land_resume_s:
+            self._phase = _DESCEND
+            self._dirty = True
         if self._dirty:
             self._command = self._make_command()
             self._dirty = False
@@ -355,6 +398,9 @@ class Autopilot:
         if not self.armed:
             return Command(_MOTORS_OFF)
         vxy, vup, vdn = s["speed_xy_m_s"], s["speed_up_m_s"], s["speed_down_m_s"]
+        if self._phase == _LAND_PAUSE:
+            return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
+                           speed_up_m_s=vup, speed_down_m_s=vdn)
         if self._phase == _DESCEND or self.mode == _LAND:
             h = self._hold_ned_m
             return Command(_POSITION, (0.0, 0.0, s["land_speed_m_s"]), (h[0], h[1], 0.0),

@@ -2,10 +2,27 @@
 
 A `Personality` holds a firmware's HEARTBEAT autopilot id, its custom-mode encoding (ArduCopter: the
 mode number; PX4: main << 16 | sub << 24, px4_custom_mode.h), base_mode flags, parameter names and
-scales (`ParamSpec`, with PX4's bytewise integers), the COMMAND_ACK result a refusal gets, default
-stream rates and whether it honours REQUEST_DATA_STREAM. `FlightMode` names the behaviours the
-simulator flies; each personality encodes its own subset. The MAV_RESULT codes the autopilot
-answers with are module constants here. Pure data and lookups: no state, no clock, no bytes.
+scales (`ParamSpec`, with PX4's bytewise integers), the firmware defaults of the failsafe and fence
+parameters (`defaults`), the COMMAND_ACK result a refusal gets, default stream rates, whether it
+honours REQUEST_DATA_STREAM and whether a newly requested stream starts a fresh schedule one
+interval after the request (ArduPilot's deferred-message buckets). `FlightMode` names the
+behaviours the simulator flies; each personality encodes its own subset. The MAV_RESULT codes the
+autopilot answers with are module constants here. Pure data and lookups: no state, no clock, no bytes.
+
+Native failsafe parameter values, as the firmware numbers them (the failsafes map them to the
+behaviours the simulator flies, `failsafe.Failsafes`):
+- ArduCopter 4.5 FS_GCS_ENABLE: 0 off, 1 RTL, 2 RTL (continue in AUTO), 3 SmartRTL or RTL,
+  4 SmartRTL or Land, 5 Land, 6 AUTO DO_LAND_START or RTL, 7 Brake or Land. BATT_FS_LOW_ACT /
+  BATT_FS_CRT_ACT: 0 none, 1 Land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or Land, 5 Terminate,
+  6 AUTO DO_LAND_START or RTL, 7 Brake or Land. FS_OPTIONS bits: 8 continue landing, 16 (the
+  default) continue in a pilot-controlled mode on GCS loss. FENCE_ACTION: 0 report, 1 RTL or Land, 2 Land,
+  3 SmartRTL or RTL or Land, 4 Brake or Land, 5 SmartRTL or Land. FENCE_TYPE bits: 1 max
+  altitude, 2 circle around home (FENCE_RADIUS), 4 polygons (the fence plan).
+- PX4 v1.14 NAV_DLL_ACT: 0 off, 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Lockdown.
+  COM_LOW_BAT_ACT (acts at BAT_CRIT_THR): 0 warning, 2 Land, 3 Return at critical / Land at
+  emergency (BAT_EMERGEN_THR); 1 (Return, no longer listed) still returns. GF_ACTION: 0 none,
+  1 warning, 2 Hold, 3 Return, 4 Terminate, 5 Land. COM_FAIL_ACT_T: Hold this long before a
+  failsafe's Return or Land.
 """
 
 from __future__ import annotations
@@ -64,9 +81,9 @@ _REAL = mavlink.MAV_PARAM_TYPE_REAL32
 _INT8 = mavlink.MAV_PARAM_TYPE_INT8
 _INT32 = mavlink.MAV_PARAM_TYPE_INT32
 
-# Low-battery failsafe action: canonical setting 0 none, 1 land, 2 rtl.
-_AP_FS = {0: 0, 1: 1, 2: 2}          # BATT_FS_LOW_ACT: 0 none, 1 land, 2 RTL
-_PX4_FS = {0: 0, 1: 2, 2: 1}         # COM_LOW_BAT_ACT: 0 warning, 1 return, 2 land
+# Low-battery failsafe action (`VehicleParams.low_battery_action`): canonical 0 none, 1 land, 2 rtl.
+_AP_FS = {0: 0, 1: 1, 2: 2}          # BATT_FS_LOW_ACT: 0 none, 1 Land, 2 RTL
+_PX4_FS = {0: 0, 1: 2, 2: 3}         # COM_LOW_BAT_ACT: 0 warning, 2 Land, 3 Return (Land at emergency)
 
 
 @dataclass(frozen=True)
@@ -82,11 +99,20 @@ class Personality:
     hold_mode: FlightMode
     params: tuple[ParamSpec, ...]
     failsafe_map: dict[int, int]                 # canonical action -> native param value
+    defaults: dict[str, float]                   # firmware defaults of settings VehicleParams lacks
     refuse_result: int                           # result for a request refused in this state
     flight_sw_version: int
     default_streams_hz: dict[int, float]
     bytewise_int_params: bool
     data_streams: bool                           # honours REQUEST_DATA_STREAM (ArduPilot; PX4 ignores it)
+    stream_buckets: bool                         # a new stream rate starts one interval after its request
+
+    def spec(self, name: str) -> ParamSpec | None:
+        """The ParamSpec of a parameter name, None if this firmware has no such parameter."""
+        for s in self.params:
+            if s.name == name:
+                return s
+        return None
 
     def custom_mode(self, mode: FlightMode) -> int:
         return self.modes[mode]
@@ -162,13 +188,27 @@ ARDUCOPTER = Personality(
         ParamSpec("BATT_CRT_VOLT", "critical_voltage_v", 1.0, _REAL),
         ParamSpec("BATT_LOW_TIMER", "low_battery_timer_s", 1.0, _INT8, True),
         ParamSpec("BATT_FS_LOW_ACT", "low_battery_action", 1.0, _INT8, True),
+        ParamSpec("BATT_FS_CRT_ACT", "critical_battery_action", 1.0, _INT8, True),
+        ParamSpec("FS_GCS_ENABLE", "gcs_failsafe", 1.0, _INT8, True),
+        ParamSpec("FS_GCS_TIMEOUT", "gcs_timeout_s", 1.0, _REAL),
+        ParamSpec("FS_OPTIONS", "fs_options", 1.0, _INT32, True),
+        ParamSpec("FENCE_ENABLE", "fence_enable", 1.0, _INT8, True),
+        ParamSpec("FENCE_TYPE", "fence_type", 1.0, _INT8, True),
+        ParamSpec("FENCE_ACTION", "fence_action", 1.0, _INT8, True),
+        ParamSpec("FENCE_ALT_MAX", "fence_alt_max_m", 1.0, _REAL),
+        ParamSpec("FENCE_RADIUS", "fence_radius_m", 1.0, _REAL),
+        ParamSpec("FENCE_MARGIN", "fence_margin_m", 1.0, _REAL),
     ),
     failsafe_map=_AP_FS,
+    defaults={"critical_battery_action": 0.0, "gcs_failsafe": 0.0, "gcs_timeout_s": 5.0, "fs_options": 16.0,
+              "fence_enable": 0.0, "fence_type": 7.0, "fence_action": 1.0, "fence_alt_max_m": 100.0,
+              "fence_radius_m": 300.0, "fence_margin_m": 2.0, "failsafe_delay_s": 0.0},
     refuse_result=FAILED,
     flight_sw_version=(4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL,
     default_streams_hz={},
     bytewise_int_params=False,
     data_streams=True,
+    stream_buckets=True,
 )
 
 _PX4_AUTO = F_CUSTOM | F_AUTO | F_STAB | F_GUIDED
@@ -200,9 +240,18 @@ PX4 = Personality(
         ParamSpec("BAT1_N_CELLS", "cells", 1.0, _INT32, True),
         ParamSpec("BAT_LOW_THR", "low_remaining_frac", 1.0, _REAL),
         ParamSpec("BAT_CRIT_THR", "critical_remaining_frac", 1.0, _REAL),
+        ParamSpec("BAT_EMERGEN_THR", "emergency_remaining_frac", 1.0, _REAL),
         ParamSpec("COM_LOW_BAT_ACT", "low_battery_action", 1.0, _INT32, True),
+        ParamSpec("COM_FAIL_ACT_T", "failsafe_delay_s", 1.0, _REAL),
+        ParamSpec("NAV_DLL_ACT", "gcs_failsafe", 1.0, _INT32, True),
+        ParamSpec("COM_DL_LOSS_T", "gcs_timeout_s", 1.0, _REAL),
+        ParamSpec("GF_ACTION", "fence_action", 1.0, _INT32, True),
+        ParamSpec("GF_MAX_VER_DIST", "fence_alt_max_m", 1.0, _REAL),
+        ParamSpec("GF_MAX_HOR_DIST", "fence_radius_m", 1.0, _REAL),
     ),
     failsafe_map=_PX4_FS,
+    defaults={"emergency_remaining_frac": 0.05, "failsafe_delay_s": 5.0, "gcs_failsafe": 0.0,
+              "gcs_timeout_s": 10.0, "fence_action": 2.0, "fence_alt_max_m": 0.0, "fence_radius_m": 0.0},
     refuse_result=TEMPORARILY_REJECTED,
     flight_sw_version=(1 << 24) | (14 << 16) | (3 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL,
     default_streams_hz={
@@ -217,6 +266,7 @@ PX4 = Personality(
     },
     bytewise_int_params=True,
     data_streams=False,
+    stream_buckets=False,
 )
 
 
