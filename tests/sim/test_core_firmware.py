@@ -5,6 +5,7 @@ breach, and mode changes from a second ground station."""
 from __future__ import annotations
 
 import math
+import struct
 from itertools import pairwise
 from typing import Any
 
@@ -351,3 +352,21 @@ def test_arducopter_asking_again_for_the_same_rate_keeps_the_schedule() -> None:
     d.run_for(3.0)
     stamps = [t for t, m in d.stamped if m.get_type() == "EXTENDED_SYS_STATE"]
     assert [round(b - a, 3) for a, b in pairwise(stamps)] == [1.0] * (len(stamps) - 1) and len(stamps) >= 4
+
+
+@pytest.mark.parametrize(("personality", "name", "value", "mav_type"), [
+    ("arducopter", "FS_GCS_ENABLE", 0.0, M.MAV_PARAM_TYPE_INT8), ("arducopter", "FS_GCS_TIMEOUT", 5.0, M.MAV_PARAM_TYPE_REAL32),
+    ("arducopter", "FENCE_TYPE", 7.0, M.MAV_PARAM_TYPE_INT8), ("arducopter", "FENCE_ALT_MAX", 100.0, M.MAV_PARAM_TYPE_REAL32),
+    ("arducopter", "FS_OPTIONS", 16.0, M.MAV_PARAM_TYPE_INT32), ("arducopter", "BATT_CRT_VOLT", 0.0, M.MAV_PARAM_TYPE_REAL32),
+    ("px4", "NAV_DLL_ACT", 0.0, M.MAV_PARAM_TYPE_INT32), ("px4", "COM_DL_LOSS_T", 10.0, M.MAV_PARAM_TYPE_INT32),
+    ("px4", "GF_ACTION", 2.0, M.MAV_PARAM_TYPE_INT32), ("px4", "COM_FAIL_ACT_T", 5.0, M.MAV_PARAM_TYPE_REAL32),
+])
+def test_failsafe_parameters_read_back_with_the_firmware_defaults_and_types(personality: str, name: str, value: float,
+                                                                            mav_type: int) -> None:
+    d = _timed(personality, streams=False)
+    d.send(d.enc.param_request_read_encode(1, 1, name.encode(), -1))
+    d.run_for(0.1)
+    pv = d.last("PARAM_VALUE")
+    raw = struct.unpack("<i", struct.pack("<f", pv.param_value))[0] if (
+        personality == "px4" and mav_type == M.MAV_PARAM_TYPE_INT32) else pv.param_value
+    assert (pv.param_id, raw, pv.param_type) == (name, value, mav_type)

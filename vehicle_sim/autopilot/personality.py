@@ -244,7 +244,7 @@ PX4 = Personality(
         ParamSpec("COM_LOW_BAT_ACT", "low_battery_action", 1.0, _INT32, True),
         ParamSpec("COM_FAIL_ACT_T", "failsafe_delay_s", 1.0, _REAL),
         ParamSpec("NAV_DLL_ACT", "gcs_failsafe", 1.0, _INT32, True),
-        ParamSpec("COM_DL_LOSS_T", "gcs_timeout_s", 1.0, _REAL),
+        ParamSpec("COM_DL_LOSS_T", "gcs_timeout_s", 1.0, _INT32, True),
         ParamSpec("GF_ACTION", "fence_action", 1.0, _INT32, True),
         ParamSpec("GF_MAX_VER_DIST", "fence_alt_max_m", 1.0, _REAL),
         ParamSpec("GF_MAX_HOR_DIST", "fence_radius_m", 1.0, _REAL),
