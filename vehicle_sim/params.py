@@ -121,6 +121,13 @@ class VehicleParams:
     (BATT_LOW_VOLT) held for `low_battery_timer_s`, `critical_voltage_v` (BATT_CRT_VOLT, 0 off as
     in the firmware) likewise, the PX4 one the remaining charge below `critical_remaining_frac`
     (BAT_CRIT_THR; `low_remaining_frac` only warns).
+    `ardupilot_stream_buckets` (ArduCopter only): streams start as ArduPilot's deferred-message
+    buckets do, the first message of a newly requested rate one interval after the request (a rate
+    that already has a bucket joins its ticks), so an arm sent right after asking for
+    EXTENDED_SYS_STATE is always acked before the first landed state, as against SITL. Off by
+    default: streams of one rate then tick on multiples of their interval, the schedule the ground
+    station's own tests were written against (on, its first launch sees BATTERY_STATUS later and
+    may pick other vehicles first).
     `firmware_params`: parameters by their firmware name (e.g. {"FS_GCS_ENABLE": 1,
     "FENCE_ENABLE": 1}) set at boot over the defaults, as a SITL `--defaults` file does; a name the
     personality does not have is a ValueError when the vehicle is built.
@@ -156,6 +163,7 @@ class VehicleParams:
     low_battery_action: str = "none"
     gcs_system_id: int = 255
     signing: SigningParams | None = None
+    ardupilot_stream_buckets: bool = False
     firmware_params: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:

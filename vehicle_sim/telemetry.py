@@ -2,12 +2,13 @@
 
 `Telemetry` holds, per vehicle, the stream rates and their schedule, the boot time that time_boot_ms
 counts from, and per time instant the measured cells and lat/lon (so SYS_STATUS and BATTERY_STATUS of
-one instant agree). Streams of one rate share ticks. PX4 aligns them to multiples of their interval
-in vehicle time (a new stream starts at the next one); ArduCopter keeps ArduPilot's deferred-message
-buckets: the first stream of a rate starts a bucket whose first tick is one interval after the
-request, and a stream asked for at a rate that already has a bucket joins its ticks. So a station
-that asks for EXTENDED_SYS_STATE at 1 Hz and arms at once has the arm acked before the first landed
-state arrives, as against ArduCopter SITL.
+one instant agree). Streams of one rate share ticks: aligned to multiples of their interval in
+vehicle time (a new stream starts at the next one), or, for ArduCopter with
+`VehicleParams.ardupilot_stream_buckets`, as ArduPilot's deferred-message buckets: the first stream
+of a rate starts a bucket whose first tick is one interval after the request, a stream asked for at
+a rate that already has a bucket joins its ticks, the same rate asked again keeps its schedule. Then
+a station that asks for EXTENDED_SYS_STATE at 1 Hz and arms at once has the arm acked before the
+first landed state arrives, as against ArduCopter SITL.
 `emit_due(t_us, vehicle, out)` appends every frame due at `t_us`; `build(msg_id, vehicle, t_us)` one
 on request. Builders read the vehicle through `TelemetrySource` and encode with its `FrameEncoder`
 (one sequence counter for everything the vehicle sends).
@@ -103,7 +104,7 @@ class Telemetry:
         self.next_due_us = 0  # earliest due time of any stream
         self._streams: dict[int, int] = {}  # msg_id -> interval (us)
         self._next_due: dict[int, int] = {}
-        self._buckets = autopilot.personality.stream_buckets
+        self._buckets = autopilot.personality.stream_buckets and params.ardupilot_stream_buckets
         self._bucket_phase_us: dict[int, int] = {}  # ArduCopter: interval (us) -> its bucket's first tick
         self._plan: tuple[tuple[int, int, Builder], ...] = ()  # (msg_id, interval_us, builder) by id
         self._cells_t_us = -1

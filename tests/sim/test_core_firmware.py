@@ -56,6 +56,7 @@ class Timed(VehicleDriver):
 
 
 def _timed(personality: str, streams: bool = True, **kwargs: Any) -> Timed:
+    kwargs.setdefault("ardupilot_stream_buckets", True)
     params = VehicleParams(personality=personality, home_lat_deg=HOME[0], home_lon_deg=HOME[1], **kwargs)
     d = Timed(SimVehicle(params, seed=5))
     if streams:
@@ -156,6 +157,15 @@ def test_arducopter_arm_is_acked_before_the_first_landed_state(how: str) -> None
     assert not d.vehicle.armed and any(e.kind == "disarmed" for e in d.vehicle.events)
     stamps = [t for t, m in d.stamped if m.get_type() == "EXTENDED_SYS_STATE"]
     assert [round(b - a, 3) for a, b in pairwise(stamps)] == [1.0] * (len(stamps) - 1)
+
+
+def test_without_buckets_streams_tick_on_multiples_of_their_interval() -> None:
+    d = _timed("arducopter", streams=False, ardupilot_stream_buckets=False)
+    d.run_for(0.37)
+    d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1_000_000)
+    d.run_for(3.0)
+    stamps = [t for t, m in d.stamped if m.get_type() == "EXTENDED_SYS_STATE"]
+    assert stamps[:3] == pytest.approx([1.0, 2.0, 3.0], abs=1e-9)
 
 
 def test_arducopter_stream_joins_the_bucket_of_its_rate() -> None:

@@ -4,8 +4,9 @@ A `Personality` holds a firmware's HEARTBEAT autopilot id, its custom-mode encod
 mode number; PX4: main << 16 | sub << 24, px4_custom_mode.h), base_mode flags, parameter names and
 scales (`ParamSpec`, with PX4's bytewise integers), the firmware defaults of the failsafe and fence
 parameters (`defaults`), the COMMAND_ACK result a refusal gets, default stream rates, whether it
-honours REQUEST_DATA_STREAM and whether a newly requested stream starts a fresh schedule one
-interval after the request (ArduPilot's deferred-message buckets). `FlightMode` names the
+honours REQUEST_DATA_STREAM and whether a newly requested stream can start a fresh schedule one
+interval after the request (ArduPilot's deferred-message buckets; on with
+`VehicleParams.ardupilot_stream_buckets`). `FlightMode` names the
 behaviours the simulator flies; each personality encodes its own subset. The MAV_RESULT codes the
 autopilot answers with are module constants here. Pure data and lookups: no state, no clock, no bytes.
 
@@ -105,7 +106,7 @@ class Personality:
     default_streams_hz: dict[int, float]
     bytewise_int_params: bool
     data_streams: bool                           # honours REQUEST_DATA_STREAM (ArduPilot; PX4 ignores it)
-    stream_buckets: bool                         # a new stream rate starts one interval after its request
+    stream_buckets: bool                         # a new stream rate may start one interval after its request
 
     def spec(self, name: str) -> ParamSpec | None:
         """The ParamSpec of a parameter name, None if this firmware has no such parameter."""
