@@ -31,10 +31,15 @@ from gcs.config.files import (
 from gcs.config.schema import (
     AUTOPILOTS,
     DENSITY_KINDS,
+    FAILSAFE_ACTIONS,
     HANDOVER_MODES,
     SHUTDOWN_MODES,
+    AutopilotFailsafesConfig,
     ControlConfig,
     DensityConfig,
+    FailsafeBatteryConfig,
+    FailsafeFenceConfig,
+    FailsafeGcsLossConfig,
     GaussianComponent,
     LinkConfig,
     MissionConfig,
@@ -53,7 +58,7 @@ from gcs.control.region import ConvexRegion
 from gcs.mavlink.autopilots import AutopilotKind
 
 TOP_KEYS = ("mission", "region", "origin", "density", "control", "link", "battery_model",
-            "vehicles", "sim")
+            "vehicles", "sim", "autopilot_failsafes")
 REMOVED_KEYS = {
     "mission.action_retries": "the mission no longer retries a failed command: the link resends "
                               "each command up to link.command_retries times (set that instead)",
@@ -124,9 +129,11 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
     mission = _parse_mission(_section(root.raw("mission"), "mission", _fields(MissionSettings)),
                              len(vehicles), control, link)
     sim = _parse_sim(root, {v.system_id for v in vehicles})
+    failsafes = _parse_failsafes(root.raw("autopilot_failsafes", {}), origin is not None,
+                                 max(v.altitude_m for v in vehicles))
     return MissionConfig(mission=mission, region=region, density=density, control=control,
                          link=link, vehicles=vehicles, sim=sim, origin=origin,
-                         battery_model=default_model, base_dir=base)
+                         battery_model=default_model, base_dir=base, autopilot_failsafes=failsafes)
 
 
 # --- sections ----------------------------------------------------------------------------------
@@ -439,3 +446,34 @@ def _parse_sim(root: cc.Section, system_ids: set[int]) -> SimConfig:
                                       voltage_bias_v=_f(v.number("voltage_bias_v", 0.0)))
     return SimConfig(speedup=_f(sec.number("speedup", 1.0, gt=0.0)),
                      seed=_i(sec.integer("seed", 0)), vehicles=per)
+
+
+def _parse_failsafes(raw: object, has_origin: bool, max_altitude_m: float) -> AutopilotFailsafesConfig:
+    """``autopilot_failsafes``; the fence is on by default only when there is an ``origin`` (it is
+    uploaded in latitude/longitude), and asking for it without one is an error."""
+    path = "autopilot_failsafes"
+    sec = cc.Section(raw, path, _fields(AutopilotFailsafesConfig))
+    gsec = cc.Section(sec.raw("gcs_loss", {}), f"{path}.gcs_loss", _fields(FailsafeGcsLossConfig))
+    bsec = cc.Section(sec.raw("battery", {}), f"{path}.battery", _fields(FailsafeBatteryConfig))
+    fsec = cc.Section(sec.raw("fence", {}), f"{path}.fence", _fields(FailsafeFenceConfig))
+    g, b, f = FailsafeGcsLossConfig(), FailsafeBatteryConfig(), FailsafeFenceConfig()
+    fence_on = _flag(fsec, "enabled", has_origin)
+    if fence_on and not has_origin:
+        raise ConfigError(fsec.field("enabled"), "the fence is uploaded in latitude/longitude: it needs `origin`")
+    max_alt = fsec.number("max_alt_m", None, gt=0.0, optional=True)
+    if max_alt is not None and max_alt <= max_altitude_m:
+        raise ConfigError(fsec.field("max_alt_m"), f"{max_alt:g} m is not above the highest vehicles[].altitude_m "
+                                                   f"({max_altitude_m:g} m): the fence would stop the mission")
+    return AutopilotFailsafesConfig(
+        enabled=_flag(sec, "enabled", True),
+        gcs_loss=FailsafeGcsLossConfig(
+            action=str(gsec.string("action", g.action, choices=FAILSAFE_ACTIONS)),
+            timeout_s=_f(gsec.number("timeout_s", g.timeout_s, gt=0.0, le=120.0))),
+        battery=FailsafeBatteryConfig(
+            action=str(bsec.string("action", b.action, choices=FAILSAFE_ACTIONS)),
+            low_voltage_v=bsec.number("low_voltage_v", None, gt=0.0, optional=True)),
+        fence=FailsafeFenceConfig(
+            enabled=fence_on,
+            margin_m=_f(fsec.number("margin_m", f.margin_m, ge=0.0)),
+            action=str(fsec.string("action", f.action, choices=FAILSAFE_ACTIONS)),
+            max_alt_m=max_alt))

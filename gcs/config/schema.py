@@ -167,6 +167,45 @@ class SimConfig:
     vehicles: Mapping[int, SimVehicleConfig] = field(default_factory=dict)
 
 
+FAILSAFE_ACTIONS = ("rtl", "land", "none")
+
+
+@dataclass(frozen=True)
+class FailsafeGcsLossConfig:
+    """The autopilot's own reaction to losing the station's HEARTBEAT for ``timeout_s``."""
+    action: str = "rtl"
+    timeout_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class FailsafeBatteryConfig:
+    """The autopilot's low-battery failsafe; ``low_voltage_v`` None: ``control.v_empty_v``.
+
+    Default land: the station returns a vehicle at its v_crit, above v_empty; a pack at v_empty
+    means that return did not happen, and there is no energy budget left for one."""
+    action: str = "land"
+    low_voltage_v: float | None = None
+
+
+@dataclass(frozen=True)
+class FailsafeFenceConfig:
+    """The geofence: convex hull of Q and the bases grown by ``margin_m``, ceiling ``max_alt_m``
+    above home (None: the highest ``vehicles[].altitude_m`` + 3 m). Needs ``origin``."""
+    enabled: bool = True
+    margin_m: float = 2.0
+    action: str = "rtl"
+    max_alt_m: float | None = None
+
+
+@dataclass(frozen=True)
+class AutopilotFailsafesConfig:
+    """Failsafes the station sets and verifies on every autopilot before its first launch."""
+    enabled: bool = True
+    gcs_loss: FailsafeGcsLossConfig = field(default_factory=FailsafeGcsLossConfig)
+    battery: FailsafeBatteryConfig = field(default_factory=FailsafeBatteryConfig)
+    fence: FailsafeFenceConfig = field(default_factory=FailsafeFenceConfig)
+
+
 @dataclass(frozen=True)
 class MissionConfig:
     mission: MissionSettings
@@ -179,6 +218,7 @@ class MissionConfig:
     origin: OriginConfig | None = None
     battery_model: Path | None = None
     base_dir: Path = Path(".")
+    autopilot_failsafes: AutopilotFailsafesConfig = field(default_factory=AutopilotFailsafesConfig)
 
     def vehicle(self, system_id: int) -> VehicleConfig:
         """The vehicle with this system id (KeyError if none)."""

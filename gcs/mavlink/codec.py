@@ -52,6 +52,8 @@ from gcs.mavlink.messages import (
     LandedState,
     LocalPosition,
     Message,
+    MissionAck,
+    MissionRequest,
     OtherMessage,
     ParamValue,
     StatusText,
@@ -190,6 +192,9 @@ _CONVERTERS: dict[int, Callable[[Any, int, int], Message]] = {
     mavlink2.MAVLINK_MSG_ID_PARAM_VALUE: lambda m, s, c: ParamValue(
         s, c, _text(m.param_id), float(m.param_value), m.param_type, m.param_index, m.param_count
     ),
+    mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST: lambda m, s, c: MissionRequest(s, c, m.seq, m.mission_type, False),
+    mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_INT: lambda m, s, c: MissionRequest(s, c, m.seq, m.mission_type, True),
+    mavlink2.MAVLINK_MSG_ID_MISSION_ACK: lambda m, s, c: MissionAck(s, c, m.type, m.mission_type),
 }
 
 
@@ -352,6 +357,34 @@ class MavlinkCodec:
     def encode_set_mode(self, target_system: int, custom_mode: int, base_mode: int = 1) -> bytes:
         """SET_MODE (11) message: no acknowledgement; verify by HEARTBEAT.custom_mode."""
         return self._pack(self._mav.set_mode_encode(target_system, base_mode, _u32(custom_mode)))
+
+
+    def encode_param_request_read(self, target_system: int, name: str,
+                                  target_component: int = MAV_COMP_ID_AUTOPILOT1) -> bytes:
+        """PARAM_REQUEST_READ (20) by name (param_index -1); the vehicle answers PARAM_VALUE."""
+        return self._pack(self._mav.param_request_read_encode(target_system, target_component,
+                                                              name.encode("ascii"), -1))
+
+    def encode_param_set(self, target_system: int, name: str, wire_value: float, param_type: int,
+                         target_component: int = MAV_COMP_ID_AUTOPILOT1) -> bytes:
+        """PARAM_SET (23); ``wire_value`` already in the firmware's encoding (``gcs.mavlink.params``)."""
+        return self._pack(self._mav.param_set_encode(target_system, target_component, name.encode("ascii"),
+                                                     float(wire_value), param_type))
+
+    def encode_mission_count(self, target_system: int, count: int, mission_type: int,
+                             target_component: int = MAV_COMP_ID_AUTOPILOT1) -> bytes:
+        """MISSION_COUNT (44): starts an upload of ``count`` items of plan ``mission_type``."""
+        return self._pack(self._mav.mission_count_encode(target_system, target_component, count, mission_type))
+
+    def encode_mission_item_int(
+        self, target_system: int, seq: int, frame: int, command: int, params4: Sequence[float],
+        x: int, y: int, z: float, mission_type: int, target_component: int = MAV_COMP_ID_AUTOPILOT1,
+    ) -> bytes:
+        """MISSION_ITEM_INT (73): ``x``, ``y`` int degE7 in global frames, ``z`` metres."""
+        p = [float(v) for v in params4] + [0.0] * (4 - len(params4))
+        return self._pack(self._mav.mission_item_int_encode(
+            target_system, target_component, seq, frame, command, 0, 1, p[0], p[1], p[2], p[3],
+            int(x), int(y), float(z), mission_type))
 
 
 class MavlinkStreamDecoder:

@@ -185,6 +185,27 @@ class ParamValue:
 
 
 @dataclass(frozen=True, slots=True)
+class MissionRequest:
+    """MISSION_REQUEST (40) or MISSION_REQUEST_INT (51): the vehicle asks for item ``seq``."""
+
+    system_id: int
+    component_id: int
+    seq: int
+    mission_type: int
+    is_int: bool
+
+
+@dataclass(frozen=True, slots=True)
+class MissionAck:
+    """MISSION_ACK (47): ``result`` is MAV_MISSION_RESULT (0 accepted)."""
+
+    system_id: int
+    component_id: int
+    result: int
+    mission_type: int
+
+
+@dataclass(frozen=True, slots=True)
 class OtherMessage:
     """A valid frame of a message id the ground side has no typed form for."""
 
@@ -196,7 +217,8 @@ class OtherMessage:
 
 Message = Union[
     Heartbeat, BatteryStatus, SysStatus, GlobalPosition, LocalPosition, ExtendedSysState,
-    CommandAck, StatusText, HomePosition, AutopilotVersion, ParamValue, OtherMessage,
+    CommandAck, StatusText, HomePosition, AutopilotVersion, ParamValue, MissionRequest, MissionAck,
+    OtherMessage,
 ]
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import abc
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -43,11 +44,36 @@ from gcs.mavlink.autopilots import (
     mode_name,
     px4_custom_mode,
 )
+from gcs.mavlink.params import (
+    MAV_PARAM_TYPE_INT8,
+    MAV_PARAM_TYPE_INT32,
+    MAV_PARAM_TYPE_REAL32,
+    ParamEncoding,
+)
 
 ARM_FORCE_MAGIC = 21196.0
 """COMPONENT_ARM_DISARM p2 that forces arming/disarming past pre-arm checks (both stacks)."""
 LAND_HERE: Params7 = (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0)
 """MAV_CMD_NAV_LAND params: no abort altitude, normal landing, current yaw and position."""
+
+
+FAILSAFE_ACTIONS = ("rtl", "land", "none")
+"""What a firmware failsafe does, as the config names it."""
+
+
+@dataclass(frozen=True)
+class FailsafeSettings:
+    """The autopilot failsafes a mission asks for (``gcs.config``'s ``autopilot_failsafes``).
+
+    ``*_action``: 'rtl' | 'land' | 'none'; ``fence_max_alt_m``: metres above home."""
+
+    gcs_loss_action: str
+    gcs_loss_timeout_s: float
+    battery_action: str
+    battery_low_voltage_v: float
+    fence_enabled: bool
+    fence_action: str
+    fence_max_alt_m: float
 
 
 @dataclass(frozen=True)
@@ -75,6 +101,13 @@ class AutopilotProfile(abc.ABC):
     setpoint_timeout_s: ClassVar[float]
     launch_steps: ClassVar[tuple[str, ...]]
     launch_streams_from: ClassVar[str | None]
+
+    param_encoding: ClassVar[ParamEncoding]
+
+    # ----------------------------------------------------------------- failsafes
+    @abc.abstractmethod
+    def failsafe_params(self, settings: FailsafeSettings) -> dict[str, float]:
+        """The firmware parameters (name -> value) that arm the failsafes ``settings`` asks for."""
 
     # ----------------------------------------------------------------- modes
     @abc.abstractmethod
@@ -134,6 +167,28 @@ class ArduCopterProfile(AutopilotProfile):
     setpoint_timeout_s = 3.0
     launch_steps = ("mode", "arm", "takeoff", "climb")
     launch_streams_from = None
+    param_encoding = ParamEncoding({
+        "FS_GCS_ENABLE": MAV_PARAM_TYPE_INT8, "FS_GCS_TIMEOUT": MAV_PARAM_TYPE_REAL32,
+        "BATT_LOW_VOLT": MAV_PARAM_TYPE_REAL32, "BATT_FS_LOW_ACT": MAV_PARAM_TYPE_INT8,
+        "FENCE_ENABLE": MAV_PARAM_TYPE_INT8, "FENCE_TYPE": MAV_PARAM_TYPE_INT8,
+        "FENCE_ACTION": MAV_PARAM_TYPE_INT8, "FENCE_ALT_MAX": MAV_PARAM_TYPE_REAL32,
+    }, bytewise_ints=False)
+    _GCS_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 1.0, "land": 5.0, "none": 0.0}      # FS_GCS_ENABLE: 1 RTL, 5 Land
+    _BATT_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 2.0, "land": 1.0, "none": 0.0}     # BATT_FS_LOW_ACT: 1 Land, 2 RTL
+    _FENCE_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 1.0, "land": 2.0, "none": 0.0}    # FENCE_ACTION: 0 report, 1 RTL or Land, 2 Land
+    FENCE_TYPE_ALT_POLYGON = 5.0                              # bits: 1 max altitude, 4 polygon
+
+    def failsafe_params(self, settings: FailsafeSettings) -> dict[str, float]:
+        """FS_GCS_*, BATT_LOW_VOLT / BATT_FS_LOW_ACT (BATT_LOW_TIMER keeps its default), FENCE_*."""
+        out = {"FS_GCS_ENABLE": self._GCS_ACTION[settings.gcs_loss_action],
+               "FS_GCS_TIMEOUT": float(settings.gcs_loss_timeout_s),
+               "BATT_LOW_VOLT": float(settings.battery_low_voltage_v),
+               "BATT_FS_LOW_ACT": self._BATT_ACTION[settings.battery_action]}
+        if settings.fence_enabled:
+            out.update({"FENCE_ENABLE": 1.0, "FENCE_TYPE": self.FENCE_TYPE_ALT_POLYGON,
+                        "FENCE_ACTION": self._FENCE_ACTION[settings.fence_action],
+                        "FENCE_ALT_MAX": float(settings.fence_max_alt_m)})
+        return out
 
     def mode_number(self, name: str) -> int:
         key = name.upper()
@@ -157,6 +212,28 @@ class PX4Profile(AutopilotProfile):
     setpoint_timeout_s = 1.0
     launch_steps = ("arm", "takeoff", "climb", "mode")
     launch_streams_from = "climb"
+    param_encoding = ParamEncoding({
+        "NAV_DLL_ACT": MAV_PARAM_TYPE_INT32, "COM_DL_LOSS_T": MAV_PARAM_TYPE_INT32,
+        "COM_LOW_BAT_ACT": MAV_PARAM_TYPE_INT32, "GF_ACTION": MAV_PARAM_TYPE_INT32,
+        "GF_MAX_VER_DIST": MAV_PARAM_TYPE_REAL32,
+    }, bytewise_ints=True)
+    _GCS_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 2.0, "land": 3.0, "none": 0.0}      # NAV_DLL_ACT: 2 Return, 3 Land
+    _BATT_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 3.0, "land": 2.0, "none": 0.0}     # COM_LOW_BAT_ACT: 2 Land, 3 Return
+    _FENCE_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 3.0, "land": 5.0, "none": 1.0}    # GF_ACTION: 1 warning, 3 Return, 5 Land
+
+    def failsafe_params(self, settings: FailsafeSettings) -> dict[str, float]:
+        """NAV_DLL_ACT / COM_DL_LOSS_T (whole seconds, an INT32), COM_LOW_BAT_ACT, GF_*.
+
+        PX4 triggers its battery failsafe on the estimated charge (BAT_CRIT_THR), not on a voltage:
+        the voltage that matches v_empty is BAT1_V_EMPTY (per cell), which the bundled simulator
+        does not expose, so only the action is set here."""
+        out = {"NAV_DLL_ACT": self._GCS_ACTION[settings.gcs_loss_action],
+               "COM_DL_LOSS_T": float(max(1, math.ceil(settings.gcs_loss_timeout_s))),
+               "COM_LOW_BAT_ACT": self._BATT_ACTION[settings.battery_action]}
+        if settings.fence_enabled:
+            out.update({"GF_ACTION": self._FENCE_ACTION[settings.fence_action],
+                        "GF_MAX_VER_DIST": float(settings.fence_max_alt_m)})
+        return out
 
     def mode_number(self, name: str) -> int:
         key = name.upper()
