@@ -243,7 +243,7 @@ def battery_pack_voltage_v(voltages_mv: list[int], voltages_ext_mv: list[int]) -
 MESSAGE_IDS: dict[type, int] = {
     Heartbeat: 0, SysStatus: 1, ParamValue: 22, LocalPosition: 32, GlobalPosition: 33,
     CommandAck: 77, BatteryStatus: 147, AutopilotVersion: 148, HomePosition: 242,
-    ExtendedSysState: 245, StatusText: 253,
+    ExtendedSysState: 245, StatusText: 253, MissionAck: 47,
 }
 """MAVLink message id of each typed message class."""
 
@@ -252,6 +252,8 @@ def message_id(message: Message) -> int:
     """MAVLink message id of a typed message."""
     if isinstance(message, OtherMessage):
         return message.msg_id
+    if isinstance(message, MissionRequest):
+        return 51 if message.is_int else 40
     return MESSAGE_IDS[type(message)]
 
 

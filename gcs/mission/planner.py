@@ -103,6 +103,8 @@ class MissionPlanner:
         self.failsafe_activations = self.swaps = 0
         self._next_id = 1
         self._events: list[MissionEvent] = []
+        self.launch_gate: dict[int, bool] = {}
+        """Per vehicle, whether it may be launched (``set_launch_gate``); absent: it may."""
 
     # ----------------------------------------------------------------- helpers for vehicles
     def event(self, t_s: float, kind: str, system_id: int | None = None,
@@ -175,6 +177,12 @@ class MissionPlanner:
         vm = self._by_id.get(system_id)
         if vm is not None:
             vm.handle_reboot(now_s, self)
+
+    def set_launch_gate(self, system_id: int, ok: bool) -> None:
+        """Whether the scheduler may launch this vehicle (False: it is skipped, e.g. its autopilot
+        failsafes could not be verified)."""
+        self._by_id[system_id]  # KeyError for an unknown vehicle
+        self.launch_gate[system_id] = ok
 
     def reset_pending_actions(self, now_s: float) -> None:
         """Forget actions in flight (after a restart nobody will report them): resend each."""
@@ -293,7 +301,8 @@ class MissionPlanner:
 
     def _launchable(self, vm: VehicleMission) -> bool:
         s, o = self.settings, vm.obs
-        return (vm.phase == Phase.STANDBY and o.alive and o.voltage_v is not None
+        return (vm.phase == Phase.STANDBY and self.launch_gate.get(vm.system_id, True)
+                and o.alive and o.voltage_v is not None
                 and o.voltage_v >= s.charged_voltage_v
                 and (s.cycles is None or vm.cycles_done < s.cycles))
 

@@ -46,6 +46,7 @@ from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
 from gcs.mission.planner import ActionResult, MissionPlanner, Observation
 from gcs.mission.types import FLYING_PHASES, GROUND_PHASES, ControlView
+from gcs.station.failsafe_setup import FailsafeSetup
 from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.station.invariants import InvariantMonitor
 
@@ -107,6 +108,9 @@ class GroundStation:
                                      heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
                                      command_timeout_s=cfg.link.command_timeout_s)
         self.planner = MissionPlanner(cfg, launch=self.profiles)
+        self.failsafe_setup = (FailsafeSetup(cfg, self.profiles, self.codec)
+                               if cfg.autopilot_failsafes.enabled else None)
+        """Arms each autopilot's own failsafes before its first launch (None: disabled)."""
 
         self.system_ids = np.array([v.system_id for v in cfg.vehicles], dtype=np.int64)
         self.cfg_ids = frozenset(int(s) for s in self.system_ids)
@@ -169,6 +173,10 @@ class GroundStation:
             if isinstance(message, (CommandAck, Heartbeat)):
                 self.commands.handle_message(message, now_s)
             self.streams.handle_message(message, now_s)
+            if self.failsafe_setup is not None:
+                if isinstance(message, Heartbeat):
+                    self.failsafe_setup.heard(message.system_id, now_s)
+                self.failsafe_setup.handle_message(message, now_s)
 
     def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
         """The frames that pass signing; each rejection is counted and recorded as an event."""
@@ -190,9 +198,13 @@ class GroundStation:
 
     # ----------------------------------------------------------------- the tick
     def start(self, now_s: float) -> None:
-        """Start the mission clock (the first launch becomes due)."""
-        self.planner.start(now_s)
+        """Start the mission clock (the first launch becomes due); with the autopilot failsafes on,
+        the mission clock starts once every vehicle's setup has ended (``_failsafe_tick``)."""
         self.started = True
+        if self.failsafe_setup is None:
+            self.planner.start(now_s)
+        else:
+            self.failsafe_setup.start(now_s)
 
     def tick(self, now_s: float) -> None:
         """One control tick at mission time ``now_s``."""
@@ -206,6 +218,8 @@ class GroundStation:
             self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
         self.streams.poll(now_s)
         self.commands.poll(now_s)
+        if self.failsafe_setup is not None:
+            self._failsafe_tick(now_s)
 
         snap = self.fleet.snapshot(now_s)
         self.last_snapshot = snap
@@ -227,13 +241,15 @@ class GroundStation:
             speed_limit_m_s=self.speed_limit_m_s, region=self.region, density=self.density), self.params)
         self.last_step = step
 
-        if self.started:
+        if self.started and self.planner.started:
             observations = self._observations(snap, rows, step, v_crit)
             for action in self.planner.update(now_s, observations):
                 self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
         for record in self.planner.drain_events():
             if record["event"] == "mission_end":
                 record["invariants"] = self.invariants.summary()
+                if self.failsafe_setup is not None:
+                    record["failsafe_mismatches"] = self.failsafe_setup.mismatches
             self._events.append(record)
 
         view = self.planner.control_view()  # after the mission's update: this tick's phases
@@ -395,6 +411,8 @@ class GroundStation:
         out = self._outbox
         out += [(data, sysid) for sysid, data in self.commands.take_outbox()]
         out += [(data, sysid) for sysid, data in self.streams.take_outbox()]
+        if self.failsafe_setup is not None:
+            out += [(data, sysid) for sysid, data in self.failsafe_setup.take_outbox()]
         self._outbox = []
         for violation in self.invariants.check_outgoing(self._tick_s, out):
             self._events.append(violation.to_event())
@@ -435,6 +453,19 @@ class GroundStation:
             row["armed"] = bool(rec.heartbeat.armed) if rec.heartbeat is not None else False
             row.update(self.health.status(self._index(row["system_id"])))
         return rows
+
+    def _failsafe_tick(self, now_s: float) -> None:
+        """Autopilot failsafe setup: retries, its events; once every vehicle's setup has ended,
+        the launch gates (a vehicle whose setup failed is never launched) and the mission clock."""
+        setup = self.failsafe_setup
+        assert setup is not None
+        setup.poll(now_s)
+        for t_s, kind, system_id, detail in setup.take_events():
+            self._event(t_s, kind, system_id, detail)
+        if self.started and not self.planner.started and setup.settled:
+            for system_id in self._system_id_list:
+                self.planner.set_launch_gate(system_id, setup.state(system_id) == "ready")
+            self.planner.start(now_s)
 
     def _event(self, t_s: float, kind: str, system_id: int | None, detail: dict[str, Any]) -> None:
         record: dict[str, Any] = {"t_s": t_s, "event": kind}

@@ -1,0 +1,168 @@
+"""The autopilot's own failsafes, armed by the mission before any vehicle launches (sans-I/O).
+
+Per vehicle, once it has been heard (its first HEARTBEAT): every parameter its
+``AutopilotProfile.failsafe_params`` names is read, set where it differs and verified by a
+read-back (``gcs.mavlink.params.ParamClient``); then, with the fence enabled, the fence polygon
+(the convex hull of Q and every base, grown by ``fence.margin_m``, ``gcs.mavlink.fence``) is
+uploaded by the mission protocol. The vehicle is then ``ready``; a read-back that disagrees, a
+parameter or an upload that failed after its retries, or a vehicle not heard within
+``SETUP_TIMEOUT_S`` makes it ``failed``: the station does not launch it.
+
+Events (``take_events``: ``(t_s, kind, system_id, detail)``): ``failsafe_params_verified``
+(params: name -> value), ``failsafe_params_mismatch`` (param, wanted, read; one per parameter),
+``failsafe_params_failed`` (param, reason: no answer), ``fence_uploaded`` (vertices),
+``fence_failed`` (reason), ``failsafe_setup_failed`` (reason; the vehicle is not launched).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gcs.common.geo import GeoOrigin, ned_m_to_latlon
+from gcs.config.schema import MissionConfig
+from gcs.mavlink.codec import MavlinkCodec
+from gcs.mavlink.fence import FenceUploader, UploadState, fence_polygon_ned_m
+from gcs.mavlink.messages import Message
+from gcs.mavlink.params import ParamClient, ParamJob, ParamOutcome
+from gcs.mavlink.profiles import AutopilotProfile, FailsafeSettings
+
+SETUP_TIMEOUT_S = 30.0
+"""Mission seconds from the start within which each vehicle's setup must end (else: failed)."""
+FENCE_ALT_HEADROOM_M = 3.0
+"""Default fence ceiling above the highest mission altitude."""
+
+Event = tuple[float, str, int, dict[str, Any]]
+
+
+def failsafe_settings(cfg: MissionConfig) -> FailsafeSettings:
+    """The config's ``autopilot_failsafes`` with its defaults resolved (v_empty, max altitude + 3 m)."""
+    fs = cfg.autopilot_failsafes
+    low_v = cfg.control.v_empty_v if fs.battery.low_voltage_v is None else fs.battery.low_voltage_v
+    max_alt = (max(v.altitude_m for v in cfg.vehicles) + FENCE_ALT_HEADROOM_M
+               if fs.fence.max_alt_m is None else fs.fence.max_alt_m)
+    return FailsafeSettings(fs.gcs_loss.action, fs.gcs_loss.timeout_s, fs.battery.action, low_v,
+                            fs.fence.enabled, fs.fence.action, max_alt)
+
+
+def fence_vertices_e7(cfg: MissionConfig) -> list[tuple[int, int]]:
+    """The fence polygon in (lat degE7, lon degE7), from Q's vertices and the bases (needs an origin)."""
+    if cfg.origin is None:
+        raise ValueError("the fence needs the mission's origin")
+    points = np.vstack([np.asarray(cfg.region.vertices_ned_m, dtype=float),
+                        np.asarray([v.base_ned_m for v in cfg.vehicles], dtype=float)])
+    ring = fence_polygon_ned_m(points, cfg.autopilot_failsafes.fence.margin_m)
+    lat, lon = ned_m_to_latlon(ring, GeoOrigin(cfg.origin.lat_deg, cfg.origin.lon_deg, cfg.origin.alt_m))
+    return [(round(float(a) * 1e7), round(float(b) * 1e7)) for a, b in zip(lat, lon, strict=True)]
+
+
+@dataclass
+class _VehicleSetup:
+    wanted: dict[str, float]
+    state: str = "waiting"             # waiting -> params -> fence -> ready | failed
+    jobs: dict[str, ParamJob] = field(default_factory=dict)
+    bad: bool = False
+
+
+class FailsafeSetup:
+    """Failsafe setup of every configured vehicle (see the module docstring)."""
+
+    def __init__(self, cfg: MissionConfig, profiles: Mapping[int, AutopilotProfile], codec: MavlinkCodec) -> None:
+        settings = failsafe_settings(cfg)
+        self.fence_e7 = fence_vertices_e7(cfg) if settings.fence_enabled else None
+        self.params = ParamClient(codec, {sid: p.param_encoding for sid, p in profiles.items()})
+        self.fence = FenceUploader(codec)
+        self._vehicles = {sid: _VehicleSetup(p.failsafe_params(settings)) for sid, p in profiles.items()}
+        self._events: list[Event] = []
+        self._deadline_s = math.inf
+        self.mismatches = 0
+
+    def start(self, now_s: float) -> None:
+        self._deadline_s = now_s + SETUP_TIMEOUT_S
+
+    def state(self, system_id: int) -> str:
+        return self._vehicles[system_id].state
+
+    @property
+    def settled(self) -> bool:
+        """Every vehicle ready or failed."""
+        return all(v.state in ("ready", "failed") for v in self._vehicles.values())
+
+    def heard(self, system_id: int, now_s: float) -> None:
+        """The vehicle has been heard: its setup begins (once)."""
+        vs = self._vehicles.get(system_id)
+        if vs is None or vs.state != "waiting" or not math.isfinite(self._deadline_s):
+            return
+        vs.state = "params"
+        for name, value in vs.wanted.items():
+            vs.jobs[name] = self.params.ensure(system_id, name, value, now_s)
+
+    def handle_message(self, message: Message, now_s: float) -> None:
+        job = self.params.handle_message(message, now_s)
+        if job is not None:
+            self._job_done(job, now_s)
+        up = self.fence.handle_message(message, now_s)
+        if up is not None:
+            self._fence_done(up.system_id, up.state, up.reason, now_s)
+
+    def poll(self, now_s: float) -> None:
+        for job in self.params.poll(now_s):
+            self._job_done(job, now_s)
+        for up in self.fence.poll(now_s):
+            self._fence_done(up.system_id, up.state, up.reason, now_s)
+        if now_s >= self._deadline_s:
+            for sid, vs in self._vehicles.items():
+                if vs.state not in ("ready", "failed"):
+                    self._fail(sid, vs, now_s, f"setup not finished within {SETUP_TIMEOUT_S:g} s ({vs.state})")
+
+    def _job_done(self, job: ParamJob, now_s: float) -> None:
+        vs = self._vehicles[job.system_id]
+        if vs.state != "params":
+            return
+        if job.outcome is ParamOutcome.MISMATCH:
+            vs.bad = True
+            self.mismatches += 1
+            self._events.append((now_s, "failsafe_params_mismatch", job.system_id,
+                                 {"param": job.name, "wanted": job.wanted, "read": job.read_value}))
+        elif job.outcome is ParamOutcome.TIMEOUT:
+            vs.bad = True
+            self._events.append((now_s, "failsafe_params_failed", job.system_id,
+                                 {"param": job.name, "reason": f"no PARAM_VALUE after {job.attempts} tries"}))
+        if not all(j.done for j in vs.jobs.values()):
+            return
+        if vs.bad:
+            self._fail(job.system_id, vs, now_s, "failsafe parameters not verified")
+            return
+        self._events.append((now_s, "failsafe_params_verified", job.system_id,
+                             {"params": {n: j.read_value for n, j in vs.jobs.items()}}))
+        if self.fence_e7 is None:
+            vs.state = "ready"
+        else:
+            vs.state = "fence"
+            self.fence.start(job.system_id, self.fence_e7, now_s)
+
+    def _fence_done(self, system_id: int, state: UploadState, reason: str, now_s: float) -> None:
+        vs = self._vehicles[system_id]
+        if vs.state != "fence":
+            return
+        if state is UploadState.DONE:
+            vs.state = "ready"
+            self._events.append((now_s, "fence_uploaded", system_id, {"vertices": len(self.fence_e7 or ())}))
+        else:
+            self._events.append((now_s, "fence_failed", system_id, {"reason": reason}))
+            self._fail(system_id, vs, now_s, f"fence upload failed: {reason}")
+
+    def _fail(self, system_id: int, vs: _VehicleSetup, now_s: float, reason: str) -> None:
+        vs.state = "failed"
+        self._events.append((now_s, "failsafe_setup_failed", system_id, {"reason": reason, "launch": False}))
+
+    def take_outbox(self) -> list[tuple[int, bytes]]:
+        return self.params.take_outbox() + self.fence.take_outbox()
+
+    def take_events(self) -> list[Event]:
+        out, self._events = self._events, []
+        return out
