@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from gcs.cli.mission import add_failsafe_flag, apply_failsafe_flag
 from gcs.common.errors import ConfigError
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig
@@ -147,6 +148,7 @@ def add_parser(subparsers: Any) -> None:
     demo.add_argument("--law", choices=LAWS, default=None, help="control law (default: the config's)")
     demo.add_argument("--predictive", action="store_true", help="predictive hand-over (beyond the paper)")
     demo.add_argument("--no-live", action="store_true", help="print progress lines instead of the live view")
+    add_failsafe_flag(demo)
     demo.set_defaults(func=cmd_demo)
 
     exp = subparsers.add_parser("experiment", help="the paper's experiments: fig4 | persistent")
@@ -206,7 +208,7 @@ def _with_progress(cfg: MissionConfig, title: str, no_live: bool,
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.lab.report import write_run_report
 
-    cfg = experiment_config(_config(args.config), law=args.law, predictive=True if args.predictive else None,
+    cfg = experiment_config(apply_failsafe_flag(_config(args.config), args), law=args.law, predictive=True if args.predictive else None,
                             duration_s=args.duration)
     out = args.out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     if args.realtime or args.speedup is not None:

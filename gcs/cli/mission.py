@@ -16,7 +16,7 @@ from typing import Any
 
 from gcs.common.errors import ConfigError
 from gcs.config.loader import load_config
-from gcs.config.schema import MissionConfig
+from gcs.config.schema import MissionConfig, without_autopilot_failsafes
 from gcs.edge.clock import ScaledClock
 from gcs.edge.journal import (
     MissionJournal,
@@ -39,10 +39,21 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=None, help="folder for events.jsonl, metrics.jsonl, telemetry.tlog")
     p.add_argument("--duration", type=float, default=None, help="stop after this many mission seconds (then bring everyone home)")
     p.add_argument("--no-live", action="store_true", help="print summary lines instead of the live table")
+    add_failsafe_flag(p)
     p.add_argument("--journal", type=Path, default=None,
                    help="mission journal, rewritten atomically after every tick with events (default: <out>/journal.json)")
     p.add_argument("--resume", action="store_true",
                    help="take the mission back from the journal (after a crash or kill); needs --out or --journal")
+
+
+def add_failsafe_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-autopilot-failsafes", action="store_true",
+                   help="do not set, verify or fence the autopilots' own failsafes (benches that want none)")
+
+
+def apply_failsafe_flag(cfg: MissionConfig, args: argparse.Namespace) -> MissionConfig:
+    """The config as ``--no-autopilot-failsafes`` leaves it."""
+    return without_autopilot_failsafes(cfg) if getattr(args, "no_autopilot_failsafes", False) else cfg
 
 
 def add_parser(subparsers: Any) -> None:
@@ -96,7 +107,7 @@ def _count_lines(path: Path) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    cfg = load_config(args.config)
+    cfg = apply_failsafe_flag(load_config(args.config), args)
     if not args.speedup > 0:
         raise ConfigError("--speedup", f"must be > 0, got {args.speedup}")
     result = asyncio.run(_fly(cfg, ScaledClock(args.speedup), args, "run"))
@@ -129,7 +140,7 @@ async def fly_simulated(cfg: MissionConfig, args: argparse.Namespace, speedup: f
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    cfg = sim_config(load_config(args.config), args.port)
+    cfg = sim_config(apply_failsafe_flag(load_config(args.config), args), args.port)
     speedup = args.speedup if args.speedup is not None else cfg.sim.speedup
     result = asyncio.run(fly_simulated(cfg, args, speedup))
     return 0 if result.finished or result.reason in ("duration", "stopped") else 1

@@ -10,7 +10,7 @@ one object) and ``cfg.link.signing.key`` (the ``SigningKey``). The paths stay as
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -226,3 +226,8 @@ class MissionConfig:
             if v.system_id == system_id:
                 return v
         raise KeyError(system_id)
+
+
+def without_autopilot_failsafes(cfg: MissionConfig) -> MissionConfig:
+    """The mission with ``autopilot_failsafes.enabled`` false (``--no-autopilot-failsafes``)."""
+    return replace(cfg, autopilot_failsafes=replace(cfg.autopilot_failsafes, enabled=False))
