@@ -1,0 +1,114 @@
+"""The parameter client and the fence upload client, pure: encodings against the simulator's own
+firmware tables, the state machines byte by byte against a SimVehicle, the polygon in closed form."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from gcs.mavlink.codec import MavlinkCodec
+from gcs.mavlink.fence import FenceUploader, UploadState, fence_polygon_ned_m
+from gcs.mavlink.params import ParamClient, ParamOutcome
+from gcs.mavlink.profiles import ARDUCOPTER_PROFILE, PX4_PROFILE, AutopilotProfile
+from vehicle_sim.autopilot.personality import ARDUCOPTER, PX4, Personality
+from vehicle_sim.params import VehicleParams
+from vehicle_sim.vehicle import SimVehicle
+
+CASES = [(ARDUCOPTER_PROFILE, ARDUCOPTER, "arducopter"), (PX4_PROFILE, PX4, "px4")]
+
+
+@pytest.mark.parametrize(("profile", "personality", "_name"), CASES)
+def test_encodings_match_the_firmware_tables(profile: AutopilotProfile, personality: Personality, _name: str) -> None:
+    enc = profile.param_encoding
+    for name, mav_type in enc.types.items():
+        spec = personality.spec(name)
+        assert spec is not None and spec.mav_type == mav_type, name
+        for value in (0.0, 1.0, 2.0, 5.0, 9.9, 100.0):
+            if spec.integer and value != round(value):
+                continue
+            wire = enc.encode(name, value)
+            assert personality.decode_param(spec, wire) * spec.scale == pytest.approx(value, rel=1e-6)
+            theirs = personality.encode_param(spec, value / spec.scale)
+            assert enc.decode(name, theirs) == pytest.approx(value, rel=1e-6)
+    assert enc.bytewise_ints == personality.bytewise_int_params
+
+
+def _pump(client: ParamClient | FenceUploader, codec: MavlinkCodec, vehicle: SimVehicle, t0: float, t1: float,
+          drop_up: int = 0) -> None:
+    """Move bytes both ways between a client and one vehicle from t0 to t1 (0.05 s steps)."""
+    t = t0
+    dropped = 0
+    while t < t1 - 1e-9:
+        t += 0.05
+        for _, data in client.take_outbox():
+            if dropped < drop_up:
+                dropped += 1
+                continue
+            vehicle.receive(data, t)
+        for datagram in vehicle.advance(t):
+            for msg in codec.decode(datagram):
+                client.handle_message(msg, t)
+        client.poll(t)
+
+
+@pytest.mark.parametrize(("profile", "_personality", "name"), CASES)
+def test_ensure_sets_and_verifies_and_survives_lost_requests(profile: AutopilotProfile, _personality: Personality,
+                                                             name: str) -> None:
+    vehicle = SimVehicle(VehicleParams(system_id=7, personality=name))
+    codec = MavlinkCodec()
+    client = ParamClient(codec, {7: profile.param_encoding}, timeout_s=0.5, retries=3)
+    param = "FS_GCS_ENABLE" if name == "arducopter" else "NAV_DLL_ACT"
+    job = client.ensure(7, param, 5.0 if name == "arducopter" else 3.0, 0.0)
+    _pump(client, codec, vehicle, 0.0, 4.0, drop_up=2)
+    assert job.outcome is ParamOutcome.VERIFIED and job.initial_value == 0.0 and job.attempts == 1
+    assert vehicle.autopilot.settings["gcs_failsafe"] == (5.0 if name == "arducopter" else 3.0)
+
+
+def test_ensure_reports_a_mismatch_and_a_timeout() -> None:
+    vehicle = SimVehicle(VehicleParams(system_id=7, personality="px4"))
+    vehicle.autopilot.set_setting = lambda key, value: None  # type: ignore[method-assign]
+    codec = MavlinkCodec()
+    client = ParamClient(codec, {7: PX4_PROFILE.param_encoding, 8: PX4_PROFILE.param_encoding},
+                         timeout_s=0.5, retries=2)
+    job = client.ensure(7, "COM_DL_LOSS_T", 5.0, 0.0)
+    lost = client.read(8, "GF_ACTION", 0.0)  # nobody answers for system 8
+    _pump(client, codec, vehicle, 0.0, 3.0)
+    assert (job.outcome, job.wanted, job.read_value) == (ParamOutcome.MISMATCH, 5.0, 10.0)  # PX4's default
+    assert lost.outcome is ParamOutcome.TIMEOUT and lost.attempts == 3
+    with pytest.raises(KeyError, match="FS_GCS_ENABLE"):
+        client.ensure(7, "FS_GCS_ENABLE", 1.0, 0.0)
+
+
+@pytest.mark.parametrize("name", ["arducopter", "px4"])
+def test_fence_upload_is_stored_by_the_vehicle(name: str) -> None:
+    vehicle = SimVehicle(VehicleParams(system_id=4, personality=name))
+    codec = MavlinkCodec()
+    up = FenceUploader(codec, timeout_s=0.5)
+    verts = [(473977000, 85456000), (473978000, 85456000), (473978000, 85458000), (473977000, 85458000)]
+    job = up.start(4, verts, 0.0)
+    _pump(up, codec, vehicle, 0.0, 5.0, drop_up=1)
+    assert job.state is UploadState.DONE, job.reason
+    stored = vehicle.missions.plans[1]  # MAV_MISSION_TYPE_FENCE
+    assert [(it.x, it.y, it.command, it.param1) for it in stored] == [(a, b, 5001, 4.0) for a, b in verts]
+
+
+def test_fence_polygon_is_the_hull_grown_by_the_margin() -> None:
+    rect = [(0.0, 0.0), (0.0, 4.0), (3.0, 4.0), (3.0, 0.0), (1.0, 2.0)]  # an inner point is not a vertex
+    ring = fence_polygon_ned_m(rect, 2.0)
+    assert len(ring) == 4
+    assert Polygon(ring).area == pytest.approx((3.0 + 4.0) * (4.0 + 4.0))
+    assert sorted(map(tuple, np.round(ring, 9))) == [(-2.0, -2.0), (-2.0, 6.0), (5.0, -2.0), (5.0, 6.0)]
+    assert Polygon(ring).exterior.is_ccw
+    rng = np.random.default_rng(11)
+    pts = rng.uniform(-10, 10, size=(12, 2))
+    grown = Polygon(fence_polygon_ned_m(pts, 1.5))
+    hull = Polygon(pts).convex_hull
+    # every edge moved out by exactly the margin: the area grows by perimeter * m at least
+    assert grown.area >= hull.area + hull.length * 1.5 - 1e-9
+    assert all(grown.exterior.distance(hull.exterior.interpolate(s)) == pytest.approx(1.5, abs=1e-6)
+               for s in np.linspace(0, hull.length, 7)[1:-1] if not math.isclose(s, 0.0))
+    with pytest.raises(ValueError, match="span an area"):
+        fence_polygon_ned_m([(0, 0), (1, 1), (2, 2)], 1.0)
