@@ -10,7 +10,7 @@ one object) and ``cfg.link.signing.key`` (the ``SigningKey``). The paths stay as
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -184,6 +184,45 @@ class SimConfig:
     vehicles: Mapping[int, SimVehicleConfig] = field(default_factory=dict)
 
 
+FAILSAFE_ACTIONS = ("rtl", "land", "none")
+
+
+@dataclass(frozen=True)
+class FailsafeGcsLossConfig:
+    """The autopilot's own reaction to losing the station's HEARTBEAT for ``timeout_s``."""
+    action: str = "rtl"
+    timeout_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class FailsafeBatteryConfig:
+    """The autopilot's low-battery failsafe; ``low_voltage_v`` None: ``control.v_empty_v``.
+
+    Default land: the station returns a vehicle at its v_crit, above v_empty; a pack at v_empty
+    means that return did not happen, and there is no energy budget left for one."""
+    action: str = "land"
+    low_voltage_v: float | None = None
+
+
+@dataclass(frozen=True)
+class FailsafeFenceConfig:
+    """The geofence: convex hull of Q and the bases grown by ``margin_m``, ceiling ``max_alt_m``
+    above home (None: the highest ``vehicles[].altitude_m`` + 3 m). Needs ``origin``."""
+    enabled: bool = True
+    margin_m: float = 2.0
+    action: str = "rtl"
+    max_alt_m: float | None = None
+
+
+@dataclass(frozen=True)
+class AutopilotFailsafesConfig:
+    """Failsafes the station sets and verifies on every autopilot before its first launch."""
+    enabled: bool = True
+    gcs_loss: FailsafeGcsLossConfig = field(default_factory=FailsafeGcsLossConfig)
+    battery: FailsafeBatteryConfig = field(default_factory=FailsafeBatteryConfig)
+    fence: FailsafeFenceConfig = field(default_factory=FailsafeFenceConfig)
+
+
 @dataclass(frozen=True)
 class MissionConfig:
     mission: MissionSettings
@@ -196,6 +235,7 @@ class MissionConfig:
     origin: OriginConfig | None = None
     battery_model: Path | None = None
     base_dir: Path = Path(".")
+    autopilot_failsafes: AutopilotFailsafesConfig = field(default_factory=AutopilotFailsafesConfig)
 
     def vehicle(self, system_id: int) -> VehicleConfig:
         """The vehicle with this system id (KeyError if none)."""
@@ -203,3 +243,8 @@ class MissionConfig:
             if v.system_id == system_id:
                 return v
         raise KeyError(system_id)
+
+
+def without_autopilot_failsafes(cfg: MissionConfig) -> MissionConfig:
+    """The mission with ``autopilot_failsafes.enabled`` false (``--no-autopilot-failsafes``)."""
+    return replace(cfg, autopilot_failsafes=replace(cfg.autopilot_failsafes, enabled=False))

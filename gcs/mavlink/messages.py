@@ -184,6 +184,27 @@ class ParamValue:
 
 
 @dataclass(frozen=True, slots=True)
+class MissionRequest:
+    """MISSION_REQUEST (40) or MISSION_REQUEST_INT (51): the vehicle asks for item ``seq``."""
+
+    system_id: int
+    component_id: int
+    seq: int
+    mission_type: int
+    is_int: bool
+
+
+@dataclass(frozen=True, slots=True)
+class MissionAck:
+    """MISSION_ACK (47): ``result`` is MAV_MISSION_RESULT (0 accepted)."""
+
+    system_id: int
+    component_id: int
+    result: int
+    mission_type: int
+
+
+@dataclass(frozen=True, slots=True)
 class OtherMessage:
     """A valid frame of a message id the ground side has no typed form for."""
 
@@ -194,7 +215,8 @@ class OtherMessage:
 
 
 Message = (Heartbeat | BatteryStatus | SysStatus | GlobalPosition | LocalPosition | ExtendedSysState
-           | CommandAck | StatusText | HomePosition | AutopilotVersion | ParamValue | OtherMessage)
+           | CommandAck | StatusText | HomePosition | AutopilotVersion | ParamValue | MissionRequest | MissionAck
+           | OtherMessage)
 
 
 def battery_pack_voltage_v(voltages_mv: list[int], voltages_ext_mv: list[int]) -> tuple[float | None, tuple[float, ...], bool]:
@@ -218,7 +240,7 @@ def battery_pack_voltage_v(voltages_mv: list[int], voltages_ext_mv: list[int]) -
 MESSAGE_IDS: dict[type, int] = {
     Heartbeat: 0, SysStatus: 1, ParamValue: 22, LocalPosition: 32, GlobalPosition: 33,
     CommandAck: 77, BatteryStatus: 147, AutopilotVersion: 148, HomePosition: 242,
-    ExtendedSysState: 245, StatusText: 253,
+    ExtendedSysState: 245, StatusText: 253, MissionAck: 47,
 }
 """MAVLink message id of each typed message class."""
 
@@ -227,6 +249,8 @@ def message_id(message: Message) -> int:
     """MAVLink message id of a typed message."""
     if isinstance(message, OtherMessage):
         return message.msg_id
+    if isinstance(message, MissionRequest):
+        return 51 if message.is_int else 40
     return MESSAGE_IDS[type(message)]
 
 
