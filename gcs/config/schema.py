@@ -216,8 +216,12 @@ class FailsafeFenceConfig:
 
 @dataclass(frozen=True)
 class AutopilotFailsafesConfig:
-    """Failsafes the station sets and verifies on every autopilot before its first launch."""
-    enabled: bool = True
+    """Failsafes the station sets and verifies on every autopilot before its first launch.
+
+    Off unless the config asks (``autopilot_failsafes: {enabled: true}``): a resumed mission
+    (``--resume``) does not yet reopen the launch gates, and the setup exchange is not yet
+    carried over a link that requires signing (issue 11, left open)."""
+    enabled: bool = False
     gcs_loss: FailsafeGcsLossConfig = field(default_factory=FailsafeGcsLossConfig)
     battery: FailsafeBatteryConfig = field(default_factory=FailsafeBatteryConfig)
     fence: FailsafeFenceConfig = field(default_factory=FailsafeFenceConfig)

@@ -29,7 +29,8 @@ FENCE = int(mavlink2.MAV_MISSION_TYPE_FENCE)
 
 
 def _cfg() -> MissionConfig:
-    return load_config(ROOT / "config" / "demo-3.yaml")
+    cfg = load_config(ROOT / "config" / "demo-3.yaml")
+    return dataclasses.replace(cfg, autopilot_failsafes=dataclasses.replace(cfg.autopilot_failsafes, enabled=True))
 
 
 def _run(vm: VirtualMission, duration_s: float) -> list[dict[str, Any]]:
