@@ -8,7 +8,8 @@ call; tests/test_virtual_time.py checks it), so nothing is in flight when the cl
 station and a simulated fleet on this loop, each paced by a clock that reads ``loop.time()``
 (``loop_clocks``), fly as fast as the CPU allows, and what they do depends on mission time only,
 never on how loaded the machine is (the full cycle of tests/e2e/test_mission_udp.py writes the same
-events and metrics bytes on an idle machine and beside three busy loops). ``asyncio.sleep``, ``wait_for`` timeouts and ``call_later`` run
+events and metrics bytes on an idle machine and beside three busy loops).
+``asyncio.sleep``, ``wait_for`` timeouts and ``call_later`` run
 in the same time, so a test's deadlines are in mission seconds (pytest-timeout bounds the wall).
 
 For code that runs in the loop's thread only: a thread, a child process or a pty (whose bytes the

@@ -11,7 +11,8 @@ socket; the same seed and the same inputs give the same bytes.
 `SimVehicle` is the join of the parts, each in its own module: the airframe and the pack
 (`physics.dynamics`, `physics.battery`), the autopilot personality (`autopilot.machine.Autopilot`,
 `autopilot.failsafe.Failsafes`, the handlers of `autopilot.commands`, the mission protocol of
-`autopilot.mission_protocol`) and what it streams (`telemetry.Telemetry`). It owns the time grid, the inbox, the parser, the encoder and signing;
+`autopilot.mission_protocol`) and what it streams (`telemetry.Telemetry`). It owns the time grid,
+the inbox, the parser, the encoder and signing;
 received messages go through dispatch tables (message id -> handler; COMMAND_LONG/INT by MAV_CMD
 -> handler -> COMMAND_ACK -> what follows the ack). Physics runs per `physics_step_s`; after each
 step the failsafes run (handed the GCS heartbeats as they arrive), a mission upload in progress asks

@@ -208,7 +208,8 @@ def _with_progress(cfg: MissionConfig, title: str, no_live: bool,
 def cmd_demo(args: argparse.Namespace) -> int:
     from gcs.lab.report import write_run_report
 
-    cfg = experiment_config(apply_failsafe_flag(_config(args.config), args), law=args.law, predictive=True if args.predictive else None,
+    cfg = experiment_config(apply_failsafe_flag(_config(args.config), args), law=args.law,
+                            predictive=True if args.predictive else None,
                             duration_s=args.duration)
     out = args.out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
     if args.realtime or args.speedup is not None:

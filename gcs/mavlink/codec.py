@@ -23,8 +23,9 @@ other, their signature kept in ``Frame.raw``; checking it (and signing what is s
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -423,7 +424,7 @@ def _params7(params: Sequence[float]) -> Params7:
 
 
 def _vector3(value: ArrayLike, name: str) -> tuple[float, float, float]:
-    if type(value) is tuple and len(value) == 3:
+    if isinstance(value, tuple) and len(value) == 3:
         x, y, z = value
         if type(x) is float and type(y) is float and type(z) is float and _finite(x) and _finite(y) and _finite(z):
             return x, y, z

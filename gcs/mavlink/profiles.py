@@ -173,9 +173,10 @@ class ArduCopterProfile(AutopilotProfile):
         "FENCE_ENABLE": MAV_PARAM_TYPE_INT8, "FENCE_TYPE": MAV_PARAM_TYPE_INT8,
         "FENCE_ACTION": MAV_PARAM_TYPE_INT8, "FENCE_ALT_MAX": MAV_PARAM_TYPE_REAL32,
     }, bytewise_ints=False)
-    _GCS_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 1.0, "land": 5.0, "none": 0.0}      # FS_GCS_ENABLE: 1 RTL, 5 Land
-    _BATT_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 2.0, "land": 1.0, "none": 0.0}     # BATT_FS_LOW_ACT: 1 Land, 2 RTL
-    _FENCE_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 1.0, "land": 2.0, "none": 0.0}    # FENCE_ACTION: 0 report, 1 RTL or Land, 2 Land
+    _GCS_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 1.0, "land": 5.0, "none": 0.0}  # FS_GCS_ENABLE: 1 RTL, 5 Land
+    _BATT_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 2.0, "land": 1.0, "none": 0.0}  # BATT_FS_LOW_ACT: 1 Land, 2 RTL
+    # FENCE_ACTION: 0 report, 1 RTL or Land, 2 Land
+    _FENCE_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 1.0, "land": 2.0, "none": 0.0}
     FENCE_TYPE_ALT_POLYGON = 5.0                              # bits: 1 max altitude, 4 polygon
 
     def failsafe_params(self, settings: FailsafeSettings) -> dict[str, float]:
@@ -217,9 +218,10 @@ class PX4Profile(AutopilotProfile):
         "COM_LOW_BAT_ACT": MAV_PARAM_TYPE_INT32, "GF_ACTION": MAV_PARAM_TYPE_INT32,
         "GF_MAX_VER_DIST": MAV_PARAM_TYPE_REAL32,
     }, bytewise_ints=True)
-    _GCS_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 2.0, "land": 3.0, "none": 0.0}      # NAV_DLL_ACT: 2 Return, 3 Land
-    _BATT_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 3.0, "land": 2.0, "none": 0.0}     # COM_LOW_BAT_ACT: 2 Land, 3 Return
-    _FENCE_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 3.0, "land": 5.0, "none": 1.0}    # GF_ACTION: 1 warning, 3 Return, 5 Land
+    _GCS_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 2.0, "land": 3.0, "none": 0.0}  # NAV_DLL_ACT: 2 Return, 3 Land
+    _BATT_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 3.0, "land": 2.0, "none": 0.0}  # COM_LOW_BAT_ACT: 2 Land, 3 Return
+    # GF_ACTION: 1 warning, 3 Return, 5 Land
+    _FENCE_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 3.0, "land": 5.0, "none": 1.0}
 
     def failsafe_params(self, settings: FailsafeSettings) -> dict[str, float]:
         """NAV_DLL_ACT / COM_DL_LOSS_T (whole seconds, an INT32), COM_LOW_BAT_ACT, GF_*.

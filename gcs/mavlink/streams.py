@@ -24,8 +24,9 @@ from __future__ import annotations
 import enum
 import functools
 from collections import Counter, deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any
 
 from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, MAV_CMD_SET_MESSAGE_INTERVAL
 from gcs.mavlink.codec import MavlinkCodec, set_message_interval_params

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 from gcs.common.actions import GUIDED, Action, Arm, Disarm, Land, SetMode, Takeoff
 from gcs.config.schema import VehicleConfig
+from gcs.mission.supervision import rearm, supervise
 from gcs.mission.types import (
     FIELD_PHASES,
     FLYING_PHASES,
@@ -37,7 +38,6 @@ from gcs.mission.types import (
     action_kind,
     alpha_of,
 )
-from gcs.mission.supervision import rearm, supervise
 
 if TYPE_CHECKING:
     from gcs.mission.planner import MissionPlanner

@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import math
 from collections import Counter, deque
+from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Hashable, Iterable, Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray

@@ -127,7 +127,7 @@ class GroundStation:
         self._system_id_list = [int(s) for s in self.system_ids]
 
         landing_s = np.array([v.altitude_m / LAND_SPEED_M_S + DISARM_S for v in cfg.vehicles])
-        self.health = BatteryHealth(self.system_ids, self.models, cfg.control.v_empty_v, TravelBudget(
+        self.health = BatteryHealth(self.system_ids.tolist(), self.models, cfg.control.v_empty_v, TravelBudget(
             self.access_ned_m, self.base_ned_m, cfg.control.kappa, self.speed_limit_m_s, cfg.control.arrive_radius_m,
             landing_s))
         """Model-rate ratios (battery model disagreement), the scaled v_crit, the sensor-bias bound."""
@@ -294,8 +294,8 @@ class GroundStation:
             self._slope_volts = volts.copy()
         slopes = self._slopes
         if np.isfinite(slopes).all():
-            return slopes.copy()
-        return np.where(np.isfinite(slopes), slopes, np.nan_to_num(filtered, nan=0.0))
+            return np.array(slopes, dtype=np.float64)
+        return np.asarray(np.where(np.isfinite(slopes), slopes, np.nan_to_num(filtered, nan=0.0)), dtype=np.float64)
 
     def _battery_health(self, snap: FleetSnapshot, rows: NDArray[np.intp], now_s: float) -> FleetSnapshot:
         """Bias-corrected voltages in the snapshot; model-rate ratios and the bias bound updated."""
@@ -332,7 +332,7 @@ class GroundStation:
         if cached is None or not np.array_equal(cached[0], snap.system_ids):
             rows = np.array([snap.index_of(s) for s in self._system_id_list], dtype=np.intp)
             cached = self._rows_cache = (snap.system_ids.copy(), rows)
-        return cached[1].copy()
+        return np.array(cached[1], dtype=np.intp)
 
     def _observations(self, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
                       v_crit: NDArray[np.float64], now_s: float) -> list[Observation]:

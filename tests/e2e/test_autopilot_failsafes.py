@@ -166,9 +166,10 @@ def test_station_killed_for_good_every_airborne_vehicle_comes_down_by_its_own_fa
 
 
 def test_config_refuses_a_fence_without_an_origin_and_bad_actions() -> None:
+    import yaml
+
     from gcs.common.errors import ConfigError
     from gcs.config.loader import parse_config
-    import yaml
 
     raw = yaml.safe_load((ROOT / "config" / "demo-3.yaml").read_text())
     raw["battery_model"] = str(ROOT / "config" / "battery" / "lipo3s-hover.yaml")

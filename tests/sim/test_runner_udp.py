@@ -254,7 +254,7 @@ def test_gcs_loss_failsafes_bring_both_personalities_down_over_udp() -> None:
                                              (2, b"NAV_DLL_ACT", 3.0, mavlink2.MAV_PARAM_TYPE_INT32)):
                 raw = struct.unpack("<f", struct.pack("<i", int(value)))[0] if sysid == 2 else value
                 client.send(client.mav.param_set_encode(sysid, 1, name, raw, kind), to)
-                await client.wait_message(sysid, "PARAM_VALUE", lambda m: m.param_id == name.decode())
+                await client.wait_message(sysid, "PARAM_VALUE", lambda m, name=name: m.param_id == name.decode())
             assert await client.command(to, 1, mavlink2.MAV_CMD_DO_SET_MODE, 1, 4) == mavlink2.MAV_RESULT_ACCEPTED
             for sysid in (1, 2):
                 client.heartbeat(to)
