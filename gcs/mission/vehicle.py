@@ -458,7 +458,7 @@ class VehicleMission:
             "slots_freed": self.slots_freed, "seen": self.seen, "flew": self.flew,
             "launch_s": self.launch_s, "replaced": self.replaced, "lost_since_s": self.lost_since_s,
             "cover_ref": None if self.cover_ref is None else list(self.cover_ref),
-            "release_reason": self.release_reason, "mode_owned_s": self.mode_owned_s,
+            "release_reason": self.release_reason,
             "armed_seen": self.armed_seen, "rearms": self.rearms,
             "obs": {"alive": o.alive, "position_ned_m": None if o.position_ned_m is None
                     else list(o.position_ned_m), "altitude_m": o.altitude_m, "armed": o.armed,
