@@ -42,7 +42,11 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
             vm.set_phase(Phase.SWAP, now_s, "released vehicle disarmed and landed at its base", plan)
         return True
     if vm.phase in FLYING_PHASES:
-        if o.armed is False:
+        if o.armed is True:
+            vm.armed_seen = True
+        # a HEARTBEAT from before the arm (its armed one lost on the way) is not a disarm: judge
+        # only once this sortie has been seen armed
+        if o.armed is False and vm.armed_seen:
             crashed = vm.on_ground(tol) and not at_base
             release(vm, now_s, "crashed" if crashed else "disarmed_in_air", plan)
             return True

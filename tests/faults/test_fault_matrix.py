@@ -55,7 +55,9 @@ def test_link_faults_on_every_link_the_mission_still_docks_everyone(cfg: Mission
                        until=shutdown_after_dockings(1, covering=3))
     c = rec.counters
     assert rec.vm.station.finished, (name, c)
-    assert c["launches"] == 3  # both initial launches and the standby vehicle's release
+    # both initial launches and the standby vehicle's release; at 30 % loss a takeoff refused on the
+    # ground (its arm lost) aborts that launch once and the vehicle is launched again
+    assert c["launches"] == 3 or (name == "loss-30pct" and c["launches"] == 4), c
     assert c["dockings_attempted"] == c["dockings_succeeded"] == 3, c
     assert c["failsafe_activations"] == 0
     assert min(rec.min_true_air_voltage_v.values()) > V_EMPTY_V + 0.3, rec.min_true_air_voltage_v
