@@ -243,9 +243,9 @@ def test_gcs_loss_failsafes_bring_both_personalities_down_over_udp() -> None:
     """The ground station's heartbeats stop for good: ArduCopter (FS_GCS_ENABLE 1, set by PARAM_SET)
     returns and lands, PX4 (NAV_DLL_ACT 3) holds and lands; neither crashes."""
     async def body() -> None:
-        client = await MavClient.open()
-        fleet = SimFleet(fleet_setups(["arducopter", "px4"]), gcs=client.address, shared_port=0, speedup=20.0)
-        async with fleet:
+        async with MavClient.opened() as client, \
+                SimFleet(fleet_setups(["arducopter", "px4"]), gcs=client.address, shared_port=0,
+                         clock=_clock()) as fleet:
             to = fleet.addresses[1]
             client.heartbeat(to)
             await client.wait_for(lambda: client.last(1, "HEARTBEAT") and client.last(2, "HEARTBEAT"), what="both")
@@ -261,10 +261,9 @@ def test_gcs_loss_failsafes_bring_both_personalities_down_over_udp() -> None:
                 assert await client.command(to, sysid, ARM, 1) == mavlink2.MAV_RESULT_ACCEPTED
                 assert await client.command(to, sysid, mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan,
                                             math.nan, 3.0) == mavlink2.MAV_RESULT_ACCEPTED
-            deadline = time.monotonic() + 1.0            # 20 s of vehicle time with heartbeats at 1 Hz
-            while time.monotonic() < deadline:
+            for _ in range(20):                          # 20 s of vehicle time with heartbeats at 1 Hz
                 client.heartbeat(to)
-                await asyncio.sleep(0.05)
+                await asyncio.sleep(1.0)
             assert all(not fleet.vehicles[s].landed for s in (1, 2))
             mark = len(client.history)                   # silence from here
             await client.wait_message(1, "STATUSTEXT", lambda m: m.text == "GCS Failsafe", after=mark)
@@ -272,10 +271,9 @@ def test_gcs_loss_failsafes_bring_both_personalities_down_over_udp() -> None:
             await client.wait_message(2, "STATUSTEXT", lambda m: m.text == "Connection to ground station lost",
                                       after=mark)
             await client.wait_message(2, "HEARTBEAT", lambda m: m.custom_mode == (4 << 16) | (6 << 24),
-                                      timeout_s=10.0, after=mark)                                  # AUTO.LAND
-            await client.wait_for(lambda: all(not _armed(client, s) for s in (1, 2)), timeout_s=10.0,
+                                      timeout_s=60.0, after=mark)                                  # AUTO.LAND
+            await client.wait_for(lambda: all(not _armed(client, s) for s in (1, 2)), timeout_s=60.0,
                                   what="both disarmed on the ground")
             assert all(fleet.vehicles[s].landed and not fleet.vehicles[s].crashed for s in (1, 2))
-        client.close()
 
-    _run(body, timeout_s=40.0)
+    _run(body, timeout_s=300.0)
