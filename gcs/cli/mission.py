@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -87,7 +88,7 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
             resume_station(station, record, clock.now_s(), logged_events=_count_lines(outputs.events_path))
             print(f"gcs {kind}: resuming from {journal_path} (journaled at t={record.t_s:.1f} s, "
                   f"now t={clock.now_s():.1f} s)", flush=True)
-        show, close = make_status_printer(station, live=False if args.no_live else None)
+        show, close = make_status_printer(station, live=False if args.no_live else None, outputs=outputs)
         print(f"gcs {kind}: {len(cfg.vehicles)} vehicles, law {cfg.control.law}, outputs in {out}", flush=True)
         try:
             result = await run_service(station, clock, duration_s=args.duration, outputs=outputs, status=show,
@@ -98,6 +99,12 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
         print(f"gcs {kind}: {result.reason} after {result.mission_s:.1f} s mission time; dockings "
               f"{c['dockings_succeeded']}/{c['dockings_attempted']}, fail-safe {c['failsafe_activations']}, "
               f"invariant violations {station.invariants.total}", flush=True)
+        for failure in outputs.failures:
+            at = "" if failure["t_s"] is None else f" at t={failure['t_s']:.1f} s"
+            print(f"gcs {kind}: warning: {failure['file']} failed{at}: {failure['error']}",
+                  file=sys.stderr, flush=True)
+        if outputs.failures:
+            print(f"gcs {kind}: not written: {dict(sorted(outputs.dropped.items()))}", file=sys.stderr, flush=True)
     return result
 
 

@@ -33,6 +33,7 @@ from gcs.config.schema import (
     DENSITY_KINDS,
     FAILSAFE_ACTIONS,
     HANDOVER_MODES,
+    OUTPUT_ERROR_MODES,
     OVERRIDE_MODES,
     SHUTDOWN_MODES,
     AutopilotFailsafesConfig,
@@ -46,6 +47,7 @@ from gcs.config.schema import (
     MissionConfig,
     MissionSettings,
     OriginConfig,
+    OutputsConfig,
     Point,
     RegionConfig,
     SigningConfig,
@@ -59,7 +61,7 @@ from gcs.control.region import ConvexRegion
 from gcs.mavlink.autopilots import AutopilotKind
 
 TOP_KEYS = ("mission", "region", "origin", "density", "control", "link", "battery_model",
-            "vehicles", "sim", "autopilot_failsafes")
+            "vehicles", "sim", "autopilot_failsafes", "outputs")
 REMOVED_KEYS = {
     "mission.action_retries": "the mission no longer retries a failed command: the link resends "
                               "each command up to link.command_retries times (set that instead)",
@@ -132,9 +134,12 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
     sim = _parse_sim(root, {v.system_id for v in vehicles})
     failsafes = _parse_failsafes(root.raw("autopilot_failsafes", {}), origin is not None,
                                  max(v.altitude_m for v in vehicles))
+    out_sec = cc.Section(root.raw("outputs", {}), "outputs", _fields(OutputsConfig))
+    outputs = OutputsConfig(on_error=str(out_sec.string("on_error", "continue", choices=OUTPUT_ERROR_MODES)))
     return MissionConfig(mission=mission, region=region, density=density, control=control,
                          link=link, vehicles=vehicles, sim=sim, origin=origin,
-                         battery_model=default_model, base_dir=base, autopilot_failsafes=failsafes)
+                         battery_model=default_model, base_dir=base, autopilot_failsafes=failsafes,
+                         outputs=outputs)
 
 
 # --- sections ----------------------------------------------------------------------------------

@@ -28,6 +28,7 @@ DENSITY_KINDS = ("uniform", "gaussian", "grid")
 SHUTDOWN_MODES = ("return", "land")
 HANDOVER_MODES = ("reactive", "predictive")
 OVERRIDE_MODES = ("release", "reassert")
+OUTPUT_ERROR_MODES = ("continue", "return")
 Point = tuple[float, float]
 
 
@@ -228,6 +229,15 @@ class AutopilotFailsafesConfig:
 
 
 @dataclass(frozen=True)
+class OutputsConfig:
+    """What a write failure of the run's files (events, metrics, tlog, journal: a full disk, an
+    I/O error, a read-only filesystem) does: 'continue' (default: one warning, the mission goes
+    on, what could not be written is counted) or 'return' (the mission ends as a normal shutdown
+    does: every vehicle is sent home)."""
+    on_error: str = "continue"
+
+
+@dataclass(frozen=True)
 class MissionConfig:
     mission: MissionSettings
     region: RegionConfig
@@ -240,6 +250,7 @@ class MissionConfig:
     battery_model: Path | None = None
     base_dir: Path = Path(".")
     autopilot_failsafes: AutopilotFailsafesConfig = field(default_factory=AutopilotFailsafesConfig)
+    outputs: OutputsConfig = field(default_factory=OutputsConfig)
 
     def vehicle(self, system_id: int) -> VehicleConfig:
         """The vehicle with this system id (KeyError if none)."""

@@ -41,9 +41,14 @@ def fleet_signature(cfg: MissionConfig) -> list[dict[str, Any]]:
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
     """Replace ``path`` with ``data`` as JSON, atomically and durably (temp file, fsync, rename,
     directory fsync)."""
+    write_text_atomic(path, json.dumps(data, separators=(",", ":")))  # inf/NaN as Python reads them back
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Replace ``path`` with ``text``, atomically and durably (as ``write_json_atomic``)."""
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(data, f, separators=(",", ":"))  # inf/NaN as Python reads them back
+        f.write(text)
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
@@ -86,13 +91,24 @@ class MissionJournal:
 
     def write(self, station: GroundStation, now_s: float, wall_time_s: float, new_events: int) -> None:
         """Journal the station's state at mission time ``now_s`` after ``new_events`` more events."""
+        self.commit(self.snapshot(station, now_s, wall_time_s, new_events))
+
+    def snapshot(self, station: GroundStation, now_s: float, wall_time_s: float, new_events: int) -> dict[str, Any]:
+        """The journal of the station's state now, after ``new_events`` more events (no I/O:
+        ``commit`` writes it, possibly later and on another thread)."""
         self.event_seq += new_events
         self.writes += 1
-        write_json_atomic(self.path, {
-            "version": JOURNAL_VERSION, "t_s": now_s, "wall_time_s": wall_time_s,
-            "event_seq": self.event_seq, "writes": self.writes, "restarts": self.restarts,
-            "fleet": fleet_signature(station.cfg), "planner": station.planner.to_dict(),
-            "station_counters": dict(station.counters), "invariants": dict(station.invariants.counts)})
+        return {"version": JOURNAL_VERSION, "t_s": now_s, "wall_time_s": wall_time_s,
+                "event_seq": self.event_seq, "writes": self.writes, "restarts": self.restarts,
+                "fleet": fleet_signature(station.cfg), "planner": station.planner.to_dict(),
+                "station_counters": dict(station.counters), "invariants": dict(station.invariants.counts)}
+
+    def commit(self, data: dict[str, Any] | str) -> None:
+        """Write a snapshot (or its JSON text), atomically (``write_json_atomic``); raises ``OSError``."""
+        if isinstance(data, str):
+            write_text_atomic(self.path, data)
+        else:
+            write_json_atomic(self.path, data)
 
 
 def load_journal(path: str | Path, cfg: MissionConfig) -> JournalRecord:

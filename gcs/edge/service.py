@@ -4,7 +4,10 @@
 feeds received bytes to the sans-I/O ``GroundStation`` stamped with the mission clock, ticks it at
 the control rate, routes its datagrams (to the address a vehicle last spoke from; before that, to
 the endpoint the vehicle is configured on), and writes events, metrics, the .tlog and, with a
-``journal`` (``gcs.journal``), the mission journal after every tick that logged events. On a stop
+``journal`` (``gcs.journal``), the mission journal after every tick that logged events (all of
+them through ``RunOutputs``' queues and writer task: no file is written on a tick or in a
+datagram handler; a failing disk is a warning, and with ``outputs.on_error: return`` the end of
+the mission, every vehicle sent home). On a stop
 request (Ctrl-C, SIGTERM or the ``stop`` event) it asks the mission to land or return every
 airborne vehicle and keeps ticking until they are all down (or ``shutdown_grace_s`` passes).
 """
@@ -84,11 +87,14 @@ async def run_service(
         if outputs is None and journal is None:
             return
         events = station.take_events()
-        if outputs is not None:
+        if outputs is not None:  # queued: the writer task writes them between ticks
             outputs.write_events(events)
             outputs.write_metrics(station.take_metrics())
         if journal is not None and events:  # after the events log: the journal never runs ahead of it
-            journal.write(station, now_s, time.time(), len(events))
+            if outputs is not None:
+                outputs.queue_journal(journal, journal.snapshot(station, now_s, time.time(), len(events)))
+            else:
+                journal.write(station, now_s, time.time(), len(events))
 
     def flush(now_s: float) -> None:
         for data, system_id in station.take_outbox():
@@ -103,6 +109,10 @@ async def run_service(
                 endpoints[vehicle_endpoint[system_id]].send_default(data)
         write_logs(now_s)
 
+    if outputs is not None:
+        outputs.mission_time = clock.now_s
+        outputs.start()
+    on_error = cfg.outputs.on_error
     period_s = 1.0 / cfg.mission.control_rate_hz
     start_s = clock.now_s()
     station.start(start_s)
@@ -119,6 +129,10 @@ async def run_service(
             if duration_s is not None and shutdown_at_s is None and now_s - start_s >= duration_s:
                 shutdown_at_s, reason = now_s, "duration"
                 station.request_shutdown(now_s, "return")
+            if on_error == "return" and outputs is not None and outputs.failed and shutdown_at_s is None:
+                shutdown_at_s, reason = now_s, "outputs failed"
+                station.request_shutdown(now_s, "return")
+                log.warning("outputs failed at t=%.1f s (outputs.on_error: return): bringing every vehicle home", now_s)
             started = time.perf_counter()
             station.tick(now_s)
             flush(now_s)
@@ -144,11 +158,15 @@ async def run_service(
         for endpoint in endpoints:
             endpoint.close()
         write_logs(clock.now_s())
+        if outputs is not None:
+            await outputs.stop()
     return ServiceResult(clock.now_s() - start_s, station.finished, reason)
 
 
-def make_status_printer(station: GroundStation, live: bool | None = None) -> tuple[Callable[[float], None], Callable[[], None]]:
-    """A status callback and its closer: a rich live table on a terminal, else a summary line per ~10 s."""
+def make_status_printer(station: GroundStation, live: bool | None = None, outputs: RunOutputs | None = None,
+                        ) -> tuple[Callable[[float], None], Callable[[], None]]:
+    """A status callback and its closer: a rich live table on a terminal, else a summary line per
+    ~10 s; the outputs' failure warning (``RunOutputs.warning``) above the table, or printed once."""
     from gcs.edge.status import render_status, summary_line
 
     if live is None:
@@ -160,12 +178,16 @@ def make_status_printer(station: GroundStation, live: bool | None = None) -> tup
         view.start()
 
         def show(now_s: float) -> None:
-            view.update(render_status(station, now_s))
+            view.update(render_status(station, now_s, None if outputs is None else outputs.warning()))
 
         return show, view.stop
     state = {"next_s": -1e9}
+    warned = [False]
 
     def line(now_s: float) -> None:
+        if outputs is not None and outputs.failed and not warned[0]:
+            warned[0] = True
+            print(f"gcs: warning: {outputs.warning()}", file=sys.stderr, flush=True)
         if now_s >= state["next_s"]:
             print(summary_line(station, now_s), flush=True)
             state["next_s"] = now_s + 10.0

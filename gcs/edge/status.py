@@ -1,7 +1,8 @@
 """The live status view: one table row per vehicle (phase, mode, voltage, v_crit, alpha, the
 battery model disagreement ratio, cycles, link) under a header line with mission time, coverage
 quality, E_C, the link's drop counters and the invariant violations (``gcs.station.invariants``),
-and with signing the frames it rejected. A RELEASED vehicle (someone else flies it) shows why:
+and with signing the frames it rejected; above it, in bold red, the one warning that the run's
+files could not be written (a full disk: the mission goes on). A RELEASED vehicle (someone else flies it) shows why:
 override, disarmed_in_air, landed_away, crashed.
 
 ``render_status(station, now_s)`` builds a rich renderable from the station's state; the service
@@ -50,8 +51,9 @@ def _model_rate(row: dict[str, Any]) -> Text:
     return Text(text, style="bold red" if row.get("battery_model_disagreement") else "")
 
 
-def render_status(station: GroundStation, now_s: float) -> Group:
-    """A table of the fleet under a summary line."""
+def render_status(station: GroundStation, now_s: float, warning: str | None = None) -> Group:
+    """A table of the fleet under a summary line (and ``warning`` in bold red above it: the run's
+    outputs failed, ``RunOutputs.warning()``)."""
     table = Table(expand=False, header_style="bold")
     for title in ("sysid", "phase", "mode", "armed", "voltage V", "v_crit V", "alpha", "model x", "cycles", "link"):
         table.add_column(title, justify="right" if title not in ("phase", "mode", "link") else "left")
@@ -66,4 +68,5 @@ def render_status(station: GroundStation, now_s: float) -> Group:
             "yes" if row["armed"] else "no", _fmt(row["voltage_v"], ".3f"), _fmt(row["v_crit_v"], ".3f"),
             _fmt(row["alpha"], ".2f"), _model_rate(row), str(row["cycles_done"]),
             Text("ok", style="green") if row["alive"] else Text("LOST", style="bold red"))
-    return Group(Text(summary_line(station, now_s)), table)
+    lines = [Text(warning, style="bold red")] if warning else []
+    return Group(*lines, Text(summary_line(station, now_s)), table)

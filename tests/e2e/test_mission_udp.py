@@ -90,6 +90,7 @@ def test_full_cycle_over_udp_both_personalities(demo_cfg: MissionConfig, tmp_pat
     seen: dict[str, int] = {}
     while (msg := log.recv_match()) is not None:
         seen[msg.get_type()] = seen.get(msg.get_type(), 0) + 1
+    log.close()
     for kind in ("HEARTBEAT", "GLOBAL_POSITION_INT", "BATTERY_STATUS", "COMMAND_ACK", "EXTENDED_SYS_STATE"):
         assert seen.get(kind, 0) > 0, (kind, seen)
     assert seen["GLOBAL_POSITION_INT"] > 1000
