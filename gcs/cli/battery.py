@@ -6,6 +6,10 @@ voltage ``V_pack``, ``voltage_v``, ``v``, ``voltage``, ``pack_voltage``, ``vbat`
 ``voltage_battery``... A name ending in ``_ms``/``_us`` is read as milli/microseconds and one
 ending in ``_mv`` as millivolts (override with ``--t-unit``/``--v-unit``). Rows with an empty or
 NaN time or voltage are skipped; any other non-number is an error naming row and column.
+
+The fit is refused (exit 2, one line) when the voltages are not a pack's in volts (millivolts
+read as volts, a per-cell log: ``gcs.battery.plausibility``; ``--cells`` names the pack) or when
+it is too far from its samples (``--max-rmse-mv``, default 30; ``--max-error-mv``, default 100).
 """
 
 from __future__ import annotations
@@ -23,6 +27,13 @@ import numpy as np
 
 from gcs.battery.files import ModelSource, reference_times_s, save_voltage_model
 from gcs.battery.model import FitReport, VoltageModel, fit_voltage_model
+from gcs.battery.plausibility import (
+    DEFAULT_MAX_ERROR_V,
+    DEFAULT_MAX_RMSE_V,
+    MAX_CELLS,
+    fit_problem,
+    pack_voltage_problem,
+)
 from gcs.common.errors import BatteryModelError, GcsError
 
 TIME_COLUMN_NAMES = (
@@ -164,7 +175,8 @@ def format_report(model: VoltageModel, report: FitReport) -> str:
 def _command_line(args: argparse.Namespace, out: Path) -> str:
     """The ``gcs battery fit`` command that reproduces this fit (recorded in the YAML)."""
     parts = ["gcs battery fit", Path(args.file).as_posix(), "--out", out.as_posix()]
-    for flag in ("degree", "t_column", "v_column", "t_unit", "v_unit", "t_min", "t_max", "v_min"):
+    for flag in ("degree", "t_column", "v_column", "t_unit", "v_unit", "t_min", "t_max", "v_min",
+                 "max_rmse_mv", "max_error_mv", "cells"):
         value = getattr(args, flag)
         if value is not None and not (flag == "degree" and value == 9):
             parts += ["--" + flag.replace("_", "-"), str(value)]
@@ -175,16 +187,36 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def _bound_v(value_mv: float | None, default_v: float, flag: str) -> float:
+    if value_mv is None:
+        return default_v
+    if not (math.isfinite(value_mv) and value_mv > 0):
+        raise BatteryModelError(f"{flag} must be a positive number of millivolts, got {value_mv:g}")
+    return value_mv * 1e-3
+
+
 def run_fit(args: argparse.Namespace) -> int:
-    """``gcs battery fit``: returns 0 on success, 1 with a message on stderr otherwise."""
+    """``gcs battery fit``: returns 0 on success, 2 with a one-line reason on stderr otherwise
+    (an unreadable log, voltages that are not a pack's in volts, a fit too far from its samples)."""
     path = Path(args.file)
     try:
+        max_rmse_v = _bound_v(args.max_rmse_mv, DEFAULT_MAX_RMSE_V, "--max-rmse-mv")
+        max_error_v = _bound_v(args.max_error_mv, DEFAULT_MAX_ERROR_V, "--max-error-mv")
+        if args.cells is not None and not 1 <= args.cells <= MAX_CELLS:
+            raise BatteryModelError(f"--cells must be 1..{MAX_CELLS}, got {args.cells}")
         samples = read_samples_csv(path, args.t_column, args.v_column, args.t_unit, args.v_unit)
+        problem = pack_voltage_problem(samples.voltage_v, args.cells)
+        if problem is not None:
+            raise CsvError(f"{path}: column {samples.v_column!r}: {problem}")
         t, v = _select(samples, args.t_min, args.t_max, args.v_min)
         model, report = fit_voltage_model(t, v, degree=args.degree)
+        problem = fit_problem(report, max_rmse_v, max_error_v)
+        if problem is not None:
+            raise BatteryModelError(f"{path}: degree {report.degree} fit of {report.n_samples} samples "
+                                    f"refused: {problem}")
     except GcsError as exc:
-        print(f"gcs battery fit: error: {exc}", file=sys.stderr)
-        return 1
+        print(f"gcs: error: battery fit: {exc}", file=sys.stderr)
+        return 2
     out = Path(args.out) if args.out else path.with_suffix(".yaml")
     command = _command_line(args, out)
     note = (
@@ -228,6 +260,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     fit.add_argument("--v-min", type=float, metavar="V",
                      help="drop the tail from where the voltage stays below V (fit a little "
                           "below your v_empty: the steep knee past it hurts a degree-9 fit)")
+    fit.add_argument("--max-rmse-mv", type=float, metavar="MV",
+                     help=f"refuse a fit whose RMSE is above this (default {DEFAULT_MAX_RMSE_V * 1e3:g} mV)")
+    fit.add_argument("--max-error-mv", type=float, metavar="MV",
+                     help=f"refuse a fit whose largest error is above this (default {DEFAULT_MAX_ERROR_V * 1e3:g} mV)")
+    fit.add_argument("--cells", type=int, metavar="N",
+                     help="cells in series (checked against the voltages; needed for a 1S pack)")
     fit.add_argument("--note", help="text for the YAML's source note")
     fit.set_defaults(func=run_fit)
 

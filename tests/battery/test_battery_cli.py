@@ -80,16 +80,16 @@ def test_bad_csv_gives_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixtu
                                      content: str, extra: list[str], message: str) -> None:
     csv_path = tmp_path / "bad.csv"
     csv_path.write_text(content)
-    assert main(["battery", "fit", str(csv_path), *extra]) == 1
+    assert main(["battery", "fit", str(csv_path), *extra]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("gcs battery fit: error:")
+    assert err.startswith("gcs: error: battery fit:") and err.count("\n") == 1
     assert re.search(message, err), err
     assert not (tmp_path / "bad.yaml").exists()
 
 
 def test_missing_file_and_bare_battery_command(tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["battery", "fit", str(tmp_path / "nope.csv")]) == 1
+    assert main(["battery", "fit", str(tmp_path / "nope.csv")]) == 2
     assert "cannot read" in capsys.readouterr().err
     assert main(["battery"]) == 2
     assert "fit" in capsys.readouterr().out
