@@ -15,6 +15,7 @@ from typing import Any
 
 from gcs.common.errors import ConfigError
 from gcs.config.connection import EXPECTED, parse_connection
+from gcs.config.limits import bounds
 
 MISSING: Any = object()
 """Sentinel: the key is required (no default)."""
@@ -140,7 +141,19 @@ def check_number(value: object, field: str, *, gt: float | None = None,
         raise ConfigError(field, f"must be >= {ge:g}, got {out:g}")
     if le is not None and not out <= le:
         raise ConfigError(field, f"must be <= {le:g}, got {out:g}")
+    check_sensible(out, field)
     return out
+
+
+def check_sensible(value: float, field: str) -> None:
+    """``value`` within the field's physically sensible range (``gcs.config.limits``)."""
+    low, high = bounds(field)
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ConfigError(field, f"{value:g} is outside the physically sensible range {_span(low, high)}")
+
+
+def _span(low: float | None, high: float | None) -> str:
+    return f"{'-inf' if low is None else f'{low:g}'} .. {'inf' if high is None else f'{high:g}'}"
 
 
 def check_integer(value: object, field: str, *, ge: int | None = None,
@@ -152,6 +165,10 @@ def check_integer(value: object, field: str, *, ge: int | None = None,
         raise ConfigError(field, f"must be >= {ge}, got {value}")
     if le is not None and value > le:
         raise ConfigError(field, f"must be <= {le}, got {value}")
+    low, high = bounds(field)
+    if (low is not None and value < low) or (high is not None and value > high):
+        shown = str(value) if abs(value) < 10**30 else f"an integer of {len(str(abs(value)))} digits"
+        raise ConfigError(field, f"{shown} is outside the sensible range {_span(low, high)}")
     return value
 
 
