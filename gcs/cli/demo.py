@@ -17,7 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gcs.cli.mission import add_failsafe_flag, apply_failsafe_flag
+from gcs.cli.mission import add_failsafe_flag, apply_failsafe_flag, check_out_folder
 from gcs.common.errors import ConfigError
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig
@@ -211,7 +211,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = experiment_config(apply_failsafe_flag(_config(args.config), args), law=args.law,
                             predictive=True if args.predictive else None,
                             duration_s=args.duration)
-    out = args.out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}"
+    out = check_out_folder(args.out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}")
     if args.realtime or args.speedup is not None:
         result = _demo_udp(cfg, out, args.speedup or 1.0, args.no_live)
     else:
@@ -249,6 +249,7 @@ def cmd_fig4(args: argparse.Namespace) -> int:
     from gcs.lab.report import write_fig4_report
 
     cfg = _config(args.config)
+    check_out_folder(args.out)
     print(f"gcs experiment fig4: 8 robots, 5 above v_crit = 10 V, v_s = 11 V; {args.duration:g} s at dt = {args.dt:g} s",
           flush=True)
     result = run_fig4(cfg, duration_s=args.duration, dt_s=args.dt, seed=args.seed)
@@ -276,6 +277,7 @@ def cmd_persistent(args: argparse.Namespace) -> int:
     from gcs.lab.report import write_comparison, write_run_report
 
     base = _config(args.config)
+    check_out_folder(args.out)
     if args.law in (None, ""):
         laws = [base.control.law]
     elif args.law == "all":

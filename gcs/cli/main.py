@@ -1,7 +1,10 @@
 """The ``gcs`` command (also ``python -m gcs``): ``battery fit | run | sim | demo | experiment``.
 
 Each subcommand lives in its own module and registers itself with ``add_parser(subparsers)``;
-this module only assembles them and turns a ``GcsError`` into one line on stderr and exit 1.
+this module only assembles them and turns a ``GcsError`` into one line on stderr (``gcs: error:
+...``) and an exit code: 2 for bad input (a config, a file, an argument, a battery log: every
+error that is also a ``ValueError``, as argparse's usage errors), 1 for a failure in the field
+(a link that cannot open, a command refused).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except GcsError as exc:
         print(f"gcs: error: {exc}", file=sys.stderr)
-        return 1
+        return 2 if isinstance(exc, ValueError) else 1
     except KeyboardInterrupt:
         return 130
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import os
 import sys
 import time
 from pathlib import Path
@@ -33,6 +34,26 @@ from gcs.station.ground_station import GroundStation
 
 def default_out_dir(kind: str) -> Path:
     return Path("runs") / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def check_out_folder(folder: Path, flag: str = "--out") -> Path:
+    """Make ``folder`` (and its parents) and prove a file can be created in it, before anything
+    flies; a ``ConfigError`` naming ``flag`` says why not (a file is there, a file is on the path,
+    the folder or its filesystem is read-only, ...)."""
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(flag, f"{folder} exists and is not a folder")
+    for parent in folder.parents:
+        if parent.exists() and not parent.is_dir():
+            raise ConfigError(flag, f"{folder}: {parent} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".gcs-write-test-{os.getpid()}"
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError(flag, f"cannot write in {folder}: {exc.strerror or exc}") from None
+    return folder
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -74,8 +95,12 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
                before: Any = None) -> ServiceResult:
     if args.resume and args.out is None and args.journal is None:
         raise ConfigError("--resume", "needs --out (the earlier run's folder) or --journal")
-    out = args.out or default_out_dir(kind)
+    out = check_out_folder(args.out or default_out_dir(kind))
     journal_path = args.journal or out / "journal.json"
+    if args.journal is not None:
+        check_out_folder(journal_path.parent, "--journal")
+        if journal_path.is_dir():
+            raise ConfigError("--journal", f"{journal_path} is a folder, not a file")
     record = load_journal(journal_path, cfg) if args.resume else None
     if record is not None:  # the mission clock goes on from the journal, plus the downtime
         clock = ScaledClock(clock.speedup, start_s=resume_mission_time_s(record, time.time(), clock.speedup))

@@ -33,7 +33,7 @@ def test_bundled_config_is_found_from_elsewhere(tmp_path: Path, monkeypatch: pyt
 
 
 def test_unknown_law_is_a_clean_error(capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["experiment", "persistent", "--law", "bogus", "--config", str(CONFIG_DIR / "demo-3.yaml")]) == 1
+    assert main(["experiment", "persistent", "--law", "bogus", "--config", str(CONFIG_DIR / "demo-3.yaml")]) == 2
     assert "unknown law 'bogus'" in capsys.readouterr().err
 
 
