@@ -50,6 +50,7 @@ from gcs.station.failsafe_setup import FailsafeSetup
 from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.station.freshness import Freshness
 from gcs.station.invariants import InvariantMonitor
+from gcs.station.rejections import RejectionLimiter, rejection_counters
 
 HEARTBEAT_PERIOD_S = 1.0
 DEFAULT_SIGNING_EPOCH_UNIX_S = 1_767_225_600.0
@@ -159,6 +160,8 @@ class GroundStation:
         """Stale positions (held, out of the partition) and stale voltages (taken as v_crit)."""
         self._tick_s = 0.0
         """Mission time of the latest tick (when its outbox leaves)."""
+        self.rejections = RejectionLimiter()
+        """At most one rejection event per class a second (the counters stay exact)."""
 
     # ----------------------------------------------------------------- input
     def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> None:
@@ -186,7 +189,8 @@ class GroundStation:
                 self.failsafe_setup.handle_message(message, now_s)
 
     def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
-        """The frames that pass signing; each rejection is counted and recorded as an event."""
+        """The frames that pass signing; each rejection is counted, and recorded as an event at
+        most once a second (``gcs.station.rejections``: how many were left out is in the next)."""
         signing = self.signing
         assert signing is not None
         unix_s = self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s
@@ -198,9 +202,11 @@ class GroundStation:
                 continue
             self.counters["signing_rejected"] += 1
             self.counters[f"signing_{reason}"] += 1
-            self._event(now_s, "signing_rejected", frame.message.system_id,
-                        {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
-                         "count": self.counters[f"signing_{reason}"]})
+            suppressed = self.rejections.admit("signing", now_s)
+            if suppressed is not None:
+                self._event(now_s, "signing_rejected", frame.message.system_id,
+                            {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
+                             "count": self.counters[f"signing_{reason}"], "suppressed": suppressed})
         return kept
 
     # ----------------------------------------------------------------- the tick
@@ -257,6 +263,7 @@ class GroundStation:
         for record in self.planner.drain_events():
             if record["event"] == "mission_end":
                 record.update(self.supervision_counters())
+                record["rejected"] = self.rejection_counters()
                 record["invariants"] = self.invariants.summary()
                 if self.failsafe_setup is not None:
                     record["failsafe_mismatches"] = self.failsafe_setup.mismatches
@@ -273,6 +280,9 @@ class GroundStation:
             self._next_metrics_s = now_s + self.metrics_period_s
             self.last_metrics = self._metrics_row(now_s, snap, rows, step, v_crit)
             self.last_metrics["violations"] = self.invariants.total
+            rejected = self.rejection_counters()
+            if any(rejected.values()):  # a nominal run's rows stay as they were
+                self.last_metrics["rejected"] = rejected
             self._metrics.append(self.last_metrics)
 
     # ----------------------------------------------------------------- pieces of the tick
@@ -325,6 +335,10 @@ class GroundStation:
         own counters hold the overrides and releases)."""
         return {"stale_position_holds": self.freshness.stale_position_holds,
                 "stream_rerequests": int(self.streams.counters["rate_rerequests"])}
+
+    def rejection_counters(self) -> dict[str, int]:
+        """Frames rejected so far, exactly, by class (``gcs.station.rejections``)."""
+        return rejection_counters(self.counters, self.fleet.counters, self.codec.counters)
 
     def _rows(self, snap: FleetSnapshot) -> NDArray[np.intp]:
         """Snapshot row of each configured vehicle (recomputed only when the fleet's ids change)."""

@@ -73,7 +73,12 @@ def test_duplicated_datagrams_are_dropped_as_replays_and_the_mission_flies(tmp_p
     assert station.counters["signing_rejected"] == station.counters["signing_replay"]
     assert sum(v.signer.counters["replay"] for v in vm.vehicles.values()) > 0  # type: ignore[union-attr]
     events = [e for e in station.take_events() if e["event"] == "signing_rejected"]
-    assert len(events) == station.counters["signing_rejected"] and {e["reason"] for e in events} == {"replay"}
+    assert {e["reason"] for e in events} == {"replay"}
+    # One event a second at most; each says how many it stands for; the counters are exact.
+    assert all(b["t_s"] - a["t_s"] >= 1.0 for a, b in zip(events, events[1:]))
+    assert len(events) + sum(e["suppressed"] for e in events) + station.rejections.suppressed.get("signing", 0) \
+        == station.counters["signing_rejected"]
+    assert station.rejection_counters()["signing"] == station.counters["signing_rejected"]
 
 
 def test_fleet_with_another_key_never_connects(tmp_path: Path) -> None:

@@ -213,13 +213,23 @@ def test_service_requiring_signing_ignores_unsigned_or_wrongly_signed_telemetry(
     assert all(vm.phase is Phase.STANDBY for vm in station.planner.vehicles)
     vehicles = fleets[0].vehicles
     assert all(not v.armed and v.landed for v in vehicles.values())
-    # The events log records each rejection, with a running count per reason.
+    # The events log records the rejections at most once a second, each with a running count per
+    # reason and how many were left out before it; the counters hold them all.
     events = [e for e in read_jsonl(tmp_path / "events.jsonl") if e["event"] == "signing_rejected"]
-    assert len(events) == rejected and {e["reason"] for e in events} == {reason}
-    assert events[-1]["count"] == rejected and {e["system_id"] for e in events} <= {1, 2, 3}
+    assert_rate_limited(events, rejected)
+    assert {e["reason"] for e in events} == {reason} and {e["system_id"] for e in events} <= {1, 2, 3}
     if fleet_key is not None:  # the vehicles, holding another key, refuse the station's frames too
         assert all(v.signer is not None and v.signer.counters["bad_signature"] > 0 for v in vehicles.values())
         assert all(v.counters.signing_rejected == v.signer.counters["bad_signature"] for v in vehicles.values())  # type: ignore[union-attr]
+
+
+def assert_rate_limited(events: list[dict[str, Any]], rejected: int) -> None:
+    """At most one rejection event a second; the events and the ones they say were left out
+    account for every rejection but those after the last event."""
+    assert events and all(b["t_s"] - a["t_s"] >= 1.0 for a, b in zip(events, events[1:]))
+    assert events[0]["suppressed"] == 0
+    logged = len(events) + sum(e["suppressed"] for e in events)
+    assert logged <= rejected and events[-1]["count"] <= rejected
 
 
 def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
@@ -259,7 +269,8 @@ def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
     assert station.fleet.records[1].heartbeat is not None  # the genuine copies were taken in
     assert [signature_fields(f)[1] for f in sent] == sorted({signature_fields(f)[1] for f in sent})  # type: ignore[index]
     events = [e for e in read_jsonl(tmp_path / "events.jsonl") if e["event"] == "signing_rejected"]
-    assert len(events) == 40 and all(e["reason"] == "replay" and e["system_id"] == 1 and e["msg_id"] == 0 for e in events)
+    assert_rate_limited(events, 40)
+    assert all(e["reason"] == "replay" and e["system_id"] == 1 and e["msg_id"] == 0 for e in events)
 
 
 @pytest.mark.realtime
