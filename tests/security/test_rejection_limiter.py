@@ -13,8 +13,8 @@ def test_a_flood_of_rejections_is_one_event_per_class_a_second() -> None:
         now_s = i * 1e-3
         if (left_out := limiter.admit("signing", now_s)) is not None:
             admitted.append((now_s, left_out))
-        if i % 100 == 50:  # another class has its own budget: 0.05 s, 1.05 s, ... are logged
-            assert (limiter.admit("roaming", now_s) is not None) == (i % 1000 == 50)
+        if i % 100 == 0:  # another class has its own budget: 0 s, 1 s, ... are logged for it too
+            assert (limiter.admit("roaming", now_s) is not None) == (i % 1000 == 0)
     assert [round(t, 3) for t, _ in admitted] == [float(k) for k in range(10)]
     assert [n for _, n in admitted] == [0] + [999] * 9
     assert len(admitted) + sum(n for _, n in admitted) + limiter.suppressed["signing"] == 10_000
