@@ -39,7 +39,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except GcsError as exc:
-        print(f"gcs: error: {exc}", file=sys.stderr)
+        print(f"gcs: error: {' '.join(str(exc).split())}", file=sys.stderr)  # one line, whatever the message
         return 2 if isinstance(exc, ValueError) else 1
     except KeyboardInterrupt:
         return 130

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import os
 import sys
 import time
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs.common.errors import ConfigError
+from gcs.config.limits import YEAR_S
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig, without_autopilot_failsafes
 from gcs.edge.clock import ScaledClock
@@ -138,10 +140,21 @@ def _count_lines(path: Path) -> int:
         return sum(1 for line in f if line.strip())
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """The numbers on the command line within sensible ranges (``ConfigError`` naming the flag)."""
+    checks = (("duration", "--duration", 1e-3, YEAR_S), ("speedup", "--speedup", 1e-3, 10_000.0))
+    for name, flag, low, high in checks:
+        value = getattr(args, name, None)
+        if value is not None and not (math.isfinite(value) and low <= value <= high):
+            raise ConfigError(flag, f"must be a number in {low:g} .. {high:g}, got {value}")
+    port = getattr(args, "port", None)
+    if port is not None and not 0 <= port <= 65535:
+        raise ConfigError("--port", f"must be a UDP port 0 .. 65535, got {port}")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    check_args(args)
     cfg = apply_failsafe_flag(load_config(args.config), args)
-    if not args.speedup > 0:
-        raise ConfigError("--speedup", f"must be > 0, got {args.speedup}")
     result = asyncio.run(_fly(cfg, ScaledClock(args.speedup), args, "run"))
     return 0 if result.finished or result.reason in ("duration", "stopped") else 1
 
@@ -172,6 +185,7 @@ async def fly_simulated(cfg: MissionConfig, args: argparse.Namespace, speedup: f
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    check_args(args)
     cfg = sim_config(apply_failsafe_flag(load_config(args.config), args), args.port)
     speedup = args.speedup if args.speedup is not None else cfg.sim.speedup
     result = asyncio.run(fly_simulated(cfg, args, speedup))

@@ -102,8 +102,10 @@ def _parse_yaml(text: str, p: Path) -> object:
                                     "a mission config is a few levels deep")
     try:
         return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError("<file>", f"{p} is not valid YAML: {exc}") from exc
+    except yaml.YAMLError as exc:  # its text spans lines: the problem and where, on one
+        mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None) or str(exc)
+        where = "" if mark is None else f" at line {mark.line + 1}, column {mark.column + 1}"
+        raise ConfigError("<file>", f"{p} is not valid YAML: {' '.join(str(problem).split())}{where}") from None
     except RecursionError:
         raise ConfigError("<file>", f"{p} nests too deeply to be a mission config") from None
     except ValueError as exc:  # an integer beyond Python's digit limit (4300), and the like
