@@ -69,6 +69,13 @@ REMOVED_KEYS = {
 
 def load_config(path: str | Path) -> MissionConfig:
     """Read and validate a mission YAML file and read, once, every file it names."""
+    mapping, base_dir = read_config_mapping(path)
+    return parse_config(mapping, base_dir)
+
+
+def read_config_mapping(path: str | Path) -> tuple[object, Path]:
+    """A mission YAML file as parsed, not yet validated, and the directory its paths resolve
+    against: for ``parse_config`` after changes (``gcs.config.overrides``)."""
     p = Path(path)
     try:
         text = read_text_file(p)
@@ -76,7 +83,7 @@ def load_config(path: str | Path) -> MissionConfig:
         raise ConfigError("<file>", f"cannot read config file {p}: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ConfigError("<file>", f"{p} is not UTF-8 text: {exc}") from exc
-    return parse_config(_parse_yaml(text, p), p.resolve().parent)
+    return _parse_yaml(text, p), p.resolve().parent
 
 
 MAX_FLOW_DEPTH = 64

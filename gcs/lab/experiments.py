@@ -19,7 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +34,7 @@ from gcs.control.laws import LAWS
 from gcs.edge.outputs import RunOutputs
 from gcs.lab.harness import VirtualMission
 from gcs.station.ground_station import GroundStation
+from vehicle_sim.faults import Faults
 
 PAPER = {"mean_coverage": 0.95, "std_coverage": 0.03, "dockings": 84, "dockings_ok": 84, "failsafe": 0,
          "window_start_s": 606.62, "window_end_s": 13404.23}
@@ -281,7 +282,7 @@ def mission_time_limit_s(cfg: MissionConfig) -> float:
 def run_persistent(cfg: MissionConfig, *, duration_s: float | None = None, law: str | None = None,
                    predictive: bool | None = None, on_progress: ProgressCallback | None = None,
                    out_dir: str | Path | None = None, tlog: bool = False, physics_dt_s: float | None = None,
-                   progress_period_s: float = 1.0) -> PersistentResult:
+                   progress_period_s: float = 1.0, faults: Mapping[int, Faults] | None = None) -> PersistentResult:
     """Fly the persistent mission on the virtual clock through the MAVLink path and summarise it.
 
     ``duration_s``: end the mission after this many mission seconds (vehicles are then brought
@@ -290,13 +291,15 @@ def run_persistent(cfg: MissionConfig, *, duration_s: float | None = None, law: 
     ``on_progress(station, now_s)`` is called
     about every ``progress_period_s`` mission seconds. ``out_dir``: the run folder for
     events.jsonl and metrics.jsonl (and telemetry.tlog with ``tlog``); None writes nothing.
+    ``faults``: link faults per system id (``vehicle_sim.faults``; None: perfect links).
     """
     cfg = experiment_config(cfg, law=law, predictive=predictive, duration_s=duration_s)
     outputs = RunOutputs(out_dir, tlog=tlog) if out_dir is not None else None
     events: list[dict[str, Any]] = []
     metrics: list[dict[str, Any]] = []
     try:
-        vm = VirtualMission(cfg, physics_dt_s=physics_dt_s, tlog=outputs.tlog if outputs is not None else None)
+        vm = VirtualMission(cfg, physics_dt_s=physics_dt_s, faults=faults,
+                            tlog=outputs.tlog if outputs is not None else None)
         next_progress = [0.0]
 
         def collect(station: GroundStation, now_s: float) -> None:
