@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from gcs.cli import sweep
 from gcs.cli.mission import add_failsafe_flag, apply_failsafe_flag
 from gcs.common.errors import ConfigError
 from gcs.config.loader import load_config
@@ -151,7 +152,7 @@ def add_parser(subparsers: Any) -> None:
     add_failsafe_flag(demo)
     demo.set_defaults(func=cmd_demo)
 
-    exp = subparsers.add_parser("experiment", help="the paper's experiments: fig4 | persistent")
+    exp = subparsers.add_parser("experiment", help="the paper's experiments: fig4 | persistent | sweep")
     sub = exp.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
     fig4 = sub.add_parser("fig4", help="Lyapunov experiment: E_C(t) against E_C(0) exp(-kappa t), every law")
     fig4.add_argument("--config", type=Path, default=None, help="config for Q, gains and battery model")
@@ -178,6 +179,7 @@ def add_parser(subparsers: Any) -> None:
                      help="with --reuse: report a run in --runs-dir that did not finish as it is (partial window)")
     per.add_argument("--no-live", action="store_true", help="print progress lines instead of the live view")
     per.set_defaults(func=cmd_persistent)
+    sweep.add_parser(sub)
 
 
 def _config(path: Path | None) -> MissionConfig:

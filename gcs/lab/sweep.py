@@ -244,19 +244,13 @@ def local_cluster(n_workers: int, *, processes: bool = True, dashboard_address: 
     extra = {} if dashboard_address is not None else {"scheduler_kwargs": {"dashboard": False,
                                                                             "dashboard_address": "127.0.0.1:0"}}
     return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=processes, host="127.0.0.1", protocol="tcp://",
-                        scheduler_port=0, dashboard_address=dashboard_address, **extra)  # type: ignore[arg-type]
+                        scheduler_port=0, dashboard_address=dashboard_address, **extra)
 
 
 def dashboard_link(client: Client) -> str | None:
     """The cluster's dashboard URL, or None when its scheduler serves none (no bokeh, or off)."""
     services = client.scheduler_info().get("services", {})
     return str(client.dashboard_link) if "dashboard" in services else None
-
-
-def wait_for_workers(client: Client, n: int = 1, timeout_s: float = 60.0) -> int:
-    """Block until the cluster has ``n`` workers (wall time: this is the cluster, not a mission)."""
-    client.wait_for_workers(n, timeout=timeout_s)
-    return len(client.scheduler_info().get("workers", {}))
 
 
 def eta_s(started_s: float, done: int, total: int, now_s: float | None = None) -> float | None:
