@@ -67,10 +67,9 @@ class _Progress:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from gcs.lab.sweep import dashboard_link, open_client, run_sweep
-
     spec = load_spec(args.spec)
     points = resolve_points(spec)  # every point validated before anything runs
+    from gcs.lab.sweep import dashboard_link, open_client, run_sweep  # Dask is imported only now
     print(f"gcs experiment sweep: {describe(spec, points)}; results in {args.out}", flush=True)
     dashboard = None if args.no_dashboard else args.dashboard
     with open_client(args.scheduler, args.workers, dashboard) as client:

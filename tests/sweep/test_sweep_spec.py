@@ -135,3 +135,14 @@ def test_fault_profiles_give_each_vehicle_its_link(tmp_path: Path) -> None:
     assert all(0.0 < a < b <= 15.0 + 10.0 and b - a == pytest.approx(10.0) for a, b in windows)
     assert by["silent"].faults[3].silent_after_s == pytest.approx(7.5)
     assert len({p.config_hash for p in points}) == len(points)  # the link is part of the key
+
+
+def test_the_cli_refuses_a_bad_spec_before_it_starts_a_cluster(tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs.cli.main import main
+
+    spec = write_spec(tmp_path, {"control.law": ["paper", "lloyd"], "control.gamma_alpha": [10, 0]})
+    assert main(["experiment", "sweep", str(spec), "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert "control.gamma_alpha: must be > 0, got 0 (sweep point control.law=paper, control.gamma_alpha=0)" in err
+    assert not (tmp_path / "out").exists()
