@@ -124,7 +124,7 @@ class RunStore:
     def put(self, row: Mapping[str, Any]) -> None:
         p = self.path(str(row["config_hash"]))
         tmp = p.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(row, sort_keys=True), encoding="utf-8")
+        tmp.write_text(json.dumps(row), encoding="utf-8")
         tmp.replace(p)
 
 
@@ -206,7 +206,8 @@ def table_rows(points: Sequence[SweepPoint], store: RunStore) -> list[dict[str, 
         rec = store.get(p.config_hash)
         if rec is None:
             rec = failed_row(task_of(p), "not run (the sweep was interrupted)")
-        rows.append(rec | _head(task_of(p)))
+        head = _head(task_of(p)) | {"status": rec.get("status"), "error": rec.get("error")}
+        rows.append(head | {k: v for k, v in rec.items() if k not in head})
     return rows
 
 
