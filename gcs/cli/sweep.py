@@ -11,6 +11,7 @@ A rerun with the same ``--out`` skips the finished runs (by config hash) and rew
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import sys
 import time
 from pathlib import Path
@@ -73,10 +74,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     print(f"gcs experiment sweep: {describe(spec, points)}; results in {args.out}", flush=True)
     dashboard = None if args.no_dashboard else args.dashboard
     with open_client(args.scheduler, args.workers, dashboard) as client:
-        link = dashboard_link(client)
+        link = None if args.scheduler is None and dashboard is None else dashboard_link(client)
+        if link is not None and args.scheduler is None and importlib.util.find_spec("bokeh") is None:
+            link += " (its pages need bokeh, which is not installed)"
         info = client.scheduler_info()
         print(f"Dask: {info['address']}, {len(info.get('workers', {}))} workers; dashboard: "
-              f"{link or 'none (the scheduler serves none; install bokeh for it)'}", flush=True)
+              f"{link or 'off'}", flush=True)
         progress = _Progress(len(points), live=sys.stdout.isatty() and not args.no_live)
         try:
             result = run_sweep(points, spec.cell_axes, args.out, client, on_result=progress)
