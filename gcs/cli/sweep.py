@@ -52,7 +52,7 @@ class _Progress:
         from gcs.lab.sweep import eta_s
 
         if self._bar is not None:
-            self._bar.update(self._task, completed=done)
+            self._bar.update(self._task, completed=done, total=total)  # total: the runs not already done
             if row.get("status") != "ok":
                 self._bar.console.print(f"failed: {row['point']}")
             return
