@@ -142,7 +142,7 @@ def test_the_cli_refuses_a_bad_spec_before_it_starts_a_cluster(tmp_path: Path,
     from gcs.cli.main import main
 
     spec = write_spec(tmp_path, {"control.law": ["paper", "lloyd"], "control.gamma_alpha": [10, 0]})
-    assert main(["experiment", "sweep", str(spec), "--out", str(tmp_path / "out")]) == 1
+    assert main(["experiment", "sweep", str(spec), "--out", str(tmp_path / "out")]) == 2  # bad input, as every other command
     err = capsys.readouterr().err
     assert "control.gamma_alpha: must be > 0, got 0 (sweep point control.law=paper, control.gamma_alpha=0)" in err
     assert not (tmp_path / "out").exists()
