@@ -473,7 +473,7 @@ def _parse_failsafes(raw: object, has_origin: bool, max_altitude_m: float) -> Au
         raise ConfigError(fsec.field("max_alt_m"), f"{max_alt:g} m is not above the highest vehicles[].altitude_m "
                                                    f"({max_altitude_m:g} m): the fence would stop the mission")
     return AutopilotFailsafesConfig(
-        enabled=_flag(sec, "enabled", False),
+        enabled=_flag(sec, "enabled", AutopilotFailsafesConfig.enabled),
         gcs_loss=FailsafeGcsLossConfig(
             action=str(gsec.string("action", g.action, choices=FAILSAFE_ACTIONS)),
             timeout_s=_f(gsec.number("timeout_s", g.timeout_s, gt=0.0, le=120.0))),

@@ -218,10 +218,10 @@ class FailsafeFenceConfig:
 class AutopilotFailsafesConfig:
     """Failsafes the station sets and verifies on every autopilot before its first launch.
 
-    Off unless the config asks (``autopilot_failsafes: {enabled: true}``): a resumed mission
-    (``--resume``) does not yet reopen the launch gates, and the setup exchange is not yet
-    carried over a link that requires signing (issue 11, left open)."""
-    enabled: bool = False
+    On by default (``autopilot_failsafes: {enabled: false}`` or ``--no-autopilot-failsafes``
+    for benches that want none); a resumed mission (``--resume``) sets each vehicle up again on
+    the ground, and a vehicle verified before the restart flies on."""
+    enabled: bool = True
     gcs_loss: FailsafeGcsLossConfig = field(default_factory=FailsafeGcsLossConfig)
     battery: FailsafeBatteryConfig = field(default_factory=FailsafeBatteryConfig)
     fence: FailsafeFenceConfig = field(default_factory=FailsafeFenceConfig)

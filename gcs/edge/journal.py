@@ -12,6 +12,9 @@ the mission clock continues from the journaled time plus the time the service wa
 vehicle starts as LOST with its journaled phase as the phase to resume (so it is taken back by
 ``VehicleMission._recover`` once its telemetry arrives: mode re-asserted, or the rules for a
 vehicle that landed meanwhile), and actions in flight are forgotten (nobody will answer them).
+With the autopilot failsafes on, each vehicle's setup state is journaled too; resumed, a vehicle
+is launched again only once its setup has run again on the ground, or, heard flying, if it was
+verified before (``FailsafeSetup.resume``): a resumed airborne vehicle flies on, it is never held.
 A journal of another fleet, or an unreadable one, is refused with a ``ConfigError`` naming it.
 """
 
@@ -19,7 +22,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -69,6 +72,8 @@ class JournalRecord:
     station_counters: dict[str, int]
     invariants: dict[str, int]
     restarts: int
+    failsafe_setup: dict[int, str] = field(default_factory=dict)
+    """Each vehicle's autopilot failsafe setup state at the write (empty: none journaled)."""
 
 
 class MissionJournal:
@@ -92,7 +97,8 @@ class MissionJournal:
             "version": JOURNAL_VERSION, "t_s": now_s, "wall_time_s": wall_time_s,
             "event_seq": self.event_seq, "writes": self.writes, "restarts": self.restarts,
             "fleet": fleet_signature(station.cfg), "planner": station.planner.to_dict(),
-            "station_counters": dict(station.counters), "invariants": dict(station.invariants.counts)})
+            "station_counters": dict(station.counters), "invariants": dict(station.invariants.counts),
+            "failsafe_setup": {} if station.failsafe_setup is None else station.failsafe_setup.states()})
 
 
 def load_journal(path: str | Path, cfg: MissionConfig) -> JournalRecord:
@@ -117,7 +123,8 @@ def load_journal(path: str | Path, cfg: MissionConfig) -> JournalRecord:
             event_seq=int(data["event_seq"]), writes=int(data["writes"]), planner=data["planner"],
             station_counters={str(k): int(v) for k, v in data["station_counters"].items()},
             invariants={str(k): int(v) for k, v in data["invariants"].items()},
-            restarts=int(data.get("restarts", 0)))
+            restarts=int(data.get("restarts", 0)),
+            failsafe_setup={int(k): str(v) for k, v in data.get("failsafe_setup", {}).items()})
         MissionPlanner.from_dict(cfg, record.planner, launch=autopilot_profiles(cfg))  # refuses another fleet's
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError("journal", f"{path}: invalid journal: {exc}") from exc
@@ -159,4 +166,6 @@ def resume_station(station: GroundStation, record: JournalRecord, now_s: float,
     station.started = plan.started
     station.counters.update(record.station_counters)
     station.invariants.restore(record.invariants)
+    if station.failsafe_setup is not None:
+        station.failsafe_setup.resume(record.failsafe_setup)
     return plan

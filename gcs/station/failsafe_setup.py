@@ -8,6 +8,12 @@ uploaded by the mission protocol. The vehicle is then ``ready``; a read-back tha
 parameter or an upload that failed after its retries, or a vehicle not heard within
 ``SETUP_TIMEOUT_S`` makes it ``failed``: the station does not launch it.
 
+A resumed mission (``resume``, after ``gcs run --resume``) has no setup deadline: each vehicle's
+setup runs again once it is heard disarmed (on the ground: its parameters may have been changed or
+its pack and autopilot swapped while the station was down), and until then it is not launched; a
+vehicle heard armed (flying on) keeps the state the journal gave it (``states``), so a vehicle
+verified before is ``ready`` at once and one that was not waits until it is seen on the ground.
+
 Events (``take_events``: ``(t_s, kind, system_id, detail)``): ``failsafe_params_verified``
 (params: name -> value), ``failsafe_params_mismatch`` (param, wanted, read; one per parameter),
 ``failsafe_params_failed`` (param, reason: no answer), ``fence_uploaded`` (vertices),
@@ -80,9 +86,24 @@ class FailsafeSetup:
         self._events: list[Event] = []
         self._deadline_s = math.inf
         self.mismatches = 0
+        self.resumed = False
+        self._journaled_ready: frozenset[int] = frozenset()
 
     def start(self, now_s: float) -> None:
-        self._deadline_s = now_s + SETUP_TIMEOUT_S
+        """The mission begins: every vehicle's setup must end within ``SETUP_TIMEOUT_S``."""
+        if not self.resumed:
+            self._deadline_s = now_s + SETUP_TIMEOUT_S
+
+    def resume(self, journaled: Mapping[int, str]) -> None:
+        """A resumed mission: ``journaled`` is ``states()`` as the journal held it (see the module
+        docstring). No deadline: the mission already runs, an unheard vehicle is simply not launched."""
+        self.resumed = True
+        self._deadline_s = math.inf
+        self._journaled_ready = frozenset(sid for sid, st in journaled.items() if st == "ready")
+
+    def states(self) -> dict[int, str]:
+        """Each vehicle's setup state: waiting | params | fence | ready | failed."""
+        return {sid: vs.state for sid, vs in self._vehicles.items()}
 
     def state(self, system_id: int) -> str:
         return self._vehicles[system_id].state
@@ -92,10 +113,20 @@ class FailsafeSetup:
         """Every vehicle ready or failed."""
         return all(v.state in ("ready", "failed") for v in self._vehicles.values())
 
-    def heard(self, system_id: int, now_s: float) -> None:
-        """The vehicle has been heard: its setup begins (once)."""
+    def heard(self, system_id: int, armed: bool, now_s: float) -> None:
+        """The vehicle has been heard (a HEARTBEAT): its setup begins (once); resumed, only once it
+        is heard disarmed, and an armed vehicle verified before the restart is ready at once."""
         vs = self._vehicles.get(system_id)
-        if vs is None or vs.state != "waiting" or not math.isfinite(self._deadline_s):
+        if vs is None or vs.state != "waiting":
+            return
+        if self.resumed:
+            if armed:
+                if system_id in self._journaled_ready:
+                    vs.state = "ready"
+                    self._events.append((now_s, "failsafe_setup_resumed", system_id,
+                                         {"state": "ready", "why": "verified before the restart, heard flying"}))
+                return
+        elif not math.isfinite(self._deadline_s):
             return
         vs.state = "params"
         for name, value in vs.wanted.items():

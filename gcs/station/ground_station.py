@@ -182,7 +182,7 @@ class GroundStation:
             self.streams.handle_message(message, now_s)
             if self.failsafe_setup is not None:
                 if isinstance(message, Heartbeat):
-                    self.failsafe_setup.heard(message.system_id, now_s)
+                    self.failsafe_setup.heard(message.system_id, message.armed, now_s)
                 self.failsafe_setup.handle_message(message, now_s)
 
     def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
@@ -208,7 +208,7 @@ class GroundStation:
         """Start the mission clock (the first launch becomes due); with the autopilot failsafes on,
         the mission clock starts once every vehicle's setup has ended (``_failsafe_tick``)."""
         self.started = True
-        if self.failsafe_setup is None:
+        if self.failsafe_setup is None or self.planner.started:  # resumed: resume_station
             self.planner.start(now_s)
         else:
             self.failsafe_setup.start(now_s)
@@ -250,7 +250,8 @@ class GroundStation:
             speed_limit_m_s=self.speed_limit_m_s, region=self.region, density=self.density), self.params)
         self.last_step = step
 
-        if self.started and self.planner.started:
+        # ending before the failsafe setup let the mission start: the planner ends it (no launch)
+        if self.started and (self.planner.started or self.planner.ending):
             observations = self._observations(snap, rows, step, v_crit, now_s)
             for action in self.planner.update(now_s, observations):
                 self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
@@ -503,10 +504,14 @@ class GroundStation:
         setup.poll(now_s)
         for t_s, kind, system_id, detail in setup.take_events():
             self._event(t_s, kind, system_id, detail)
-        if self.started and not self.planner.started and setup.settled:
-            for system_id in self._system_id_list:
-                self.planner.set_launch_gate(system_id, setup.state(system_id) == "ready")
+        if self.started and not self.planner.started and not self.planner.ending and setup.settled:
             self.planner.start(now_s)
+        if self.planner.started:  # each gate follows its vehicle's setup (a resumed one re-runs)
+            gates = self.planner.launch_gate
+            for system_id in self._system_id_list:
+                ready = setup.state(system_id) == "ready"
+                if gates.get(system_id) is not ready:
+                    self.planner.set_launch_gate(system_id, ready)
 
     def _event(self, t_s: float, kind: str, system_id: int | None, detail: dict[str, Any]) -> None:
         record: dict[str, Any] = {"t_s": t_s, "event": kind}

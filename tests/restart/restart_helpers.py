@@ -30,11 +30,15 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def write_mission_yaml(path: Path, port: int, link: dict[str, Any] | None = None, **mission: Any) -> Path:
-    """config/demo-3.yaml on ``udpin:127.0.0.1:port`` with ``link`` and ``mission`` keys overridden."""
+def write_mission_yaml(path: Path, port: int, link: dict[str, Any] | None = None,
+                       failsafes: dict[str, Any] | None = None, **mission: Any) -> Path:
+    """config/demo-3.yaml on ``udpin:127.0.0.1:port`` with ``link``, ``autopilot_failsafes`` and
+    ``mission`` keys overridden."""
     doc = yaml.safe_load((CONFIG_DIR / "demo-3.yaml").read_text())
     doc["link"]["connection"] = f"udpin:127.0.0.1:{port}"
     doc["link"].update(link or {})
+    if failsafes:
+        doc.setdefault("autopilot_failsafes", {}).update(failsafes)
     doc["battery_model"] = str(CONFIG_DIR / doc["battery_model"])
     doc["mission"].update(mission)
     path.write_text(yaml.safe_dump(doc))

@@ -35,8 +35,13 @@ DT_S = 0.05
 @pytest.fixture(scope="module")
 def cfg() -> MissionConfig:
     base = load_config(CONFIG_DIR / "demo-3.yaml")
+    # The autopilot failsafes stay on (set up before the first launch, journaled); the station's
+    # downtime here (up to 40 s) is shorter than their GCS-loss timeout, so the vehicles hover on
+    # (a longer one lands them by their own failsafe: test_failsafes_on_resume).
+    fs = base.autopilot_failsafes
+    fs = dataclasses.replace(fs, gcs_loss=dataclasses.replace(fs.gcs_loss, timeout_s=120.0))
     return dataclasses.replace(base, mission=dataclasses.replace(base.mission, field_count=3, launch_interval_s=2.0,
-                                                                 duration_s=400.0))
+                                                                 duration_s=400.0), autopilot_failsafes=fs)
 
 
 class Lockstep:

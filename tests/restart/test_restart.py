@@ -43,6 +43,8 @@ SPEEDUP = 3.0  # each child needs ~0.04 CPU s per mission s: 3x keeps up on a lo
 HOLD_SPEED_M_S = 0.05
 DOWN_MISSION_S = 12.0
 """How long (vehicle seconds) the service stays dead: longer than either autopilot's timeout."""
+GCS_LOSS_TIMEOUT_S = 60.0
+"""The autopilots' GCS-loss failsafe timeout (vehicle s): well beyond the downtime and restart."""
 COVER_BY_S = 200.0
 """Vehicle time by which all three cover (about 35 s when the CPU keeps up)."""
 
@@ -58,9 +60,10 @@ def _phase_of(events: list[dict], sid: int, after: int = 0) -> str | None:
 def test_sigkill_then_resume_from_the_journal(tmp_path: Path, spawn: Callable[..., subprocess.Popen[bytes]]) -> None:
     port = free_udp_port()
     # All three fly (the PX4 one too); the mission ends well after the restart, and every vehicle
-    # docks after it (returning at the end).
+    # docks after it (returning at the end). The autopilots' own failsafes are set up (the default),
+    # with a GCS-loss timeout longer than the downtime: the vehicles hold, not return, meanwhile.
     mission = write_mission_yaml(tmp_path / "mission.yaml", port, link={"heartbeat_timeout_s": 10.0},
-                                 field_count=3, launch_interval_s=2, duration_s=120)
+                                 failsafes={"gcs_loss": {"timeout_s": GCS_LOSS_TIMEOUT_S}}, field_count=3, launch_interval_s=2, duration_s=120)
     cfg = load_config(mission)
     fleet = write_fleet_yaml(tmp_path / "fleet.yaml", mission)
     out = tmp_path / "run"
