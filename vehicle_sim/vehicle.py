@@ -304,10 +304,10 @@ class SimVehicle:
         new = dyn.step(old, cmd, dt_s, dp, self._rng_dyn)
         if not old.on_ground and new.on_ground and cmd.kind == _MOTORS_OFF:
             self._crashed = True
-            self._event("crash", "Crashed: hit the ground without power")
+            self.autopilot.crash()
         self.state = new
         bp = self._bparams
-        if not new.on_ground and ap.armed:
+        if not new.on_ground and ap.armed and not ap.motors_failed:
             v = new.vel_ned_m_s
             w = dp.wind_ned_m_s
             power = bat.power_demand_w(math.hypot(v[0] - w[0], v[1] - w[1]), -v[2], True, True, bp)

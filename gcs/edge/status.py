@@ -2,7 +2,9 @@
 battery model disagreement ratio, cycles, link) under a header line with mission time, coverage
 quality, E_C, the link's drop counters and the invariant violations (``gcs.station.invariants``),
 and with signing the frames it rejected. A RELEASED vehicle (someone else flies it) shows why:
-override, disarmed_in_air, landed_away, crashed.
+override, disarmed_in_air, landed_away, crashed, failsafe_readback; the last column is each
+vehicle's autopilot failsafe setup: verified, pending (its step), mismatch <PARAM>, no answer
+<PARAM>, fence failed, not heard, not finished, or off.
 
 ``render_status(station, now_s)`` builds a rich renderable from the station's state; the service
 shows it in a ``rich.live.Live`` on a terminal and prints a one-line summary otherwise.
@@ -22,6 +24,9 @@ from gcs.station.ground_station import GroundStation
 _PHASE_STYLE = {"cover": "green", "failsafe": "bold red", "exit": "yellow", "land": "yellow",
                 "swap": "cyan", "standby": "blue", "lost": "bold magenta", "faulted": "bold red",
                 "launch": "white", "transit_in": "white", "done": "dim", "released": "bold yellow"}
+
+
+_FAILSAFE_STYLE = {"verified": "green", "pending": "yellow", "off": "dim"}
 
 
 def _fmt(value: Any, spec: str) -> str:
@@ -53,8 +58,9 @@ def _model_rate(row: dict[str, Any]) -> Text:
 def render_status(station: GroundStation, now_s: float) -> Group:
     """A table of the fleet under a summary line."""
     table = Table(expand=False, header_style="bold")
-    for title in ("sysid", "phase", "mode", "armed", "voltage V", "v_crit V", "alpha", "model x", "cycles", "link"):
-        table.add_column(title, justify="right" if title not in ("phase", "mode", "link") else "left")
+    for title in ("sysid", "phase", "mode", "armed", "voltage V", "v_crit V", "alpha", "model x", "cycles", "link",
+                  "failsafes"):
+        table.add_column(title, justify="right" if title not in ("phase", "mode", "link", "failsafes") else "left")
     for row in station.status_rows():
         phase = row["phase"] + (f" ({row['resume_phase']})" if row.get("resume_phase") else "")
         if row.get("returning"):
@@ -65,5 +71,6 @@ def render_status(station: GroundStation, now_s: float) -> Group:
             str(row["system_id"]), Text(phase, style=_PHASE_STYLE.get(row["phase"], "")), row["mode"],
             "yes" if row["armed"] else "no", _fmt(row["voltage_v"], ".3f"), _fmt(row["v_crit_v"], ".3f"),
             _fmt(row["alpha"], ".2f"), _model_rate(row), str(row["cycles_done"]),
-            Text("ok", style="green") if row["alive"] else Text("LOST", style="bold red"))
+            Text("ok", style="green") if row["alive"] else Text("LOST", style="bold red"),
+            Text(row["failsafes"], style=_FAILSAFE_STYLE.get(row["failsafes"].split(" ")[0], "bold red")))
     return Group(Text(summary_line(station, now_s)), table)

@@ -8,7 +8,11 @@ edge moved out by exactly the margin), counter-clockwise, (K, 2) float north/eas
 (MISSION_REQUEST_INT, or MISSION_REQUEST as ArduPilot 4.5 does) -> MISSION_ITEM_INT
 (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION 5001, param1 = K, frame GLOBAL_INT, x/y degE7)
 -> MISSION_ACK. With no request within ``timeout_s`` the last message is sent again, ``retries``
-times; a MISSION_ACK other than ACCEPTED, or the retries spent, fails the upload with a reason.
+times; a MISSION_ACK other than ACCEPTED, or the retries spent, fails the upload with a reason,
+except INVALID_SEQUENCE: ArduPilot answers so an item out of turn (duplicated on the link, or a
+resend that crossed its request) and goes on with the upload; and any other refusal first starts
+the upload over, ``restarts`` times (the vehicle's ACCEPTED lost, the last item sent again: the
+vehicle, no longer receiving, answers ERROR).
 Pure: handed ``now_s``; ``take_outbox`` gives ``[(system_id, datagram)]``.
 """
 
@@ -30,6 +34,7 @@ MAV_MISSION_TYPE_FENCE = 1
 MAV_FRAME_GLOBAL_INT = 5
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
 MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_INVALID_SEQUENCE = 13
 
 
 def fence_polygon_ned_m(points_ned_m: ArrayLike, margin_m: float) -> NDArray[np.float64]:
@@ -66,13 +71,15 @@ class FenceUpload:
     deadline_s: float = 0.0
     last: bytes = b""
     items_sent: set[int] = field(default_factory=set)
+    restarts: int = 0
 
 
 class FenceUploader:
     """Fence uploads of every vehicle (see the module docstring)."""
 
-    def __init__(self, codec: MavlinkCodec, timeout_s: float = 1.5, retries: int = 4) -> None:
+    def __init__(self, codec: MavlinkCodec, timeout_s: float = 1.5, retries: int = 4, restarts: int = 3) -> None:
         self.codec = codec
+        self.restarts = restarts
         self.timeout_s = timeout_s
         self.retries = retries
         self._uploads: dict[int, FenceUpload] = {}
@@ -100,8 +107,17 @@ class FenceUploader:
         if up is None or up.state is not UploadState.SENDING:
             return None
         if isinstance(message, MissionAck):
+            if message.result == MAV_MISSION_INVALID_SEQUENCE:
+                return None  # an item out of turn (a duplicate, or a resend crossing a request): not final
             if message.result == MAV_MISSION_ACCEPTED and len(up.items_sent) == len(up.vertices_e7):
                 up.state = UploadState.DONE
+            elif up.restarts < self.restarts:  # e.g. its ACCEPTED lost, the last item resent: ERROR
+                up.restarts += 1
+                up.items_sent.clear()
+                up.attempts = 0
+                self._send(up, self.codec.encode_mission_count(up.system_id, len(up.vertices_e7),
+                                                               MAV_MISSION_TYPE_FENCE), now_s)
+                return None
             else:
                 up.state, up.reason = UploadState.FAILED, f"mission_ack result {message.result}"
             return up

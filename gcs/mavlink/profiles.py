@@ -57,6 +57,8 @@ LAND_HERE: Params7 = (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0)
 """MAV_CMD_NAV_LAND params: no abort altitude, normal landing, current yaw and position."""
 
 
+MAV_SEVERITY_CRITICAL = 2
+"""STATUSTEXT severities at or below this (EMERGENCY 0, ALERT 1, CRITICAL 2) are the serious ones."""
 FAILSAFE_ACTIONS = ("rtl", "land", "none")
 """What a firmware failsafe does, as the config names it."""
 
@@ -109,6 +111,13 @@ class AutopilotProfile(abc.ABC):
     def failsafe_params(self, settings: FailsafeSettings) -> dict[str, float]:
         """The firmware parameters (name -> value) that arm the failsafes ``settings`` asks for."""
 
+    cells_param: ClassVar[str | None] = None
+    """The parameter that holds the pack's cell count, read before the per-cell ones are set."""
+
+    def failsafe_per_cell_params(self, settings: FailsafeSettings) -> dict[str, float]:
+        """Parameters set per cell (name -> pack value, divided by the ``cells_param`` read)."""
+        return {}
+
     # ----------------------------------------------------------------- modes
     @abc.abstractmethod
     def mode_number(self, name: str) -> int:
@@ -117,6 +126,10 @@ class AutopilotProfile(abc.ABC):
     @abc.abstractmethod
     def set_mode_params(self, name: str) -> Params7:
         """MAV_CMD_DO_SET_MODE (176) params for the named mode."""
+
+    def is_crash_report(self, severity: int, text: str) -> bool:
+        """Whether a STATUSTEXT says the autopilot found its vehicle crashed (none by default)."""
+        return False
 
     def mode_name(self, custom_mode: int) -> str:
         """Mode name of a HEARTBEAT.custom_mode, or ``"MODE(<n>)"`` when unknown."""
@@ -191,6 +204,11 @@ class ArduCopterProfile(AutopilotProfile):
                         "FENCE_ALT_MAX": float(settings.fence_max_alt_m)})
         return out
 
+    def is_crash_report(self, severity: int, text: str) -> bool:
+        """ArduCopter's crash check: "Crash: Disarming" at MAV_SEVERITY_EMERGENCY (crash_check.cpp);
+        any "Crash: " report at CRITICAL or worse."""
+        return severity <= MAV_SEVERITY_CRITICAL and text.startswith("Crash: ")
+
     def mode_number(self, name: str) -> int:
         key = name.upper()
         if key not in ARDUCOPTER_MODES:
@@ -216,8 +234,10 @@ class PX4Profile(AutopilotProfile):
     param_encoding = ParamEncoding({
         "NAV_DLL_ACT": MAV_PARAM_TYPE_INT32, "COM_DL_LOSS_T": MAV_PARAM_TYPE_INT32,
         "COM_LOW_BAT_ACT": MAV_PARAM_TYPE_INT32, "GF_ACTION": MAV_PARAM_TYPE_INT32,
-        "GF_MAX_VER_DIST": MAV_PARAM_TYPE_REAL32,
+        "GF_MAX_VER_DIST": MAV_PARAM_TYPE_REAL32, "BAT1_N_CELLS": MAV_PARAM_TYPE_INT32,
+        "BAT1_V_EMPTY": MAV_PARAM_TYPE_REAL32,
     }, bytewise_ints=True)
+    cells_param = "BAT1_N_CELLS"
     _GCS_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 2.0, "land": 3.0, "none": 0.0}  # NAV_DLL_ACT: 2 Return, 3 Land
     _BATT_ACTION: ClassVar[Mapping[str, float]] = {"rtl": 3.0, "land": 2.0, "none": 0.0}  # COM_LOW_BAT_ACT: 2 Land, 3 Return
     # GF_ACTION: 1 warning, 3 Return, 5 Land
@@ -226,9 +246,8 @@ class PX4Profile(AutopilotProfile):
     def failsafe_params(self, settings: FailsafeSettings) -> dict[str, float]:
         """NAV_DLL_ACT / COM_DL_LOSS_T (whole seconds, an INT32), COM_LOW_BAT_ACT, GF_*.
 
-        PX4 triggers its battery failsafe on the estimated charge (BAT_CRIT_THR), not on a voltage:
-        the voltage that matches v_empty is BAT1_V_EMPTY (per cell), which the bundled simulator
-        does not expose, so only the action is set here."""
+        PX4 triggers its battery failsafe on the estimated charge (BAT_CRIT_THR), not on a voltage;
+        the charge estimate's empty voltage is BAT1_V_EMPTY, per cell: ``failsafe_per_cell_params``."""
         out = {"NAV_DLL_ACT": self._GCS_ACTION[settings.gcs_loss_action],
                "COM_DL_LOSS_T": float(max(1, math.ceil(settings.gcs_loss_timeout_s))),
                "COM_LOW_BAT_ACT": self._BATT_ACTION[settings.battery_action]}
@@ -236,6 +255,10 @@ class PX4Profile(AutopilotProfile):
             out.update({"GF_ACTION": self._FENCE_ACTION[settings.fence_action],
                         "GF_MAX_VER_DIST": float(settings.fence_max_alt_m)})
         return out
+
+    def failsafe_per_cell_params(self, settings: FailsafeSettings) -> dict[str, float]:
+        """BAT1_V_EMPTY: the battery failsafe's v_empty over the cells of BAT1_N_CELLS."""
+        return {"BAT1_V_EMPTY": float(settings.battery_low_voltage_v)}
 
     def mode_number(self, name: str) -> int:
         key = name.upper()

@@ -35,6 +35,7 @@ from gcs.battery.budget import travel_time_s
 from gcs.battery.model import VoltageModel
 from gcs.common.actions import Action, Arm, Disarm, Land, SetMode, Takeoff
 from gcs.config.schema import MissionConfig
+from gcs.mission.supervision import release
 from gcs.mission.types import (
     ACTION_TYPES,
     FIELD_PHASES,
@@ -180,11 +181,16 @@ class MissionPlanner:
         if vm is not None:
             vm.handle_reboot(now_s, self)
 
-    def set_launch_gate(self, system_id: int, ok: bool) -> None:
-        """Whether the scheduler may launch this vehicle (False: it is skipped, e.g. its autopilot
-        failsafes could not be verified)."""
-        self._by_id[system_id]  # KeyError for an unknown vehicle
+    def set_launch_gate(self, system_id: int, ok: bool, now_s: float = 0.0, refused: str = "") -> None:
+        """Whether the scheduler may launch this vehicle (False: it is skipped). ``refused``: why
+        it may not be launched at all (its autopilot failsafes could not be verified): a vehicle on
+        the ground is RELEASED ('failsafe_readback'); a gate opened again makes it STANDBY."""
+        vm = self._by_id[system_id]  # KeyError for an unknown vehicle
         self.launch_gate[system_id] = ok
+        if refused and not ok and vm.phase in (Phase.STANDBY, Phase.SWAP):
+            release(vm, now_s, "failsafe_readback", self, {"why": refused})
+        elif ok and vm.phase == Phase.RELEASED and vm.release_reason == "failsafe_readback":
+            vm.set_phase(Phase.STANDBY, now_s, "autopilot failsafes verified", self)
 
     def reset_pending_actions(self, now_s: float) -> None:
         """Forget actions in flight (after a restart nobody will report them): resend each."""

@@ -2,21 +2,30 @@
 ``gcs.mission.vehicle.VehicleMission.update`` every tick, before its step program runs).
 
 - A vehicle found disarmed in a flying phase (TRANSIT_IN, COVER, FAILSAFE, EXIT), landed away
-  from its base, or disarmed on the ground away from it (crashed) is RELEASED at once.
+  from its base, or disarmed on the ground away from it (crashed) is RELEASED at once; so is one
+  whose autopilot reported a crash during this sortie (ArduCopter's "Crash: Disarming"), in a
+  flying phase, its launch or its landing (reason 'crashed').
 - A HEARTBEAT flight mode that is not the station's, received ``OVERRIDE_GRACE_S`` or more after
   the station's own mode step succeeded (in flight, or in a launch past its mode step; never in
   LAND, where the station commands LAND itself) is an operator override: RELEASED, or with
   ``mission.on_override: reassert`` the mode is sent again.
+- A vehicle whose autopilot failsafes could not be verified (``failsafe_readback``) is RELEASED on
+  the ground (``MissionPlanner.set_launch_gate``) and stays so until its setup verifies.
 - RELEASED: its field slot is freed (a standby vehicle is launched), nothing is commanded, until
   it is seen disarmed and on the ground within the swap radius of its base: then SWAP.
 - A vehicle disarmed during its launch after it was seen armed (ArduCopter's DISARM_DELAY) goes
   back to the arm step, at most ``MAX_REARMS`` times a launch.
+
+A disarmed HEARTBEAT counts once this sortie has been seen armed, or when it was received
+``ARM_GRACE_S`` or more after the arm was acknowledged: the armed HEARTBEATs may all have been
+lost (30 % loss), and the last one received, from before the arm, is no disarm; one received
+after the acknowledgement is.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from gcs.mission.types import FLYING_PHASES, Phase
 
@@ -27,7 +36,12 @@ if TYPE_CHECKING:
 OVERRIDE_GRACE_S = 1.5
 """Seconds after the station's own mode command succeeded during which another mode in a
 HEARTBEAT is not an override (the HEARTBEAT that shows the new mode may be on its way)."""
+ARM_GRACE_S = 1.0
+"""Seconds after the arm's COMMAND_ACK within which a disarmed HEARTBEAT may still be one sent
+before the arm (reordered on the way)."""
 MAX_REARMS = 3
+CRASH_PHASES = FLYING_PHASES | {Phase.LAUNCH, Phase.LAND}
+"""Phases in which an autopilot's crash report releases the vehicle."""
 """Arm steps a launch may redo after the vehicle disarmed itself (DISARM_DELAY) or failed."""
 
 
@@ -38,15 +52,19 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     pos = o.position_ned_m
     at_base = pos is not None and math.dist(pos, vm.cfg.base_ned_m) <= plan.swap_radius_m
     if vm.phase == Phase.RELEASED:
+        if vm.release_reason == "failsafe_readback":
+            return True  # on the ground, never launched: its launch gate decides (set_launch_gate)
         if o.armed is False and vm.on_ground(tol) and at_base:
             vm.set_phase(Phase.SWAP, now_s, "released vehicle disarmed and landed at its base", plan)
+        return True
+    if o.crash_rx_s is not None and o.crash_rx_s >= vm.launch_s and vm.phase in CRASH_PHASES:
+        release(vm, now_s, "crashed", plan, {"report": "autopilot"})
         return True
     if vm.phase in FLYING_PHASES:
         if o.armed is True:
             vm.armed_seen = True
-        # a HEARTBEAT from before the arm (its armed one lost on the way) is not a disarm: judge
-        # only once this sortie has been seen armed
-        if o.armed is False and vm.armed_seen:
+        # a HEARTBEAT from before the arm (its armed one lost on the way) is not a disarm
+        if o.armed is False and disarm_seen(vm):
             crashed = vm.on_ground(tol) and not at_base
             release(vm, now_s, "crashed" if crashed else "disarmed_in_air", plan)
             return True
@@ -57,7 +75,7 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     if vm.phase == Phase.LAUNCH and "arm" in vm.steps and vm.step > vm.steps.index("arm"):
         if o.armed is True:
             vm.armed_seen = True
-        elif o.armed is False and vm.armed_seen:
+        elif o.armed is False and disarm_seen(vm):
             if vm.airborne(tol):
                 release(vm, now_s, "disarmed_in_air", plan)
                 return True
@@ -65,6 +83,15 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     if vm.phase in FLYING_PHASES or vm.phase == Phase.LAUNCH:
         return _check_mode(vm, now_s, plan)
     return False
+
+
+def disarm_seen(vm: VehicleMission) -> bool:
+    """Whether the disarmed HEARTBEAT in ``vm.obs`` is a disarm of this sortie (see the module
+    docstring): it was seen armed since, or the HEARTBEAT came ``ARM_GRACE_S`` after the arm ack."""
+    if vm.armed_seen:
+        return True
+    rx_s, arm_s = vm.obs.mode_rx_s, vm.arm_acked_s
+    return rx_s is not None and arm_s is not None and rx_s >= arm_s + ARM_GRACE_S
 
 
 def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
@@ -88,13 +115,15 @@ def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     return True
 
 
-def release(vm: VehicleMission, now_s: float, reason: str, plan: MissionPlanner) -> None:
+def release(vm: VehicleMission, now_s: float, reason: str, plan: MissionPlanner,
+            detail: dict[str, Any] | None = None) -> None:
     """Leave the mission at once: RELEASED, its field slot freed, no command any more."""
     o = vm.obs
     plan.released += 1
     if reason != "override":
         plan.event(now_s, reason, vm.system_id, {"phase": vm.phase.value, "armed": o.armed,
-                                                 "landed": o.landed, "altitude_m": o.altitude_m})
+                                                 "landed": o.landed, "altitude_m": o.altitude_m,
+                                                 **(detail or {})})
     vm.release_reason, vm.returning, vm.flew = reason, False, False
     vm.set_phase(Phase.RELEASED, now_s, reason, plan)
 
@@ -104,7 +133,7 @@ def rearm(vm: VehicleMission, now_s: float, reason: str, plan: MissionPlanner) -
     if vm.rearms >= MAX_REARMS or "arm" not in vm.steps:
         return False
     vm.rearms += 1
-    vm.armed_seen = False
+    vm.armed_seen, vm.arm_acked_s = False, None
     plan.event(now_s, "rearm", vm.system_id, {"reason": reason, "rearms": vm.rearms})
     vm.step, vm.step_since_s = vm.steps.index("arm"), now_s
     vm.pending, vm.retry_at_s = None, now_s

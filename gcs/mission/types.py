@@ -72,7 +72,8 @@ class Observation:
     (if None the machine computes alpha from the voltage). ``landed`` is None while the vehicle
     reported no landed state (the machine then decides from ``altitude_m``). ``guided``: the
     HEARTBEAT's flight mode is the station's own (its autopilot's guided mode), ``mode_name`` that
-    mode, ``mode_rx_s`` when that HEARTBEAT arrived (mission time).
+    mode, ``mode_rx_s`` when that HEARTBEAT arrived (mission time); ``crash_rx_s`` when the latest
+    crash report came (``AutopilotProfile.is_crash_report``).
     """
     system_id: int
     alive: bool
@@ -87,6 +88,8 @@ class Observation:
     guided: bool | None = None
     mode_name: str = ""
     mode_rx_s: float | None = None
+    crash_rx_s: float | None = None
+    """When the autopilot last reported a crash (its STATUSTEXT; None: never)."""
 
 
 LAUNCH_STEPS = ("mode", "arm", "takeoff", "climb")

@@ -90,6 +90,8 @@ class VehicleMission:
         mode now: before it, or while it re-asserts it, or outside the flying phases)."""
         self.armed_seen = False
         """This launch has seen the vehicle armed after its arm step."""
+        self.arm_acked_s: float | None = None
+        """When this sortie's arm was acknowledged (None: not yet, or skipped: it was armed)."""
         self.rearms = 0
 
     @property
@@ -166,7 +168,7 @@ class VehicleMission:
     def launch(self, now_s: float, plan: MissionPlanner, why: str) -> None:
         plan.launches += 1
         self.launch_s, self.replaced, self.cover_ref = now_s, False, None
-        self.armed_seen, self.rearms = False, 0
+        self.armed_seen, self.rearms, self.arm_acked_s = False, 0, None
         plan.event(now_s, "launch", self.system_id, {"why": why, "cycle": self.cycles_done + 1})
         self.set_phase(Phase.LAUNCH, now_s, why, plan, self.launch_steps)
 
@@ -194,6 +196,8 @@ class VehicleMission:
             plan.event(now_s, "action_ok", self.system_id, {"action": kind})
             if kind == "mode":
                 self.mode_owned_s = now_s
+            elif kind == "arm":
+                self.arm_acked_s = now_s
             self.step, self.step_since_s = self.step + 1, now_s
         else:
             self._fail(now_s, f"{kind} failed: {result.reason}", plan)
@@ -208,6 +212,9 @@ class VehicleMission:
             if self.steps[self.step] in WAIT_STEPS:
                 self.step -= 1  # a touchdown that did not come: land again
             self.retry_at_s = now_s + s.action_backoff_s
+            return
+        if self.phase == Phase.LAUNCH and self.steps[self.step] == "takeoff" and self.airborne(s.altitude_tolerance_m):
+            self.step, self.step_since_s = self.step + 1, now_s  # it took off: the first ack was lost
             return
         if self.phase == Phase.LAUNCH and self.obs.armed is False and "arm" in self.steps \
                 and self.step > self.steps.index("arm") and rearm(self, now_s, reason, plan):
@@ -459,7 +466,7 @@ class VehicleMission:
             "launch_s": self.launch_s, "replaced": self.replaced, "lost_since_s": self.lost_since_s,
             "cover_ref": None if self.cover_ref is None else list(self.cover_ref),
             "release_reason": self.release_reason,
-            "armed_seen": self.armed_seen, "rearms": self.rearms,
+            "armed_seen": self.armed_seen, "rearms": self.rearms, "arm_acked_s": self.arm_acked_s,
             "obs": {"alive": o.alive, "position_ned_m": None if o.position_ned_m is None
                     else list(o.position_ned_m), "altitude_m": o.altitude_m, "armed": o.armed,
                     "landed": o.landed, "voltage_v": o.voltage_v, "v_crit_v": o.v_crit_v,
@@ -482,6 +489,7 @@ class VehicleMission:
         # without setpoints); the station owns it again once its own mode step succeeds
         vm.release_reason = data.get("release_reason", "")
         vm.armed_seen, vm.rearms = data.get("armed_seen", False), data.get("rearms", 0)
+        vm.arm_acked_s = data.get("arm_acked_s")
         ref = data.get("cover_ref")
         vm.cover_ref = None if ref is None else (float(ref[0]), float(ref[1]))
         vm.steps = tuple(data["steps"])

@@ -2,11 +2,13 @@
 
 Per vehicle, once it has been heard (its first HEARTBEAT): every parameter its
 ``AutopilotProfile.failsafe_params`` names is read, set where it differs and verified by a
-read-back (``gcs.mavlink.params.ParamClient``); then, with the fence enabled, the fence polygon
+read-back (``gcs.mavlink.params.ParamClient``), and the per-cell ones (PX4's BAT1_V_EMPTY) once the
+cell count (``AutopilotProfile.cells_param``) has been read; then, with the fence enabled, the fence polygon
 (the convex hull of Q and every base, grown by ``fence.margin_m``, ``gcs.mavlink.fence``) is
 uploaded by the mission protocol. The vehicle is then ``ready``; a read-back that disagrees, a
 parameter or an upload that failed after its retries, or a vehicle not heard within
-``SETUP_TIMEOUT_S`` makes it ``failed``: the station does not launch it.
+``SETUP_TIMEOUT_S`` makes it ``failed``: the station does not launch it, and shows it RELEASED
+('failsafe_readback', ``apply_gates``) with the reason in the status view (``describe``).
 
 A resumed mission (``resume``, after ``gcs run --resume``) has no setup deadline: each vehicle's
 setup runs again once it is heard disarmed (on the ground: its parameters may have been changed or
@@ -36,9 +38,16 @@ from gcs.mavlink.fence import FenceUploader, UploadState, fence_polygon_ned_m
 from gcs.mavlink.messages import Message
 from gcs.mavlink.params import ParamClient, ParamJob, ParamOutcome
 from gcs.mavlink.profiles import AutopilotProfile, FailsafeSettings
+from gcs.mission.planner import MissionPlanner
+from gcs.mission.types import Phase
 
-SETUP_TIMEOUT_S = 30.0
+SETUP_TIMEOUT_S = 60.0
 """Mission seconds from the start within which each vehicle's setup must end (else: failed)."""
+PARAM_TIMEOUT_S, PARAM_RETRIES = 1.0, 20
+FENCE_TIMEOUT_S, FENCE_RETRIES = 1.5, 20
+"""Each request is sent again until it is answered, within the setup's deadline: on a link that
+loses 30 % of the frames each way, half the exchanges fail, and a few retries would fail the
+setup of most vehicles."""
 FENCE_ALT_HEADROOM_M = 3.0
 """Default fence ceiling above the highest mission altitude."""
 
@@ -69,9 +78,12 @@ def fence_vertices_e7(cfg: MissionConfig) -> list[tuple[int, int]]:
 @dataclass
 class _VehicleSetup:
     wanted: dict[str, float]
+    per_cell: dict[str, float] = field(default_factory=dict)   # name -> pack value
+    cells_param: str | None = None
     state: str = "waiting"             # waiting -> params -> fence -> ready | failed
     jobs: dict[str, ParamJob] = field(default_factory=dict)
     bad: bool = False
+    failure: str = ""                  # the first thing that failed, for the status view
 
 
 class FailsafeSetup:
@@ -80,13 +92,16 @@ class FailsafeSetup:
     def __init__(self, cfg: MissionConfig, profiles: Mapping[int, AutopilotProfile], codec: MavlinkCodec) -> None:
         settings = failsafe_settings(cfg)
         self.fence_e7 = fence_vertices_e7(cfg) if settings.fence_enabled else None
-        self.params = ParamClient(codec, {sid: p.param_encoding for sid, p in profiles.items()})
-        self.fence = FenceUploader(codec)
-        self._vehicles = {sid: _VehicleSetup(p.failsafe_params(settings)) for sid, p in profiles.items()}
+        self.params = ParamClient(codec, {sid: p.param_encoding for sid, p in profiles.items()},
+                                  timeout_s=PARAM_TIMEOUT_S, retries=PARAM_RETRIES)
+        self.fence = FenceUploader(codec, timeout_s=FENCE_TIMEOUT_S, retries=FENCE_RETRIES)
+        self._vehicles = {sid: _VehicleSetup(p.failsafe_params(settings), p.failsafe_per_cell_params(settings),
+                                             p.cells_param) for sid, p in profiles.items()}
         self._events: list[Event] = []
         self._deadline_s = math.inf
         self.mismatches = 0
         self.resumed = False
+        self._gates: dict[int, tuple[bool, str]] = {}
         self._journaled_ready: frozenset[int] = frozenset()
 
     def start(self, now_s: float) -> None:
@@ -100,6 +115,21 @@ class FailsafeSetup:
         self.resumed = True
         self._deadline_s = math.inf
         self._journaled_ready = frozenset(sid for sid, st in journaled.items() if st == "ready")
+
+    def describe(self, system_id: int) -> str:
+        """The setup of one vehicle for the status view: 'verified', 'pending (<state>)',
+        'mismatch <PARAM>', 'no answer <PARAM>', 'fence failed', 'not finished'."""
+        vs = self._vehicles[system_id]
+        if vs.state == "ready":
+            return "verified"
+        if vs.state == "failed":
+            return vs.failure or "failed"
+        return f"pending ({vs.state})"
+
+    def failure(self, system_id: int) -> str:
+        """Why the setup of a failed vehicle failed ('' while it has not)."""
+        vs = self._vehicles[system_id]
+        return (vs.failure or "failed") if vs.state == "failed" else ""
 
     def states(self) -> dict[int, str]:
         """Each vehicle's setup state: waiting | params | fence | ready | failed."""
@@ -131,6 +161,8 @@ class FailsafeSetup:
         vs.state = "params"
         for name, value in vs.wanted.items():
             vs.jobs[name] = self.params.ensure(system_id, name, value, now_s)
+        if vs.per_cell and vs.cells_param is not None:  # the cell count first, then per cell
+            vs.jobs[vs.cells_param] = self.params.read(system_id, vs.cells_param, now_s)
 
     def handle_message(self, message: Message, now_s: float) -> None:
         job = self.params.handle_message(message, now_s)
@@ -156,13 +188,26 @@ class FailsafeSetup:
             return
         if job.outcome is ParamOutcome.MISMATCH:
             vs.bad = True
+            vs.failure = vs.failure or f"mismatch {job.name}"
             self.mismatches += 1
             self._events.append((now_s, "failsafe_params_mismatch", job.system_id,
                                  {"param": job.name, "wanted": job.wanted, "read": job.read_value}))
         elif job.outcome is ParamOutcome.TIMEOUT:
             vs.bad = True
+            vs.failure = vs.failure or f"no answer {job.name}"
             self._events.append((now_s, "failsafe_params_failed", job.system_id,
                                  {"param": job.name, "reason": f"no PARAM_VALUE after {job.attempts} tries"}))
+        elif job.outcome is ParamOutcome.READ and job.name == vs.cells_param:
+            cells = round(job.read_value or 0.0)
+            if cells >= 1:
+                for name, pack_value in vs.per_cell.items():
+                    vs.jobs[name] = self.params.ensure(job.system_id, name, pack_value / cells, now_s)
+            else:
+                vs.bad = True
+                vs.failure = vs.failure or f"no cell count {job.name}"
+                self._events.append((now_s, "failsafe_params_failed", job.system_id,
+                                     {"param": job.name, "reason": f"cell count {job.read_value}: per-cell "
+                                                                   f"{sorted(vs.per_cell)} not set"}))
         if not all(j.done for j in vs.jobs.values()):
             return
         if vs.bad:
@@ -185,11 +230,25 @@ class FailsafeSetup:
             self._events.append((now_s, "fence_uploaded", system_id, {"vertices": len(self.fence_e7 or ())}))
         else:
             self._events.append((now_s, "fence_failed", system_id, {"reason": reason}))
+            vs.failure = vs.failure or "fence failed"
             self._fail(system_id, vs, now_s, f"fence upload failed: {reason}")
 
     def _fail(self, system_id: int, vs: _VehicleSetup, now_s: float, reason: str) -> None:
         vs.state = "failed"
+        vs.failure = vs.failure or ("not heard" if not vs.jobs else "not finished")
         self._events.append((now_s, "failsafe_setup_failed", system_id, {"reason": reason, "launch": False}))
+
+    def apply_gates(self, planner: MissionPlanner, now_s: float) -> None:
+        """Each vehicle's launch gate follows its setup (``MissionPlanner.set_launch_gate``): open
+        once ready; a failed one is refused, and released once it is on the ground (after a
+        restart it may be LOST first)."""
+        applied = self._gates
+        for system_id in self._vehicles:
+            gate = (self.state(system_id) == "ready", self.failure(system_id))
+            if applied.get(system_id) != gate or (gate[1] and planner.vehicle(system_id).phase
+                                                  in (Phase.STANDBY, Phase.SWAP)):
+                applied[system_id] = gate
+                planner.set_launch_gate(system_id, gate[0], now_s, gate[1])
 
     def take_outbox(self) -> list[tuple[int, bytes]]:
         return self.params.take_outbox() + self.fence.take_outbox()

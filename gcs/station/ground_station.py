@@ -40,7 +40,7 @@ from gcs.control.setpoints import setpoint_velocities
 from gcs.mavlink.autopilots import AutopilotKind
 from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
 from gcs.mavlink.commands import CommandHandle, CommandTracker
-from gcs.mavlink.messages import CommandAck, Heartbeat
+from gcs.mavlink.messages import CommandAck, Heartbeat, StatusText
 from gcs.mavlink.profiles import AutopilotProfile, profile_for
 from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
@@ -159,6 +159,8 @@ class GroundStation:
         """Stale positions (held, out of the partition) and stale voltages (taken as v_crit)."""
         self._tick_s = 0.0
         """Mission time of the latest tick (when its outbox leaves)."""
+        self.crash_reports_s: dict[int, float] = {}
+        """When each vehicle's autopilot last reported a crash (STATUSTEXT)."""
 
     # ----------------------------------------------------------------- input
     def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> None:
@@ -179,6 +181,9 @@ class GroundStation:
                 continue
             if isinstance(message, (CommandAck, Heartbeat)):
                 self.commands.handle_message(message, now_s)
+            elif isinstance(message, StatusText) and message.system_id in self.cfg_ids \
+                    and self.profiles[message.system_id].is_crash_report(message.severity, message.text):
+                self.crash_reports_s[message.system_id] = now_s
             self.streams.handle_message(message, now_s)
             if self.failsafe_setup is not None:
                 if isinstance(message, Heartbeat):
@@ -349,7 +354,7 @@ class GroundStation:
         landed_known = snap.landed_known[rows].tolist()
         hb_ages, volt_ages = snap.heartbeat_age_s[rows].tolist(), snap.voltage_age_s[rows].tolist()
         modes = [snap.mode_names[r] for r in rows.tolist()]
-        records = self.fleet.records
+        records, crashes = self.fleet.records, self.crash_reports_s
         alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
         v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
         switched = step.switched_to_docking.tolist()
@@ -374,7 +379,7 @@ class GroundStation:
                 voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
                 guided=modes[i] == self._guided_modes[i] if mode_checked else None, mode_name=modes[i],
-                mode_rx_s=now_s - hb_ages[i] if heard[i] else None))
+                mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id)))
         return out
 
     def _execute(self, action: Action, snap: FleetSnapshot, r: int, now_s: float) -> None:
@@ -494,6 +499,7 @@ class GroundStation:
             row["mode"] = rec.heartbeat.mode_name if rec.heartbeat is not None else ""
             row["armed"] = bool(rec.heartbeat.armed) if rec.heartbeat is not None else False
             row.update(self.health.status(self._index(row["system_id"])))
+            row["failsafes"] = "off" if self.failsafe_setup is None else self.failsafe_setup.describe(row["system_id"])
         return rows
 
     def _failsafe_tick(self, now_s: float) -> None:
@@ -507,11 +513,7 @@ class GroundStation:
         if self.started and not self.planner.started and not self.planner.ending and setup.settled:
             self.planner.start(now_s)
         if self.planner.started:  # each gate follows its vehicle's setup (a resumed one re-runs)
-            gates = self.planner.launch_gate
-            for system_id in self._system_id_list:
-                ready = setup.state(system_id) == "ready"
-                if gates.get(system_id) is not ready:
-                    self.planner.set_launch_gate(system_id, ready)
+            setup.apply_gates(self.planner, now_s)
 
     def _event(self, t_s: float, kind: str, system_id: int | None, detail: dict[str, Any]) -> None:
         record: dict[str, Any] = {"t_s": t_s, "event": kind}

@@ -14,7 +14,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.common.actions import GUIDED, Arm, SetMode
-from gcs.config.schema import MissionConfig
+from gcs.config.schema import MissionConfig, without_autopilot_failsafes
 from gcs.lab.harness import VirtualMission
 from gcs.mavlink.autopilots import AutopilotKind
 from gcs.mavlink.profiles import profile_for
@@ -71,7 +71,9 @@ def test_unacked_command_goes_out_exactly_one_plus_retries_times(
     """``retries`` None: the config's default."""
     vehicles = tuple(dataclasses.replace(v, autopilot=autopilot) if v.system_id == 1 else v for v in demo_cfg.vehicles)
     link = demo_cfg.link if retries is None else dataclasses.replace(demo_cfg.link, command_retries=retries)
-    cfg = dataclasses.replace(demo_cfg, vehicles=vehicles, link=link)
+    # without the autopilot failsafe setup: the launch (and so the first command) starts at t=0 on the
+    # tick grid, where the spacing of the resends is exact in floating point
+    cfg = without_autopilot_failsafes(dataclasses.replace(demo_cfg, vehicles=vehicles, link=link))
     retries = cfg.link.command_retries
     profile = profile_for(autopilot)
     command = profile.command_for(FIRST_ACTION[profile.launch_steps[0]], home_amsl_m=0.0)

@@ -51,6 +51,11 @@ LINK_FAULTS = {
 @pytest.mark.parametrize("name", list(LINK_FAULTS))
 def test_link_faults_on_every_link_the_mission_still_docks_everyone(cfg: MissionConfig, name: str) -> None:
     faults = LINK_FAULTS[name]
+    # The autopilot failsafes are set up over the faulty link too; at 30 % loss five GCS heartbeats
+    # (1 Hz) in a row are lost now and then, so the vehicles' GCS-loss timeout is a lossy link's
+    fs = cfg.autopilot_failsafes
+    cfg = dataclasses.replace(cfg, autopilot_failsafes=dataclasses.replace(
+        fs, gcs_loss=dataclasses.replace(fs.gcs_loss, timeout_s=20.0)))
     rec = run_recorded(cfg, 300.0, faults={v.system_id: faults for v in cfg.vehicles},
                        until=shutdown_after_dockings(1, covering=3))
     c = rec.counters

@@ -63,7 +63,8 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path, spawn: Callable[..
     # docks after it (returning at the end). The autopilots' own failsafes are set up (the default),
     # with a GCS-loss timeout longer than the downtime: the vehicles hold, not return, meanwhile.
     mission = write_mission_yaml(tmp_path / "mission.yaml", port, link={"heartbeat_timeout_s": 10.0},
-                                 failsafes={"gcs_loss": {"timeout_s": GCS_LOSS_TIMEOUT_S}}, field_count=3, launch_interval_s=2, duration_s=120)
+                                 failsafes={"gcs_loss": {"timeout_s": GCS_LOSS_TIMEOUT_S}}, field_count=3,
+                                 launch_interval_s=2, duration_s=120)
     cfg = load_config(mission)
     fleet = write_fleet_yaml(tmp_path / "fleet.yaml", mission)
     out = tmp_path / "run"

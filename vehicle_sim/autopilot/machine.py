@@ -282,9 +282,24 @@ class Autopilot:
         return target
 
     def fail_motors(self) -> None:
-        """Depleted pack: motors stop, the vehicle is disarmed and falls."""
+        """Depleted pack: motors stop and the vehicle falls. PX4 disarms at once; ArduCopter stays
+        armed until its crash check disarms it on the ground ("Crash: Disarming", ``crash``)."""
         self.motors_failed = True
-        self.disarm()
+        if self.personality is ARDUCOPTER and self.armed and not self.landed:
+            self._dirty = True
+        else:
+            self.disarm()
+
+    def crash(self) -> None:
+        """Hit the ground without power. Armed ArduCopter (its motors failed on a depleted pack):
+        its crash check (crash_check.cpp) reports "Crash: Disarming" at MAV_SEVERITY_EMERGENCY and
+        disarms; a vehicle already disarmed (PX4 at depletion, or disarmed in the air) has no crash
+        check running: the simulator's own report."""
+        if self.personality is ARDUCOPTER and self.armed:
+            self.disarm()
+            self.notify("crash", "Crash: Disarming")
+        else:
+            self.notify("crash", "Crashed: hit the ground without power")
 
     def reboot(self) -> None:
         self.mode = self.personality.default_mode if self.landed else self.personality.hold_mode
@@ -395,7 +410,7 @@ class Autopilot:
 
     def _make_command(self) -> Command:
         s = self.settings
-        if not self.armed:
+        if not self.armed or self.motors_failed:
             return Command(_MOTORS_OFF)
         vxy, vup, vdn = s["speed_xy_m_s"], s["speed_up_m_s"], s["speed_down_m_s"]
         if self._phase == _LAND_PAUSE:

@@ -21,7 +21,9 @@ behaviours the simulator flies, `failsafe.Failsafes`):
   altitude, 2 circle around home (FENCE_RADIUS), 4 polygons (the fence plan).
 - PX4 v1.14 NAV_DLL_ACT: 0 off, 1 Hold, 2 Return, 3 Land, 5 Terminate, 6 Lockdown.
   COM_LOW_BAT_ACT (acts at BAT_CRIT_THR): 0 warning, 2 Land, 3 Return at critical / Land at
-  emergency (BAT_EMERGEN_THR); 1 (Return, no longer listed) still returns. GF_ACTION: 0 none,
+  emergency (BAT_EMERGEN_THR); 1 (Return, no longer listed) still returns. BAT1_V_EMPTY /
+  BAT1_V_CHARGED / BAT1_V_LOAD_DROP (per cell, REAL32, v1.14 defaults 3.6 / 4.05 / 0.1 V) are held
+  and read back; the simulated remaining charge is counted from BAT1_CAPACITY. GF_ACTION: 0 none,
   1 warning, 2 Hold, 3 Return, 4 Terminate, 5 Land. COM_FAIL_ACT_T: Hold this long before a
   failsafe's Return or Land.
 """
@@ -239,6 +241,9 @@ PX4 = Personality(
         ParamSpec("COM_DISARM_LAND", "disarm_land_s", 1.0, _REAL),
         ParamSpec("BAT1_CAPACITY", "capacity_mah", 1.0, _REAL),
         ParamSpec("BAT1_N_CELLS", "cells", 1.0, _INT32, True),
+        ParamSpec("BAT1_V_EMPTY", "cell_empty_v", 1.0, _REAL),
+        ParamSpec("BAT1_V_CHARGED", "cell_charged_v", 1.0, _REAL),
+        ParamSpec("BAT1_V_LOAD_DROP", "cell_load_drop_v", 1.0, _REAL),
         ParamSpec("BAT_LOW_THR", "low_remaining_frac", 1.0, _REAL),
         ParamSpec("BAT_CRIT_THR", "critical_remaining_frac", 1.0, _REAL),
         ParamSpec("BAT_EMERGEN_THR", "emergency_remaining_frac", 1.0, _REAL),
@@ -252,7 +257,8 @@ PX4 = Personality(
     ),
     failsafe_map=_PX4_FS,
     defaults={"emergency_remaining_frac": 0.05, "failsafe_delay_s": 5.0, "gcs_failsafe": 0.0,
-              "gcs_timeout_s": 10.0, "fence_action": 2.0, "fence_alt_max_m": 0.0, "fence_radius_m": 0.0},
+              "gcs_timeout_s": 10.0, "fence_action": 2.0, "fence_alt_max_m": 0.0, "fence_radius_m": 0.0,
+              "cell_empty_v": 3.6, "cell_charged_v": 4.05, "cell_load_drop_v": 0.1},
     refuse_result=TEMPORARILY_REJECTED,
     flight_sw_version=(1 << 24) | (14 << 16) | (3 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL,
     default_streams_hz={
