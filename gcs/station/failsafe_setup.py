@@ -105,9 +105,9 @@ class FailsafeSetup:
         self._journaled_ready: frozenset[int] = frozenset()
 
     def start(self, now_s: float) -> None:
-        """The mission begins: every vehicle's setup must end within ``SETUP_TIMEOUT_S``."""
-        if not self.resumed:
-            self._deadline_s = now_s + SETUP_TIMEOUT_S
+        """The mission begins (also one resumed before it began): every vehicle's setup must end
+        within ``SETUP_TIMEOUT_S``."""
+        self._deadline_s = now_s + SETUP_TIMEOUT_S
 
     def resume(self, journaled: Mapping[int, str]) -> None:
         """A resumed mission: ``journaled`` is ``states()`` as the journal held it (see the module
