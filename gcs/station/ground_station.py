@@ -40,7 +40,7 @@ from gcs.control.setpoints import setpoint_velocities
 from gcs.mavlink.autopilots import AutopilotKind
 from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
 from gcs.mavlink.commands import CommandHandle, CommandTracker
-from gcs.mavlink.messages import CommandAck, Heartbeat
+from gcs.mavlink.messages import CommandAck, Heartbeat, StatusText
 from gcs.mavlink.profiles import AutopilotProfile, profile_for
 from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
@@ -162,6 +162,8 @@ class GroundStation:
         """Mission time of the latest tick (when its outbox leaves)."""
         self.rejections = RejectionLimiter()
         """At most one rejection event per class a second (the counters stay exact)."""
+        self.crash_reports_s: dict[int, float] = {}
+        """When each vehicle's autopilot last reported a crash (STATUSTEXT)."""
 
     # ----------------------------------------------------------------- input
     def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> None:
@@ -182,10 +184,13 @@ class GroundStation:
                 continue
             if isinstance(message, (CommandAck, Heartbeat)):
                 self.commands.handle_message(message, now_s)
+            elif isinstance(message, StatusText) and message.system_id in self.cfg_ids \
+                    and self.profiles[message.system_id].is_crash_report(message.severity, message.text):
+                self.crash_reports_s[message.system_id] = now_s
             self.streams.handle_message(message, now_s)
             if self.failsafe_setup is not None:
                 if isinstance(message, Heartbeat):
-                    self.failsafe_setup.heard(message.system_id, now_s)
+                    self.failsafe_setup.heard(message.system_id, message.armed, now_s)
                 self.failsafe_setup.handle_message(message, now_s)
 
     def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
@@ -214,7 +219,7 @@ class GroundStation:
         """Start the mission clock (the first launch becomes due); with the autopilot failsafes on,
         the mission clock starts once every vehicle's setup has ended (``_failsafe_tick``)."""
         self.started = True
-        if self.failsafe_setup is None:
+        if self.failsafe_setup is None or self.planner.started:  # resumed: resume_station
             self.planner.start(now_s)
         else:
             self.failsafe_setup.start(now_s)
@@ -256,7 +261,8 @@ class GroundStation:
             speed_limit_m_s=self.speed_limit_m_s, region=self.region, density=self.density), self.params)
         self.last_step = step
 
-        if self.started and self.planner.started:
+        # ending before the failsafe setup let the mission start: the planner ends it (no launch)
+        if self.started and (self.planner.started or self.planner.ending):
             observations = self._observations(snap, rows, step, v_crit, now_s)
             for action in self.planner.update(now_s, observations):
                 self._execute(action, snap, int(rows[self._index(action.system_id)]), now_s)
@@ -362,7 +368,7 @@ class GroundStation:
         landed_known = snap.landed_known[rows].tolist()
         hb_ages, volt_ages = snap.heartbeat_age_s[rows].tolist(), snap.voltage_age_s[rows].tolist()
         modes = [snap.mode_names[r] for r in rows.tolist()]
-        records = self.fleet.records
+        records, crashes = self.fleet.records, self.crash_reports_s
         alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
         v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
         switched = step.switched_to_docking.tolist()
@@ -387,7 +393,7 @@ class GroundStation:
                 voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
                 guided=modes[i] == self._guided_modes[i] if mode_checked else None, mode_name=modes[i],
-                mode_rx_s=now_s - hb_ages[i] if heard[i] else None))
+                mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id)))
         return out
 
     def _execute(self, action: Action, snap: FleetSnapshot, r: int, now_s: float) -> None:
@@ -507,6 +513,7 @@ class GroundStation:
             row["mode"] = rec.heartbeat.mode_name if rec.heartbeat is not None else ""
             row["armed"] = bool(rec.heartbeat.armed) if rec.heartbeat is not None else False
             row.update(self.health.status(self._index(row["system_id"])))
+            row["failsafes"] = "off" if self.failsafe_setup is None else self.failsafe_setup.describe(row["system_id"])
         return rows
 
     def _failsafe_tick(self, now_s: float) -> None:
@@ -517,10 +524,10 @@ class GroundStation:
         setup.poll(now_s)
         for t_s, kind, system_id, detail in setup.take_events():
             self._event(t_s, kind, system_id, detail)
-        if self.started and not self.planner.started and setup.settled:
-            for system_id in self._system_id_list:
-                self.planner.set_launch_gate(system_id, setup.state(system_id) == "ready")
+        if self.started and not self.planner.started and not self.planner.ending and setup.settled:
             self.planner.start(now_s)
+        if self.planner.started:  # each gate follows its vehicle's setup (a resumed one re-runs)
+            setup.apply_gates(self.planner, now_s)
 
     def _event(self, t_s: float, kind: str, system_id: int | None, detail: dict[str, Any]) -> None:
         record: dict[str, Any] = {"t_s": t_s, "event": kind}
