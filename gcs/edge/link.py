@@ -8,20 +8,29 @@ clients, ``/dev/...[,BAUD]`` is a serial device (termios, no pyserial).
 An endpoint hands every chunk of bytes it receives to ``on_bytes(data, source)``, where
 ``source`` is a hashable ``(endpoint_index, peer)`` key; ``send(data, source)`` writes back to that
 peer and ``send_default(data)`` writes to every peer the endpoint knows (the configured one for
-``udpout``/``tcp``/serial, every peer seen so far for ``udpin``/``tcpin``).
+``udpout``/``tcp``/serial; for ``udpin``/``tcpin`` every peer seen so far for which ``on_bytes``
+did not return False: a flood from many addresses is not answered, nor remembered).
+
+A UDP endpoint reads its socket itself (``loop.add_reader``): up to ``UDP_READS_PER_WAKEUP``
+datagrams per wake-up rather than asyncio's one, from a receive buffer of ``UDP_RCVBUF_BYTES``
+(as far as ``net.core.rmem_max`` allows: ``rcvbuf_bytes`` says what the kernel gave), so that a
+flood drains fast and fills the kernel's queue late, where it would drop the vehicles' datagrams.
 """
 
 from __future__ import annotations
 
 import asyncio
 import os
+import socket
 from collections.abc import Callable, Hashable
 
 from gcs.common.errors import LinkError
 from gcs.config.connection import ConnectionSpec, parse_connection
 
 Source = tuple[int, Hashable]
-OnBytes = Callable[[bytes, Source], None]
+OnBytes = Callable[[bytes, Source], bool | None]
+UDP_RCVBUF_BYTES = 4 << 20
+UDP_READS_PER_WAKEUP = 512
 
 
 class Endpoint:
@@ -42,9 +51,8 @@ class Endpoint:
 
     def _received(self, data: bytes, peer: Hashable) -> None:
         self.bytes_in += len(data)
-        if peer not in self.peers:
+        if self._on_bytes(data, (self.index, peer)) is not False and peer not in self.peers:
             self.peers.append(peer)
-        self._on_bytes(data, (self.index, peer))
 
     def send(self, data: bytes, peer: Hashable) -> None:
         self.bytes_out += len(data)
@@ -64,48 +72,62 @@ class Endpoint:
         raise NotImplementedError
 
 
-class _UdpProtocol(asyncio.DatagramProtocol):
-    def __init__(self, endpoint: UdpEndpoint) -> None:
-        self.endpoint = endpoint
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.endpoint._received(data, addr)
-
-    def error_received(self, exc: Exception) -> None:  # ICMP port unreachable and the like
-        self.endpoint.send_errors += 1
-
-
 class UdpEndpoint(Endpoint):
-    """udpin (listen) or udpout (send to a fixed peer)."""
+    """udpin (listen) or udpout (send to a fixed peer), on a non-blocking socket read in batches."""
 
-    transport: asyncio.DatagramTransport
+    sock: socket.socket
+    _loop: asyncio.AbstractEventLoop
+    rcvbuf_bytes: int = 0
+    """The receive buffer the kernel gave (bytes; Linux reports twice what it accounts for)."""
 
     @classmethod
     async def open(cls, index: int, spec: ConnectionSpec, on_bytes: OnBytes) -> UdpEndpoint:
         self = cls(index, spec, on_bytes)
         loop = asyncio.get_running_loop()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
+            sock.setblocking(False)
+            try:
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+            except OSError:
+                pass  # the default buffer then
             if spec.kind == "udpin":
-                local = (spec.host, spec.port)
+                sock.bind((spec.host, spec.port))
             else:
-                local = ("0.0.0.0", 0)
+                sock.bind(("0.0.0.0", 0))
                 self.peers.append((spec.host, spec.port))
-            transport, _ = await loop.create_datagram_endpoint(lambda: _UdpProtocol(self), local_addr=local)
         except OSError as exc:
+            sock.close()
             raise LinkError(f"connection {spec}: cannot open: {exc}") from exc
-        self.transport = transport
+        self.sock, self._loop = sock, loop
+        self.rcvbuf_bytes = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+        loop.add_reader(sock.fileno(), self._readable)
         return self
+
+    def _readable(self) -> None:
+        recvfrom = self.sock.recvfrom
+        for _ in range(UDP_READS_PER_WAKEUP):  # bounded: the tick and the other sockets get their turn
+            try:
+                data, addr = recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # ICMP port unreachable from an earlier send, and the like
+                self.send_errors += 1
+                continue
+            self._received(data, addr[:2])
 
     @property
     def local_address(self) -> tuple[str, int]:
-        host, port = self.transport.get_extra_info("sockname")[:2]
+        host, port = self.sock.getsockname()[:2]
         return str(host), int(port)
 
     def _send(self, data: bytes, peer: Hashable) -> None:
-        self.transport.sendto(data, peer)  # type: ignore[arg-type]
+        self.sock.sendto(data, peer)  # type: ignore[arg-type]
 
     def close(self) -> None:
-        self.transport.close()
+        if self.sock.fileno() >= 0:
+            self._loop.remove_reader(self.sock.fileno())
+            self.sock.close()
 
 
 class _StreamProtocol(asyncio.Protocol):
