@@ -9,7 +9,8 @@ Forms, as pymavlink/MAVProxy users write them:
 - ``/dev/DEVICE``, ``/dev/DEVICE,BAUD`` or ``/dev/DEVICE:BAUD``: a POSIX serial device, BAUD one
   of ``BAUDS`` (default 115200).
 
-HOST is a host name or an IPv4 address (letters, digits, ``.``, ``_``, ``-``). Whatever the link
+HOST is a host name or an IPv4 address (letters, digits, ``.``, ``_``, ``-``). A vehicle's pinned
+source ``address`` (``parse_address``) is ``IPV4:PORT``: the address its datagrams come from. Whatever the link
 cannot open is refused here, before anything flies: ``udpbcast:`` and other pymavlink kinds, a
 Windows ``COMn`` port, a baud rate termios has no constant for, a peer port 0. Errors are
 :class:`gcs.common.errors.ConfigError` naming the field. Pure: parsing only.
@@ -17,6 +18,7 @@ Windows ``COMn`` port, a baud rate termios has no constant for, a peer port 0. E
 
 from __future__ import annotations
 
+import ipaddress
 import re
 from dataclasses import dataclass
 
@@ -94,3 +96,24 @@ def parse_connection(text: str, field: str = "connection") -> ConnectionSpec:
         raise ConfigError(field, f"'{_shown(text)}': {kind} needs the peer's port, not 0 "
                                  "(port 0 is for udpin/tcpin: any free port)")
     return ConnectionSpec(kind=kind, host=net.group("host"), port=port)
+
+
+def is_ipv4(host: str) -> bool:
+    """``host`` is a dotted-quad IPv4 address (what a UDP socket reports a peer as)."""
+    try:
+        ipaddress.IPv4Address(host)
+    except ValueError:
+        return False
+    return True
+
+
+def parse_address(text: object, field: str) -> tuple[str, int]:
+    """A source address ``IPV4:PORT`` (PORT 1..65535) as ``(host, port)``; ``ConfigError`` naming
+    ``field`` otherwise (a host name is refused: datagrams carry the numeric address)."""
+    if not isinstance(text, str):
+        raise ConfigError(field, f"expected an address 'IPV4:PORT' such as '127.0.0.1:14555', got {type(text).__name__}")
+    host, sep, port = text.rpartition(":")
+    if not sep or not is_ipv4(host) or not port.isdigit() or len(port) > 5 or not 1 <= int(port) <= PORT_MAX:
+        raise ConfigError(field, f"expected an address 'IPV4:PORT' (port 1-{PORT_MAX}) such as "
+                                 f"'127.0.0.1:14555', got '{_shown(text)}'")
+    return str(ipaddress.IPv4Address(host)), int(port)

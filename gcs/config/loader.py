@@ -21,6 +21,7 @@ from gcs.battery.model import VoltageModel
 from gcs.common.errors import ConfigError, GcsError, GeometryError
 from gcs.common.geo import GeoOrigin, latlon_to_ned_m
 from gcs.config import checks as cc
+from gcs.config.connection import parse_address, parse_connection
 from gcs.config.files import (
     FileRefused,
     SigningKeyError,
@@ -321,7 +322,7 @@ def _pt(p: Point | None) -> Point:
 
 VEHICLE_KEYS = ("system_id", "base_ned_m", "access_ned_m", "base_latlon_deg",
                 "access_latlon_deg", "altitude_m", "speed_limit_m_s", "connection",
-                "battery_model", "autopilot")
+                "battery_model", "autopilot", "address")
 
 
 def _vehicle_point(sec: cc.Section, what: str, origin: OriginConfig | None) -> Point:
@@ -366,6 +367,7 @@ def _parse_vehicles(root: cc.Section, base: Path, region: ConvexRegion, control:
                               "no connection: set it here or set link.connection for all vehicles")
         conn = link.connection if conn_raw is None else cc.check_connection(
             conn_raw, sec.field("connection"))
+        address = _vehicle_address(sec, str(conn))
         model_path = _path(sec, "battery_model", base, optional=True) or default_model
         if model_path is None:
             raise ConfigError(sec.field("battery_model"), "no battery model: set it here or set "
@@ -378,7 +380,7 @@ def _parse_vehicles(root: cc.Section, base: Path, region: ConvexRegion, control:
             altitude_m=_f(sec.number("altitude_m", gt=0.0)), speed_limit_m_s=speed,
             connection=str(conn), battery_model=model_path,
             autopilot=AutopilotKind(sec.string("autopilot", AutopilotKind.ARDUCOPTER.value, choices=AUTOPILOTS)),
-            access_edge=edge, voltage_model=models[model_path])
+            access_edge=edge, address=address, voltage_model=models[model_path])
         cc.check_v_crit(vehicle, models[model_path], control, path)
         out.append(vehicle)
     cc.check_fleet_geometry(out, control.arrive_radius_m)
@@ -386,6 +388,16 @@ def _parse_vehicles(root: cc.Section, base: Path, region: ConvexRegion, control:
         ([("link.connection", link.connection)] if link.connection else [])
         + [(f"vehicles[{i}].connection", v.connection) for i, v in enumerate(out)])
     return tuple(out)
+
+
+def _vehicle_address(sec: cc.Section, connection: str) -> tuple[str, int] | None:
+    """The vehicle's pinned source address (None: not pinned); only on a udpin connection."""
+    raw = sec.raw("address", None)
+    address = None if raw is None else parse_address(raw, sec.field("address"))
+    if address is not None and parse_connection(connection).kind != "udpin":
+        raise ConfigError(sec.field("address"), f"pins a source on a udpin connection; this vehicle's "
+                                                f"connection is '{connection}' (a udpout peer is pinned already)")
+    return address
 
 
 def _load_model(path: Path, field: str) -> VoltageModel:

@@ -168,6 +168,9 @@ class VehicleConfig:
     battery_model: Path
     autopilot: AutopilotKind = AutopilotKind.ARDUCOPTER
     access_edge: int = 0
+    address: tuple[str, int] | None = None
+    """The source (IPv4, port) the vehicle's datagrams come from on its ``udpin`` connection: its
+    slot listens to nothing else (None: the source that earns the slot, ``gcs.station.binding``)."""
     voltage_model: VoltageModel = field(kw_only=True, repr=False, compare=False)
 
 

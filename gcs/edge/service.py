@@ -2,8 +2,9 @@
 
 ``run_service`` opens every connection the config names (the link's and any per-vehicle one),
 feeds received bytes to the sans-I/O ``GroundStation`` stamped with the mission clock, ticks it at
-the control rate, routes its datagrams (to the address a vehicle last spoke from; before that, to
-the endpoint the vehicle is configured on), and writes events, metrics, the .tlog and, with a
+the control rate, routes its datagrams (to the source a vehicle's slot is bound to, and while
+the slot is open to its candidates; before anyone spoke, to the endpoint the vehicle is configured
+on), pins the slots whose address the config fixes (``vehicle_pins``), and writes events, metrics, the .tlog and, with a
 ``journal`` (``gcs.journal``), the mission journal after every tick that logged events. On a stop
 request (Ctrl-C, SIGTERM or the ``stop`` event) it asks the mission to land or return every
 airborne vehicle and keeps ticking until they are all down (or ``shutdown_grace_s`` passes).
@@ -20,6 +21,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from gcs.config.connection import is_ipv4, parse_connection
+from gcs.config.schema import MissionConfig
 from gcs.edge.clock import ScaledClock
 from gcs.edge.journal import MissionJournal
 from gcs.edge.link import Endpoint, StreamEndpoint, open_endpoint
@@ -61,15 +64,20 @@ async def run_service(
         if conn and conn not in connections:
             connections.append(conn)
     vehicle_endpoint = {v.system_id: connections.index(v.connection) for v in cfg.vehicles if v.connection}
+    for system_id, source in vehicle_pins(cfg, connections).items():
+        station.fleet.pin(system_id, source)
+    station.gate.seconds_per_mission_s = 1.0 / clock.speedup  # the stranger budgets bound CPU time
 
     endpoints: list[Endpoint] = []
     for index, conn in enumerate(connections):
-        def on_bytes(data: bytes, source: tuple[int, object], index: int = index) -> None:
+        def on_bytes(data: bytes, source: tuple[int, object], index: int = index) -> bool:
             try:
-                station.handle_bytes(data, source, clock.now_s(), stream=isinstance(endpoints[index], StreamEndpoint))
+                return station.handle_bytes(data, source, clock.now_s(),
+                                            stream=isinstance(endpoints[index], StreamEndpoint))
             except Exception:  # a bad datagram must never stop the reader
                 station.counters["handler_errors"] += 1
                 log.exception("handling %d bytes from %r failed", len(data), source)
+                return False
         endpoints.append(await open_endpoint(index, conn, on_bytes))
     if on_endpoints is not None:
         on_endpoints(endpoints)
@@ -96,10 +104,10 @@ async def run_service(
                 for endpoint in endpoints:
                     endpoint.send_default(data)
                 continue
-            source = station.route(system_id)
-            if source is not None:
+            routes = station.routes(system_id)
+            for source in routes:
                 endpoints[source[0]].send(data, source[1])  # type: ignore[index]
-            elif system_id in vehicle_endpoint:
+            if not routes and system_id in vehicle_endpoint:
                 endpoints[vehicle_endpoint[system_id]].send_default(data)
         write_logs(now_s)
 
@@ -145,6 +153,21 @@ async def run_service(
             endpoint.close()
         write_logs(clock.now_s())
     return ServiceResult(clock.now_s() - start_s, station.finished, reason)
+
+
+def vehicle_pins(cfg: MissionConfig, connections: list[str]) -> dict[int, tuple[int, tuple[str, int]]]:
+    """The source each pinned vehicle's slot listens to: ``(endpoint index, (host, port))`` of its
+    ``address`` on its connection, or the peer of its own ``udpout`` connection (an IPv4 host)."""
+    pins: dict[int, tuple[int, tuple[str, int]]] = {}
+    for v in cfg.vehicles:
+        index = connections.index(v.connection)
+        if v.address is not None:
+            pins[v.system_id] = (index, v.address)
+            continue
+        spec = parse_connection(v.connection)
+        if spec.kind == "udpout" and is_ipv4(spec.host):
+            pins[v.system_id] = (index, (spec.host, spec.port))
+    return pins
 
 
 def make_status_printer(station: GroundStation, live: bool | None = None) -> tuple[Callable[[float], None], Callable[[], None]]:

@@ -5,10 +5,12 @@ the record of its system id, stamped with the ground receive time ``now_s``; veh
 (``time_boot_ms``) is kept where the message has it. ``Fleet.snapshot(now_s)`` returns arrays in
 a fixed, sorted system-id order. Pure: no I/O, no clock.
 
-- Source binding: the first source address a system id speaks from is remembered; messages
-  claiming that id from another address are ignored and counted (``roaming_rejected``) unless
-  ``allow_roaming``, or the vehicle is lost and ``rebind_after_loss`` (a rebooted radio or
-  companion computer may come back on a new port).
+- Source binding (``gcs.station.binding``): a slot listens to its pinned source, else to the
+  source that earned it (``bind_rule``: a consistent stream of heartbeats and positions; None:
+  the first speaker); messages claiming that id from another address are ignored and counted
+  (``roaming_rejected``) unless ``allow_roaming``, or the vehicle is lost and
+  ``rebind_after_loss`` (a rebooted radio or companion computer may come back on a new port),
+  when the new source must earn the slot again. ``trusted_sources``: the bound and pinned ones.
 - Positions in the mission frame: from GLOBAL_POSITION_INT projected at the mission origin
   (``gcs.geo``), or, for vehicles configured with ``local_origin_ned_m``, LOCAL_POSITION_NED plus
   that offset of the vehicle's EKF origin in the mission frame. Altitude is positive up: the
@@ -52,10 +54,12 @@ from gcs.mavlink.messages import (
     time_boot_ms_of,
 )
 from gcs.mavlink.streams import is_reboot
+from gcs.station.binding import BindRule, SlotBinder
 
 ROAMING_EVENT_PERIOD_S = 1.0
-"""At most one ``roaming_rejected`` event a second per vehicle and address (a spoofer's flood
-must not flood the events log); ``counters['roaming_rejected_messages']`` counts them all."""
+"""At most one ``roaming_rejected`` event a second per vehicle (a spoofer's flood, from one
+address or many, must not flood the events log); ``counters['roaming_rejected_messages']`` counts
+them all."""
 
 
 class SlopeEstimatorLike(Protocol):
@@ -192,10 +196,11 @@ class Fleet:
         heartbeat_timeout_s: float = 3.0, battery_stale_s: float = 5.0,
         allow_roaming: bool = False, rebind_after_loss: bool = True, auto_add: bool = False,
         slope_estimator_factory: Callable[[], SlopeEstimatorLike] = SlopeEstimator,
-        ground_altitude_m: float = 0.3,
+        ground_altitude_m: float = 0.3, bind_rule: BindRule | None = None,
     ) -> None:
         """``ground_altitude_m``: at or below this relative altitude (m) a vehicle whose landed
-        state is unknown is taken to be on the ground."""
+        state is unknown is taken to be on the ground. ``bind_rule``: what a source must send to
+        win a slot (None: its first message)."""
         self.ground_altitude_m = ground_altitude_m
         self.origin = origin
         self._origin_far_from_null_island = abs(origin.lat_deg) > 1.0 or abs(origin.lon_deg) > 1.0
@@ -208,6 +213,9 @@ class Fleet:
         self.records: dict[int, VehicleRecord] = {}
         self.counters: Counter[str] = Counter()
         self._events: list[FleetEvent] = []
+        self.binder = SlotBinder(bind_rule)
+        self.trusted_sources: frozenset[Hashable] = frozenset()
+        """The sources slots are bound or pinned to (the receive path's fast lane)."""
         for vehicle in vehicles:
             self.add(vehicle if isinstance(vehicle, VehicleSpec) else VehicleSpec(int(vehicle)))
 
@@ -225,6 +233,39 @@ class Fleet:
     def system_ids(self) -> Sequence[int]:
         return [int(s) for s in self._order]
 
+    # ----------------------------------------------------------------- sources
+    def pin(self, system_id: int, source: Hashable) -> None:
+        """Slot ``system_id`` listens to ``source`` only (a configured address)."""
+        self.binder.pin(system_id, source)
+        self._bind(self.records[system_id], source)
+
+    def restore_source(self, system_id: int, source: Hashable) -> None:
+        """Bind a slot to a source it was bound to before a restart (a journal)."""
+        record = self.records[system_id]
+        if system_id not in self.binder.pins:
+            self._bind(record, source)
+
+    def is_candidate(self, system_id: int, source: Hashable) -> bool:
+        """``source`` claims slot ``system_id``, which is open, and has not earned it yet."""
+        return self.binder.is_candidate(system_id, source)
+
+    def knows(self, source: Hashable) -> bool:
+        """A slot is bound or pinned to ``source``, or it is a candidate for one."""
+        return source in self.trusted_sources or self.binder.has_candidate(source)
+
+    def routes(self, system_id: int) -> list[Hashable]:
+        """Where to send to a vehicle: its bound source, and the candidates of an open slot."""
+        record = self.records.get(system_id)
+        if record is None:
+            return []
+        out = [] if record.source is None else [record.source]
+        return out + [s for s in self.binder.candidate_sources(system_id) if s != record.source]
+
+    def _bind(self, record: VehicleRecord, source: Hashable) -> None:
+        record.source = source
+        self.binder.forget(record.system_id)
+        self.trusted_sources = frozenset({r.source for r in self.records.values() if r.source is not None})
+
     # ----------------------------------------------------------------- apply
     def apply(self, message: Message, source: Hashable, now_s: float) -> bool:
         """Fold one message in; returns False when it was ignored (unknown id, wrong source...)."""
@@ -235,7 +276,7 @@ class Fleet:
                 return False
             record = self.add(VehicleSpec(message.system_id))
             self._event("discovered", record, now_s)
-        if not self._check_source(record, source, now_s):
+        if record.source != source and not self._check_source(record, source, message, now_s):
             return False
         if isinstance(message, Heartbeat):
             return self._apply_heartbeat(record, message, now_s)
@@ -286,18 +327,26 @@ class Fleet:
             self._event("statustext", record, now_s, message.text)
         return True
 
-    def _check_source(self, record: VehicleRecord, source: Hashable, now_s: float) -> bool:
-        if record.source is None or record.source == source:
-            record.source = source
-            return True
-        lost = not self._is_alive(record, now_s)
-        if self.allow_roaming or (self.rebind_after_loss and lost):
-            self.counters["source_rebound"] += 1
-            record.source = source
-            return True
-        # every one is counted; the events log gets one per new address and at most one a second
+    def _check_source(self, record: VehicleRecord, source: Hashable, message: Message, now_s: float) -> bool:
+        """May a message from ``source`` (not the slot's bound source) be applied?"""
+        pin = self.binder.pins.get(record.system_id)
+        if pin is None:
+            if self.allow_roaming:  # any source, any time: nothing to earn
+                self.counters["source_rebound" if record.source is not None else "source_bound"] += 1
+                self._bind(record, source)
+                return True
+            if record.source is None or (self.rebind_after_loss and not self._is_alive(record, now_s)):
+                if not self.binder.offer(record.system_id, source, message, now_s):
+                    self.counters["binding_pending"] += 1
+                    return False
+                if record.source is not None:
+                    self.counters["source_rebound"] += 1
+                self._bind(record, source)
+                return True
+        # every one is counted; the events log gets at most one a second per vehicle (a flood from
+        # many addresses in turn is as bounded as one from a single address)
         self.counters["roaming_rejected_messages"] += 1
-        if source != record.roaming_source or now_s - record.roaming_event_s >= ROAMING_EVENT_PERIOD_S:
+        if now_s - record.roaming_event_s >= ROAMING_EVENT_PERIOD_S:
             record.roaming_source, record.roaming_event_s = source, now_s
             self._event("roaming_rejected", record, now_s, repr(source))
         return False
@@ -314,6 +363,7 @@ class Fleet:
         was_alive = self._is_alive(record, now_s)
         record.heartbeat, record.heartbeat_rx_s = hb, now_s
         if not was_alive:
+            self.binder.forget(record.system_id)  # its slot is no longer open
             self._event("back" if record.ever_alive else "connected", record, now_s)
         record.alive = record.ever_alive = True
         return True

@@ -9,7 +9,7 @@ each vehicle's ``AutopilotProfile`` (``gcs.mavlink.profiles``, chosen by the con
 - ``tick(now_s)`` at the control rate: watchdog, heartbeat, stream requests, command timeouts,
   snapshot -> control step -> mission update -> actions -> setpoints (nothing waits for an ack);
 - ``take_outbox()`` -> ``[(datagram, system_id | None)]`` to send (None: every endpoint's peers),
-  routed with ``route(system_id)``;
+  routed with ``routes(system_id)`` (the bound source, and while its slot is open the candidates);
 - ``take_events()`` / ``take_metrics()`` for the events log and the metrics file.
 """
 
@@ -46,9 +46,11 @@ from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
 from gcs.mission.planner import ActionResult, MissionPlanner, Observation
 from gcs.mission.types import FLYING_PHASES, GROUND_PHASES, ControlView
+from gcs.station.binding import BindRule
 from gcs.station.failsafe_setup import FailsafeSetup
 from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.station.freshness import Freshness
+from gcs.station.intake import SourceGate
 from gcs.station.invariants import InvariantMonitor
 
 HEARTBEAT_PERIOD_S = 1.0
@@ -97,7 +99,8 @@ class GroundStation:
                  for v in cfg.vehicles]
         self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
                            allow_roaming=cfg.link.allow_roaming,
-                           ground_altitude_m=cfg.mission.altitude_tolerance_m)
+                           ground_altitude_m=cfg.mission.altitude_tolerance_m,
+                           bind_rule=BindRule.for_rate(cfg.link.telemetry_rate_hz))
         self.profiles = autopilot_profiles(cfg)
         """Every firmware quirk of each vehicle: launch program, mode, commands, setpoint timeout."""
         self.commands = CommandTracker(self.codec)
@@ -116,6 +119,8 @@ class GroundStation:
 
         self.system_ids = np.array([v.system_id for v in cfg.vehicles], dtype=np.int64)
         self.cfg_ids = frozenset(int(s) for s in self.system_ids)
+        self.gate = SourceGate(self.cfg_ids)
+        """Per-source budgets: what a datagram from a source no slot is bound to may cost."""
         self.access_ned_m = np.array([v.access_ned_m for v in cfg.vehicles], dtype=float)
         self.base_ned_m = np.array([v.base_ned_m for v in cfg.vehicles], dtype=float)
         self.speed_limit_m_s = np.array([v.speed_limit_m_s for v in cfg.vehicles], dtype=float)
@@ -161,21 +166,30 @@ class GroundStation:
         """Mission time of the latest tick (when its outbox leaves)."""
 
     # ----------------------------------------------------------------- input
-    def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> None:
-        """Decode a datagram (or, with ``stream``, a chunk of a byte stream) and fold it in."""
+    def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> bool:
+        """Decode a datagram (or, with ``stream``, a chunk of a byte stream) and fold it in; a
+        datagram from a stranger passes ``gate`` first. Returns whether ``source`` is one the
+        station answers (a slot is bound or pinned to it, or it is a candidate for one)."""
+        fleet = self.fleet
+        self.counters["datagrams_in"] += 1
         if stream:
             decoder = self._decoders.setdefault(source, MavlinkStreamDecoder(self.codec))
             frames = decoder.feed(data)
-        else:
+        elif source in fleet.trusted_sources or self.gate.admit(data, source, now_s):
             frames = self.codec.decode_frames(data)
-        self.counters["datagrams_in"] += 1
+        else:
+            return False
         if self.signing is not None:
             frames = self._authenticated(frames, source, now_s)
         for frame in frames:
             if self.tlog is not None:
                 self.tlog.write_datagram(frame.raw, self.tlog_offset_s + now_s)
             message = frame.message
-            if not self.fleet.apply(message, source, now_s):
+            if not fleet.apply(message, source, now_s):
+                if isinstance(message, (CommandAck, Heartbeat)) and fleet.is_candidate(message.system_id, source):
+                    # a candidate for an open slot: its streams are requested (to earn the slot)
+                    self.commands.handle_message(message, now_s)
+                    self.streams.handle_message(message, now_s)
                 continue
             if isinstance(message, (CommandAck, Heartbeat)):
                 self.commands.handle_message(message, now_s)
@@ -184,6 +198,7 @@ class GroundStation:
                 if isinstance(message, Heartbeat):
                     self.failsafe_setup.heard(message.system_id, now_s)
                 self.failsafe_setup.handle_message(message, now_s)
+        return fleet.knows(source)
 
     def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
         """The frames that pass signing; each rejection is counted and recorded as an event."""
@@ -443,9 +458,14 @@ class GroundStation:
 
     # ----------------------------------------------------------------- output
     def route(self, system_id: int) -> Hashable | None:
-        """Where a vehicle last spoke from (None: not heard yet)."""
+        """The source a vehicle's slot is bound to (None: not bound yet)."""
         record = self.fleet.records.get(system_id)
         return None if record is None else record.source
+
+    def routes(self, system_id: int) -> list[Hashable]:
+        """Where to send a vehicle's datagrams: its bound source, and the candidates of an open
+        slot (empty: nobody yet; the edge sends to the vehicle's configured peer)."""
+        return self.fleet.routes(system_id)
 
     def take_outbox(self) -> list[tuple[bytes, int | None]]:
         """Datagrams to send, each with its vehicle's system id (None: broadcast)."""

@@ -21,6 +21,17 @@ def _heartbeat(system_id: int) -> bytes:
     return mav.heartbeat_encode(2, 3, 0, 4, 3, 3).pack(mav)
 
 
+def _bind(station: GroundStation, source: tuple[str, int], t_s: float = 0.0) -> None:
+    """A consistent stream from ``source`` (2 heartbeats, positions between): it earns slot 1."""
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    station.handle_bytes(_heartbeat(1), source, t_s)
+    for i in range(5):
+        position = mav.global_position_int_encode(i, 473977000, 85456000, 0, 0, 0, 0, 0, 0).pack(mav)
+        station.handle_bytes(position, source, t_s + 0.1 * (i + 1))
+    station.handle_bytes(_heartbeat(1), source, t_s + 1.0)
+    assert station.route(1) == source
+
+
 def _station(allow_roaming: bool) -> GroundStation:
     cfg = demo_cfg()
     return GroundStation(dataclasses.replace(cfg, link=dataclasses.replace(cfg.link, allow_roaming=allow_roaming)))
@@ -29,16 +40,20 @@ def _station(allow_roaming: bool) -> GroundStation:
 def test_a_spoofed_source_is_ignored_and_logged_once_a_second() -> None:
     station = _station(False)
     home, spoofer = ("127.0.0.1", 5001), ("10.0.0.9", 6000)
-    station.handle_bytes(_heartbeat(1), home, 0.0)
+    _bind(station, home)
+    station.take_events()
     for i in range(500):  # a flood from the spoofer
-        station.handle_bytes(_heartbeat(1), spoofer, 0.5 + i * 0.001)
-    station.tick(1.0)
+        station.handle_bytes(_heartbeat(1), spoofer, 1.5 + i * 0.001)
+    station.tick(2.0)
     events = [e for e in station.take_events() if e["event"] == "link_roaming_rejected"]
     assert len(events) == 1 and events[0]["system_id"] == 1 and "10.0.0.9" in events[0]["detail"]
-    assert station.fleet.counters["roaming_rejected_messages"] == 500
+    # every one counted: rejected on its source, or dropped on its header once over the budget
+    over_budget = station.gate.counters["stranger_over_budget"]
+    assert station.fleet.counters["roaming_rejected_messages"] + over_budget == 500
+    assert over_budget < 50
     assert station.route(1) == home
-    station.handle_bytes(_heartbeat(1), spoofer, 2.0)
-    station.tick(2.1)
+    station.handle_bytes(_heartbeat(1), spoofer, 3.0)
+    station.tick(3.1)
     assert len([e for e in station.take_events() if e["event"] == "link_roaming_rejected"]) == 1
 
 

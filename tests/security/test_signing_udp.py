@@ -217,9 +217,8 @@ def test_service_requiring_signing_ignores_unsigned_or_wrongly_signed_telemetry(
     events = [e for e in read_jsonl(tmp_path / "events.jsonl") if e["event"] == "signing_rejected"]
     assert len(events) == rejected and {e["reason"] for e in events} == {reason}
     assert events[-1]["count"] == rejected and {e["system_id"] for e in events} <= {1, 2, 3}
-    if fleet_key is not None:  # the vehicles, holding another key, refuse the station's frames too
-        assert all(v.signer is not None and v.signer.counters["bad_signature"] > 0 for v in vehicles.values())
-        assert all(v.counters.signing_rejected == v.signer.counters["bad_signature"] for v in vehicles.values())  # type: ignore[union-attr]
+    if fleet_key is not None:  # the station answers no source all of whose frames it refused
+        assert all(v.signer is not None and v.signer.counters["bad_signature"] == 0 for v in vehicles.values())
 
 
 def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
@@ -256,7 +255,7 @@ def test_service_rejects_replayed_signed_telemetry(tmp_path: Path) -> None:
     assert result.reason == "stopped", result
     assert station.counters["signing_replay"] == 40 and station.counters["signing_rejected"] == 40
     assert station.signing is not None and station.signing.counters["verified"] == 40
-    assert station.fleet.records[1].heartbeat is not None  # the genuine copies were taken in
+    assert station.streams.vehicles[1].last_heartbeat_s is not None  # the genuine copies were taken in
     assert [signature_fields(f)[1] for f in sent] == sorted({signature_fields(f)[1] for f in sent})  # type: ignore[index]
     events = [e for e in read_jsonl(tmp_path / "events.jsonl") if e["event"] == "signing_rejected"]
     assert len(events) == 40 and all(e["reason"] == "replay" and e["system_id"] == 1 and e["msg_id"] == 0 for e in events)

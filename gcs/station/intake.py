@@ -1,0 +1,109 @@
+"""Per-source budgets in the receive path: what a datagram from a stranger may cost.
+
+A *stranger* is any source no slot is bound or pinned to (``Fleet.trusted_sources``); the
+vehicles' own sources skip this gate. A stranger's datagram is judged on its MAVLink header
+alone, before any CRC or decoding, and dropped (counted, never an event) when:
+
+- it does not start with a MAVLink frame (``stranger_malformed``);
+- its first frame's system id is none of the fleet's (``stranger_unknown_system``): a spray of
+  random ids costs a dict lookup each (signing, if on, judges the frames admitted);
+- its source's token bucket is empty (``stranger_over_budget``): each stranger address may have
+  ``rate_per_s`` datagrams a second decoded (``burst`` at once), and all strangers together
+  ``total_rate_per_s``; at most ``max_sources`` addresses get their own bucket (idle ones are
+  forgotten), the rest share one.
+
+The budgets run on ``budget_s = now_s * seconds_per_mission_s`` (the service sets the wall seconds
+a mission second takes, so that the decoding work bounded is CPU work whatever the speedup).
+Pure: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Hashable
+
+MAVLINK1_MAGIC, MAVLINK2_MAGIC = 0xFE, 0xFD
+STRANGER_RATE_PER_S = 200.0
+STRANGER_BURST = 400.0
+STRANGERS_TOTAL_RATE_PER_S = 2000.0
+MAX_STRANGER_SOURCES = 256
+
+
+class TokenBucket:
+    """``rate_per_s`` tokens a second up to ``burst``; ``take(t_s)`` spends one if there is one."""
+
+    __slots__ = ("rate_per_s", "burst", "tokens", "t_s")
+
+    def __init__(self, rate_per_s: float, burst: float, t_s: float) -> None:
+        self.rate_per_s, self.burst, self.tokens, self.t_s = rate_per_s, burst, burst, t_s
+
+    def take(self, t_s: float) -> bool:
+        if t_s > self.t_s:
+            self.tokens = min(self.burst, self.tokens + (t_s - self.t_s) * self.rate_per_s)
+            self.t_s = t_s
+        if self.tokens >= 1.0:
+            self.tokens -= 1.0
+            return True
+        return False
+
+
+def header_system_id(data: bytes) -> int | None:
+    """System id of the MAVLink frame ``data`` starts with; None if it starts with none."""
+    if len(data) >= 10 and data[0] == MAVLINK2_MAGIC:
+        return data[5]
+    if len(data) >= 6 and data[0] == MAVLINK1_MAGIC:
+        return data[3]
+    return None
+
+
+class SourceGate:
+    """Admits a stranger's datagram to full decoding, or drops it on its header (see module)."""
+
+    def __init__(self, system_ids: frozenset[int], *, rate_per_s: float = STRANGER_RATE_PER_S, burst: float = STRANGER_BURST,
+                 total_rate_per_s: float = STRANGERS_TOTAL_RATE_PER_S,
+                 max_sources: int = MAX_STRANGER_SOURCES) -> None:
+        self.system_ids = system_ids
+        self.rate_per_s, self.burst, self.max_sources = rate_per_s, burst, max_sources
+        self.total = TokenBucket(total_rate_per_s, max(burst, total_rate_per_s), 0.0)
+        self._buckets: dict[Hashable, TokenBucket] = {}
+        self._shared: TokenBucket | None = None
+        self._pruned_s = -1e300
+        self.seconds_per_mission_s = 1.0
+        self.counters: Counter[str] = Counter()
+
+    def admit(self, data: bytes, source: Hashable, now_s: float) -> bool:
+        """True: decode this stranger's datagram; False: it was dropped (and counted)."""
+        system_id = header_system_id(data)
+        if system_id is None:
+            self.counters["stranger_malformed"] += 1
+            return False
+        if system_id not in self.system_ids:
+            self.counters["stranger_unknown_system"] += 1
+            return False
+        t_s = now_s * self.seconds_per_mission_s
+        if not (self._bucket(source, t_s).take(t_s) and self.total.take(t_s)):
+            self.counters["stranger_over_budget"] += 1
+            return False
+        self.counters["stranger_admitted"] += 1
+        return True
+
+    @property
+    def tracked_sources(self) -> int:
+        """Stranger addresses with a bucket of their own (at most ``max_sources``)."""
+        return len(self._buckets)
+
+    def _bucket(self, source: Hashable, t_s: float) -> TokenBucket:
+        bucket = self._buckets.get(source)
+        if bucket is not None:
+            return bucket
+        if len(self._buckets) >= self.max_sources and t_s - self._pruned_s >= 1.0:
+            self._pruned_s = t_s  # a bucket idle long enough to be full again is a new one
+            idle_s = self.burst / self.rate_per_s
+            for key in [k for k, b in self._buckets.items() if t_s - b.t_s >= idle_s]:
+                del self._buckets[key]
+        if len(self._buckets) < self.max_sources:
+            bucket = self._buckets[source] = TokenBucket(self.rate_per_s, self.burst, t_s)
+            return bucket
+        if self._shared is None:
+            self._shared = TokenBucket(self.rate_per_s, self.burst, t_s)
+        return self._shared
