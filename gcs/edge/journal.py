@@ -2,7 +2,9 @@
 
 The service writes the journal (JSON) after every tick that produced mission events, at most once
 per tick: the planner's state (``MissionPlanner.to_dict()``: phases, cycle counts, mission
-counters, timers), the station's and the invariants' counters, the number of events logged so far
+counters, timers), the station's and the invariants' counters, each slot's bound source address
+(``sources``: a resumed station listens to the same addresses at once, so a restart opens no
+window for a stranger to claim a slot), the number of events logged so far
 (``event_seq``) and the mission time and wall time of the write. Each write is atomic: a temporary
 file in the same directory is written, flushed and fsynced, then ``os.replace``d over the journal,
 and the directory is fsynced, so a crash at any point leaves either the old or the new journal.
@@ -69,6 +71,8 @@ class JournalRecord:
     station_counters: dict[str, int]
     invariants: dict[str, int]
     restarts: int
+    sources: dict[int, Any]
+    """System id -> the source its slot was bound to (tuples of str/int; absent: unbound)."""
 
 
 class MissionJournal:
@@ -92,7 +96,24 @@ class MissionJournal:
             "version": JOURNAL_VERSION, "t_s": now_s, "wall_time_s": wall_time_s,
             "event_seq": self.event_seq, "writes": self.writes, "restarts": self.restarts,
             "fleet": fleet_signature(station.cfg), "planner": station.planner.to_dict(),
-            "station_counters": dict(station.counters), "invariants": dict(station.invariants.counts)})
+            "station_counters": dict(station.counters), "invariants": dict(station.invariants.counts),
+            "sources": {str(sid): _plain(r.source) for sid, r in station.fleet.records.items()
+                        if _plain(r.source) is not None}})
+
+
+def _plain(source: object) -> object:
+    """A source key as JSON (nested lists of str/int), None if it is not one (a TCP connection's)."""
+    if isinstance(source, (str, int)) and not isinstance(source, bool):
+        return source
+    if isinstance(source, tuple):
+        items = [_plain(item) for item in source]
+        return None if any(item is None for item in items) else items
+    return None
+
+
+def _source_key(value: object) -> object:
+    """The source key a journaled one stands for (lists back to tuples)."""
+    return tuple(_source_key(item) for item in value) if isinstance(value, list) else value
 
 
 def load_journal(path: str | Path, cfg: MissionConfig) -> JournalRecord:
@@ -117,7 +138,8 @@ def load_journal(path: str | Path, cfg: MissionConfig) -> JournalRecord:
             event_seq=int(data["event_seq"]), writes=int(data["writes"]), planner=data["planner"],
             station_counters={str(k): int(v) for k, v in data["station_counters"].items()},
             invariants={str(k): int(v) for k, v in data["invariants"].items()},
-            restarts=int(data.get("restarts", 0)))
+            restarts=int(data.get("restarts", 0)),
+            sources={int(k): _source_key(v) for k, v in (data.get("sources") or {}).items()})
         MissionPlanner.from_dict(cfg, record.planner, launch=autopilot_profiles(cfg))  # refuses another fleet's
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise ConfigError("journal", f"{path}: invalid journal: {exc}") from exc
@@ -134,7 +156,8 @@ def resume_station(station: GroundStation, record: JournalRecord, now_s: float,
     """Put the journaled mission into a freshly built station at mission time ``now_s``.
 
     Every vehicle becomes LOST over its journaled phase until its telemetry arrives; pending
-    actions are reset; the station's and the invariants' counters continue. ``logged_events``:
+    actions are reset; the station's and the invariants' counters continue; each slot is bound to
+    its journaled source again (a pinned one keeps its pin). ``logged_events``:
     how many events the log holds; more than the journal's ``event_seq`` means the service died
     between the two writes of its last tick (the ``resumed`` event says how many are unjournaled:
     that tick's transitions may be logged again)."""
@@ -158,5 +181,8 @@ def resume_station(station: GroundStation, record: JournalRecord, now_s: float,
     station.planner = plan
     station.started = plan.started
     station.counters.update(record.station_counters)
+    for system_id, source in record.sources.items():
+        if system_id in station.fleet.records:
+            station.fleet.restore_source(system_id, source)
     station.invariants.restore(record.invariants)
     return plan
