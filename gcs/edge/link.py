@@ -122,7 +122,7 @@ class UdpEndpoint(Endpoint):
         return str(host), int(port)
 
     def _send(self, data: bytes, peer: Hashable) -> None:
-        self.sock.sendto(data, peer)  # type: ignore[arg-type]
+        self.sock.sendto(data, peer)  # type: ignore[call-overload]
 
     def close(self) -> None:
         if self.sock.fileno() >= 0:
