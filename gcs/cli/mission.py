@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
+import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from gcs.common.errors import ConfigError
+from gcs.config.limits import YEAR_S
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig, without_autopilot_failsafes
 from gcs.edge.clock import ScaledClock
@@ -32,6 +36,26 @@ from gcs.station.ground_station import GroundStation
 
 def default_out_dir(kind: str) -> Path:
     return Path("runs") / f"{kind}-{time.strftime('%Y%m%d-%H%M%S')}"
+
+
+def check_out_folder(folder: Path, flag: str = "--out") -> Path:
+    """Make ``folder`` (and its parents) and prove a file can be created in it, before anything
+    flies; a ``ConfigError`` naming ``flag`` says why not (a file is there, a file is on the path,
+    the folder or its filesystem is read-only, ...)."""
+    if folder.exists() and not folder.is_dir():
+        raise ConfigError(flag, f"{folder} exists and is not a folder")
+    for parent in folder.parents:
+        if parent.exists() and not parent.is_dir():
+            raise ConfigError(flag, f"{folder}: {parent} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".gcs-write-test-{os.getpid()}"
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ConfigError(flag, f"cannot write in {folder}: {exc.strerror or exc}") from None
+    return folder
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
@@ -73,8 +97,12 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
                before: Any = None) -> ServiceResult:
     if args.resume and args.out is None and args.journal is None:
         raise ConfigError("--resume", "needs --out (the earlier run's folder) or --journal")
-    out = args.out or default_out_dir(kind)
+    out = check_out_folder(args.out or default_out_dir(kind))
     journal_path = args.journal or out / "journal.json"
+    if args.journal is not None:
+        check_out_folder(journal_path.parent, "--journal")
+        if journal_path.is_dir():
+            raise ConfigError("--journal", f"{journal_path} is a folder, not a file")
     record = load_journal(journal_path, cfg) if args.resume else None
     if record is not None:  # the mission clock goes on from the journal, plus the downtime
         clock = ScaledClock(clock.speedup, start_s=resume_mission_time_s(record, time.time(), clock.speedup))
@@ -87,7 +115,7 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
             resume_station(station, record, clock.now_s(), logged_events=_count_lines(outputs.events_path))
             print(f"gcs {kind}: resuming from {journal_path} (journaled at t={record.t_s:.1f} s, "
                   f"now t={clock.now_s():.1f} s)", flush=True)
-        show, close = make_status_printer(station, live=False if args.no_live else None)
+        show, close = make_status_printer(station, live=False if args.no_live else None, outputs=outputs)
         print(f"gcs {kind}: {len(cfg.vehicles)} vehicles, law {cfg.control.law}, outputs in {out}", flush=True)
         try:
             result = await run_service(station, clock, duration_s=args.duration, outputs=outputs, status=show,
@@ -98,6 +126,12 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
         print(f"gcs {kind}: {result.reason} after {result.mission_s:.1f} s mission time; dockings "
               f"{c['dockings_succeeded']}/{c['dockings_attempted']}, fail-safe {c['failsafe_activations']}, "
               f"invariant violations {station.invariants.total}", flush=True)
+        for failure in outputs.failures:
+            at = "" if failure["t_s"] is None else f" at t={failure['t_s']:.1f} s"
+            print(f"gcs {kind}: warning: {failure['file']} failed{at}: {failure['error']}",
+                  file=sys.stderr, flush=True)
+        if outputs.failures:
+            print(f"gcs {kind}: not written: {dict(sorted(outputs.dropped.items()))}", file=sys.stderr, flush=True)
     return result
 
 
@@ -106,10 +140,21 @@ def _count_lines(path: Path) -> int:
         return sum(1 for line in f if line.strip())
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """The numbers on the command line within sensible ranges (``ConfigError`` naming the flag)."""
+    checks = (("duration", "--duration", 1e-3, YEAR_S), ("speedup", "--speedup", 1e-3, 10_000.0))
+    for name, flag, low, high in checks:
+        value = getattr(args, name, None)
+        if value is not None and not (math.isfinite(value) and low <= value <= high):
+            raise ConfigError(flag, f"must be a number in {low:g} .. {high:g}, got {value}")
+    port = getattr(args, "port", None)
+    if port is not None and not 0 <= port <= 65535:
+        raise ConfigError("--port", f"must be a UDP port 0 .. 65535, got {port}")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    check_args(args)
     cfg = apply_failsafe_flag(load_config(args.config), args)
-    if not args.speedup > 0:
-        raise ConfigError("--speedup", f"must be > 0, got {args.speedup}")
     result = asyncio.run(_fly(cfg, ScaledClock(args.speedup), args, "run"))
     return 0 if result.finished or result.reason in ("duration", "stopped") else 1
 
@@ -140,6 +185,7 @@ async def fly_simulated(cfg: MissionConfig, args: argparse.Namespace, speedup: f
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    check_args(args)
     cfg = sim_config(apply_failsafe_flag(load_config(args.config), args), args.port)
     speedup = args.speedup if args.speedup is not None else cfg.sim.speedup
     result = asyncio.run(fly_simulated(cfg, args, speedup))

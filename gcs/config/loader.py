@@ -34,6 +34,7 @@ from gcs.config.schema import (
     DENSITY_KINDS,
     FAILSAFE_ACTIONS,
     HANDOVER_MODES,
+    OUTPUT_ERROR_MODES,
     OVERRIDE_MODES,
     SHUTDOWN_MODES,
     AutopilotFailsafesConfig,
@@ -47,6 +48,7 @@ from gcs.config.schema import (
     MissionConfig,
     MissionSettings,
     OriginConfig,
+    OutputsConfig,
     Point,
     RegionConfig,
     SigningConfig,
@@ -60,7 +62,7 @@ from gcs.control.region import ConvexRegion
 from gcs.mavlink.autopilots import AutopilotKind
 
 TOP_KEYS = ("mission", "region", "origin", "density", "control", "link", "battery_model",
-            "vehicles", "sim", "autopilot_failsafes")
+            "vehicles", "sim", "autopilot_failsafes", "outputs")
 REMOVED_KEYS = {
     "mission.action_retries": "the mission no longer retries a failed command: the link resends "
                               "each command up to link.command_retries times (set that instead)",
@@ -101,8 +103,10 @@ def _parse_yaml(text: str, p: Path) -> object:
                                     "a mission config is a few levels deep")
     try:
         return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError("<file>", f"{p} is not valid YAML: {exc}") from exc
+    except yaml.YAMLError as exc:  # its text spans lines: the problem and where, on one
+        mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None) or str(exc)
+        where = "" if mark is None else f" at line {mark.line + 1}, column {mark.column + 1}"
+        raise ConfigError("<file>", f"{p} is not valid YAML: {' '.join(str(problem).split())}{where}") from None
     except RecursionError:
         raise ConfigError("<file>", f"{p} nests too deeply to be a mission config") from None
     except ValueError as exc:  # an integer beyond Python's digit limit (4300), and the like
@@ -133,9 +137,12 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
     sim = _parse_sim(root, {v.system_id for v in vehicles})
     failsafes = _parse_failsafes(root.raw("autopilot_failsafes", {}), origin is not None,
                                  max(v.altitude_m for v in vehicles))
+    out_sec = cc.Section(root.raw("outputs", {}), "outputs", _fields(OutputsConfig))
+    outputs = OutputsConfig(on_error=str(out_sec.string("on_error", "continue", choices=OUTPUT_ERROR_MODES)))
     return MissionConfig(mission=mission, region=region, density=density, control=control,
                          link=link, vehicles=vehicles, sim=sim, origin=origin,
-                         battery_model=default_model, base_dir=base, autopilot_failsafes=failsafes)
+                         battery_model=default_model, base_dir=base, autopilot_failsafes=failsafes,
+                         outputs=outputs)
 
 
 # --- sections ----------------------------------------------------------------------------------
