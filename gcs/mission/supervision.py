@@ -11,6 +11,9 @@
   it is seen disarmed and on the ground within the swap radius of its base: then SWAP.
 - A vehicle disarmed during its launch after it was seen armed (ArduCopter's DISARM_DELAY) goes
   back to the arm step, at most ``MAX_REARMS`` times a launch.
+- A FAULTED vehicle seen armed in the air (its landed state says so, or its relative altitude is
+  above the tolerance) is landed: it was faulted on a belief (a stale landed state) that it was
+  on the ground, and a flying vehicle is never abandoned.
 """
 
 from __future__ import annotations
@@ -62,6 +65,11 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
                 release(vm, now_s, "disarmed_in_air", plan)
                 return True
             rearm(vm, now_s, "disarmed during launch", plan)
+    if vm.phase == Phase.FAULTED and o.armed is True and (o.landed is False or (o.altitude_m or 0.0) > tol):
+        # faulted on a belief that it was on the ground (a stale landed state), yet armed in the
+        # air: a flying vehicle is never abandoned
+        vm.go_land(now_s, "armed in the air though faulted", plan)
+        return False
     if vm.phase in FLYING_PHASES or vm.phase == Phase.LAUNCH:
         return _check_mode(vm, now_s, plan)
     return False

@@ -57,11 +57,13 @@ def action_kind(action: Action) -> str:
 
 @dataclass(frozen=True)
 class ActionResult:
-    """What became of an action: ``ok`` (accepted) or failed with ``reason``."""
+    """What became of an action: ``ok`` (accepted) or failed with ``reason``; ``resent``: the
+    command went out more than once (a refusal may answer a copy of one already carried out)."""
     action_id: int
     system_id: int
     ok: bool
     reason: str = ""
+    resent: bool = False
 
 
 @dataclass(frozen=True)

@@ -195,6 +195,12 @@ class VehicleMission:
             if kind == "mode":
                 self.mode_owned_s = now_s
             self.step, self.step_since_s = self.step + 1, now_s
+        elif kind == "takeoff" and result.resent and self.obs.armed is not False:
+            # ArduCopter refuses a takeoff once it is in the air: a resent copy (the first one's
+            # ack lost) is refused by a vehicle that is climbing, while its landed state may still
+            # say ON_GROUND. The climb wait decides (it times out if the vehicle did not take off).
+            plan.event(now_s, "takeoff_unconfirmed", self.system_id, {"reason": result.reason})
+            self.step, self.step_since_s = self.step + 1, now_s
         else:
             self._fail(now_s, f"{kind} failed: {result.reason}", plan)
 

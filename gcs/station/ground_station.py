@@ -419,7 +419,8 @@ class GroundStation:
         def done(handle: CommandHandle) -> None:
             t_s = now_s if handle.completed_s is None else handle.completed_s
             reason = "" if handle.error is None else str(handle.error)
-            self.planner.handle_result(ActionResult(action.action_id, sid, handle.accepted, reason), t_s)
+            self.planner.handle_result(ActionResult(action.action_id, sid, handle.accepted, reason,
+                                                    resent=handle.attempts > 1), t_s)
             if handle.error is not None:
                 self._event(t_s, "command_failed", sid, {"command": handle.name, "error": reason})
 
