@@ -34,11 +34,10 @@ from gcs.control import (
     ControlParams,
     ControlStep,
     compute_step,
-    coverage_quality,
 )
 from gcs.control.setpoints import setpoint_velocities
 from gcs.mavlink.autopilots import AutopilotKind
-from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
+from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandTracker
 from gcs.mavlink.messages import CommandAck, Heartbeat
 from gcs.mavlink.profiles import AutopilotProfile, profile_for
@@ -50,9 +49,10 @@ from gcs.station.binding import BindRule
 from gcs.station.failsafe_setup import FailsafeSetup
 from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.station.freshness import Freshness
-from gcs.station.intake import SourceGate
+from gcs.station.intake import Intake, SourceGate
 from gcs.station.invariants import InvariantMonitor
-from gcs.station.rejections import RejectionLimiter, rejection_counters
+from gcs.station.rejections import rejection_counters
+from gcs.station.reporting import metrics_row, status_rows
 
 HEARTBEAT_PERIOD_S = 1.0
 DEFAULT_SIGNING_EPOCH_UNIX_S = 1_767_225_600.0
@@ -138,7 +138,6 @@ class GroundStation:
             landing_s))
         """Model-rate ratios (battery model disagreement), the scaled v_crit, the sensor-bias bound."""
 
-        self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
         self._outbox: list[tuple[bytes, int | None]] = []
         self._events: list[dict[str, Any]] = []
         self._metrics: list[dict[str, Any]] = []
@@ -165,25 +164,19 @@ class GroundStation:
         """Stale positions (held, out of the partition) and stale voltages (taken as v_crit)."""
         self._tick_s = 0.0
         """Mission time of the latest tick (when its outbox leaves)."""
-        self.rejections = RejectionLimiter()
-        """At most one rejection event per class a second (the counters stay exact)."""
+        self.intake = Intake(self.codec, self.signing, self.gate, self.counters, self._event)
+        """The receive path: the gate, signing, rate-limited rejection events."""
+        self.rejections = self.intake.rejections
 
     # ----------------------------------------------------------------- input
     def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> bool:
         """Decode a datagram (or, with ``stream``, a chunk of a byte stream) and fold it in; a
-        datagram from a stranger passes ``gate`` first. Returns whether ``source`` is one the
-        station answers (a slot is bound or pinned to it, or it is a candidate for one)."""
+        datagram from a stranger passes the ``gate`` first (``gcs.station.intake``). Returns whether
+        ``source`` is one the station answers (a slot is bound or pinned to it, or it is a candidate)."""
         fleet = self.fleet
         self.counters["datagrams_in"] += 1
-        if stream:
-            decoder = self._decoders.setdefault(source, MavlinkStreamDecoder(self.codec))
-            frames = decoder.feed(data)
-        elif source in fleet.trusted_sources or self.gate.admit(data, source, now_s):
-            frames = self.codec.decode_frames(data)
-        else:
-            return False
-        if self.signing is not None:
-            frames = self._authenticated(frames, source, now_s)
+        frames = self.intake.frames(data, source, now_s, source in fleet.trusted_sources, stream,
+                                    self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s)
         for frame in frames:
             if self.tlog is not None:
                 self.tlog.write_datagram(frame.raw, self.tlog_offset_s + now_s)
@@ -202,27 +195,6 @@ class GroundStation:
                     self.failsafe_setup.heard(message.system_id, now_s)
                 self.failsafe_setup.handle_message(message, now_s)
         return fleet.knows(source)
-
-    def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
-        """The frames that pass signing; each rejection is counted, and recorded as an event at
-        most once a second (``gcs.station.rejections``: how many were left out is in the next)."""
-        signing = self.signing
-        assert signing is not None
-        unix_s = self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s
-        kept = []
-        for frame in frames:
-            reason = signing.authenticate(frame.raw, unix_s)
-            if reason is None:
-                kept.append(frame)
-                continue
-            self.counters["signing_rejected"] += 1
-            self.counters[f"signing_{reason}"] += 1
-            suppressed = self.rejections.admit("signing", now_s)
-            if suppressed is not None:
-                self._event(now_s, "signing_rejected", frame.message.system_id,
-                            {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
-                             "count": self.counters[f"signing_{reason}"], "suppressed": suppressed})
-        return kept
 
     # ----------------------------------------------------------------- the tick
     def start(self, now_s: float) -> None:
@@ -293,7 +265,7 @@ class GroundStation:
             self._events.append(violation.to_event())
         if now_s >= self._next_metrics_s:
             self._next_metrics_s = now_s + self.metrics_period_s
-            self.last_metrics = self._metrics_row(now_s, snap, rows, step, v_crit)
+            self.last_metrics = metrics_row(self, now_s, snap, rows, step, v_crit)
             self.last_metrics["violations"] = self.invariants.total
             rejected = self.rejection_counters()
             if any(rejected.values()):  # a nominal run's rows stay as they were
@@ -353,7 +325,7 @@ class GroundStation:
 
     def rejection_counters(self) -> dict[str, int]:
         """Frames rejected so far, exactly, by class (``gcs.station.rejections``)."""
-        return rejection_counters(self.counters, self.fleet.counters, self.codec.counters)
+        return rejection_counters(self.counters, self.fleet.counters, self.codec.counters, self.gate.counters)
 
     def _rows(self, snap: FleetSnapshot) -> NDArray[np.intp]:
         """Snapshot row of each configured vehicle (recomputed only when the fleet's ids change)."""
@@ -452,25 +424,6 @@ class GroundStation:
         self.max_setpoint_speed_m_s = fastest
         self.counters["setpoints"] += len(send)
 
-    def _metrics_row(self, now_s: float, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
-                     v_crit: NDArray[np.float64]) -> dict[str, Any]:
-        phases = [vm.phase for vm in self.planner.vehicles]
-        flying = np.array([p in FLYING_PHASES for p in phases]) & snap.has_position[rows]
-        centres = snap.positions_ned_m[rows][flying]
-        cq = coverage_quality(centres, self.cfg.control.sensor_radius_m, self.region) if len(centres) else 0.0
-        volts = snap.voltages_v[rows]
-        airborne = flying & np.isfinite(volts)
-        if np.any(airborne):
-            self.min_air_voltage_v = min(self.min_air_voltage_v, float(np.min(volts[airborne])))
-        return {
-            "t_s": round(now_s, 3), "coverage": cq, "e_c": step.e_c, "e_d": step.e_d,
-            "vehicles": [
-                {"system_id": int(s), "phase": p.value, "voltage_v": _num(volts[i]), "v_crit_v": _num(v_crit[i]),
-                 "alpha": _num(step.alpha[i]), "north_m": _num(snap.positions_ned_m[rows[i], 0]),
-                 "east_m": _num(snap.positions_ned_m[rows[i], 1]), "alive": bool(snap.alive[rows[i]])}
-                for i, (s, p) in enumerate(zip(self.system_ids, phases))],
-        }
-
     # ----------------------------------------------------------------- output
     def route(self, system_id: int) -> Hashable | None:
         """The source a vehicle's slot is bound to (None: not bound yet)."""
@@ -522,13 +475,7 @@ class GroundStation:
 
     def status_rows(self) -> list[dict[str, Any]]:
         """One row per vehicle for the live status view."""
-        rows = self.planner.status()
-        for row in rows:
-            rec = self.fleet.records[row["system_id"]]
-            row["mode"] = rec.heartbeat.mode_name if rec.heartbeat is not None else ""
-            row["armed"] = bool(rec.heartbeat.armed) if rec.heartbeat is not None else False
-            row.update(self.health.status(self._index(row["system_id"])))
-        return rows
+        return status_rows(self)
 
     def _failsafe_tick(self, now_s: float) -> None:
         """Autopilot failsafe setup: retries, its events; once every vehicle's setup has ended,
@@ -550,6 +497,3 @@ class GroundStation:
         record.update(detail)
         self._events.append(record)
 
-
-def _num(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None

@@ -14,13 +14,22 @@ alone, before any CRC or decoding, and dropped (counted, never an event) when:
 
 The budgets run on ``budget_s = now_s * seconds_per_mission_s`` (the service sets the wall seconds
 a mission second takes, so that the decoding work bounded is CPU work whatever the speedup).
-Pure: no I/O, no clock.
+
+``Intake`` is the whole receive path in front of the station: a datagram (or a byte stream's
+chunk) from a source to the frames the station takes in, through the gate and, with signing on,
+the signature check; each rejection is counted exactly and logged at most once a second per class
+(``flood``: the gate's drops, ``signing``; ``gcs.station.rejections``). Pure: no I/O, no clock.
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Hashable
+from collections.abc import Callable, Hashable
+from typing import Any
+
+from gcs.mavlink.codec import Frame, MavlinkCodec, MavlinkStreamDecoder
+from gcs.mavlink.signing import LinkSigner
+from gcs.station.rejections import RejectionLimiter
 
 MAVLINK1_MAGIC, MAVLINK2_MAGIC = 0xFE, 0xFD
 STRANGER_RATE_PER_S = 200.0
@@ -71,21 +80,27 @@ class SourceGate:
         self.seconds_per_mission_s = 1.0
         self.counters: Counter[str] = Counter()
 
-    def admit(self, data: bytes, source: Hashable, now_s: float) -> bool:
-        """True: decode this stranger's datagram; False: it was dropped (and counted)."""
+    def admit(self, data: bytes, source: Hashable, now_s: float) -> str | None:
+        """None: decode this stranger's datagram; else the counter of why it was dropped."""
         system_id = header_system_id(data)
         if system_id is None:
-            self.counters["stranger_malformed"] += 1
-            return False
-        if system_id not in self.system_ids:
-            self.counters["stranger_unknown_system"] += 1
-            return False
-        t_s = now_s * self.seconds_per_mission_s
-        if not (self._bucket(source, t_s).take(t_s) and self.total.take(t_s)):
-            self.counters["stranger_over_budget"] += 1
-            return False
-        self.counters["stranger_admitted"] += 1
-        return True
+            reason = "stranger_malformed"
+        elif system_id not in self.system_ids:
+            reason = "stranger_unknown_system"
+        else:
+            t_s = now_s * self.seconds_per_mission_s
+            if self._bucket(source, t_s).take(t_s) and self.total.take(t_s):
+                self.counters["stranger_admitted"] += 1
+                return None
+            reason = "stranger_over_budget"
+        self.counters[reason] += 1
+        return reason
+
+    @property
+    def dropped(self) -> int:
+        """Strangers' datagrams dropped so far, for any reason."""
+        c = self.counters
+        return c["stranger_malformed"] + c["stranger_unknown_system"] + c["stranger_over_budget"]
 
     @property
     def tracked_sources(self) -> int:
@@ -107,3 +122,58 @@ class SourceGate:
         if self._shared is None:
             self._shared = TokenBucket(self.rate_per_s, self.burst, t_s)
         return self._shared
+
+
+EventSink = Callable[[float, str, "int | None", dict[str, Any]], None]
+"""``(t_s, kind, system_id, detail)``: the station's events log."""
+
+
+class Intake:
+    """Source bytes -> admitted frames (see the module docstring). ``counters``: the station's own
+    (``signing_rejected``, ``signing_<reason>``), shared."""
+
+    def __init__(self, codec: MavlinkCodec, signing: LinkSigner | None, gate: SourceGate,
+                 counters: Counter[str], event: EventSink) -> None:
+        self.codec, self.signing, self.gate, self.counters, self._event = codec, signing, gate, counters, event
+        self.rejections = RejectionLimiter()
+        """At most one rejection event per class a second (the counters stay exact)."""
+        self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
+
+    def frames(self, data: bytes, source: Hashable, now_s: float, trusted: bool, stream: bool,
+               unix_s: float) -> list[Frame]:
+        """The frames taken in from ``data``; ``trusted``: a slot is bound to ``source`` (the gate
+        is skipped); ``unix_s``: the signing time now (s)."""
+        if stream:
+            frames = self._decoders.setdefault(source, MavlinkStreamDecoder(self.codec)).feed(data)
+        elif trusted:
+            frames = self.codec.decode_frames(data)
+        else:
+            reason = self.gate.admit(data, source, now_s)
+            if reason is not None:
+                suppressed = self.rejections.admit("flood", now_s)
+                if suppressed is not None:
+                    self._event(now_s, "stranger_dropped", None, {"reason": reason, "source": repr(source),
+                                                                  "count": self.gate.dropped, "suppressed": suppressed})
+                return []
+            frames = self.codec.decode_frames(data)
+        return frames if self.signing is None else self._authenticated(frames, source, now_s, unix_s)
+
+    def _authenticated(self, frames: list[Frame], source: Hashable, now_s: float, unix_s: float) -> list[Frame]:
+        """The frames that pass signing; each rejection is counted, and recorded as an event at
+        most once a second (how many were left out is in the next)."""
+        signing = self.signing
+        assert signing is not None
+        kept = []
+        for frame in frames:
+            reason = signing.authenticate(frame.raw, unix_s)
+            if reason is None:
+                kept.append(frame)
+                continue
+            self.counters["signing_rejected"] += 1
+            self.counters[f"signing_{reason}"] += 1
+            suppressed = self.rejections.admit("signing", now_s)
+            if suppressed is not None:
+                self._event(now_s, "signing_rejected", frame.message.system_id,
+                            {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
+                             "count": self.counters[f"signing_{reason}"], "suppressed": suppressed})
+        return kept

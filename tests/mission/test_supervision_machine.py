@@ -16,8 +16,8 @@ from mission_helpers import (
 from gcs.common.errors import ConfigError
 from gcs.config.loader import parse_config
 from gcs.mission.planner import (
-    ActionResult,
     Action,
+    ActionResult,
     Arm,
     Disarm,
     Land,
@@ -70,48 +70,50 @@ def test_auto_disarm_during_launch_goes_back_to_arm_and_takeoff_is_not_skipped()
     assert plan.vehicle(sid).phase is Phase.LAUNCH
 
 
-def test_a_takeoff_refused_after_a_resend_waits_for_the_climb_and_a_faulted_vehicle_in_the_air_is_landed() -> None:
+@pytest.mark.parametrize("resent", [True, False])
+def test_a_takeoff_refused_after_a_resend_waits_for_the_climb_and_a_faulted_vehicle_in_the_air_is_landed(
+        resent: bool) -> None:
     """A refused takeoff that was resent goes on to the climb wait (the vehicle may be climbing on
     the first copy); one refused on its first send faults the launch on the ground, and a faulted
     vehicle then seen armed in the air (its landed state was stale) is landed, not abandoned."""
-    for resent in (True, False):
-        cfg = make_config(field_count=1, duration_s=1000)
-        plan = MissionPlanner(cfg, launch=launch_programs(cfg))
-        plan.start(0.0)
-        sid = cfg.vehicles[0].system_id
+    cfg = make_config(field_count=1, duration_s=1000)
+    plan = MissionPlanner(cfg, launch=launch_programs(cfg))
+    plan.start(0.0)
+    sid = cfg.vehicles[0].system_id
 
-        def obs(armed: bool, landed: bool, altitude_m: float) -> list[Observation]:
-            return [Observation(system_id=c.system_id, alive=True, position_ned_m=c.base_ned_m,
-                                altitude_m=altitude_m if c.system_id == sid else 0.0,
-                                armed=armed and c.system_id == sid, landed=landed or c.system_id != sid,
-                                voltage_v=12.4, v_crit_v=10.3) for c in cfg.vehicles]
+    def obs(armed: bool, landed: bool, altitude_m: float) -> list[Observation]:
+        return [Observation(system_id=c.system_id, alive=True, position_ned_m=c.base_ned_m,
+                            altitude_m=altitude_m if c.system_id == sid else 0.0,
+                            armed=armed and c.system_id == sid, landed=landed or c.system_id != sid,
+                            voltage_v=12.4, v_crit_v=10.3) for c in cfg.vehicles]
 
-        t, actions = 0.0, plan.update(0.0, obs(False, True, 0.0))
-        while not any(isinstance(a, Takeoff) for a in actions):
-            for a in actions:
-                plan.handle_result(ActionResult(a.action_id, a.system_id, True), t)
-            t += 0.1
-            actions = [a for a in plan.update(t, obs(t > 0.15, True, 0.0)) if a.system_id == sid]
-        takeoff = actions[0]
-        # the refusal arrives while the landed state still says ON_GROUND and the climb has begun
-        plan.handle_result(ActionResult(takeoff.action_id, sid, False, "FAILED", resent=resent), t + 1.5)
-        def mine(actions: list[Action]) -> list[Action]:
-            return [a for a in actions if a.system_id == sid]
+    t, actions = 0.0, plan.update(0.0, obs(False, True, 0.0))
+    while not any(isinstance(a, Takeoff) for a in actions):
+        for a in actions:
+            plan.handle_result(ActionResult(a.action_id, a.system_id, True), t)
+        t += 0.1
+        actions = [a for a in plan.update(t, obs(t > 0.15, True, 0.0)) if a.system_id == sid]
+    takeoff = actions[0]
+    # the refusal arrives while the landed state still says ON_GROUND and the climb has begun
+    plan.handle_result(ActionResult(takeoff.action_id, sid, False, "FAILED", resent=resent), t + 1.5)
 
-        later = mine(plan.update(t + 1.6, obs(True, True, 0.2)))
-        kinds = [e["event"] for e in plan.drain_events()]
-        if resent:
-            assert "takeoff_unconfirmed" in kinds and "fault" not in kinds and later == []
-            assert plan.vehicle(sid).phase is Phase.LAUNCH
-            assert mine(plan.update(t + 4.0, obs(True, False, cfg.vehicles[0].altitude_m))) == []
-            assert plan.vehicle(sid).phase is Phase.TRANSIT_IN  # the climb wait was the judge
-            continue
-        assert "fault" in kinds and plan.vehicle(sid).phase is Phase.FAULTED
-        assert [type(a) for a in later] == [Disarm]
-        plan.handle_result(ActionResult(later[0].action_id, sid, False, "FAILED"), t + 1.8)  # not in the air
-        assert mine(plan.update(t + 2.0, obs(True, True, 0.2))) == [] and plan.vehicle(sid).phase is Phase.FAULTED
-        landing = mine(plan.update(t + 3.0, obs(True, False, 4.0)))  # its landed state catches up: flying
-        assert plan.vehicle(sid).phase is Phase.LAND and [type(a) for a in landing] == [Land]
+    def mine(actions: list[Action]) -> list[Action]:
+        return [a for a in actions if a.system_id == sid]
+
+    later = mine(plan.update(t + 1.6, obs(True, True, 0.2)))
+    kinds = [e["event"] for e in plan.drain_events()]
+    if resent:
+        assert "takeoff_unconfirmed" in kinds and "fault" not in kinds and later == []
+        assert plan.vehicle(sid).phase is Phase.LAUNCH
+        assert mine(plan.update(t + 4.0, obs(True, False, cfg.vehicles[0].altitude_m))) == []
+        assert plan.vehicle(sid).phase is Phase.TRANSIT_IN  # the climb wait was the judge
+        return
+    assert "fault" in kinds and plan.vehicle(sid).phase is Phase.FAULTED
+    assert [type(a) for a in later] == [Disarm]
+    plan.handle_result(ActionResult(later[0].action_id, sid, False, "FAILED"), t + 1.8)  # not in the air
+    assert mine(plan.update(t + 2.0, obs(True, True, 0.2))) == [] and plan.vehicle(sid).phase is Phase.FAULTED
+    landing = mine(plan.update(t + 3.0, obs(True, False, 4.0)))  # its landed state catches up: flying
+    assert plan.vehicle(sid).phase is Phase.LAND and [type(a) for a in landing] == [Land]
 
 
 def _covering(on_override: str = "release") -> tuple[FakeFleet, float]:

@@ -25,4 +25,4 @@ def test_rejection_counters_by_class() -> None:
                              {"roaming_rejected_messages": 3, "unknown_system": 2, "other_component": 9},
                              {"frames": 100, "encoded": 5, "mavlink1": 1, "skipped_bytes": 40, "bad_crc": 4,
                               "unknown_msg": 2})
-    assert got == {"signing": 7, "roaming": 3, "malformed": 6, "unknown_source": 2}
+    assert got == {"signing": 7, "roaming": 3, "malformed": 6, "unknown_source": 2, "flood": 0}
