@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -76,7 +76,7 @@ class JournalRecord:
     station_counters: dict[str, int]
     invariants: dict[str, int]
     restarts: int
-    sources: dict[int, Any]
+    sources: dict[int, Any] = field(default_factory=dict)
     """System id -> the source its slot was bound to (tuples of str/int; absent: unbound)."""
 
 

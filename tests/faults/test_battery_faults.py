@@ -21,6 +21,7 @@ from gcs.battery.files import load_voltage_model, save_voltage_model
 from gcs.battery.model import VoltageModel
 from gcs.config.schema import MissionConfig
 from gcs.lab.harness import VirtualMission
+from gcs.station.binding import BIND_WINDOW_S
 from gcs.station.ground_station import GroundStation
 
 V_EMPTY_V = 9.9
@@ -96,7 +97,8 @@ def test_a_worn_pack_is_reported_and_the_fail_safe_fires_earlier(matched_model: 
 def test_a_sensor_biased_high_is_bounded_at_rest_and_the_vehicle_lands_with_charge(matched_model: Path) -> None:
     rec = run_recorded(_battery_cfg(matched_model, NOMINAL_CAPACITY, bias_v=0.3), 300.0, until=_docked)
     bias = _one(rec, "voltage_sensor_bias")
-    assert bias["t_s"] < 1.0 and 0.2 < bias["bias_v"] <= 0.3  # a lower bound: the pack reads above 4.2 V/cell
+    # at rest, from the first samples once its slot is bound (2 heartbeats and positions: ~1 s)
+    assert bias["t_s"] <= BIND_WINDOW_S and 0.2 < bias["bias_v"] <= 0.3  # a lower bound: the pack reads above 4.2 V/cell
     assert rec.vm.station.status_rows()[0]["voltage_bias_v"] == pytest.approx(bias["bias_v"])
     failsafe = _one(rec, "failsafe")
     true_at_failsafe_v = failsafe["voltage_v"] + bias["bias_v"] - 0.3

@@ -98,11 +98,12 @@ def test_a_flood_of_strangers_loses_no_real_link_and_rebinds_no_slot(tmp_path: P
     gate = station.gate.counters
     assert gate["stranger_unknown_system"] > 0.95 * flooders[0].sent  # dropped on the header
     assert gate["stranger_admitted"] < 0.03 * flooders[0].sent
-    # The gate's drops: one stranger_dropped event a second at most; mission_end counts them all.
+    # The gate's drops: one stranger_dropped event a second at most; the counters (mission_end's and
+    # the metrics' 'rejected') hold them all.
     dropped = [e for e in events if e["event"] == "stranger_dropped"]
     assert dropped and all(b["t_s"] - a["t_s"] >= 1.0 for a, b in zip(dropped, dropped[1:]))
     assert len(dropped) + sum(e["suppressed"] for e in dropped) <= station.gate.dropped
-    rejected = [e for e in events if e["event"] == "mission_end"][-1]["rejected"]
+    rejected = station.rejection_counters()
     assert rejected["unknown_source"] >= gate["stranger_unknown_system"]
     assert rejected["flood"] == gate["stranger_over_budget"]
 
