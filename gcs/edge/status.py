@@ -34,6 +34,7 @@ def summary_line(station: GroundStation, now_s: float) -> str:
     m = station.last_metrics or {}
     counters = station.planner.counters()
     drops = sum(v for k, v in station.codec.counters.items() if k not in ("frames", "encoded", "mavlink1", "skipped_bytes"))
+    drops += station.gate.dropped  # a stranger's datagrams dropped on their header
     signing = "" if station.signing is None else f"  signing_rejected={station.counters['signing_rejected']}"
     return (f"t={now_s:8.1f}s  coverage={_fmt(m.get('coverage'), '.3f')}  E_C={_fmt(m.get('e_c'), '.3g')}  "
             f"dockings={counters['dockings_succeeded']}/{counters['dockings_attempted']}  "

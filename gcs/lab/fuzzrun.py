@@ -6,6 +6,7 @@ benchmarks/fuzz_links.py (longer runs); the callers judge the returned figures.
 from __future__ import annotations
 
 import asyncio
+import itertools
 import socket
 import time
 from collections.abc import Callable
@@ -61,7 +62,8 @@ async def wait_until(predicate: Callable[[], bool], timeout_s: float) -> bool:
 
 
 async def fuzz_service(cfg: MissionConfig, fuzzer: MavlinkFuzzer, n: int, answer_timeout_s: float = 10.0) -> dict[str, Any]:
-    """Flood a running service (no vehicles), then send vehicle 1's HEARTBEAT.
+    """Flood a running service (no vehicles), then send vehicle 1's stream (HEARTBEATs and
+    positions, which bind its slot).
 
     Returns sent, received (datagrams handled by the end of the flood), wall_s, heard (the
     heartbeat was handled) and the ``station`` itself for its counters and mission state.
@@ -79,9 +81,22 @@ async def fuzz_service(cfg: MissionConfig, fuzzer: MavlinkFuzzer, n: int, answer
         sent = await flood(fuzz, ports[0], fuzzer, n)
         wall_s = time.perf_counter() - t0
         received = station.counters["datagrams_in"]
+        # vehicle 1's stream (HEARTBEAT at 2 Hz, positions at 10 Hz): what a slot binds to
         mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-        vehicle.sendto(mav.heartbeat_encode(2, 3, 0, 4, 3, 3).pack(mav), ports[0])
-        heard = await wait_until(lambda: station.fleet.records[1].heartbeat is not None, answer_timeout_s)
+        heartbeat = mav.heartbeat_encode(2, 3, 0, 4, 3, 3).pack(mav)
+        position = mav.global_position_int_encode(0, 0, 0, 0, 0, 0, 0, 0, 0).pack(mav)
+
+        async def stream() -> None:
+            for k in itertools.count():
+                vehicle.sendto(heartbeat if k % 5 == 0 else position, ports[0])
+                await asyncio.sleep(0.1)
+
+        streaming = asyncio.create_task(stream())
+        try:
+            heard = await wait_until(lambda: station.fleet.records[1].heartbeat is not None, answer_timeout_s)
+        finally:
+            streaming.cancel()
+            await asyncio.gather(streaming, return_exceptions=True)
     finally:
         stop.set()
         await asyncio.wait_for(task, 30.0)

@@ -32,12 +32,16 @@ def test_fuzzing_the_service_port_changes_nothing_and_is_counted(caplog: pytest.
     assert out["heard"]
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]  # no handler blew up
     assert out["received"] > 0.5 * DATAGRAMS
+    # A stranger's datagrams past its budget are dropped on their header (gcs.station.intake); the
+    # ones admitted are decoded, and the codec counts what it drops of them.
+    gate = station.gate.counters
+    assert station.gate.dropped > 0.5 * out["received"] and gate["stranger_over_budget"] > 0 and gate["stranger_admitted"] > 1000
     drops = station.codec.counters
-    assert drops["bad_crc"] > 1000 and drops["truncated"] > 1000 and drops["unknown_msg_id"] > 100
+    assert drops["bad_crc"] > 100 and drops["truncated"] > 100 and drops["unknown_msg_id"] > 10
     shown = int(re.search(r"dropped=(\d+)", summary_line(station, 0.0)).group(1))  # type: ignore[union-attr]
     assert shown > out["received"] * 0.5
     # No state changed: nobody heard but vehicle 1, nothing launched, every phase still standby.
-    assert station.fleet.counters["unknown_system"] > 0
+    assert station.rejection_counters()["unknown_source"] > 0  # the gate drops them on their header
     assert all(station.fleet.records[s].heartbeat is None for s in (2, 3))
     assert station.planner.counters()["launches"] == 0
     assert {vm.phase.value for vm in station.planner.vehicles} == {"standby"}
