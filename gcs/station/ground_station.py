@@ -9,7 +9,7 @@ each vehicle's ``AutopilotProfile`` (``gcs.mavlink.profiles``, chosen by the con
 - ``tick(now_s)`` at the control rate: watchdog, heartbeat, stream requests, command timeouts,
   snapshot -> control step -> mission update -> actions -> setpoints (nothing waits for an ack);
 - ``take_outbox()`` -> ``[(datagram, system_id | None)]`` to send (None: every endpoint's peers),
-  routed with ``route(system_id)``;
+  routed with ``routes(system_id)`` (the bound source, and while its slot is open the candidates);
 - ``take_events()`` / ``take_metrics()`` for the events log and the metrics file.
 """
 
@@ -34,11 +34,10 @@ from gcs.control import (
     ControlParams,
     ControlStep,
     compute_step,
-    coverage_quality,
 )
 from gcs.control.setpoints import setpoint_velocities
 from gcs.mavlink.autopilots import AutopilotKind
-from gcs.mavlink.codec import MavlinkCodec, MavlinkStreamDecoder
+from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandTracker
 from gcs.mavlink.messages import CommandAck, Heartbeat, StatusText
 from gcs.mavlink.profiles import AutopilotProfile, profile_for
@@ -46,11 +45,14 @@ from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
 from gcs.mission.planner import ActionResult, MissionPlanner, Observation
 from gcs.mission.types import FLYING_PHASES, GROUND_PHASES, ControlView
+from gcs.station.binding import BindRule
 from gcs.station.failsafe_setup import FailsafeSetup
 from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.station.freshness import Freshness
+from gcs.station.intake import Intake, SourceGate
 from gcs.station.invariants import InvariantMonitor
-from gcs.station.rejections import RejectionLimiter, rejection_counters
+from gcs.station.rejections import rejection_counters
+from gcs.station.reporting import metrics_row, status_rows
 
 HEARTBEAT_PERIOD_S = 1.0
 DEFAULT_SIGNING_EPOCH_UNIX_S = 1_767_225_600.0
@@ -98,7 +100,8 @@ class GroundStation:
                  for v in cfg.vehicles]
         self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
                            allow_roaming=cfg.link.allow_roaming,
-                           ground_altitude_m=cfg.mission.altitude_tolerance_m)
+                           ground_altitude_m=cfg.mission.altitude_tolerance_m,
+                           bind_rule=BindRule.for_rate(cfg.link.telemetry_rate_hz))
         self.profiles = autopilot_profiles(cfg)
         """Every firmware quirk of each vehicle: launch program, mode, commands, setpoint timeout."""
         self.commands = CommandTracker(self.codec)
@@ -117,6 +120,8 @@ class GroundStation:
 
         self.system_ids = np.array([v.system_id for v in cfg.vehicles], dtype=np.int64)
         self.cfg_ids = frozenset(int(s) for s in self.system_ids)
+        self.gate = SourceGate(self.cfg_ids)
+        """Per-source budgets: what a datagram from a source no slot is bound to may cost."""
         self.access_ned_m = np.array([v.access_ned_m for v in cfg.vehicles], dtype=float)
         self.base_ned_m = np.array([v.base_ned_m for v in cfg.vehicles], dtype=float)
         self.speed_limit_m_s = np.array([v.speed_limit_m_s for v in cfg.vehicles], dtype=float)
@@ -133,7 +138,6 @@ class GroundStation:
             landing_s))
         """Model-rate ratios (battery model disagreement), the scaled v_crit, the sensor-bias bound."""
 
-        self._decoders: dict[Hashable, MavlinkStreamDecoder] = {}
         self._outbox: list[tuple[bytes, int | None]] = []
         self._events: list[dict[str, Any]] = []
         self._metrics: list[dict[str, Any]] = []
@@ -160,27 +164,30 @@ class GroundStation:
         """Stale positions (held, out of the partition) and stale voltages (taken as v_crit)."""
         self._tick_s = 0.0
         """Mission time of the latest tick (when its outbox leaves)."""
-        self.rejections = RejectionLimiter()
-        """At most one rejection event per class a second (the counters stay exact)."""
+        self.intake = Intake(self.codec, self.signing, self.gate, self.counters, self._event)
+        """The receive path: the gate, signing, rate-limited rejection events."""
+        self.rejections = self.intake.rejections
         self.crash_reports_s: dict[int, float] = {}
         """When each vehicle's autopilot last reported a crash (STATUSTEXT)."""
 
     # ----------------------------------------------------------------- input
-    def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> None:
-        """Decode a datagram (or, with ``stream``, a chunk of a byte stream) and fold it in."""
-        if stream:
-            decoder = self._decoders.setdefault(source, MavlinkStreamDecoder(self.codec))
-            frames = decoder.feed(data)
-        else:
-            frames = self.codec.decode_frames(data)
+    def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> bool:
+        """Decode a datagram (or, with ``stream``, a chunk of a byte stream) and fold it in; a
+        datagram from a stranger passes the ``gate`` first (``gcs.station.intake``). Returns whether
+        ``source`` is one the station answers (a slot is bound or pinned to it, or it is a candidate)."""
+        fleet = self.fleet
         self.counters["datagrams_in"] += 1
-        if self.signing is not None:
-            frames = self._authenticated(frames, source, now_s)
+        frames = self.intake.frames(data, source, now_s, source in fleet.trusted_sources, stream,
+                                    self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s)
         for frame in frames:
             if self.tlog is not None:
                 self.tlog.write_datagram(frame.raw, self.tlog_offset_s + now_s)
             message = frame.message
-            if not self.fleet.apply(message, source, now_s):
+            if not fleet.apply(message, source, now_s):
+                if isinstance(message, (CommandAck, Heartbeat)) and fleet.is_candidate(message.system_id, source):
+                    # a candidate for an open slot: its streams are requested (to earn the slot)
+                    self.commands.handle_message(message, now_s)
+                    self.streams.handle_message(message, now_s)
                 continue
             if isinstance(message, (CommandAck, Heartbeat)):
                 self.commands.handle_message(message, now_s)
@@ -192,27 +199,7 @@ class GroundStation:
                 if isinstance(message, Heartbeat):
                     self.failsafe_setup.heard(message.system_id, message.armed, now_s)
                 self.failsafe_setup.handle_message(message, now_s)
-
-    def _authenticated(self, frames: list[Any], source: Hashable, now_s: float) -> list[Any]:
-        """The frames that pass signing; each rejection is counted, and recorded as an event at
-        most once a second (``gcs.station.rejections``: how many were left out is in the next)."""
-        signing = self.signing
-        assert signing is not None
-        unix_s = self.signing_epoch_unix_s + now_s * self.signing_unix_s_per_s
-        kept = []
-        for frame in frames:
-            reason = signing.authenticate(frame.raw, unix_s)
-            if reason is None:
-                kept.append(frame)
-                continue
-            self.counters["signing_rejected"] += 1
-            self.counters[f"signing_{reason}"] += 1
-            suppressed = self.rejections.admit("signing", now_s)
-            if suppressed is not None:
-                self._event(now_s, "signing_rejected", frame.message.system_id,
-                            {"reason": reason, "msg_id": frame.msg_id, "source": repr(source),
-                             "count": self.counters[f"signing_{reason}"], "suppressed": suppressed})
-        return kept
+        return fleet.knows(source)
 
     # ----------------------------------------------------------------- the tick
     def start(self, now_s: float) -> None:
@@ -284,7 +271,7 @@ class GroundStation:
             self._events.append(violation.to_event())
         if now_s >= self._next_metrics_s:
             self._next_metrics_s = now_s + self.metrics_period_s
-            self.last_metrics = self._metrics_row(now_s, snap, rows, step, v_crit)
+            self.last_metrics = metrics_row(self, now_s, snap, rows, step, v_crit)
             self.last_metrics["violations"] = self.invariants.total
             rejected = self.rejection_counters()
             if any(rejected.values()):  # a nominal run's rows stay as they were
@@ -344,7 +331,7 @@ class GroundStation:
 
     def rejection_counters(self) -> dict[str, int]:
         """Frames rejected so far, exactly, by class (``gcs.station.rejections``)."""
-        return rejection_counters(self.counters, self.fleet.counters, self.codec.counters)
+        return rejection_counters(self.counters, self.fleet.counters, self.codec.counters, self.gate.counters)
 
     def _rows(self, snap: FleetSnapshot) -> NDArray[np.intp]:
         """Snapshot row of each configured vehicle (recomputed only when the fleet's ids change)."""
@@ -410,7 +397,8 @@ class GroundStation:
         def done(handle: CommandHandle) -> None:
             t_s = now_s if handle.completed_s is None else handle.completed_s
             reason = "" if handle.error is None else str(handle.error)
-            self.planner.handle_result(ActionResult(action.action_id, sid, handle.accepted, reason), t_s)
+            self.planner.handle_result(ActionResult(action.action_id, sid, handle.accepted, reason,
+                                                    resent=handle.attempts > 1), t_s)
             if handle.error is not None:
                 self._event(t_s, "command_failed", sid, {"command": handle.name, "error": reason})
 
@@ -442,30 +430,16 @@ class GroundStation:
         self.max_setpoint_speed_m_s = fastest
         self.counters["setpoints"] += len(send)
 
-    def _metrics_row(self, now_s: float, snap: FleetSnapshot, rows: NDArray[np.intp], step: ControlStep,
-                     v_crit: NDArray[np.float64]) -> dict[str, Any]:
-        phases = [vm.phase for vm in self.planner.vehicles]
-        flying = np.array([p in FLYING_PHASES for p in phases]) & snap.has_position[rows]
-        centres = snap.positions_ned_m[rows][flying]
-        cq = coverage_quality(centres, self.cfg.control.sensor_radius_m, self.region) if len(centres) else 0.0
-        volts = snap.voltages_v[rows]
-        airborne = flying & np.isfinite(volts)
-        if np.any(airborne):
-            self.min_air_voltage_v = min(self.min_air_voltage_v, float(np.min(volts[airborne])))
-        return {
-            "t_s": round(now_s, 3), "coverage": cq, "e_c": step.e_c, "e_d": step.e_d,
-            "vehicles": [
-                {"system_id": int(s), "phase": p.value, "voltage_v": _num(volts[i]), "v_crit_v": _num(v_crit[i]),
-                 "alpha": _num(step.alpha[i]), "north_m": _num(snap.positions_ned_m[rows[i], 0]),
-                 "east_m": _num(snap.positions_ned_m[rows[i], 1]), "alive": bool(snap.alive[rows[i]])}
-                for i, (s, p) in enumerate(zip(self.system_ids, phases))],
-        }
-
     # ----------------------------------------------------------------- output
     def route(self, system_id: int) -> Hashable | None:
-        """Where a vehicle last spoke from (None: not heard yet)."""
+        """The source a vehicle's slot is bound to (None: not bound yet)."""
         record = self.fleet.records.get(system_id)
         return None if record is None else record.source
+
+    def routes(self, system_id: int) -> list[Hashable]:
+        """Where to send a vehicle's datagrams: its bound source, and the candidates of an open
+        slot (empty: nobody yet; the edge sends to the vehicle's configured peer)."""
+        return self.fleet.routes(system_id)
 
     def take_outbox(self) -> list[tuple[bytes, int | None]]:
         """Datagrams to send, each with its vehicle's system id (None: broadcast)."""
@@ -507,14 +481,7 @@ class GroundStation:
 
     def status_rows(self) -> list[dict[str, Any]]:
         """One row per vehicle for the live status view."""
-        rows = self.planner.status()
-        for row in rows:
-            rec = self.fleet.records[row["system_id"]]
-            row["mode"] = rec.heartbeat.mode_name if rec.heartbeat is not None else ""
-            row["armed"] = bool(rec.heartbeat.armed) if rec.heartbeat is not None else False
-            row.update(self.health.status(self._index(row["system_id"])))
-            row["failsafes"] = "off" if self.failsafe_setup is None else self.failsafe_setup.describe(row["system_id"])
-        return rows
+        return status_rows(self)
 
     def _failsafe_tick(self, now_s: float) -> None:
         """Autopilot failsafe setup: retries, its events; once every vehicle's setup has ended,
@@ -536,6 +503,3 @@ class GroundStation:
         record.update(detail)
         self._events.append(record)
 
-
-def _num(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
