@@ -4,7 +4,10 @@ PARAM_VALUE echo) and verify by a read-back, with timeouts and retries in missio
 A job per (vehicle, parameter). ``ensure(system_id, name, wanted, now_s)``: read; if the value read
 is the one wanted the job is VERIFIED at once, else PARAM_SET, then a fresh PARAM_REQUEST_READ
 whose answer decides: VERIFIED, or MISMATCH (the vehicle holds another value: it refused, clamped
-or someone else set it). ``read(system_id, name, now_s)`` only reads. A request without an
+or someone else set it). A read-back that differs sets and reads again: MISMATCH needs
+``MISMATCH_READS`` differing read-backs in a row (a reordered PARAM_SET applied after its read-back,
+or a duplicated PARAM_VALUE from before the set, carries the old value, and one such frame must not
+refuse a vehicle its launch). ``read(system_id, name, now_s)`` only reads. A request without an
 answer within ``timeout_s`` is sent again, ``retries`` times, then the job ends TIMEOUT.
 
 Wire values follow the firmware (``ParamEncoding``): ArduPilot sends every parameter as the float
@@ -29,6 +32,8 @@ MAV_PARAM_TYPE_UINT8, MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_UINT16, MAV_PARAM_TYPE
 MAV_PARAM_TYPE_UINT32, MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32 = 5, 6, 9
 _INTEGER_TYPES = frozenset({MAV_PARAM_TYPE_UINT8, MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_UINT16,
                             MAV_PARAM_TYPE_INT16, MAV_PARAM_TYPE_UINT32, MAV_PARAM_TYPE_INT32})
+MISMATCH_READS = 3
+"""Differing read-backs in a row that make a MISMATCH."""
 REAL_REL_TOL = 1e-6
 """Relative tolerance of a REAL32 read-back (float32 keeps ~7 digits)."""
 
@@ -95,6 +100,7 @@ class ParamJob:
     read_value: float | None = None
     attempts: int = 0
     deadline_s: float = 0.0
+    differing_reads: int = 0
 
     @property
     def done(self) -> bool:
@@ -163,7 +169,14 @@ class ParamClient:
             job.stage, job.attempts = "verify", 0
             self._send(job, now_s)
             return None
-        return self._finish(job, ParamOutcome.VERIFIED if same else ParamOutcome.MISMATCH)
+        if same:
+            return self._finish(job, ParamOutcome.VERIFIED)
+        job.differing_reads += 1
+        if job.differing_reads >= MISMATCH_READS:
+            return self._finish(job, ParamOutcome.MISMATCH)
+        job.stage, job.attempts = "set", 0
+        self._send(job, now_s)
+        return None
 
     def poll(self, now_s: float) -> list[ParamJob]:
         """Resend what timed out; the jobs that ran out of retries (TIMEOUT)."""

@@ -82,6 +82,55 @@ def test_ensure_reports_a_mismatch_and_a_timeout() -> None:
         client.ensure(7, "FS_GCS_ENABLE", 1.0, 0.0)
 
 
+def test_a_stale_read_back_does_not_make_a_mismatch() -> None:
+    """The PARAM_SET overtaken by the read-back (a reordering link) and the first answer duplicated
+    late: the old value comes back twice after the set, and the job still ends VERIFIED, with the
+    value on the vehicle (it is set again); a vehicle that keeps its old value is a MISMATCH."""
+    vehicle = SimVehicle(VehicleParams(system_id=7, personality="arducopter"))
+    codec = MavlinkCodec()
+    client = ParamClient(codec, {7: ARDUCOPTER_PROFILE.param_encoding}, timeout_s=0.5, retries=3)
+    job = client.ensure(7, "FS_GCS_TIMEOUT", 20.0, 0.0)
+    t, held, stale = 0.0, [], []
+    while t < 3.0 and not job.done:
+        t += 0.05
+        for _, data in client.take_outbox():
+            if job.stage == "set" and job.attempts == 1 and not held:
+                held.append(data)  # the first PARAM_SET is overtaken by the read-back
+                continue
+            vehicle.receive(data, t)
+        if held and job.stage == "verify" and held[0] is not None:
+            vehicle.receive(held[0], t)  # ... and lands after it
+            held[0] = None
+        for datagram in vehicle.advance(t):
+            for msg in codec.decode(datagram):
+                if msg.__class__.__name__ == "ParamValue" and not stale:
+                    stale.append(msg)  # the first answer (the old value), duplicated ...
+                client.handle_message(msg, t)
+        if stale and job.stage == "verify":
+            client.handle_message(stale[0], t)  # ... arrives again after the set
+        client.poll(t)
+    assert job.outcome is ParamOutcome.VERIFIED and job.initial_value == 5.0, (job.outcome, job.read_value)
+    assert vehicle.autopilot.settings["gcs_timeout_s"] == 20.0
+
+    stubborn = SimVehicle(VehicleParams(system_id=7, personality="arducopter"))
+    stubborn.autopilot.set_setting = lambda key, value: None  # type: ignore[method-assign]
+    sets = []
+    client = ParamClient(codec, {7: ARDUCOPTER_PROFILE.param_encoding}, timeout_s=0.5, retries=3)
+    job = client.ensure(7, "FS_GCS_TIMEOUT", 20.0, 0.0)
+    t = 0.0
+    while t < 5.0 and not job.done:
+        t += 0.05
+        for _, data in client.take_outbox():
+            sets.append(job.stage)
+            stubborn.receive(data, t)
+        for datagram in stubborn.advance(t):
+            for msg in codec.decode(datagram):
+                client.handle_message(msg, t)
+        client.poll(t)
+    assert job.outcome is ParamOutcome.MISMATCH and job.read_value == 5.0
+    assert sets.count("set") == 3  # set and read back three times before it is called a mismatch
+
+
 @pytest.mark.parametrize("name", ["arducopter", "px4"])
 def test_fence_upload_is_stored_by_the_vehicle(name: str) -> None:
     vehicle = SimVehicle(VehicleParams(system_id=4, personality=name))
