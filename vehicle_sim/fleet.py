@@ -112,13 +112,21 @@ class FleetStepper:
                 downlink=FaultyChannel(setup.faults, _channel_rng(seed, sid, Direction.DOWNLINK), Direction.DOWNLINK),
             )
         self._links = list(self.links.values())
+        self.link_datagrams: list[tuple[int, int, bytes]] = []  # last step's (system id, link >= 1, datagram)
 
     @property
     def vehicles(self) -> dict[int, SimVehicle]:
         return {sid: link.vehicle for sid, link in self.links.items()}
 
-    def deliver(self, datagram: bytes, now_s: float, system_id: int | None = None) -> None:
-        """A datagram from the ground side reaches one vehicle's link (None: every vehicle's)."""
+    def deliver(self, datagram: bytes, now_s: float, system_id: int | None = None, link: int = 0) -> None:
+        """A datagram from the ground side reaches one vehicle's link (None: every vehicle's).
+
+        link >= 1: from another peer (a second ground station); its own streams come back in
+        `link_datagrams`. Only the station's link (0) goes through the fault channels."""
+        if link:
+            for target in (self._links if system_id is None else (self.links[system_id],)):
+                target.vehicle.receive(datagram, now_s, link)
+            return
         if system_id is None:
             for link in self._links:
                 link.uplink.push(datagram, now_s)
@@ -128,6 +136,8 @@ class FleetStepper:
     def step(self, now_s: float) -> list[tuple[int, bytes]]:
         """Feed arrived datagrams, advance every vehicle to `now_s`, return what the ground gets."""
         out: list[tuple[int, bytes]] = []
+        link_out: list[tuple[int, int, bytes]] = []
+        self.link_datagrams = link_out
         for link in self._links:
             vehicle = link.vehicle
             for datagram in link.uplink.pop_ready(now_s):
@@ -140,6 +150,10 @@ class FleetStepper:
             if sent:
                 sid = link.system_id
                 out += [(sid, datagram) for datagram in sent]
+            take = getattr(vehicle, "take_link_frames", None)
+            if take is not None:
+                for peer, frames in take(now_s).items():
+                    link_out += [(link.system_id, peer, datagram) for datagram in frames]
         return out
 
     def counters(self) -> dict[int, dict[str, Any]]:

@@ -141,13 +141,18 @@ def parse_address(text: str) -> Address:
 
 
 class _Endpoint(asyncio.DatagramProtocol):
-    """One UDP socket: forwards what arrives, sends to configured and learned peers."""
+    """One UDP socket: forwards what arrives, sends to configured and learned peers.
 
-    def __init__(self, name: str, on_datagram: Callable[[bytes], None], targets: Sequence[Address],
+    Each peer has a link id: the configured ground stations (or, with none, the first peer learned)
+    share link 0, every other learned peer has its own (1, 2, ...), so that its stream requests
+    change only what it gets (`SimVehicle.receive(..., link)`)."""
+
+    def __init__(self, name: str, on_datagram: Callable[[bytes, int], None], targets: Sequence[Address],
                  learn_peers: bool) -> None:
         self.name = name
         self._on_datagram = on_datagram
-        self._peers: dict[Address, None] = dict.fromkeys(targets)
+        self._peers: dict[Address, int] = dict.fromkeys(targets, 0)
+        self._by_link: dict[int, Address] = {}
         self._learn = learn_peers
         self.transport: asyncio.DatagramTransport | None = None
         self.closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
@@ -170,12 +175,15 @@ class _Endpoint(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
         self.rx_datagrams += 1
-        if self._learn:
-            peer = (str(addr[0]), int(addr[1]))
-            if peer not in self._peers and len(self._peers) < MAX_LEARNED_PEERS:
-                self._peers[peer] = None
+        peer = (str(addr[0]), int(addr[1]))
+        link = self._peers.get(peer, 0)
+        if self._learn and peer not in self._peers and len(self._peers) < MAX_LEARNED_PEERS:
+            link = len(self._by_link) + 1 if self._peers else 0
+            self._peers[peer] = link
+            if link:
+                self._by_link[link] = peer
         try:
-            self._on_datagram(data)
+            self._on_datagram(data, link)
         except Exception:  # a bad datagram must not stop the endpoint
             log.exception("%s: datagram handler failed", self.name)
 
@@ -192,9 +200,19 @@ class _Endpoint(asyncio.DatagramProtocol):
         transport = self.transport
         if transport is None or transport.is_closing():
             return
-        for peer in self._peers:
-            transport.sendto(datagram, peer)
-            self.tx_datagrams += 1
+        for peer, link in self._peers.items():
+            if not link:
+                transport.sendto(datagram, peer)
+                self.tx_datagrams += 1
+
+    def send_link(self, link: int, datagram: bytes) -> None:
+        """Send to the one peer on link >= 1."""
+        transport = self.transport
+        peer = self._by_link.get(link)
+        if transport is None or transport.is_closing() or peer is None:
+            return
+        transport.sendto(datagram, peer)
+        self.tx_datagrams += 1
 
 
 @dataclass
@@ -329,7 +347,7 @@ class SimFleet:
         stepper = self.stepper
         try:
             if self.shared_port is not None:
-                shared = _Endpoint("shared", lambda data: stepper.deliver(data, now()), self.gcs,
+                shared = _Endpoint("shared", lambda data, link: stepper.deliver(data, now(), None, link), self.gcs,
                                    self.learn_peers)
                 await loop.create_datagram_endpoint(lambda: shared, local_addr=(self.bind_host, self.shared_port))
                 for sid in self._setups:
@@ -355,9 +373,9 @@ class SimFleet:
         self.pacing = PacingStats(tick_s=self.tick_s)
         self._task = asyncio.create_task(self._pace(), name="vehicle_sim pacing")
 
-    def _deliver_to(self, system_id: int) -> Callable[[bytes], None]:
+    def _deliver_to(self, system_id: int) -> Callable[[bytes, int], None]:
         stepper, now = self.stepper, self.now_s
-        return lambda data: stepper.deliver(data, now(), system_id)
+        return lambda data, link: stepper.deliver(data, now(), system_id, link)
 
     async def stop(self) -> None:
         """Stop the pacing loop and close the sockets (safe to call twice)."""
@@ -423,6 +441,8 @@ class SimFleet:
             try:
                 for sid, datagram in step(target_s):
                     endpoints[sid].send(datagram)
+                for sid, link, datagram in self.stepper.link_datagrams:
+                    endpoints[sid].send_link(link, datagram)
             except Exception:
                 log.exception("vehicle step failed at t=%.3f s", target_s)
                 raise

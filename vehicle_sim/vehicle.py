@@ -97,6 +97,7 @@ class SimEvent:
 class _Incoming:
     t_us: int
     msg: Any = field(repr=False)
+    link: int = 0
 
 
 class SimVehicle:
@@ -128,6 +129,9 @@ class SimVehicle:
         self._crashed = False
         self.telemetry = Telemetry(params, self.autopilot, self.failsafes, seed)
         self.telemetry.restart(self._t_us)
+        self._links: dict[int, Telemetry] = {}  # link id >= 1 -> that peer's own stream schedule
+        self._link_out: dict[int, list[bytes]] = {}
+        self._rx_link = 0  # link of the message being handled
         self.last_gcs_heartbeat_s: float | None = None
         self.signer = VehicleSigner(params.signing) if params.signing is not None else None
 
@@ -163,10 +167,16 @@ class SimVehicle:
         """True (noise-free, unbiased) pack voltage."""
         return self.battery.voltage_v
 
-    def receive(self, datagram: bytes, now_s: float) -> None:
+    def receive(self, datagram: bytes, now_s: float, link: int = 0) -> None:
         """Parse a datagram (MAVLink 1 or 2 frames; garbage is skipped and counted, a partial frame
-        at its end too); the messages are handled at now_s by advance(). Never raises."""
+        at its end too); the messages are handled at now_s by advance(). Never raises.
+
+        `link` names the peer it came from (0: the station's link); a peer on link >= 1 gets its own
+        stream schedule, from the defaults, as ArduPilot keeps stream rates per channel
+        (`take_link_frames`)."""
         t_us = self._to_us(now_s)
+        if link and link not in self._links:
+            self._open_link(link)
         mav = self._parser
         before = mav.buf_len()
         if addressed_elsewhere(datagram, self._system_id):
@@ -178,7 +188,7 @@ class SimVehicle:
         if fast is not None:  # one whole frame of a common uplink message: as pymavlink would parse it
             self.counters.received_messages += 1
             if self.signer is None or not self._signing_rejected(fast, now_s):
-                self._inbox.append(_Incoming(t_us, fast))
+                self._inbox.append(_Incoming(t_us, fast, link))
             return
         try:
             msgs = mav.parse_buffer(bytes(datagram)) or []
@@ -194,7 +204,7 @@ class SimVehicle:
             self.counters.received_messages += 1
             if self.signer is not None and self._signing_rejected(msg, now_s):
                 continue
-            self._inbox.append(_Incoming(t_us, msg))
+            self._inbox.append(_Incoming(t_us, msg, link))
         # A UDP datagram carries whole frames: a partial frame left at its end is garbage, and is
         # dropped so that it cannot swallow the next datagram's first frame.
         garbage = before + len(datagram) - framed
@@ -218,6 +228,35 @@ class SimVehicle:
             out = self.signer.sign_all(out, now_s)
         return out
 
+    def take_link_frames(self, now_s: float) -> dict[int, list[bytes]]:
+        """After `advance(now_s)`: per link >= 1, what goes to that peer only (its streams, and a copy
+        of every reply and STATUSTEXT that `advance` returned for link 0)."""
+        if not self._link_out:
+            return {}
+        taken = {link: frames for link, frames in self._link_out.items() if frames}
+        for link in taken:
+            self._link_out[link] = []
+        for link, frames in taken.items():
+            self.counters.sent_frames += len(frames)
+            if self.signer is not None:
+                taken[link] = self.signer.sign_all(frames, now_s)
+        return taken
+
+    def _open_link(self, link: int) -> None:
+        """A new peer: its own streams at the defaults, HEARTBEAT first now, same boot time."""
+        tel = Telemetry(self.params, self.autopilot, self.failsafes, self.seed * 1009 + link)
+        tel.restart(self._t_us)
+        tel.boot_us = self.telemetry.boot_us
+        self._links[link] = tel
+        self._link_out[link] = []
+
+    def _send_all(self, frame: bytes) -> None:
+        """Queue a frame for every peer (link 0 and the links with their own streams)."""
+        self._out.append(frame)
+        if self._link_out:
+            for frames in self._link_out.values():
+                frames.append(frame)
+
     def _signing_rejected(self, msg: Any, now_s: float) -> bool:
         reason = self.signer.check(bytes(msg.get_msgbuf()), now_s)  # type: ignore[union-attr]
         if reason is not None:
@@ -238,27 +277,37 @@ class SimVehicle:
         self.failsafes.reboot()
         self.missions.reboot()
         self.telemetry.restart(self._t_us)
+        for tel in self._links.values():
+            tel.restart(self._t_us)
         self.counters.reboots += 1
         self._event("reboot", "Rebooted", send=False)
 
     def set_stream_rate(self, msg_id: int, rate_hz: float) -> bool:
-        """Stream msg_id at rate_hz (<= 0 stops it). False if the message cannot be streamed."""
-        return self.telemetry.set_rate(msg_id, rate_hz, self._t_us)
+        """Stream msg_id at rate_hz (<= 0 stops it) on the link of the message being handled (else
+        link 0). False if the message cannot be streamed."""
+        link = self._rx_link
+        tel = self._links[link] if link else self.telemetry
+        return tel.set_rate(msg_id, rate_hz, self._t_us)
 
-    def stream_rates_hz(self) -> dict[int, float]:
-        return self.telemetry.rates_hz()
+    def stream_rates_hz(self, link: int = 0) -> dict[int, float]:
+        """Message id -> rate (Hz) streamed on a link (0: the station's)."""
+        return (self._links[link] if link else self.telemetry).rates_hz()
+
+    def link_telemetry(self, link: int) -> Telemetry:
+        """The stream schedule of a link (0: `telemetry`); KeyError if that peer never sent."""
+        return self._links[link] if link else self.telemetry
 
     # ---- for the handlers ----------------------------------------------------------------
     def ack(self, msg: Any, command: int, result: int) -> None:
         """Queue the COMMAND_ACK of `command` to the sender of `msg` (a refusal is counted)."""
         if result != ACCEPTED:
             self.counters.rejected_commands += 1
-        self._out.append(self.encoder.encode(M.MAVLink_command_ack_message, command, result, 0, 0,
-                                             msg.get_srcSystem(), msg.get_srcComponent()))
+        self._send_all(self.encoder.encode(M.MAVLink_command_ack_message, command, result, 0, 0,
+                                           msg.get_srcSystem(), msg.get_srcComponent()))
 
     def reply(self, frame: bytes) -> None:
-        """Queue a frame for the next `advance()`."""
-        self._out.append(frame)
+        """Queue a frame for the next `advance()` (to every peer)."""
+        self._send_all(frame)
 
     # ---- time ----------------------------------------------------------------------------
     def _to_us(self, now_s: float) -> int:
@@ -276,12 +325,22 @@ class SimVehicle:
             t_next = (t // step_us + 1) * step_us
             if tel.next_due_us < t_next:  # noqa: PLR1730 - min() costs a call per physics step
                 t_next = tel.next_due_us
+            if self._links:
+                t_next = self._emit_links(t, t_next)
             if t_next > target:
                 break
             self._physics(t_next - t)
             self._t_us = t_next
         if self._inbox:
             self._handle_inbox(target)
+
+    def _emit_links(self, t_us: int, t_next: int) -> int:
+        """Emit the other links' streams due at t_us; the earlier of t_next and their next due time."""
+        for link, tel in self._links.items():
+            if tel.next_due_us <= t_us:
+                tel.emit_due(t_us, self, self._link_out[link])
+            t_next = min(t_next, tel.next_due_us)
+        return t_next
 
     def _handle_inbox(self, t_us: int) -> None:
         """Handle the received messages stamped <= t_us, in arrival order."""
@@ -291,7 +350,9 @@ class SimVehicle:
             return
         self._inbox = [] if len(ready) == len(inbox) else [item for item in inbox if item.t_us > t_us]
         for item in ready:
+            self._rx_link = item.link
             self._handle(item.msg)
+        self._rx_link = 0
 
     # ---- physics, the failsafes and the ground crew ----------------------------------------
     def _physics(self, dt_us: int) -> None:
@@ -359,9 +420,9 @@ class SimVehicle:
         """Record an event (the autopilot's and the failsafes' `notify`); STATUSTEXT unless send=False."""
         self.events.append(SimEvent(self.time_s, kind, text))
         if send:
-            self._out.append(self.encoder.encode(M.MAVLink_statustext_message,
-                                                 SEVERITY.get(kind, M.MAV_SEVERITY_INFO),
-                                                 text[:50].encode("ascii", "replace"), 0, 0))
+            self._send_all(self.encoder.encode(M.MAVLink_statustext_message,
+                                               SEVERITY.get(kind, M.MAV_SEVERITY_INFO),
+                                               text[:50].encode("ascii", "replace"), 0, 0))
 
     # ---- incoming --------------------------------------------------------------------------
     def _addressed_to_me(self, msg: Any) -> bool:
@@ -387,8 +448,8 @@ class SimVehicle:
 
     def _handle_timesync(self, msg: Any, now_s: float) -> None:
         if msg.tc1 == 0:  # a request: answer with our time since boot (ns) and echo theirs
-            self._out.append(self.encoder.encode(M.MAVLink_timesync_message,
-                                                 max(1, (self._t_us - self.telemetry.boot_us) * 1000), msg.ts1))
+            self._send_all(self.encoder.encode(M.MAVLink_timesync_message,
+                                               max(1, (self._t_us - self.telemetry.boot_us) * 1000), msg.ts1))
 
     def _handle_command_long(self, msg: Any, now_s: float) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
