@@ -118,14 +118,14 @@ class FleetStepper:
     def vehicles(self) -> dict[int, SimVehicle]:
         return {sid: link.vehicle for sid, link in self.links.items()}
 
-    def deliver(self, datagram: bytes, now_s: float, system_id: int | None = None, link: int = 0) -> None:
+    def deliver(self, datagram: bytes, now_s: float, system_id: int | None = None, peer: int = 0) -> None:
         """A datagram from the ground side reaches one vehicle's link (None: every vehicle's).
 
-        link >= 1: from another peer (a second ground station); its own streams come back in
-        `link_datagrams`. Only the station's link (0) goes through the fault channels."""
-        if link:
+        peer >= 1: from another peer (a second ground station, the vehicle's link `peer`); its own
+        streams come back in `link_datagrams`. Only the station's link (0) has the fault channels."""
+        if peer:
             for target in (self._links if system_id is None else (self.links[system_id],)):
-                target.vehicle.receive(datagram, now_s, link)
+                target.vehicle.receive(datagram, now_s, peer)
             return
         if system_id is None:
             for link in self._links:

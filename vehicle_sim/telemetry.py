@@ -14,8 +14,8 @@ on request. Builders read the vehicle through `TelemetrySource` and encode with 
 (one sequence counter for everything the vehicle sends).
 
 Streamable (`protocol.STREAMABLE_MESSAGES`): HEARTBEAT, SYS_STATUS, GPS_RAW_INT, ATTITUDE,
-LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION, EXTENDED_SYS_STATE;
-AUTOPILOT_VERSION on request only. Requests: SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
+LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION, EXTENDED_SYS_STATE
+and the status messages of `status_streams`; AUTOPILOT_VERSION on request only. Requests: SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
 REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION (`COMMANDS`, with what follows their ack in
 `AFTER_ACK`) and REQUEST_DATA_STREAM (`MESSAGES`; ArduCopter only).
 """
@@ -27,6 +27,7 @@ import random
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from vehicle_sim import status_streams
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
 from vehicle_sim.autopilot.personality import ACCEPTED, DENIED
@@ -350,6 +351,7 @@ _BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_HOME_POSITION: Telemetry._home_position,
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: Telemetry._extended_sys_state,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: Telemetry._autopilot_version,
+    **status_streams.BUILDERS,
 }
 
 

@@ -18,7 +18,8 @@ received messages go through dispatch tables (message id -> handler; COMMAND_LON
 step the failsafes run (handed the GCS heartbeats as they arrive), a mission upload in progress asks
 again or times out, and the ground crew swaps the pack of a vehicle resting at home.
 
-Public surface: `receive`, `advance`, `reboot(now_s)`, `set_stream_rate(msg_id, hz)`,
+Public surface: `receive`, `advance`, `take_link_frames` (per-peer streams: ArduPilot keeps rates
+per channel), `reboot(now_s)`, `set_stream_rate(msg_id, hz)`,
 `stream_rates_hz()`; read-only views `system_id`, `time_s`, `mode_name`, `armed`, `landed`,
 `crashed`, `voltage_v` (true pack voltage), `state` (`physics.dynamics.DynState`), `battery`
 (`physics.battery.BatteryState`), `autopilot` (settings, mode), `failsafes`, `missions` (the stored
@@ -169,11 +170,8 @@ class SimVehicle:
 
     def receive(self, datagram: bytes, now_s: float, link: int = 0) -> None:
         """Parse a datagram (MAVLink 1 or 2 frames; garbage is skipped and counted, a partial frame
-        at its end too); the messages are handled at now_s by advance(). Never raises.
-
-        `link` names the peer it came from (0: the station's link); a peer on link >= 1 gets its own
-        stream schedule, from the defaults, as ArduPilot keeps stream rates per channel
-        (`take_link_frames`)."""
+        at its end too); the messages are handled at now_s by advance(). Never raises. `link`: the
+        peer it came from (0: the station's); a link >= 1 gets its own streams (`take_link_frames`)."""
         t_us = self._to_us(now_s)
         if link and link not in self._links:
             self._open_link(link)
@@ -229,8 +227,7 @@ class SimVehicle:
         return out
 
     def take_link_frames(self, now_s: float) -> dict[int, list[bytes]]:
-        """After `advance(now_s)`: per link >= 1, what goes to that peer only (its streams, and a copy
-        of every reply and STATUSTEXT that `advance` returned for link 0)."""
+        """After `advance(now_s)`: per link >= 1, its own streams and a copy of every reply."""
         if not self._link_out:
             return {}
         taken = {link: frames for link, frames in self._link_out.items() if frames}
@@ -242,8 +239,7 @@ class SimVehicle:
                 taken[link] = self.signer.sign_all(frames, now_s)
         return taken
 
-    def _open_link(self, link: int) -> None:
-        """A new peer: its own streams at the defaults, HEARTBEAT first now, same boot time."""
+    def _open_link(self, link: int) -> None:  # a new peer: its own streams from the defaults
         tel = Telemetry(self.params, self.autopilot, self.failsafes, self.seed * 1009 + link)
         tel.restart(self._t_us)
         tel.boot_us = self.telemetry.boot_us
@@ -283,8 +279,7 @@ class SimVehicle:
         self._event("reboot", "Rebooted", send=False)
 
     def set_stream_rate(self, msg_id: int, rate_hz: float) -> bool:
-        """Stream msg_id at rate_hz (<= 0 stops it) on the link of the message being handled (else
-        link 0). False if the message cannot be streamed."""
+        """Stream msg_id at rate_hz (<= 0 stops it) on the link of the message being handled (else 0)."""
         link = self._rx_link
         tel = self._links[link] if link else self.telemetry
         return tel.set_rate(msg_id, rate_hz, self._t_us)
@@ -292,10 +287,6 @@ class SimVehicle:
     def stream_rates_hz(self, link: int = 0) -> dict[int, float]:
         """Message id -> rate (Hz) streamed on a link (0: the station's)."""
         return (self._links[link] if link else self.telemetry).rates_hz()
-
-    def link_telemetry(self, link: int) -> Telemetry:
-        """The stream schedule of a link (0: `telemetry`); KeyError if that peer never sent."""
-        return self._links[link] if link else self.telemetry
 
     # ---- for the handlers ----------------------------------------------------------------
     def ack(self, msg: Any, command: int, result: int) -> None:

@@ -138,6 +138,7 @@ class MissionProtocol:
         self._home = MissionItem(int(M.MAV_FRAME_GLOBAL), int(M.MAV_CMD_NAV_WAYPOINT), 0, 1, 0.0, 0.0, 0.0, 0.0,
                                  round(home_lat_deg * 1e7), round(home_lon_deg * 1e7), home_alt_m)
         self._warned: set[str] = set()
+        self.current_seq = 0  # MISSION_SET_CURRENT / MISSION_CURRENT (ArduCopter: 0 is home)
         self.retry_s, self.timeout_s = (1.0, 8.0) if self._arducopter else (0.25, 5.0)
 
     @property
@@ -182,8 +183,10 @@ class MissionProtocol:
             if geometry is None:
                 return _ERROR
             v.failsafes.set_fence_plan(geometry)
-        if plan == MISSION and self._arducopter:
-            items = items[1:]  # item 0 is home
+        if plan == MISSION:
+            self.current_seq = 0
+            if self._arducopter:
+                items = items[1:]  # item 0 is home
         self.plans[plan] = items
         return _ACCEPTED
 
@@ -300,6 +303,17 @@ class MissionProtocol:
             self._store(v, p, ())
         self._ack(v, sysid, compid, _ACCEPTED, plan)
 
+    def handle_set_current(self, v: MissionVehicle, msg: Any, now_s: float) -> None:
+        """MISSION_SET_CURRENT: a seq inside the mission becomes current, MISSION_CURRENT answers
+        (a seq outside it is refused with a STATUSTEXT, as ArduCopter; the current item stays)."""
+        total = len(self.items_for_download(MISSION))
+        if 0 <= msg.seq < total:
+            self.current_seq = int(msg.seq)
+            state = M.MISSION_STATE_NOT_STARTED
+            v.reply(v.encoder.encode(M.MAVLink_mission_current_message, self.current_seq, total, state, 0))
+        else:
+            v.autopilot.notify("mission", f"Mission seq {msg.seq} out of range")
+
     # ---- time ----------------------------------------------------------------------------------
     def step(self, now_s: float, v: MissionVehicle) -> None:
         """Ask again for an item not received within `retry_s`; end an upload silent for `timeout_s`."""
@@ -345,6 +359,10 @@ def _clear_all(v: MissionVehicle, msg: Any, now_s: float) -> None:
     v.missions.handle_clear_all(v, msg, now_s)
 
 
+def _set_current(v: MissionVehicle, msg: Any, now_s: float) -> None:
+    v.missions.handle_set_current(v, msg, now_s)
+
+
 MESSAGES: dict[int, Handler] = {
     M.MAVLINK_MSG_ID_MISSION_COUNT: _count,
     M.MAVLINK_MSG_ID_MISSION_ITEM_INT: _item_int,
@@ -353,5 +371,6 @@ MESSAGES: dict[int, Handler] = {
     M.MAVLINK_MSG_ID_MISSION_REQUEST_INT: _request_int,
     M.MAVLINK_MSG_ID_MISSION_REQUEST: _request,
     M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: _clear_all,
+    M.MAVLINK_MSG_ID_MISSION_SET_CURRENT: _set_current,
 }
 """Message id -> handler(vehicle, msg, now_s); the station's closing MISSION_ACK needs no answer."""

@@ -270,6 +270,12 @@ PX4 = Personality(
         mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
         mavlink.MAVLINK_MSG_ID_ATTITUDE: 5.0,
         mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+        # ... and the status streams of PX4's MAVLINK_MODE_NORMAL (mavlink_main.cpp)
+        mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+        mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
+        mavlink.MAVLINK_MSG_ID_RC_CHANNELS: 5.0,
+        mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
     },
     bytewise_int_params=True,
     data_streams=False,
