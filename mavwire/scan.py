@@ -13,7 +13,8 @@ stray byte):
 - ``not_mavlink``: no MAVLink 2 candidate in the run (boot banners, NMEA, noise);
 - ``truncated``: a frame header whose frame runs past the end of the data;
 - ``bad_header``: unknown incompatibility flags;
-- ``unknown_msg_id``: a message id the dialect does not define;
+- ``unknown_msg_id``: a message id neither the dialect nor ``mavwire.foreign`` defines (a frame of
+  a ``foreign`` id is checked as a dialect frame is, and a valid one is kept);
 - ``bad_crc``: checksum mismatch;
 - ``bad_length``: valid checksum but a payload longer than the message allows;
 - or the reason the caller's ``build`` gave for a frame it could not use.
@@ -31,6 +32,7 @@ from collections.abc import Callable
 from typing import TypeVar
 
 from mavwire.crc import x25crc
+from mavwire.foreign import FOREIGN_CRC_EXTRA_BYTE, FOREIGN_PAYLOAD_LEN
 from mavwire.frame import (
     CHECKSUM_LEN,
     CRC_EXTRA_BYTE,
@@ -68,10 +70,13 @@ def check_v2(data: bytes, i: int) -> tuple[int, str | None]:
     msg_id = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
     crc_extra = CRC_EXTRA_BYTE.get(msg_id)
     if crc_extra is None:
-        return total, "unknown_msg_id"
+        crc_extra = FOREIGN_CRC_EXTRA_BYTE.get(msg_id)
+        if crc_extra is None:
+            return total, "unknown_msg_id"
     if x25crc(data[i + 1:end - CHECKSUM_LEN] + crc_extra) != data[end - 2] | data[end - 1] << 8:
         return total, "bad_crc"
-    if payload_len > PAYLOAD_LEN[msg_id]:
+    limit = PAYLOAD_LEN.get(msg_id)
+    if payload_len > (FOREIGN_PAYLOAD_LEN[msg_id] if limit is None else limit):
         return total, "bad_length"
     return total, None
 

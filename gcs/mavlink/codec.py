@@ -14,6 +14,10 @@ run of skipped bytes counts once, under the reason of the first frame candidate 
 - ``unknown_msg_id``: a message id the dialect does not define;
 - ``decode_error``: pymavlink could not build the message.
 
+Valid frames of the ids ``mavwire.foreign`` knows (messages PX4 sends that pymavlink's dialect
+lacks: LINK_NODE_STATUS, EVENT, CURRENT_EVENT_SEQUENCE, TIME_ESTIMATE_TO_TARGET...) are frames,
+not garbage: EVENT decodes to ``AutopilotEvent``, the others to ``OtherMessage``, and each is
+counted per id in ``unknown_ids`` (not in ``counters``, whose skip reasons are the link's drops).
 Valid MAVLink 1 frames are skipped and counted as ``mavlink1`` (the fleet speaks v2 only).
 ``skipped_bytes`` counts bytes; ``frames`` counts good frames. Signed frames decode like any
 other, their signature kept in ``Frame.raw``; checking it (and signing what is sent) is
@@ -43,6 +47,7 @@ from gcs.mavlink.autopilots import (
 from gcs.mavlink.fastwire import FAST_DECODERS, encode_frame
 from gcs.mavlink.messages import (
     UINT16_MAX,
+    AutopilotEvent,
     AutopilotVersion,
     BatteryStatus,
     CommandAck,
@@ -74,6 +79,7 @@ from mavwire import (
     scan_frames,
     x25crc,
 )
+from mavwire.foreign import EVENT_ID, FOREIGN_MESSAGES, decode_event_payload
 
 MAV_TYPE_GCS = 6
 MAV_COMP_ID_MISSIONPLANNER = 190
@@ -199,6 +205,16 @@ _CONVERTERS: dict[int, Callable[[Any, int, int], Message]] = {
 }
 
 
+def _foreign(raw: bytes, msg_id: int) -> Message:
+    """A checked frame of a ``mavwire.foreign`` id -> AutopilotEvent (EVENT) or OtherMessage."""
+    sysid, compid = raw[5], raw[6]
+    if msg_id == EVENT_ID:
+        f = decode_event_payload(raw[HEADER_LEN_V2:HEADER_LEN_V2 + raw[1]])
+        return AutopilotEvent(sysid, compid, f.event_id, f.time_boot_ms, f.sequence, f.log_levels & 0x0F,
+                              f.arguments)
+    return OtherMessage(sysid, compid, msg_id, FOREIGN_MESSAGES[msg_id][2])
+
+
 class MavlinkCodec:
     """Bytes <-> typed messages for one ground endpoint (our system and component id).
 
@@ -214,6 +230,8 @@ class MavlinkCodec:
         self.src_system = src_system
         self.src_component = src_component
         self.counters: Counter[str] = Counter()
+        self.unknown_ids: Counter[int] = Counter()
+        """Valid frames of ids outside pymavlink's dialect (``mavwire.foreign``), per id."""
         self._fast_decoders = _FAST_SIZES if fastpaths.ENABLED else {}
         """msg_id -> (payload size, CRC_EXTRA, decoder) taken without pymavlink ({}: pymavlink only)."""
 
@@ -261,6 +279,9 @@ class MavlinkCodec:
                 return Frame(raw, msg_id, fast[2](raw, raw[1]))
             except Exception:  # noqa: BLE001 - pymavlink below decides
                 pass
+        if msg_id in FOREIGN_MESSAGES:
+            self.unknown_ids[msg_id] += 1
+            return Frame(raw, msg_id, _foreign(raw, msg_id))
         try:
             m = self._mav.decode(bytearray(raw))
             header = m.get_header()

@@ -205,8 +205,25 @@ class MissionAck:
 
 
 @dataclass(frozen=True, slots=True)
+class AutopilotEvent:
+    """EVENT (410, PX4's events interface; not in pymavlink's dialect, ``mavwire.foreign``):
+    ``event_id`` names the event in the firmware's event metadata, ``log_level`` 0 emergency ..
+    7 debug (the external level), ``arguments`` its 40 argument bytes; ``event_time_ms`` its
+    time since boot (not used as the vehicle's clock)."""
+
+    system_id: int
+    component_id: int
+    event_id: int
+    event_time_ms: int
+    sequence: int
+    log_level: int
+    arguments: bytes
+
+
+@dataclass(frozen=True, slots=True)
 class OtherMessage:
-    """A valid frame of a message id the ground side has no typed form for."""
+    """A valid frame of a message id the ground side has no typed form for (its dialect name, or
+    the firmware dialect's name of a ``mavwire.foreign`` id)."""
 
     system_id: int
     component_id: int
@@ -216,7 +233,7 @@ class OtherMessage:
 
 Message = (Heartbeat | BatteryStatus | SysStatus | GlobalPosition | LocalPosition | ExtendedSysState
            | CommandAck | StatusText | HomePosition | AutopilotVersion | ParamValue | MissionRequest | MissionAck
-           | OtherMessage)
+           | AutopilotEvent | OtherMessage)
 
 
 def battery_pack_voltage_v(voltages_mv: list[int], voltages_ext_mv: list[int]) -> tuple[float | None, tuple[float, ...], bool]:
@@ -240,7 +257,7 @@ def battery_pack_voltage_v(voltages_mv: list[int], voltages_ext_mv: list[int]) -
 MESSAGE_IDS: dict[type, int] = {
     Heartbeat: 0, SysStatus: 1, ParamValue: 22, LocalPosition: 32, GlobalPosition: 33,
     CommandAck: 77, BatteryStatus: 147, AutopilotVersion: 148, HomePosition: 242,
-    ExtendedSysState: 245, StatusText: 253, MissionAck: 47,
+    ExtendedSysState: 245, StatusText: 253, MissionAck: 47, AutopilotEvent: 410,
 }
 """MAVLink message id of each typed message class."""
 

@@ -39,6 +39,7 @@ from gcs.battery.voltage_filter import VoltageFilter
 from gcs.common.geo import GeoOrigin, latlon_to_ned_m_scalar
 from gcs.mavlink.autopilots import MAV_AUTOPILOT_INVALID, AutopilotKind
 from gcs.mavlink.messages import (
+    AutopilotEvent,
     BatteryStatus,
     ExtendedSysState,
     GlobalPosition,
@@ -284,6 +285,11 @@ class Fleet:
         elif isinstance(message, StatusText):
             record.statustexts.append((now_s, message))
             self._event("statustext", record, now_s, message.text)
+        elif isinstance(message, AutopilotEvent):  # PX4's reasons (a refusal's) come as EVENTs
+            text = f"event 0x{message.event_id:08x} args {message.arguments.rstrip(bytes(1)).hex() or '-'}"
+            record.statustexts.append((now_s, StatusText(message.system_id, message.component_id,
+                                                         message.log_level, text)))
+            self._event("autopilot_event", record, now_s, text)
         return True
 
     def _check_source(self, record: VehicleRecord, source: Hashable, now_s: float) -> bool:
