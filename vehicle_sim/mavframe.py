@@ -86,6 +86,16 @@ class FrameEncoder:
         body = _HEAD.pack(len(payload), seq) + tail + payload
         return _STX + body + _CRC.pack(x25crc(body + crc_extra))
 
+    def encode_payload(self, msg_id: int, payload: bytes, crc_extra: bytes) -> bytes:
+        """One frame of a message pymavlink's dialect lacks (``mavwire.foreign``): its full
+        payload, trimmed of trailing zeros here, and its CRC_EXTRA byte."""
+        payload = payload.rstrip(b"\x00") or b"\x00"
+        seq = self.seq
+        self.seq = (seq + 1) & 0xFF
+        body = (_HEAD.pack(len(payload), seq) + bytes((self.system_id, self.component_id))
+                + struct.pack("<I", msg_id)[:3] + payload)
+        return _STX + body + _CRC.pack(x25crc(body + crc_extra))
+
     def _encode_reference(self, cls: Any, fields: tuple[Any, ...]) -> bytes:
         """``encode`` by pymavlink's message object and ``pack`` (the reference; fast paths off)."""
         mav = self._reference

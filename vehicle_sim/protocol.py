@@ -68,6 +68,19 @@ SEVERITY = {"swap": M.MAV_SEVERITY_INFO, "depleted": M.MAV_SEVERITY_EMERGENCY,
 
 
 
+EVENT_LOG_ERROR = 0x33
+"""EVENT log_levels of an error (external 3, internal 3), as PX4 sends an arming refusal."""
+
+
+def event_id_of(name: str) -> int:
+    """A simulated PX4 event id: component 1 (autopilot) in the top byte, the 24-bit FNV-1a hash
+    of the event's name below (PX4's events::ID hashes its name the same way)."""
+    h = 0x811C9DC5
+    for b in name.encode("utf-8"):
+        h = ((h ^ b) * 0x01000193) & 0xFFFFFFFF
+    return (1 << 24) | (h & 0xFFFFFF)
+
+
 def addressed_elsewhere(data: bytes, system_id: int) -> bool:
     """True if data is exactly one MAVLink 2 frame whose target_system is neither 0 nor system_id
     (read from the raw payload, without a full parse; the CRC is not checked)."""

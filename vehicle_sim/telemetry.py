@@ -24,9 +24,11 @@ from __future__ import annotations
 
 import math
 import random
+import struct
 from collections.abc import Callable
 from typing import Any, Protocol
 
+from mavwire import foreign
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
 from vehicle_sim.autopilot.personality import ACCEPTED, DENIED
@@ -111,6 +113,8 @@ class Telemetry:
         self._cells: tuple[int, ...] = ()
         self._latlon_t_us = -1
         self._latlon = (0, 0)
+        self._px4 = autopilot.personality.autopilot_id == M.MAV_AUTOPILOT_PX4
+        self._link_node_t_us = 0
 
     # ---- schedule --------------------------------------------------------------------------
     def restart(self, t_us: int) -> None:
@@ -180,6 +184,8 @@ class Telemetry:
             d = due[msg_id]
             if d <= t_us:
                 out.append(build(self, v, t_us))
+                if msg_id == 0 and self._px4:
+                    self._px4_extras(v, t_us, out)
                 d += iv
                 if d <= t_us:
                     d += ((t_us - d) // iv + 1) * iv
@@ -226,6 +232,15 @@ class Telemetry:
         return int(M.MAV_STATE_ACTIVE if self._ap.armed else M.MAV_STATE_STANDBY)
 
     # ---- builders ----------------------------------------------------------------------------
+    def _px4_extras(self, v: TelemetrySource, t_us: int, out: list[bytes]) -> None:
+        """What PX4 v1.14 streams unasked beside each HEARTBEAT (messages pymavlink's dialect lacks,
+        ``mavwire.foreign``): LINK_NODE_STATUS, CURRENT_EVENT_SEQUENCE, TIME_ESTIMATE_TO_TARGET."""
+        enc, extra = v.encoder, foreign.FOREIGN_CRC_EXTRA_BYTE
+        out.append(enc.encode_payload(8, struct.pack("<QIIIIIHHHBB", t_us - self.boot_us, 0, 0, 0, 0, 0,
+                                                     0, 0, 0, 0, 0), extra[8]))
+        out.append(enc.encode_payload(411, struct.pack("<HB", 0, 0), extra[411]))
+        out.append(enc.encode_payload(380, struct.pack("<5i", -1, -1, -1, -1, -1), extra[380]))
+
     def _heartbeat(self, v: TelemetrySource, t_us: int) -> bytes:
         ap = self._ap
         return v.encoder.encode(M.MAVLink_heartbeat_message, M.MAV_TYPE_QUADROTOR,

@@ -37,6 +37,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from mavwire import foreign
 from vehicle_sim import fastpaths, telemetry
 from vehicle_sim.autopilot import commands, mission_protocol
 from vehicle_sim.autopilot.failsafe import Failsafes
@@ -48,7 +49,7 @@ from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.physics import battery as bat
 from vehicle_sim.physics import dynamics as dyn
-from vehicle_sim.protocol import SEVERITY, STREAMABLE_MESSAGES, addressed_elsewhere
+from vehicle_sim.protocol import EVENT_LOG_ERROR, SEVERITY, STREAMABLE_MESSAGES, addressed_elsewhere, event_id_of
 from vehicle_sim.signing import VehicleSigner
 from vehicle_sim.telemetry import Telemetry
 
@@ -130,6 +131,7 @@ class SimVehicle:
         self.telemetry.restart(self._t_us)
         self.last_gcs_heartbeat_s: float | None = None
         self.signer = VehicleSigner(params.signing) if params.signing is not None else None
+        self._event_seq = 0
 
     # ---- public API ----------------------------------------------------------------------
     @property
@@ -356,9 +358,16 @@ class SimVehicle:
             self._event("swap", "Battery swapped")
 
     def _event(self, kind: str, text: str, send: bool = True) -> None:
-        """Record an event (the autopilot's and the failsafes' `notify`); STATUSTEXT unless send=False."""
+        """Record an event (the autopilot's and the failsafes' `notify`); STATUSTEXT unless send=False,
+        or a PX4 EVENT (410) for 'rejected_event' (its id the FNV-1a hash of the text)."""
         self.events.append(SimEvent(self.time_s, kind, text))
-        if send:
+        if kind == "rejected_event":
+            self._event_seq = (self._event_seq + 1) & 0xFFFF
+            payload = foreign.encode_event_payload(event_id_of(text), (self._t_us - self.telemetry.boot_us) // 1000,
+                                                   self._event_seq, EVENT_LOG_ERROR)
+            self._out.append(self.encoder.encode_payload(foreign.EVENT_ID, payload,
+                                                         foreign.FOREIGN_CRC_EXTRA_BYTE[foreign.EVENT_ID]))
+        elif send:
             self._out.append(self.encoder.encode(M.MAVLink_statustext_message,
                                                  SEVERITY.get(kind, M.MAV_SEVERITY_INFO),
                                                  text[:50].encode("ascii", "replace"), 0, 0))

@@ -9,6 +9,13 @@ the parameters the personality exposes: VehicleParams values, then the personali
 defaults, then `VehicleParams.firmware_params`) are read by the failsafes (`failsafe.Failsafes`),
 which act through `enter_failsafe`. It never reads a clock and never touches bytes; events it
 reports (refusals, landing, auto-disarm) go to the `notify(kind, text)` it is handed.
+
+PX4 v1.14 commander/navigator behaviour it imitates: a disarm returns to the last mode the user
+asked for that allows arming (UserModeIntention: OFFBOARD after an offboard sortie, never LAND or
+RTL); an arm in OFFBOARD without an offboard signal is refused ("No offboard signal"); a takeoff
+is raised to MIS_TAKEOFF_ALT and ends within NAV_MC_ALT_RAD of its target, after which commander
+switches to AUTO.LOITER on its next cycle (`COMMANDER_CYCLE_S`), undoing a mode requested in
+between; AUTO.LAND touches down `land_drift_m` from where it aimed (SIH ~1 m).
 """
 
 from __future__ import annotations
@@ -57,6 +64,10 @@ class _Phase(IntEnum):
     LAND_PAUSE = 5  # ArduCopter: a failsafe's LAND holds 4 s before it descends
 
 
+COMMANDER_CYCLE_S = 0.1
+"""PX4: commander acts on the navigator's finished takeoff this long after it (one cycle)."""
+_GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))
+
 LAND_PAUSE_S = 4.0
 """ArduCopter `set_mode_land_with_pause`: a failsafe's LAND waits this long before descending."""
 
@@ -84,7 +95,8 @@ class Autopilot:
             "speed_down_m_s": dyn.max_speed_down_m_s, "land_speed_m_s": p.land_speed_m_s,
             "rtl_alt_m": p.rtl_alt_m, "takeoff_alt_m": p.takeoff_alt_m,
             "guided_timeout_s": p.guided_timeout_s, "offboard_loss_s": p.offboard_loss_s,
-            "disarm_delay_s": p.disarm_delay_s, "disarm_land_s": 2.0,
+            "disarm_delay_s": p.disarm_delay_s, "disarm_land_s": 2.0, "alt_acceptance_m": 0.1,
+            "land_drift_m": 0.0,
             "capacity_mah": p.battery.capacity_ah * 1000.0, "cells": float(p.battery.cells),
             "low_voltage_v": p.low_voltage_v, "critical_voltage_v": p.critical_voltage_v,
             "low_remaining_frac": p.low_remaining_frac,
@@ -117,6 +129,11 @@ class Autopilot:
         self._dirty = True
         self.motors_failed = False
         self._has_flown = False
+        self._user_mode = self.mode                 # PX4: the mode a disarm returns to
+        self._loiter_due_s: float | None = None     # PX4: takeoff done, commander's switch pending
+        self._takeoff_target_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._landings = 0
+        self._system_id = p.system_id
 
     # ---- queries -------------------------------------------------------------------------
     def setting(self, key: str) -> float:
@@ -159,6 +176,10 @@ class Autopilot:
             if self.mode in (FlightMode.RTL, FlightMode.LAND) and self.personality is ARDUCOPTER:
                 self.notify("rejected", "Arm: Mode not armable")
                 return FAILED
+            if self.mode == _OFFBOARD and not self.offboard_available(now_s):
+                self.notify("rejected_event", "No offboard signal")
+                self.notify("rejected", "Arming denied: Resolve system health failures first")
+                return TEMPORARILY_REJECTED
             self.armed = True
             self.motors_failed = False
             self._armed_ground_since_s = now_s if self.landed else None
@@ -173,6 +194,9 @@ class Autopilot:
         return ACCEPTED
 
     def disarm(self) -> None:
+        if self.personality is PX4:
+            self.mode = self._user_mode
+            self._loiter_due_s = None
         self.armed = False
         self._has_flown = False
         self._phase = _Phase.NONE
@@ -190,7 +214,13 @@ class Autopilot:
         if mode == FlightMode.TAKEOFF:
             return self.request_takeoff(self.settings["takeoff_alt_m"], now_s, dyn)
         self._enter(mode, dyn)
+        self._note_user_mode(mode)
         return ACCEPTED
+
+    def _note_user_mode(self, mode: FlightMode) -> None:
+        """PX4: a mode the user asked for is where a disarm returns, unless it prevents arming."""
+        if mode not in (FlightMode.LAND, FlightMode.RTL):
+            self._user_mode = mode
 
     def request_takeoff(self, alt_m: float, now_s: float, dyn: DynState) -> int:
         """NAV_TAKEOFF to alt_m above home (ArduCopter: in GUIDED; PX4: enters AUTO.TAKEOFF)."""
@@ -205,6 +235,11 @@ class Autopilot:
             return DENIED
         if self.personality is PX4:
             self.mode = FlightMode.TAKEOFF
+            self._note_user_mode(FlightMode.TAKEOFF)
+            floor_m = self.settings["takeoff_alt_m"]
+            if alt_m < floor_m - 0.1:
+                self.notify("info", f"Using minimum takeoff altitude: {floor_m:.2f} m")
+            alt_m = max(alt_m, floor_m)
         self._phase = _Phase.TAKEOFF
         self._target_alt_m = alt_m
         self._hold_ned_m = (dyn.pos_ned_m[0], dyn.pos_ned_m[1], -alt_m)
@@ -288,6 +323,7 @@ class Autopilot:
 
     def reboot(self) -> None:
         self.mode = self.personality.default_mode if self.landed else self.personality.hold_mode
+        self._user_mode = self.mode
         self._setpoint = None
         self._last_sp_s = -math.inf
         if self.landed:
@@ -309,11 +345,29 @@ class Autopilot:
             self._hold_ned_m = (p[0], p[1], -self._target_alt_m)
         elif mode == FlightMode.LAND:
             self._phase = _Phase.DESCEND
-            self._hold_ned_m = (p[0], p[1], 0.0)
+            self._hold_ned_m = self._land_point((p[0], p[1]))
         else:
             self._hold_at_stopping_point(dyn)
         if mode == FlightMode.GUIDED:
             self._setpoint = None
+
+    def request_land(self, at_ned_m: tuple[float, float] | None, now_s: float, dyn: DynState) -> int:
+        """NAV_LAND: AUTO.LAND / LAND; PX4 aims at `at_ned_m` (its lat/lon) when given."""
+        result = self.request_mode(FlightMode.LAND, now_s, dyn)
+        if result == ACCEPTED and at_ned_m is not None and self.personality is PX4 and not self.landed:
+            self._hold_ned_m = self._land_point(at_ned_m)
+            self._dirty = True
+        return result
+
+    def _land_point(self, aim_ned_m: tuple[float, float]) -> tuple[float, float, float]:
+        """Where a landing aimed at aim_ned_m touches down: `land_drift_m` off, its direction turning
+        by the golden angle each landing (deterministic)."""
+        drift = self.settings["land_drift_m"]
+        if drift <= 0.0:
+            return aim_ned_m[0], aim_ned_m[1], 0.0
+        self._landings += 1
+        a = _GOLDEN_RAD * (self._landings + self._system_id)
+        return aim_ned_m[0] + drift * math.cos(a), aim_ned_m[1] + drift * math.sin(a), 0.0
 
     def _hold_at_stopping_point(self, dyn: DynState) -> None:
         tau = self._tau
@@ -358,7 +412,7 @@ class Autopilot:
                 self.disarm()
                 self.notify("disarmed", "Auto disarmed")
 
-        if self.mode == _OFFBOARD and now_s - self._last_sp_s > s["offboard_loss_s"]:
+        if self.mode == _OFFBOARD and self.armed and now_s - self._last_sp_s > s["offboard_loss_s"]:
             self._fall_back_to_hold(dyn, "Failsafe: offboard signal lost, holding")
         if (self.mode == _GUIDED and self._setpoint is not None
                 and self._setpoint.vel_ned_m_s is not None
@@ -372,10 +426,17 @@ class Autopilot:
             self._dirty = True
 
         p = dyn.pos_ned_m
-        if self._phase == _TAKEOFF and -p[2] >= self._target_alt_m - 0.1:
+        if self._loiter_due_s is not None and now_s >= self._loiter_due_s:
+            self._loiter_due_s = None   # commander: takeoff finished -> AUTO.LOITER, whatever was asked
+            self.mode = self._user_mode = FlightMode.LOITER
+            self._phase = _NONE
+            self._hold_ned_m = self._takeoff_target_ned_m
+            self._dirty = True
+        if self._phase == _TAKEOFF and -p[2] >= self._target_alt_m - s["alt_acceptance_m"]:
             self._phase = _NONE
             if self.personality is PX4:
-                self.mode = FlightMode.LOITER
+                self._loiter_due_s = now_s + COMMANDER_CYCLE_S
+                self._takeoff_target_ned_m = self._hold_ned_m
             self._dirty = True
         elif self._phase == _RTL_CLIMB and -p[2] >= self._target_alt_m - 0.1:
             self._phase = _RTL_RETURN
