@@ -12,6 +12,9 @@ from dataclasses import dataclass
 GUIDED = "guided"
 """The one abstract mode of :class:`SetMode`: where velocity setpoints fly (ArduCopter GUIDED,
 PX4 OFFBOARD; the profile names it)."""
+HOLD = "hold"
+"""The autopilot's own position hold, which a launch may need before it arms (PX4 AUTO.LOITER:
+after a disarm PX4 is back in its last user mode, OFFBOARD, where it refuses to arm)."""
 
 
 @dataclass(frozen=True)
@@ -28,7 +31,7 @@ class Disarm:
 
 @dataclass(frozen=True)
 class SetMode:
-    """``mode`` is abstract: :data:`GUIDED` (the profile maps it to the firmware's mode)."""
+    """``mode`` is abstract: :data:`GUIDED` or :data:`HOLD` (the profile maps it to the firmware's mode)."""
     system_id: int
     mode: str
     action_id: int
@@ -44,6 +47,7 @@ class Takeoff:
 
 @dataclass(frozen=True)
 class Land:
+    """Land; the profile aims it at the vehicle's base where the firmware takes a position."""
     system_id: int
     action_id: int
 

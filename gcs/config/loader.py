@@ -422,7 +422,8 @@ def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig, lin
         action_timeout_s=_action_timeout_s(sec, d.action_timeout_s, link),
         shutdown=str(sec.string("shutdown", d.shutdown, choices=SHUTDOWN_MODES)),
         handover=str(sec.string("handover", d.handover, choices=HANDOVER_MODES)),
-        on_override=str(sec.string("on_override", d.on_override, choices=OVERRIDE_MODES)))
+        on_override=str(sec.string("on_override", d.on_override, choices=OVERRIDE_MODES)),
+        swap_radius_m=sec.number("swap_radius_m", None, gt=0.0, le=50.0, optional=True))
 
 
 def _action_timeout_s(sec: cc.Section, default: float, link: LinkConfig) -> float:

@@ -46,7 +46,10 @@ class MissionSettings:
 
     ``on_override``: what the station does when a vehicle it flies shows a flight mode it did not
     command (an RC switch, another GCS, the autopilot's own failsafe): 'release' it (it leaves the
-    partition and is not commanded again until it is back at its base) or 'reassert' its mode."""
+    partition and is not commanded again until it is back at its base) or 'reassert' its mode.
+
+    ``swap_radius_m``: a vehicle landed within this distance (m) of its base is docked; None: the
+    largest default of the fleet's autopilot profiles, and at least ``5 * arrive_radius_m``."""
     duration_s: float | None
     cycles: int | None
     field_count: int
@@ -60,6 +63,7 @@ class MissionSettings:
     shutdown: str = "return"
     handover: str = "reactive"
     on_override: str = "release"
+    swap_radius_m: float | None = None
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from typing import Any
 
 from gcs.common.geo import GeoOrigin, ned_m_to_latlon
 from gcs.config.schema import MissionConfig
+from gcs.mavlink.profiles import profile_for
 from gcs.station.ground_station import GroundStation, TlogSink
 from vehicle_sim.faults import PERFECT_LINK, Faults
 from vehicle_sim.fleet import FleetStepper, VehicleSetup
@@ -44,10 +45,12 @@ def sim_setups(cfg: MissionConfig, faults: Mapping[int, Faults] | None = None,
         battery = BatteryParams()
         if knobs is not None:
             battery = replace(battery, capacity_scale=knobs.capacity_scale, voltage_bias_v=knobs.voltage_bias_v)
+        # the ground crew swaps a pack where the station counts a docking
+        swap_radius_m = cfg.mission.swap_radius_m or profile_for(v.autopilot).swap_radius_m
         params = VehicleParams(system_id=v.system_id, personality=v.autopilot.value, home_lat_deg=float(lat),
                                home_lon_deg=float(lon), home_alt_m=origin.alt_m, battery=battery,
-                               swap_s=cfg.mission.swap_s, gcs_system_id=cfg.link.gcs_system_id,
-                               signing=signing)
+                               swap_s=cfg.mission.swap_s, swap_radius_m=swap_radius_m,
+                               gcs_system_id=cfg.link.gcs_system_id, signing=signing)
         setups.append(VehicleSetup(params=params, faults=(faults or {}).get(v.system_id, PERFECT_LINK)))
     return setups
 

@@ -10,14 +10,23 @@ MAV_CMD_DO_SET_MODE (176)   p1 = 1 (custom), p2 = custom mode   p1 = 1, p2 = mai
 MAV_CMD_NAV_TAKEOFF (22)    p7 = altitude above home            p7 = AMSL (home + altitude), p4-p6
                                                                 NaN (current yaw and position)
 setpoint timeout            3 s (GUID_TIMEOUT: then it brakes)  1 s (COM_OF_LOSS_T: leaves OFFBOARD)
-launch order                mode, arm, takeoff, climb (GUIDED   arm, takeoff, climb, mode (its own
-                            first: its takeoff runs in it)      AUTO.TAKEOFF, then OFFBOARD)
+launch order                mode, arm, takeoff, climb (GUIDED   hold, arm, takeoff, climb, mode
+                            first: its takeoff runs in it)      (AUTO.LOITER first: after a disarm
+                                                                it is back in OFFBOARD, where it
+                                                                refuses to arm without setpoints;
+                                                                AUTO.TAKEOFF, then OFFBOARD)
+climb done                  within the mission's altitude       within NAV_MC_ALT_RAD (0.8 m) of
+                            tolerance of the altitude           the altitude, in the air (PX4
+                                                                ends its takeoff there and goes
+                                                                to AUTO.LOITER by itself)
+MAV_CMD_NAV_LAND (21)       p5/p6 NaN: lands where it is        p5/p6 the base's lat/lon
+swap radius (default)       0.5 m                               1.5 m (SIH lands ~1 m off)
 setpoints during launch     none (they would end the takeoff)   from the climb on: OFFBOARD is
                                                                 refused unless they already stream
 ==========================  ==================================  ==================================
 
 Both: MAV_CMD_COMPONENT_ARM_DISARM (400) p1 = 1 arm / 0 disarm, p2 = 21196 forces past the checks;
-MAV_CMD_NAV_LAND (21) p4 = NaN (keep the yaw), p5/p6 = NaN (land where it is), p7 = 0.
+MAV_CMD_NAV_LAND (21) p4 = NaN (keep the yaw), p7 = 0.
 Param slots per the MAVLink common message set; ``tests/mavlink/test_mav_profiles.py`` checks each
 command of each profile against those definitions.
 """
@@ -30,7 +39,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import ClassVar
 
-from gcs.common.actions import GUIDED, Action, Arm, Disarm, Land, SetMode, Takeoff
+from gcs.common.actions import GUIDED, HOLD, Action, Arm, Disarm, Land, SetMode, Takeoff
 from gcs.mavlink.autopilots import (
     ARDUCOPTER_MODES,
     MAV_CMD_COMPONENT_ARM_DISARM,
@@ -94,6 +103,12 @@ class AutopilotProfile(abc.ABC):
     ``gcs.mission.types.LaunchProgram``): the order of mode, arm, takeoff and climb, and the
     first step from which setpoints stream (None: not during launch). A profile whose
     ``launch_streams_from`` comes before its "mode" step streams setpoints before the mode switch.
+    ``hold_mode``: the mode of a launch's "hold" step (None: the profile's launch has none).
+    ``climb_acceptance_m``: how far below the altitude a climb counts as done (None: the
+    mission's altitude tolerance). ``takeoff_done_mode``: the mode the autopilot enters by itself
+    when its takeoff ends (a planned transition, not an override). ``swap_radius_m``: the default
+    distance from the base within which a landing counts as docked (``mission.swap_radius_m``).
+    ``land_at_position``: its NAV_LAND flies to the given lat/lon.
     """
 
     kind: ClassVar[AutopilotKind]
@@ -101,6 +116,11 @@ class AutopilotProfile(abc.ABC):
     setpoint_timeout_s: ClassVar[float]
     launch_steps: ClassVar[tuple[str, ...]]
     launch_streams_from: ClassVar[str | None]
+    hold_mode: ClassVar[str | None] = None
+    climb_acceptance_m: ClassVar[float | None] = None
+    takeoff_done_mode: ClassVar[str | None] = None
+    swap_radius_m: ClassVar[float] = 0.5
+    land_at_position: ClassVar[bool] = False
 
     param_encoding: ClassVar[ParamEncoding]
 
@@ -136,26 +156,31 @@ class AutopilotProfile(abc.ABC):
         """MAV_CMD_COMPONENT_ARM_DISARM (400) params."""
         return (1.0 if arm else 0.0, ARM_FORCE_MAGIC if force else 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
-    def land_params(self) -> Params7:
-        """MAV_CMD_NAV_LAND (21) params: land where it is."""
-        return LAND_HERE
+    def land_params(self, lat_deg: float = math.nan, lon_deg: float = math.nan) -> Params7:
+        """MAV_CMD_NAV_LAND (21) params: at (lat_deg, lon_deg) where the firmware takes a position
+        (``land_at_position``) and both are finite, else where it is."""
+        if not (self.land_at_position and math.isfinite(lat_deg) and math.isfinite(lon_deg)):
+            return LAND_HERE
+        return (0.0, 0.0, 0.0, math.nan, float(lat_deg), float(lon_deg), 0.0)
 
-    def command_for(self, action: Action, home_amsl_m: float) -> CommandLong:
+    def command_for(self, action: Action, home_amsl_m: float,
+                    base_latlon_deg: tuple[float, float] | None = None) -> CommandLong:
         """The COMMAND_LONG that carries out a mission action (``home_amsl_m``: the vehicle's home
-        altitude AMSL, for a takeoff that takes AMSL altitudes). ValueError for a mode the
-        mission does not know."""
+        altitude AMSL, for a takeoff that takes AMSL altitudes; ``base_latlon_deg``: where a land
+        aims, None: where it is). ValueError for a mode the mission does not know."""
         if isinstance(action, Arm):
             return CommandLong(MAV_CMD_COMPONENT_ARM_DISARM, self.arm_params(True))
         if isinstance(action, Disarm):
             return CommandLong(MAV_CMD_COMPONENT_ARM_DISARM, self.arm_params(False))
         if isinstance(action, SetMode):
-            if action.mode != GUIDED:
+            mode = {GUIDED: self.guided_mode, HOLD: self.hold_mode}.get(action.mode)
+            if mode is None:
                 raise ValueError(f"no {self.kind.value} mode for the mission mode {action.mode!r}")
-            return CommandLong(MAV_CMD_DO_SET_MODE, self.set_mode_params(self.guided_mode))
+            return CommandLong(MAV_CMD_DO_SET_MODE, self.set_mode_params(mode))
         if isinstance(action, Takeoff):
             return CommandLong(MAV_CMD_NAV_TAKEOFF, self.takeoff_params(action.altitude_m, home_amsl_m))
         if isinstance(action, Land):
-            return CommandLong(MAV_CMD_NAV_LAND, self.land_params())
+            return CommandLong(MAV_CMD_NAV_LAND, self.land_params(*(base_latlon_deg or (math.nan, math.nan))))
         raise TypeError(f"not an action: {action!r}")
 
 
@@ -206,13 +231,18 @@ class ArduCopterProfile(AutopilotProfile):
 
 
 class PX4Profile(AutopilotProfile):
-    """PX4: arm, AUTO.TAKEOFF, setpoints streaming, then OFFBOARD."""
+    """PX4: AUTO.LOITER, arm, AUTO.TAKEOFF, setpoints streaming, then OFFBOARD."""
 
     kind = AutopilotKind.PX4
     guided_mode = "OFFBOARD"
     setpoint_timeout_s = 1.0
-    launch_steps = ("arm", "takeoff", "climb", "mode")
+    launch_steps = ("hold", "arm", "takeoff", "climb", "mode")
     launch_streams_from = "climb"
+    hold_mode = "LOITER"
+    climb_acceptance_m = 0.8            # NAV_MC_ALT_RAD (v1.14 default)
+    takeoff_done_mode = "LOITER"        # commander: AUTO.TAKEOFF done -> AUTO.LOITER
+    swap_radius_m = 1.5                 # SIH lands 0.85-1.1 m from where it was told
+    land_at_position = True
     param_encoding = ParamEncoding({
         "NAV_DLL_ACT": MAV_PARAM_TYPE_INT32, "COM_DL_LOSS_T": MAV_PARAM_TYPE_INT32,
         "COM_LOW_BAT_ACT": MAV_PARAM_TYPE_INT32, "GF_ACTION": MAV_PARAM_TYPE_INT32,

@@ -88,8 +88,12 @@ class MissionPlanner:
         self.launch = dict(launch)
         self.vehicles = [VehicleMission(v, self.launch[v.system_id]) for v in cfg.vehicles]
         self._by_id = {vm.system_id: vm for vm in self.vehicles}
-        self.swap_radius_m = max(0.5, 5.0 * cfg.control.arrive_radius_m)
-        """A vehicle that lands within this distance (m) of x_B is docked (gets a swap)."""
+        radius = self.settings.swap_radius_m
+        self.swap_radius_m = radius if radius is not None else max(
+            0.5, 5.0 * cfg.control.arrive_radius_m,
+            *(getattr(p, "swap_radius_m", 0.5) for p in self.launch.values()))
+        """A vehicle that lands within this distance (m) of x_B is docked (gets a swap):
+        ``mission.swap_radius_m``, else the largest default of the fleet's autopilot profiles."""
         self.started = False
         self.start_s = 0.0
         self.initial_left = self.settings.field_count

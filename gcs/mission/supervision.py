@@ -7,6 +7,10 @@
   the station's own mode step succeeded (in flight, or in a launch past its mode step; never in
   LAND, where the station commands LAND itself) is an operator override: RELEASED, or with
   ``mission.on_override: reassert`` the mode is sent again.
+- The autopilot's own end-of-takeoff mode (PX4: AUTO.TAKEOFF -> AUTO.LOITER, which can undo an
+  OFFBOARD acked just before) in a HEARTBEAT received after the station's mode step succeeded,
+  in LAUNCH or TRANSIT_IN, is a planned transition: the mode step is redone at once (event
+  ``mode_rerequested``), at most ``MAX_MODE_REREQUESTS`` times a launch; then it is judged as above.
 - RELEASED: its field slot is freed (a standby vehicle is launched), nothing is commanded, until
   it is seen disarmed and on the ground within the swap radius of its base: then SWAP.
 - A vehicle disarmed during its launch after it was seen armed (ArduCopter's DISARM_DELAY) goes
@@ -27,6 +31,8 @@ if TYPE_CHECKING:
 OVERRIDE_GRACE_S = 1.5
 """Seconds after the station's own mode command succeeded during which another mode in a
 HEARTBEAT is not an override (the HEARTBEAT that shows the new mode may be on its way)."""
+MAX_MODE_REREQUESTS = 3
+"""Mode steps a launch may redo after the autopilot's own takeoff-done mode showed."""
 MAX_REARMS = 3
 """Arm steps a launch may redo after the vehicle disarmed itself (DISARM_DELAY) or failed."""
 
@@ -70,22 +76,35 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
 def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     """An override: a HEARTBEAT past the grace after the station's mode step shows another mode."""
     o, owned = vm.obs, vm.mode_owned_s
-    if owned is None or o.guided is not False or o.mode_rx_s is None \
-            or o.mode_rx_s < owned + OVERRIDE_GRACE_S:
+    if owned is None or o.guided is not False or o.mode_rx_s is None:
+        return False
+    if o.mode_rx_s > owned and o.mode_name == vm.takeoff_done_mode and vm.phase in (Phase.LAUNCH, Phase.TRANSIT_IN) \
+            and vm.mode_rerequests < MAX_MODE_REREQUESTS:
+        vm.mode_rerequests += 1
+        plan.event(now_s, "mode_rerequested", vm.system_id, {"mode": o.mode_name, "phase": vm.phase.value,
+                                                             "tries": vm.mode_rerequests})
+        _redo_mode_step(vm, now_s)
+        return False
+    if o.mode_rx_s < owned + OVERRIDE_GRACE_S:
         return False
     plan.overrides += 1
     plan.event(now_s, "override", vm.system_id, {"mode": o.mode_name, "phase": vm.phase.value,
                                                  "action": plan.settings.on_override})
     if plan.settings.on_override == "reassert":
         plan.event(now_s, "override_reasserted", vm.system_id, {"mode": o.mode_name})
-        if vm.phase == Phase.LAUNCH:
-            vm.step, vm.step_since_s = vm.steps.index("mode"), now_s
-            vm.pending, vm.retry_at_s, vm.mode_owned_s = None, now_s, None
-        else:
-            vm.start_program(("mode",), now_s)
+        _redo_mode_step(vm, now_s)
         return False
     release(vm, now_s, "override", plan)
     return True
+
+
+def _redo_mode_step(vm: VehicleMission, now_s: float) -> None:
+    """Send the station's mode again: a launch goes back to its mode step, a flight runs it alone."""
+    if vm.phase == Phase.LAUNCH:
+        vm.step, vm.step_since_s = vm.steps.index("mode"), now_s
+        vm.pending, vm.retry_at_s, vm.mode_owned_s = None, now_s, None
+    else:
+        vm.start_program(("mode",), now_s)
 
 
 def release(vm: VehicleMission, now_s: float, reason: str, plan: MissionPlanner) -> None:

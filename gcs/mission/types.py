@@ -92,6 +92,20 @@ class Observation:
 LAUNCH_STEPS = ("mode", "arm", "takeoff", "climb")
 """The steps a launch program is made of: switch to the guided mode, arm, the autopilot's own
 takeoff, and the wait until the vehicle is at its altitude."""
+OPTIONAL_LAUNCH_STEPS = ("hold",)
+"""Steps a launch program may add: "hold", the autopilot's position hold before its arm step."""
+
+
+def check_launch_program(system_id: int, steps: tuple[str, ...], streams_from: str | None) -> None:
+    """ValueError unless ``steps`` orders every :data:`LAUNCH_STEPS` once (plus at most one
+    "hold", before "arm") and ``streams_from`` is one of them or None."""
+    core = [s for s in steps if s not in OPTIONAL_LAUNCH_STEPS]
+    holds = len(steps) - len(core)
+    if sorted(core) != sorted(LAUNCH_STEPS) or holds > 1 or (holds and steps.index("hold") > steps.index("arm")) \
+            or (streams_from is not None and streams_from not in steps):
+        raise ValueError(f"vehicle {system_id}: a launch program orders {LAUNCH_STEPS} (and a 'hold' before "
+                         f"'arm') and streams from one of them or none, got {steps} streaming from "
+                         f"{streams_from!r}")
 
 
 class LaunchProgram(Protocol):
@@ -100,6 +114,10 @@ class LaunchProgram(Protocol):
 
     ``launch_steps``: the order of :data:`LAUNCH_STEPS` this autopilot needs.
     ``launch_streams_from``: the first of them during which setpoints stream (None: none does).
+    Optional attributes the machine reads when present (``gcs.mavlink.profiles``): ``climb_acceptance_m``
+    (a climb is done this far below the altitude, in the air; None: the altitude tolerance),
+    ``takeoff_done_mode`` (the mode its takeoff ends in by itself: re-requested, not an
+    override) and ``swap_radius_m`` (its default docking radius).
     """
 
     @property

@@ -22,14 +22,13 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
-from gcs.common.actions import GUIDED, Action, Arm, Disarm, Land, SetMode, Takeoff
+from gcs.common.actions import GUIDED, HOLD, Action, Arm, Disarm, Land, SetMode, Takeoff
 from gcs.config.schema import VehicleConfig
 from gcs.mission.supervision import rearm, supervise
 from gcs.mission.types import (
     FIELD_PHASES,
     FLYING_PHASES,
     GROUND_PHASES,
-    LAUNCH_STEPS,
     ActionResult,
     LaunchProgram,
     Observation,
@@ -37,6 +36,7 @@ from gcs.mission.types import (
     Phase,
     action_kind,
     alpha_of,
+    check_launch_program,
 )
 
 if TYPE_CHECKING:
@@ -53,9 +53,9 @@ class VehicleMission:
 
     def __init__(self, cfg: VehicleConfig, launch: LaunchProgram) -> None:
         steps, streams_from = tuple(launch.launch_steps), launch.launch_streams_from
-        if sorted(steps) != sorted(LAUNCH_STEPS) or (streams_from is not None and streams_from not in steps):
-            raise ValueError(f"vehicle {cfg.system_id}: a launch program orders {LAUNCH_STEPS} and streams "
-                             f"from one of them or none, got {steps} streaming from {streams_from!r}")
+        check_launch_program(cfg.system_id, steps, streams_from)
+        self.climb_acceptance_m: float | None = getattr(launch, "climb_acceptance_m", None)
+        self.takeoff_done_mode: str | None = getattr(launch, "takeoff_done_mode", None)
         self.cfg = cfg
         self.launch_steps, self.launch_streams_from = steps, streams_from
         self.phase = Phase.STANDBY
@@ -91,6 +91,8 @@ class VehicleMission:
         self.armed_seen = False
         """This launch has seen the vehicle armed after its arm step."""
         self.rearms = 0
+        self.mode_rerequests = 0
+        """Mode steps redone this launch after the autopilot's own takeoff-done mode showed."""
 
     @property
     def system_id(self) -> int:
@@ -166,7 +168,7 @@ class VehicleMission:
     def launch(self, now_s: float, plan: MissionPlanner, why: str) -> None:
         plan.launches += 1
         self.launch_s, self.replaced, self.cover_ref = now_s, False, None
-        self.armed_seen, self.rearms = False, 0
+        self.armed_seen, self.rearms, self.mode_rerequests = False, 0, 0
         plan.event(now_s, "launch", self.system_id, {"why": why, "cycle": self.cycles_done + 1})
         self.set_phase(Phase.LAUNCH, now_s, why, plan, self.launch_steps)
 
@@ -327,8 +329,10 @@ class VehicleMission:
 
     def _wait_done(self, name: str, plan: MissionPlanner) -> bool:
         o, tol = self.obs, plan.settings.altitude_tolerance_m
-        if name == "climb":
-            return o.altitude_m is not None and o.altitude_m >= self.cfg.altitude_m - tol
+        if name == "climb":  # the autopilot's acceptance radius, in the air (None: the tolerance)
+            acc = self.climb_acceptance_m
+            return o.altitude_m is not None and o.altitude_m >= self.cfg.altitude_m - (tol if acc is None else acc) \
+                and (acc is None or o.landed is not True)
         if name == "touchdown":
             return bool(o.landed) if o.landed is not None else \
                 (o.altitude_m is not None and o.altitude_m <= tol)
@@ -336,7 +340,8 @@ class VehicleMission:
 
     def _skip(self, name: str, plan: MissionPlanner) -> bool:
         o = self.obs
-        return ((name == "arm" and o.armed is True)
+        return ((name in ("arm", "hold") and o.armed is True)
+                or (name == "hold" and self.airborne(plan.settings.altitude_tolerance_m))
                 or (name == "disarm" and o.armed is False)
                 or (name == "takeoff" and self.airborne(plan.settings.altitude_tolerance_m))
                 or (name == "land" and o.landed is True))
@@ -344,8 +349,8 @@ class VehicleMission:
     def _send(self, name: str, now_s: float, plan: MissionPlanner) -> Action:
         aid, sid = plan.next_action_id(), self.system_id
         action: Action
-        if name == "mode":
-            action = SetMode(sid, GUIDED, aid)
+        if name in ("mode", "hold"):
+            action = SetMode(sid, GUIDED if name == "mode" else HOLD, aid)
         elif name == "arm":
             action = Arm(sid, aid)
         elif name == "takeoff":

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from gcs.battery.budget import TravelBudget
 from gcs.battery.health import BatteryHealth
 from gcs.common.actions import Action
-from gcs.common.geo import GeoOrigin
+from gcs.common.geo import GeoOrigin, ned_m_to_latlon
 from gcs.config.schema import MissionConfig
 from gcs.control import (
     ControlInputs,
@@ -71,6 +71,10 @@ def autopilot_profiles(cfg: MissionConfig) -> dict[int, AutopilotProfile]:
     return {v.system_id: profile_for(v.autopilot) for v in cfg.vehicles}
 
 
+def _latlon(pair: tuple[Any, Any]) -> tuple[float, float]:
+    return float(pair[0]), float(pair[1])
+
+
 class GroundStation:
     """The whole ground side for one mission; see the module docstring for the call pattern."""
 
@@ -95,6 +99,9 @@ class GroundStation:
         # Without a geodetic origin, each vehicle's EKF origin is taken to be its base station.
         specs = [VehicleSpec(v.system_id, None if origin is not None else (v.base_ned_m[0], v.base_ned_m[1], 0.0))
                  for v in cfg.vehicles]
+        self._base_latlon_deg: dict[int, tuple[float, float]] = {} if origin is None else {
+            v.system_id: _latlon(ned_m_to_latlon(v.base_ned_m, self.origin)) for v in cfg.vehicles}
+        """Each base's lat/lon (deg) from the origin projection, for a land that takes a position."""
         self.fleet = Fleet(specs, self.origin, heartbeat_timeout_s=cfg.link.heartbeat_timeout_s,
                            allow_roaming=cfg.link.allow_roaming,
                            ground_altitude_m=cfg.mission.altitude_tolerance_m)
@@ -385,14 +392,19 @@ class GroundStation:
         if heard is not AutopilotKind.UNKNOWN and heard is not profile.kind and sid not in self._mismatch_reported:
             self._mismatch_reported.add(sid)  # flown as configured; said once
             self._event(now_s, "autopilot_mismatch", sid, {"config": profile.kind.value, "heartbeat": heard.value})
-        command = profile.command_for(action, home_amsl_m=self.origin.alt_m)
+        rec = self.fleet.records[sid]
+        home = rec.home  # a takeoff climbs above the vehicle's own home; a land aims at its base
+        command = profile.command_for(action, home_amsl_m=self.origin.alt_m if home is None else home.alt_amsl_m,
+                                      base_latlon_deg=self._base_latlon_deg.get(sid))
 
         def done(handle: CommandHandle) -> None:
             t_s = now_s if handle.completed_s is None else handle.completed_s
             reason = "" if handle.error is None else str(handle.error)
             self.planner.handle_result(ActionResult(action.action_id, sid, handle.accepted, reason), t_s)
-            if handle.error is not None:
-                self._event(t_s, "command_failed", sid, {"command": handle.name, "error": reason})
+            if handle.error is not None:  # with what the vehicle said meanwhile (STATUSTEXT, PX4 EVENT)
+                said = list(dict.fromkeys(m.text for t, m in rec.statustexts if now_s - 0.5 <= t <= t_s + 0.5))
+                self._event(t_s, "command_failed", sid, {"command": handle.name, "error": reason,
+                                                         "vehicle_said": said})
 
         self.commands.submit(sid, command.command_id, command.params, now_s, timeout_s=self.cfg.link.command_timeout_s,
                              retries=self.cfg.link.command_retries, on_done=done)

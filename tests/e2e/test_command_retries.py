@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.common.actions import GUIDED, Arm, SetMode
+from gcs.common.actions import GUIDED, HOLD, Arm, SetMode
 from gcs.config.schema import MissionConfig
 from gcs.lab.harness import VirtualMission
 from gcs.mavlink.autopilots import AutopilotKind
@@ -60,8 +60,8 @@ def _record_commands(station: GroundStation, system_id: int, command_id: int) ->
     return sent
 
 
-FIRST_ACTION = {"mode": SetMode(1, GUIDED, 0), "arm": Arm(1, 0)}
-"""The first action of a launch program, by its first step (ArduCopter: mode; PX4: arm)."""
+FIRST_ACTION = {"mode": SetMode(1, GUIDED, 0), "arm": Arm(1, 0), "hold": SetMode(1, HOLD, 0)}
+"""The first action of a launch program, by its first step (ArduCopter: mode; PX4: hold)."""
 
 
 @pytest.mark.parametrize(("autopilot", "retries"), [(AutopilotKind.ARDUCOPTER, None), (AutopilotKind.PX4, 3),

@@ -11,8 +11,8 @@ from mav_helpers import ground_decoder
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs.common.actions import GUIDED, Action, Arm, Disarm, Land, SetMode, Takeoff
-from gcs.mavlink.autopilots import AutopilotKind, px4_custom_mode
+from gcs.common.actions import GUIDED, HOLD, Action, Arm, Disarm, Land, SetMode, Takeoff
+from gcs.mavlink.autopilots import MAV_CMD_DO_SET_MODE, MAV_CMD_NAV_LAND, AutopilotKind, px4_custom_mode
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.profiles import (
     ARDUCOPTER_PROFILE,
@@ -115,13 +115,31 @@ def test_timeouts_and_launch_programs() -> None:
     assert (ARDUCOPTER_PROFILE.guided_mode, ARDUCOPTER_PROFILE.setpoint_timeout_s) == ("GUIDED", 3.0)
     assert (PX4_PROFILE.guided_mode, PX4_PROFILE.setpoint_timeout_s) == ("OFFBOARD", 1.0)
     for profile in (ARDUCOPTER_PROFILE, PX4_PROFILE):
-        assert sorted(profile.launch_steps) == sorted(LAUNCH_STEPS)
+        assert sorted(s for s in profile.launch_steps if s != "hold") == sorted(LAUNCH_STEPS)
     # ArduCopter: GUIDED first, no setpoints while its takeoff runs
     assert ARDUCOPTER_PROFILE.launch_steps[0] == "mode" and ARDUCOPTER_PROFILE.launch_streams_from is None
     # PX4: OFFBOARD last, with setpoints streaming from before the switch
     steps = PX4_PROFILE.launch_steps
     assert steps[-1] == "mode" and PX4_PROFILE.launch_streams_from is not None
     assert steps.index(PX4_PROFILE.launch_streams_from) < steps.index("mode")
+    # PX4: AUTO.LOITER before the arm (a disarm left it in OFFBOARD, where it refuses to arm)
+    assert steps[0] == "hold" and PX4_PROFILE.hold_mode == "LOITER" and "hold" not in ARDUCOPTER_PROFILE.launch_steps
+
+
+def test_hold_land_at_base_and_climb_acceptance() -> None:
+    hold = PX4_PROFILE.command_for(SetMode(3, HOLD, 1), home_amsl_m=0.0)
+    assert hold.command_id == MAV_CMD_DO_SET_MODE and hold.params[:3] == (1.0, 4.0, 3.0)   # AUTO, LOITER
+    with pytest.raises(ValueError, match="mission mode 'hold'"):
+        ARDUCOPTER_PROFILE.command_for(SetMode(1, HOLD, 1), home_amsl_m=0.0)
+    land = PX4_PROFILE.command_for(Land(3, 2), home_amsl_m=0.0, base_latlon_deg=(47.5, 8.25))
+    assert land.command_id == MAV_CMD_NAV_LAND and land.params[4:6] == (47.5, 8.25) and land.params[6] == 0.0
+    here = ARDUCOPTER_PROFILE.command_for(Land(1, 2), home_amsl_m=0.0, base_latlon_deg=(47.5, 8.25))
+    assert all(math.isnan(x) for x in here.params[3:6])          # ArduCopter lands where it is
+    assert all(math.isnan(x) for x in PX4_PROFILE.land_params(math.nan, 8.0)[4:6])
+    assert PX4_PROFILE.climb_acceptance_m == 0.8 and ARDUCOPTER_PROFILE.climb_acceptance_m is None
+    assert PX4_PROFILE.swap_radius_m > 1.1 > ARDUCOPTER_PROFILE.swap_radius_m   # SIH lands up to 1.1 m off
+    takeoff = PX4_PROFILE.command_for(Takeoff(3, 2.0, 3), home_amsl_m=408.5)
+    assert takeoff.params[6] == pytest.approx(410.5)              # AMSL: the vehicle's home + 2 m
 
 
 def test_profile_for_each_kind() -> None:

@@ -109,7 +109,7 @@ class FakeFleet:
         elif isinstance(action, Land):
             v.alt_m, v.landed = 0.0, True
         else:
-            assert isinstance(action, SetMode) and action.mode == "guided"
+            assert isinstance(action, SetMode) and action.mode in ("guided", "hold")
         self.planner.handle_result(ActionResult(action.action_id, v.system_id, True), now_s)
 
     def step(self, now_s: float, move: bool = True) -> list[Action]:

@@ -24,7 +24,7 @@ from gcs.mission.planner import (
     SetMode,
     Takeoff,
 )
-from gcs.mission.supervision import OVERRIDE_GRACE_S
+from gcs.mission.supervision import MAX_MODE_REREQUESTS, OVERRIDE_GRACE_S
 
 
 def _until(fleet: FakeFleet, t: float, cond, limit_s: float = 200.0, dt_s: float = 0.5) -> float:
@@ -139,3 +139,30 @@ def test_supervision_config_keys_are_validated_and_defaulted() -> None:
         data[section][key] = value
         with pytest.raises(ConfigError, match=f"{section}.{key}"):
             parse_config(data, CONFIG_DIR)
+
+
+def test_px4_takeoff_done_loiter_after_the_mode_ack_is_re_requested_then_judged() -> None:
+    """Vehicle 3 flies PX4: its AUTO.TAKEOFF -> AUTO.LOITER (after an OFFBOARD ack) is planned,
+    not an override: the mode is sent again, at most MAX_MODE_REREQUESTS times a launch."""
+    fleet = FakeFleet.build(make_config(field_count=3, duration_s=10_000, launch_interval_s=0))
+    fleet.planner.start(0.0)
+    for v in fleet.vehicles.values():
+        v.guided = True
+    t = 0.0
+    while fleet.phase(3) != "transit_in":
+        assert t < 200.0, fleet.planner.status()
+        t += 0.5
+        fleet.step(t, move=False)
+    v = fleet.vehicles[3]
+    for tries in range(1, MAX_MODE_REREQUESTS + 1):
+        t += 0.2
+        v.guided, v.mode_rx_s = False, t   # LOITER in a HEARTBEAT after the ack
+        acts = fleet.step(t, move=False)
+        assert [type(a) for a in acts if a.system_id == 3] == [SetMode]
+        assert fleet.kinds("mode_rerequested", 3)[-1]["tries"] == tries
+        assert fleet.phase(3) == "transit_in" and fleet.planner.overrides == 0
+    t += OVERRIDE_GRACE_S + 0.1            # tries spent: past the grace it is an override again
+    v.mode_rx_s = t
+    fleet.step(t, move=False)
+    assert fleet.planner.overrides == 1 and fleet.phase(3) == "released"
+    assert fleet.phase(1) != "released" and not fleet.kinds("mode_rerequested", 1)  # ArduCopter: none
