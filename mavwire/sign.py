@@ -18,6 +18,7 @@ import hmac
 import struct
 
 from mavwire.crc import x25crc
+from mavwire.foreign import FOREIGN_CRC_EXTRA_BYTE
 from mavwire.frame import CRC_EXTRA_BYTE, HEADER_LEN_V2, IFLAG_SIGNED, SIGNATURE_LEN
 
 __all__ = [
@@ -44,7 +45,8 @@ def sign_frame(frame: bytes, secret: bytes, link_id: int, timestamp: int) -> byt
     body = frame[1:HEADER_LEN_V2 + frame[1]]  # header from byte 1 and payload: what the CRC covers
     if not body[1] & IFLAG_SIGNED:
         body = bytes((body[0], body[1] | IFLAG_SIGNED)) + body[2:]
-    crc_extra = CRC_EXTRA_BYTE[frame[7] | frame[8] << 8 | frame[9] << 16]
+    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
+    crc_extra = CRC_EXTRA_BYTE.get(msg_id) or FOREIGN_CRC_EXTRA_BYTE[msg_id]
     signed = b"\xfd" + body + _CRC.pack(x25crc(body + crc_extra)) + _SIG_TAIL.pack(link_id, timestamp)[:7]
     return signed + hashlib.sha256(secret + signed).digest()[:6]
 

@@ -144,7 +144,7 @@ class VehicleParams:
     dynamics: DynamicsParams = field(default_factory=DynamicsParams)
     battery: BatteryParams = field(default_factory=BatteryParams)
     swap_s: float = 25.0
-    swap_radius_m: float = 0.5
+    swap_radius_m: float = 1.5   # the pad the ground crew serves (PX4 SIH lands ~1 m off its target)
     stream_rates_hz: Mapping[int, float] | None = None
     physics_step_s: float = 0.1
     takeoff_alt_m: float = 2.5

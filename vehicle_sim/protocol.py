@@ -73,8 +73,8 @@ EVENT_LOG_ERROR = 0x33
 
 
 def event_id_of(name: str) -> int:
-    """A simulated PX4 event id: component 1 (autopilot) in the top byte, the 24-bit FNV-1a hash
-    of the event's name below (PX4's events::ID hashes its name the same way)."""
+    """PX4's event id of an event name (platforms/common/include/px4_platform_common/events.h
+    `events::ID`): component 1 (autopilot) in the top byte, the name's 24-bit FNV-1a hash below."""
     h = 0x811C9DC5
     for b in name.encode("utf-8"):
         h = ((h ^ b) * 0x01000193) & 0xFFFFFFFF

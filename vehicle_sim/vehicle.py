@@ -359,12 +359,14 @@ class SimVehicle:
 
     def _event(self, kind: str, text: str, send: bool = True) -> None:
         """Record an event (the autopilot's and the failsafes' `notify`); STATUSTEXT unless send=False,
-        or a PX4 EVENT (410) for 'rejected_event' (its id the FNV-1a hash of the text)."""
+        or a PX4 EVENT (410) for 'rejected_event' (text 'event_name: message'; its id from the name
+        as PX4's events::ID makes it)."""
         self.events.append(SimEvent(self.time_s, kind, text))
         if kind == "rejected_event":
             self._event_seq = (self._event_seq + 1) & 0xFFFF
-            payload = foreign.encode_event_payload(event_id_of(text), (self._t_us - self.telemetry.boot_us) // 1000,
-                                                   self._event_seq, EVENT_LOG_ERROR)
+            boot_ms = (self._t_us - self.telemetry.boot_us) // 1000
+            payload = foreign.encode_event_payload(event_id_of(text.split(":", 1)[0]), boot_ms, self._event_seq,
+                                                   EVENT_LOG_ERROR)
             self._out.append(self.encoder.encode_payload(foreign.EVENT_ID, payload,
                                                          foreign.FOREIGN_CRC_EXTRA_BYTE[foreign.EVENT_ID]))
         elif send:

@@ -19,7 +19,8 @@ climb done                  within the mission's altitude       within NAV_MC_AL
                             tolerance of the altitude           the altitude, in the air (PX4
                                                                 ends its takeoff there and goes
                                                                 to AUTO.LOITER by itself)
-MAV_CMD_NAV_LAND (21)       p5/p6 NaN: lands where it is        p5/p6 the base's lat/lon
+MAV_CMD_NAV_LAND (21)       p5/p6 NaN: lands where it is        p5/p6 NaN: v1.14 lands where it is
+                                                                ("Landing at current position")
 swap radius (default)       0.5 m                               1.5 m (SIH lands ~1 m off)
 setpoints during launch     none (they would end the takeoff)   from the climb on: OFFBOARD is
                                                                 refused unless they already stream
@@ -242,7 +243,7 @@ class PX4Profile(AutopilotProfile):
     climb_acceptance_m = 0.8            # NAV_MC_ALT_RAD (v1.14 default)
     takeoff_done_mode = "LOITER"        # commander: AUTO.TAKEOFF done -> AUTO.LOITER
     swap_radius_m = 1.5                 # SIH lands 0.85-1.1 m from where it was told
-    land_at_position = True
+    land_at_position = False            # v1.14 Commander ignores NAV_LAND's lat/lon
     param_encoding = ParamEncoding({
         "NAV_DLL_ACT": MAV_PARAM_TYPE_INT32, "COM_DL_LOSS_T": MAV_PARAM_TYPE_INT32,
         "COM_LOW_BAT_ACT": MAV_PARAM_TYPE_INT32, "GF_ACTION": MAV_PARAM_TYPE_INT32,

@@ -131,11 +131,17 @@ def test_hold_land_at_base_and_climb_acceptance() -> None:
     assert hold.command_id == MAV_CMD_DO_SET_MODE and hold.params[:3] == (1.0, 4.0, 3.0)   # AUTO, LOITER
     with pytest.raises(ValueError, match="mission mode 'hold'"):
         ARDUCOPTER_PROFILE.command_for(SetMode(1, HOLD, 1), home_amsl_m=0.0)
-    land = PX4_PROFILE.command_for(Land(3, 2), home_amsl_m=0.0, base_latlon_deg=(47.5, 8.25))
-    assert land.command_id == MAV_CMD_NAV_LAND and land.params[4:6] == (47.5, 8.25) and land.params[6] == 0.0
-    here = ARDUCOPTER_PROFILE.command_for(Land(1, 2), home_amsl_m=0.0, base_latlon_deg=(47.5, 8.25))
-    assert all(math.isnan(x) for x in here.params[3:6])          # ArduCopter lands where it is
-    assert all(math.isnan(x) for x in PX4_PROFILE.land_params(math.nan, 8.0)[4:6])
+    # neither v1.14 nor ArduCopter flies to NAV_LAND's lat/lon: NaN, land where it is
+    for profile in (PX4_PROFILE, ARDUCOPTER_PROFILE):
+        here = profile.command_for(Land(1, 2), home_amsl_m=0.0, base_latlon_deg=(47.5, 8.25))
+        assert here.command_id == MAV_CMD_NAV_LAND and all(math.isnan(x) for x in here.params[3:6])
+
+    class Positioned(PX4Profile):   # a firmware whose NAV_LAND flies to its lat/lon
+        land_at_position = True
+
+    land = Positioned().command_for(Land(3, 2), home_amsl_m=0.0, base_latlon_deg=(47.5, 8.25))
+    assert land.params[4:6] == (47.5, 8.25) and land.params[6] == 0.0
+    assert all(math.isnan(x) for x in Positioned().land_params(math.nan, 8.0)[4:6])
     assert PX4_PROFILE.climb_acceptance_m == 0.8 and ARDUCOPTER_PROFILE.climb_acceptance_m is None
     assert PX4_PROFILE.swap_radius_m > 1.1 > ARDUCOPTER_PROFILE.swap_radius_m   # SIH lands up to 1.1 m off
     takeoff = PX4_PROFILE.command_for(Takeoff(3, 2.0, 3), home_amsl_m=408.5)

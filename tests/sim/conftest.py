@@ -108,8 +108,8 @@ class MavClient(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         self.raw_datagrams += 1
         for msg in self.mav.parse_buffer(data) or []:
-            if msg.get_type() == "BAD_DATA":
-                continue
+            if msg.get_type() == "BAD_DATA" or msg.get_type().startswith("UNKNOWN_"):
+                continue  # UNKNOWN_<id>: PX4's messages pymavlink's dialect lacks (no header kept)
             sysid = msg.get_srcSystem()
             self.messages[sysid][msg.get_type()] = msg
             self.sources[sysid] = addr

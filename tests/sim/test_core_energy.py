@@ -28,7 +28,8 @@ def _pack_v(msg: object) -> float:
 
 
 def _flying(personality: str = "arducopter", dt_s: float = 0.5, **kwargs: Any) -> tuple[VehicleDriver, float]:
-    """A vehicle hovering at 2 m over home with BATTERY_STATUS at 1 Hz; returns (driver, takeoff time)."""
+    """A vehicle hovering at 2 m over home (PX4: MIS_TAKEOFF_ALT 2.5 m) with BATTERY_STATUS at 1 Hz;
+    returns (driver, takeoff time)."""
     d = VehicleDriver(SimVehicle(VehicleParams(personality=personality, **kwargs), seed=2), dt_s=dt_s)
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_BATTERY_STATUS, 1_000_000)
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1_000_000)
@@ -105,7 +106,7 @@ def test_swap_at_base_restores_a_fresh_pack(personality: str) -> None:
     _run_recording(d, t0 + 600.0, [])
     assert _pack_v(d.last("BATTERY_STATUS")) < 11.6
     d.command(M.MAV_CMD_NAV_LAND)
-    d.run_for(8.0)
+    d.run_for(10.0)   # PX4: from MIS_TAKEOFF_ALT 2.5 m, then COM_DISARM_LAND
     assert d.vehicle.landed and not d.vehicle.armed
     landed_at = d.vehicle.time_s
     d.run_until(landed_at + 20.0)

@@ -276,7 +276,7 @@ def test_arducopter_low_battery_failsafe_lands_latches_and_a_fresh_pack_clears_i
 @pytest.mark.parametrize(("personality", "target"), [("arducopter", AP_MODES["LOITER"]), ("px4", PX4_POSCTL)])
 def test_a_second_gcs_switches_modes_by_command_and_by_set_mode(personality: str, target: int) -> None:
     d = _timed(personality)
-    _takeoff(d, 2.0)
+    _takeoff(d, 2.5)   # PX4's MIS_TAKEOFF_ALT: a lower takeoff would be raised to it
     other = mavlink2.MAVLink(None, srcSystem=200, srcComponent=190)
 
     def from_other(msg: Any) -> None:

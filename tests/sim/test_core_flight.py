@@ -69,10 +69,10 @@ def test_arm_takeoff_velocity_legs_land(personality: str) -> None:
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert d.last("EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_ON_GROUND
 
-    _takeoff(d, 2.0)
+    _takeoff(d, 2.5)   # PX4 would raise a takeoff below MIS_TAKEOFF_ALT (2.5 m) to it
     assert all(r == M.MAV_RESULT_ACCEPTED for _, r in d.acks())
     assert d.last("HEARTBEAT").base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
-    assert d.last("GLOBAL_POSITION_INT").relative_alt == pytest.approx(2000, abs=100)
+    assert d.last("GLOBAL_POSITION_INT").relative_alt == pytest.approx(2500, abs=100)
     assert _mode(d) == ("GUIDED" if personality == "arducopter" else "LOITER")
     assert d.last("EXTENDED_SYS_STATE").landed_state == M.MAV_LANDED_STATE_IN_AIR
 
@@ -85,7 +85,7 @@ def test_arm_takeoff_velocity_legs_land(personality: str) -> None:
     mid = _local(d)
     assert mid[0] - start[0] == pytest.approx(5.0 - 0.4, abs=0.3)   # lag of one time constant
     assert abs(mid[1] - start[1]) < 0.05
-    assert mid[2] == pytest.approx(-2.0, abs=0.1)
+    assert mid[2] == pytest.approx(-2.5, abs=0.1)
     d.run_for(4.0, _stream_velocity(0.0, 0.5, 0.0))
     end = _local(d)
     assert end[1] - mid[1] == pytest.approx(2.0 - 0.2, abs=0.3)

@@ -298,4 +298,5 @@ def test_timesync_is_answered_and_px4_ignores_request_data_stream() -> None:
     d.run_for(2.0)
     reply = d.last("TIMESYNC")
     assert reply.ts1 == 123456789 and reply.tc1 > 0
-    assert set(d.by_type) == {"HEARTBEAT", "TIMESYNC"}
+    # beside each HEARTBEAT PX4 sends LINK_NODE_STATUS, CURRENT_EVENT_SEQUENCE, TIME_ESTIMATE_TO_TARGET
+    assert set(d.by_type) == {"HEARTBEAT", "TIMESYNC", "UNKNOWN_8", "UNKNOWN_411", "UNKNOWN_380"}

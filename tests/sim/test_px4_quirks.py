@@ -72,8 +72,9 @@ def test_a_disarm_returns_to_the_last_user_mode_and_arming_there_needs_setpoints
     _cmd(d, ARM, 1)
     assert d.acks(ARM)[-1] == (ARM, M.MAV_RESULT_TEMPORARILY_REJECTED)
     assert not d.vehicle.armed
-    assert "Arming denied: Resolve system health failures firs" in d.texts()  # STATUSTEXT's 50 chars
-    assert [e.text for e in d.vehicle.events if e.kind == "rejected_event"] == ["No offboard signal"]
+    assert not [t for t in d.texts() if "rming" in t]    # v1.14: the reason is an EVENT only
+    assert [e.text for e in d.vehicle.events if e.kind == "rejected_event"] == [
+        "check_modes_offboard_signal: No offboard signal"]
     _stream_setpoints(d, 0.6, 2.5)                 # with a setpoint stream OFFBOARD arms
     _cmd(d, ARM, 1)
     assert d.acks(ARM)[-1] == (ARM, M.MAV_RESULT_ACCEPTED)
@@ -99,7 +100,12 @@ def test_the_refusal_goes_out_as_an_event_410_frame() -> None:
     events = [raw for raw in kept if raw[7] | raw[8] << 8 | raw[9] << 16 == foreign.EVENT_ID]
     assert len(events) == 1 and set(c) == {"frames"}, c
     f = foreign.decode_event_payload(events[0][10:10 + events[0][1]])
-    assert f.event_id == event_id_of("No offboard signal") and f.log_levels & 0x0F == 3
+    assert f.event_id == event_id_of("check_modes_offboard_signal") and f.log_levels & 0x0F == 3   # Error
+
+
+def test_event_ids_are_px4s_fnv1a_of_the_name() -> None:
+    # FNV-1a 32 of "a" is 0xe40c292c (the published test vector); PX4 keeps 24 bits, component 1 on top
+    assert event_id_of("a") == (1 << 24) | (0xE40C292C & 0xFFFFFF)
 
 
 def test_takeoff_is_raised_to_mis_takeoff_alt_and_ends_in_loiter_within_nav_mc_alt_rad() -> None:
@@ -153,23 +159,25 @@ def test_an_offboard_well_before_the_takeoff_ends_stays() -> None:
 
 
 @pytest.mark.parametrize("with_position", [False, True])
-def test_landing_drifts_about_a_metre_from_where_it_aimed(with_position: bool) -> None:
+def test_landing_is_where_it_is_and_drifts_about_a_metre(with_position: bool) -> None:
+    """v1.14 Commander lands at the current position whatever NAV_LAND's lat/lon say."""
     d = _px4()
     _cmd(d, ARM, 1)
     _cmd(d, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
     d.run_for(8.0)
     _set_mode(d, LOITER)
-    aim = (0.0, 0.0)
-    if with_position:   # NAV_LAND at a point 3 m north of home: PX4 flies there and lands
-        aim = (3.0, 0.0)
-        lat, lon = ned_to_latlon(HOME[0], HOME[1], *aim)
+    d.run_for(2.0)
+    start = d.vehicle.state.pos_ned_m
+    if with_position:   # NAV_LAND at a point 3 m north of home: ignored
+        lat, lon = ned_to_latlon(HOME[0], HOME[1], 3.0, 0.0)
         _cmd(d, M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, lat, lon, 0)
     else:
         _cmd(d, M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 0)
+    assert "Landing at current position" in d.texts()
     d.run_for(15.0)
     p = d.vehicle.state.pos_ned_m
     assert d.vehicle.landed
-    assert math.hypot(p[0] - aim[0], p[1] - aim[1]) == pytest.approx(0.9, abs=0.2)
+    assert math.hypot(p[0] - start[0], p[1] - start[1]) == pytest.approx(0.9, abs=0.2)
 
 
 def test_px4_streams_link_node_status_and_event_sequence_beside_each_heartbeat() -> None:

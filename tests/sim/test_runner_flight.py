@@ -29,7 +29,7 @@ from vehicle_sim.runner import SimFleet
 
 ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
 CUSTOM = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-TAKEOFF_ALT_M = 2.0
+TAKEOFF_ALT_M = 2.5  # PX4 raises a lower takeoff to MIS_TAKEOFF_ALT (2.5 m)
 
 
 @contextlib.asynccontextmanager

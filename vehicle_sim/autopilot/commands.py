@@ -165,12 +165,13 @@ def handle_takeoff(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s:
 
 
 def handle_land(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
-    """p5/p6: where to land (lat/lon deg; NaN or 0/0: where it is; only PX4 flies there)."""
-    lat, lon = p[4], p[5]
-    at = None
-    if math.isfinite(lat) and math.isfinite(lon) and not (lat == 0.0 and lon == 0.0):
-        at = latlon_to_ned(v.params.home_lat_deg, v.params.home_lon_deg, lat, lon)
-    return v.autopilot.request_land(at, now_s, v.state)
+    """Both firmwares land where they are; p5/p6 (lat/lon) are not used (PX4 v1.14 Commander:
+    "Landing at current position")."""
+    ap = v.autopilot
+    result = ap.request_mode(FlightMode.LAND, now_s, v.state)
+    if result == ACCEPTED and ap.personality is PX4 and not ap.landed:
+        ap.notify("info", "Landing at current position")
+    return result
 
 
 def handle_return_to_launch(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:

@@ -15,7 +15,8 @@ asked for that allows arming (UserModeIntention: OFFBOARD after an offboard sort
 RTL); an arm in OFFBOARD without an offboard signal is refused ("No offboard signal"); a takeoff
 is raised to MIS_TAKEOFF_ALT and ends within NAV_MC_ALT_RAD of its target, after which commander
 switches to AUTO.LOITER on its next cycle (`COMMANDER_CYCLE_S`), undoing a mode requested in
-between; AUTO.LAND touches down `land_drift_m` from where it aimed (SIH ~1 m).
+between; NAV_LAND lands at the current position whatever its lat/lon ("Landing at current
+position") and touches down `land_drift_m` from there (SIH ~1 m).
 """
 
 from __future__ import annotations
@@ -64,8 +65,9 @@ class _Phase(IntEnum):
     LAND_PAUSE = 5  # ArduCopter: a failsafe's LAND holds 4 s before it descends
 
 
-COMMANDER_CYCLE_S = 0.1
-"""PX4: commander acts on the navigator's finished takeoff this long after it (one cycle)."""
+COMMANDER_CYCLE_S = 0.01
+"""PX4: commander acts on the navigator's finished takeoff on its next cycle (Commander.hpp
+COMMANDER_MONITORING_INTERVAL 10 ms; here at the next physics step)."""
 _GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))
 
 LAND_PAUSE_S = 4.0
@@ -177,8 +179,8 @@ class Autopilot:
                 self.notify("rejected", "Arm: Mode not armable")
                 return FAILED
             if self.mode == _OFFBOARD and not self.offboard_available(now_s):
-                self.notify("rejected_event", "No offboard signal")
-                self.notify("rejected", "Arming denied: Resolve system health failures first")
+                # modeCheck.cpp: an arming-check failure reported as an EVENT only (no STATUSTEXT)
+                self.notify("rejected_event", "check_modes_offboard_signal: No offboard signal")
                 return TEMPORARILY_REJECTED
             self.armed = True
             self.motors_failed = False
@@ -350,14 +352,6 @@ class Autopilot:
             self._hold_at_stopping_point(dyn)
         if mode == FlightMode.GUIDED:
             self._setpoint = None
-
-    def request_land(self, at_ned_m: tuple[float, float] | None, now_s: float, dyn: DynState) -> int:
-        """NAV_LAND: AUTO.LAND / LAND; PX4 aims at `at_ned_m` (its lat/lon) when given."""
-        result = self.request_mode(FlightMode.LAND, now_s, dyn)
-        if result == ACCEPTED and at_ned_m is not None and self.personality is PX4 and not self.landed:
-            self._hold_ned_m = self._land_point(at_ned_m)
-            self._dirty = True
-        return result
 
     def _land_point(self, aim_ned_m: tuple[float, float]) -> tuple[float, float, float]:
         """Where a landing aimed at aim_ned_m touches down: `land_drift_m` off, its direction turning
