@@ -88,12 +88,13 @@ class MissionPlanner:
         self.launch = dict(launch)
         self.vehicles = [VehicleMission(v, self.launch[v.system_id]) for v in cfg.vehicles]
         self._by_id = {vm.system_id: vm for vm in self.vehicles}
-        radius = self.settings.swap_radius_m
-        self.swap_radius_m = radius if radius is not None else max(
-            0.5, 5.0 * cfg.control.arrive_radius_m,
-            *(getattr(p, "swap_radius_m", 0.5) for p in self.launch.values()))
-        """A vehicle that lands within this distance (m) of x_B is docked (gets a swap):
-        ``mission.swap_radius_m``, else the largest default of the fleet's autopilot profiles."""
+        radius, floor_m = self.settings.swap_radius_m, max(0.5, 5.0 * cfg.control.arrive_radius_m)
+        for vm in self.vehicles:  # a vehicle landed within this distance (m) of its x_B is docked
+            vm.swap_radius_m = radius if radius is not None else max(
+                floor_m, getattr(self.launch[vm.system_id], "swap_radius_m", floor_m))
+        self.swap_radius_m = max(vm.swap_radius_m for vm in self.vehicles)
+        """The largest docking radius of the fleet (``mission.swap_radius_m``, else each vehicle's
+        autopilot profile's, at least ``5 * arrive_radius_m``): ``VehicleMission.swap_radius_m``."""
         self.started = False
         self.start_s = 0.0
         self.initial_left = self.settings.field_count
@@ -387,7 +388,10 @@ class MissionPlanner:
         plan.entry_s = {int(k): float(v) for k, v in data.get("entry_s", {}).items()}
         for name in _COUNTERS:
             setattr(plan, name, data["counters"].get(name, 0))
+        radii = {vm.system_id: vm.swap_radius_m for vm in plan.vehicles}
         plan.vehicles = [VehicleMission.from_dict(v, plan.launch[v.system_id], d) for v, d in
                          zip(cfg.vehicles, data["vehicles"])]
+        for vm in plan.vehicles:
+            vm.swap_radius_m = radii[vm.system_id]
         plan._by_id = {vm.system_id: vm for vm in plan.vehicles}
         return plan

@@ -42,7 +42,7 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     is commanded this tick."""
     o, tol = vm.obs, plan.settings.altitude_tolerance_m
     pos = o.position_ned_m
-    at_base = pos is not None and math.dist(pos, vm.cfg.base_ned_m) <= plan.swap_radius_m
+    at_base = pos is not None and math.dist(pos, vm.cfg.base_ned_m) <= vm.swap_radius_m
     if vm.phase == Phase.RELEASED:
         if o.armed is False and vm.on_ground(tol) and at_base:
             vm.set_phase(Phase.SWAP, now_s, "released vehicle disarmed and landed at its base", plan)

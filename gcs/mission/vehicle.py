@@ -56,6 +56,7 @@ class VehicleMission:
         check_launch_program(cfg.system_id, steps, streams_from)
         self.climb_acceptance_m: float | None = getattr(launch, "climb_acceptance_m", None)
         self.takeoff_done_mode: str | None = getattr(launch, "takeoff_done_mode", None)
+        self.swap_radius_m = 0.5  # the planner sets it (mission.swap_radius_m or the profile's)
         self.cfg = cfg
         self.launch_steps, self.launch_streams_from = steps, streams_from
         self.phase = Phase.STANDBY
@@ -261,7 +262,7 @@ class VehicleMission:
         prev = self.resume_phase or Phase.STANDBY
         tol = plan.settings.altitude_tolerance_m
         plan.event(now_s, "recovered", self.system_id, {"phase": prev.value})
-        near_base = self._dist_m(self.cfg.base_ned_m) <= plan.swap_radius_m
+        near_base = self._dist_m(self.cfg.base_ned_m) <= self.swap_radius_m
         if prev == Phase.RELEASED:  # still someone else's: supervision decides when it is back
             plan.event(now_s, "phase", self.system_id, {"from": Phase.LOST.value, "to": prev.value,
                                                         "reason": "link back"})
@@ -440,7 +441,7 @@ class VehicleMission:
     def _landed(self, now_s: float, plan: MissionPlanner) -> None:
         flew, self.flew = self.flew, False
         self.cycles_done += int(flew)
-        if self._dist_m(self.cfg.base_ned_m) <= plan.swap_radius_m:
+        if self._dist_m(self.cfg.base_ned_m) <= self.swap_radius_m:
             if flew:
                 plan.dockings_succeeded += 1
                 plan.event(now_s, "docking_succeeded", self.system_id, {"cycles_done": self.cycles_done})

@@ -68,8 +68,9 @@ def test_standby_released_when_a_vehicle_exits_and_coverage_recovers(cycle_run: 
 def test_px4_offboard_only_after_setpoints_stream(cycle_run: Any) -> None:
     vm, events, _ = cycle_run
     actions = [e for e in events if e["event"] == "action" and e.get("system_id") == 3]
-    assert [a["action"] for a in actions][:3] == ["arm", "takeoff", "set_mode"]
-    mode_action = actions[2]
+    # AUTO.LOITER (set_mode), arm, AUTO.TAKEOFF, then OFFBOARD (set_mode)
+    assert [a["action"] for a in actions][:4] == ["set_mode", "arm", "takeoff", "set_mode"]
+    mode_action = actions[3]
     assert vm.station.first_setpoint_s[3] < mode_action["t_s"]
     assert not [e for e in events if e["event"] == "command_failed" and e.get("system_id") == 3]
     assert vm.vehicles[3].mode_name == "OFFBOARD" or any(p == "cover" for _, p in phases_of(events, 3))

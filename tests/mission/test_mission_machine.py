@@ -16,6 +16,7 @@ from mission_helpers import (
     make_config,
 )
 
+from gcs.common.actions import GUIDED, HOLD
 from gcs.config.loader import load_config, parse_config
 from gcs.mission.planner import (
     ActionResult,
@@ -259,12 +260,14 @@ def test_px4_arms_and_takes_off_before_offboard_and_streams_first() -> None:
     for sid in (1, 2):
         fleet.vehicles[sid].voltage_v = 11.0  # not charged: vehicle 3 (px4) goes first
     t = 0.0
-    while not any(isinstance(a, SetMode) for a in fleet.log):
+    while not any(isinstance(a, SetMode) and a.mode == GUIDED for a in fleet.log):
         t += 1.0
         before = plan.control_view().streaming[2]
         fleet.step(t, move=False)
     kinds = [type(a) for a in fleet.log]
-    assert kinds == [Arm, Takeoff, SetMode] and before  # setpoints streamed before OFFBOARD
+    # AUTO.LOITER first (a disarm leaves PX4 in OFFBOARD, where it will not arm without setpoints)
+    assert kinds == [SetMode, Arm, Takeoff, SetMode] and before  # setpoints streamed before OFFBOARD
+    assert isinstance(fleet.log[0], SetMode) and fleet.log[0].mode == HOLD
     assert fleet.log[0].system_id == 3
 
 
