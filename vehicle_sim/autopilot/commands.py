@@ -165,7 +165,13 @@ def handle_takeoff(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s:
 
 
 def handle_land(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
-    return v.autopilot.request_mode(FlightMode.LAND, now_s, v.state)
+    """Both firmwares land where they are; p5/p6 (lat/lon) are not used (PX4 v1.14 Commander:
+    "Landing at current position")."""
+    ap = v.autopilot
+    result = ap.request_mode(FlightMode.LAND, now_s, v.state)
+    if result == ACCEPTED and ap.personality is PX4 and not ap.landed:
+        ap.notify("info", "Landing at current position")
+    return result
 
 
 def handle_return_to_launch(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
