@@ -38,6 +38,7 @@ from gcs.mission.types import (
     alpha_of,
     check_launch_program,
 )
+from gcs.mission.vehicle_state import dump_state, restore_state
 
 if TYPE_CHECKING:
     from gcs.mission.planner import MissionPlanner
@@ -464,50 +465,10 @@ class VehicleMission:
 
     # ----------------------------------------------------------------- state
     def to_dict(self) -> dict[str, Any]:
-        o = self.obs
-        return {
-            "system_id": self.system_id, "phase": self.phase.value,
-            "resume_phase": None if self.resume_phase is None else self.resume_phase.value,
-            "phase_since_s": self.phase_since_s, "steps": list(self.steps), "step": self.step,
-            "step_since_s": self.step_since_s, "retry_at_s": self.retry_at_s,
-            "pending": None if self.pending is None else self.pending.to_dict(),
-            "exit_leg": self.exit_leg, "returning": self.returning,
-            "cycles_done": self.cycles_done, "standby_since_s": self.standby_since_s,
-            "swap_saw_low": self.swap_saw_low, "reason": self.reason,
-            "slots_freed": self.slots_freed, "seen": self.seen, "flew": self.flew,
-            "launch_s": self.launch_s, "replaced": self.replaced, "lost_since_s": self.lost_since_s,
-            "cover_ref": None if self.cover_ref is None else list(self.cover_ref),
-            "release_reason": self.release_reason,
-            "armed_seen": self.armed_seen, "rearms": self.rearms, "arm_acked_s": self.arm_acked_s,
-            "obs": {"alive": o.alive, "position_ned_m": None if o.position_ned_m is None
-                    else list(o.position_ned_m), "altitude_m": o.altitude_m, "armed": o.armed,
-                    "landed": o.landed, "voltage_v": o.voltage_v, "v_crit_v": o.v_crit_v,
-                    "alpha": o.alpha, "switched_to_docking": o.switched_to_docking,
-                    "guided": o.guided, "mode_name": o.mode_name, "mode_rx_s": o.mode_rx_s},
-        }
+        return dump_state(self)
 
     @classmethod
     def from_dict(cls, cfg: VehicleConfig, launch: LaunchProgram, data: dict[str, Any]) -> VehicleMission:
         vm = cls(cfg, launch)
-        vm.phase = Phase(data["phase"])
-        vm.resume_phase = None if data["resume_phase"] is None else Phase(data["resume_phase"])
-        for key in ("phase_since_s", "step", "step_since_s", "retry_at_s",
-                    "exit_leg", "returning", "cycles_done", "standby_since_s", "swap_saw_low",
-                    "reason", "slots_freed", "seen", "flew"):
-            setattr(vm, key, data[key])
-        vm.launch_s, vm.replaced = data.get("launch_s", 0.0), data.get("replaced", False)
-        vm.lost_since_s = data.get("lost_since_s", 0.0)
-        # not mode_owned_s: after a restart the vehicle may have left the mode meanwhile (PX4 does,
-        # without setpoints); the station owns it again once its own mode step succeeds
-        vm.release_reason = data.get("release_reason", "")
-        vm.armed_seen, vm.rearms = data.get("armed_seen", False), data.get("rearms", 0)
-        vm.arm_acked_s = data.get("arm_acked_s")
-        ref = data.get("cover_ref")
-        vm.cover_ref = None if ref is None else (float(ref[0]), float(ref[1]))
-        vm.steps = tuple(data["steps"])
-        vm.pending = None if data["pending"] is None else PendingAction(**data["pending"])
-        o = dict(data["obs"])
-        pos = o.pop("position_ned_m")
-        vm.obs = Observation(system_id=cfg.system_id,
-                             position_ned_m=None if pos is None else (pos[0], pos[1]), **o)
+        restore_state(vm, data)
         return vm

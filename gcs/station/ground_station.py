@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Hashable
-from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -44,7 +43,8 @@ from gcs.mavlink.profiles import AutopilotProfile, profile_for
 from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
 from gcs.mission.planner import ActionResult, MissionPlanner, Observation
-from gcs.mission.types import FLYING_PHASES, GROUND_PHASES, ControlView
+from gcs.mission.types import FLYING_PHASES, ControlView
+from gcs.station.battery_tick import ModelSlopes, fold_battery_health
 from gcs.station.binding import BindRule
 from gcs.station.failsafe_setup import FailsafeSetup
 from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
@@ -133,9 +133,7 @@ class GroundStation:
         self.base_ned_m = np.array([v.base_ned_m for v in cfg.vehicles], dtype=float)
         self.speed_limit_m_s = np.array([v.speed_limit_m_s for v in cfg.vehicles], dtype=float)
         self.models = [v.voltage_model for v in cfg.vehicles]
-        self._slope_volts = np.full(len(self.models), np.nan)
-        """The voltages the cached model slopes ``_slopes`` are of (NaN: none yet)."""
-        self._slopes = np.zeros(len(self.models))
+        self.model_slopes = ModelSlopes(self.models)
         self._rows_cache: tuple[NDArray[np.int64], NDArray[np.intp]] | None = None
         self._system_id_list = [int(s) for s in self.system_ids]
 
@@ -237,7 +235,8 @@ class GroundStation:
         snap = self.fleet.snapshot(now_s)
         self.last_snapshot = snap
         rows = self._rows(snap)
-        snap = self._battery_health(snap, rows, now_s)
+        snap = fold_battery_health(self.health, self.planner.vehicles, self.fleet, self._system_id_list, snap, rows, now_s)
+        self._events.extend(self.health.take_events())
         view = self.planner.control_view()
         fresh = self.freshness.positions(snap.position_age_s[rows], view.streaming, snap.alive[rows], now_s)
         alive = snap.alive[rows] & snap.has_position[rows] & fresh
@@ -245,7 +244,7 @@ class GroundStation:
         volts = snap.voltages_v[rows]
         volts_ok = np.where(np.isfinite(volts), volts, self.cfg.control.v_s_v + 10.0)
         v_crit = self.health.critical_voltages_v(pos, self.cfg.control.margin_s)
-        slopes = self._voltage_slopes(volts_ok, snap.voltage_slopes_v_s[rows])
+        slopes = self.model_slopes.slopes_v_s(volts_ok, snap.voltage_slopes_v_s[rows])
         covering = view.covering & alive & np.isfinite(volts)
         docking = view.docking & alive
         step = compute_step(ControlInputs(
@@ -288,42 +287,6 @@ class GroundStation:
     # ----------------------------------------------------------------- pieces of the tick
     def _index(self, system_id: int) -> int:
         return int(np.flatnonzero(self.system_ids == system_id)[0])
-
-    def _voltage_slopes(self, volts: NDArray[np.float64], filtered: NDArray[np.float64]) -> NDArray[np.float64]:
-        """dv/dt from the battery model, F'(F^-1(v)); the filtered estimate where the model has none.
-
-        The model slope is elementwise in v, so it is recomputed only for the vehicles whose voltage
-        changed since the last tick (telemetry is 2 Hz, the tick 10 Hz)."""
-        changed = volts != self._slope_volts
-        if changed.any():
-            slopes = self._slopes
-            models = self.models
-            for i in np.flatnonzero(changed).tolist():
-                # the scalar path gives the array path's bits (tests/battery/test_battery_scalar_path)
-                slopes[i] = models[i].slope_v_s(float(volts[i]))
-            self._slope_volts = volts.copy()
-        slopes = self._slopes
-        if np.isfinite(slopes).all():
-            return np.array(slopes, dtype=np.float64)
-        return np.asarray(np.where(np.isfinite(slopes), slopes, np.nan_to_num(filtered, nan=0.0)), dtype=np.float64)
-
-    def _battery_health(self, snap: FleetSnapshot, rows: NDArray[np.intp], now_s: float) -> FleetSnapshot:
-        """Bias-corrected voltages in the snapshot; model-rate ratios and the bias bound updated."""
-        health = self.health
-        for i, vm in enumerate(self.planner.vehicles):
-            r = int(rows[i])
-            if vm.phase in GROUND_PHASES and not snap.armed[r] and snap.landed[r]:
-                battery = self.fleet.records[int(self.system_ids[i])].battery
-                if battery is not None and battery.cells_measured:
-                    health.observe_rest(i, float(snap.voltages_v[r]), len(battery.cell_voltages_v), now_s)
-        if health.bias_v.any():
-            volts = snap.voltages_v.copy()
-            volts[rows] = health.correct(snap.voltages_v[rows])
-            snap = replace(snap, voltages_v=volts)
-        flying = np.array([vm.phase in FLYING_PHASES for vm in self.planner.vehicles], dtype=bool)
-        health.update(snap.vehicle_time_s[rows], snap.voltages_v[rows], flying, now_s)
-        self._events.extend(health.take_events())
-        return snap
 
     @property
     def stale_position_ids(self) -> frozenset[int]:
