@@ -1,5 +1,6 @@
 """Wire facts of messages the firmwares send that pymavlink 2.4.50's ``ardupilotmega`` dialect
-lacks (PX4 v1.14 streams them unasked), and the byte form of the one the ground side reads.
+lacks (PX4 v1.14 streams them unasked; PROTOCOL_VERSION answers REQUEST_PROTOCOL_VERSION), and the
+byte form of the one the ground side reads.
 
 ``FOREIGN_MESSAGES``: msg_id -> (CRC_EXTRA, payload length, name), from the definitions in
 mavlink/mavlink's ``common.xml`` / ``development.xml`` (checked by the tests against pymavlink's
@@ -22,6 +23,7 @@ __all__ = ["EVENT_ID", "FOREIGN_CRC_EXTRA_BYTE", "FOREIGN_MESSAGES", "FOREIGN_PA
 
 FOREIGN_MESSAGES: dict[int, tuple[int, int, str]] = {
     8: (117, 36, "LINK_NODE_STATUS"),
+    300: (217, 22, "PROTOCOL_VERSION"),
     380: (232, 20, "TIME_ESTIMATE_TO_TARGET"),
     410: (160, 53, "EVENT"),
     411: (106, 3, "CURRENT_EVENT_SEQUENCE"),

@@ -52,6 +52,17 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_P
                  | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                  | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
                  | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
+"""What both personalities implement: MAVLink 2; PARAM_SET/PARAM_VALUE; COMMAND_INT; velocity and
+position setpoints in SET_POSITION_TARGET_LOCAL_NED (not GLOBAL_INT, not attitude); the mission,
+fence and rally plans over MISSION_ITEM_INT. Not: MAVFTP (answered with a NAK only), MISSION_FLOAT
+(answered, deprecated), flight termination, compass calibration, terrain."""
+
+
+def capabilities(bytewise_int_params: bool) -> int:
+    """AUTOPILOT_VERSION.capabilities: `CAPABILITIES` plus the integer parameter encoding the
+    personality uses (PX4: bytewise; ArduCopter: C cast)."""
+    return int(CAPABILITIES) | int(M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE if bytewise_int_params
+                                   else M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask bits.
 IGNORE_POS = 0x007

@@ -32,15 +32,15 @@ from mavwire import foreign
 from vehicle_sim import status_streams
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
+from vehicle_sim.autopilot.mission_protocol import MissionProtocol
 from vehicle_sim.autopilot.personality import ACCEPTED, DENIED
-from vehicle_sim.geo import ned_to_latlon
+from vehicle_sim.geo import latlon_to_ned, ned_to_latlon
 from vehicle_sim.mavframe import FrameEncoder, mavlink
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.physics import battery as bat
 from vehicle_sim.physics.battery import BatteryState
 from vehicle_sim.physics.dynamics import GRAVITY_M_S2, DynState
 from vehicle_sim.protocol import (
-    CAPABILITIES,
     DATA_STREAMS,
     NO_EXT_CELLS,
     ON_REQUEST_ONLY,
@@ -48,6 +48,7 @@ from vehicle_sim.protocol import (
     STREAMABLE_MESSAGES,
     UINT16_MAX,
     UNUSED_CELLS,
+    capabilities,
 )
 
 __all__ = ["AFTER_ACK", "COMMANDS", "MESSAGES", "Telemetry", "TelemetrySource"]
@@ -81,6 +82,9 @@ class TelemetrySource(Protocol):
 
     @property
     def telemetry(self) -> Telemetry: ...
+
+    @property
+    def missions(self) -> MissionProtocol: ...
 
     def set_stream_rate(self, msg_id: int, rate_hz: float) -> bool: ...
 
@@ -337,10 +341,14 @@ class Telemetry:
                                 self._params.home_alt_m - st.pos_ned_m[2], -vel[2])
 
     def _home_position(self, v: TelemetrySource, t_us: int) -> bytes:
-        p = self._params
-        return v.encoder.encode(M.MAVLink_home_position_message, round(p.home_lat_deg * 1e7),
-                                round(p.home_lon_deg * 1e7), round(p.home_alt_m * 1000.0),
-                                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+        """The reported home (`MissionProtocol.home`; DO_SET_HOME moves it), x, y, z its local NED
+        of the boot origin."""
+        p, h = self._params, v.missions.home
+        north = east = 0.0
+        if (h.x, h.y) != (round(p.home_lat_deg * 1e7), round(p.home_lon_deg * 1e7)):
+            north, east = latlon_to_ned(p.home_lat_deg, p.home_lon_deg, h.x / 1e7, h.y / 1e7)
+        return v.encoder.encode(M.MAVLink_home_position_message, h.x, h.y, round(h.z * 1000.0),
+                                north, east, p.home_alt_m - h.z, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
                                 t_us - self.boot_us)
 
     def _extended_sys_state(self, v: TelemetrySource, t_us: int) -> bytes:
@@ -349,7 +357,7 @@ class Telemetry:
 
     def _autopilot_version(self, v: TelemetrySource, t_us: int) -> bytes:
         uid = 0x53494D0000000000 | v.system_id
-        return v.encoder.encode(M.MAVLink_autopilot_version_message, CAPABILITIES,
+        return v.encoder.encode(M.MAVLink_autopilot_version_message, capabilities(self._ap.personality.bytewise_int_params),
                                 self._ap.personality.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                 0x1209, 0x5741, uid, [0] * 18)
 

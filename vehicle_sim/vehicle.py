@@ -11,8 +11,8 @@ socket; the same seed and the same inputs give the same bytes.
 `SimVehicle` is the join of the parts, each in its own module: the airframe and the pack
 (`physics.dynamics`, `physics.battery`), the autopilot personality (`autopilot.machine.Autopilot`,
 `autopilot.failsafe.Failsafes`, the handlers of `autopilot.commands`, the mission protocol of
-`autopilot.mission_protocol`) and what it streams (`telemetry.Telemetry`). It owns the time grid,
-the inbox, the parser, the encoder and signing;
+`autopilot.mission_protocol`, the connect-time services of `gcs_services`) and what it streams
+(`telemetry.Telemetry`). It owns the time grid, the inbox, the parser, the encoder and signing;
 received messages go through dispatch tables (message id -> handler; COMMAND_LONG/INT by MAV_CMD
 -> handler -> COMMAND_ACK -> what follows the ack). Physics runs per `physics_step_s`; after each
 step the failsafes run (handed the GCS heartbeats as they arrive), a mission upload in progress asks
@@ -39,12 +39,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from mavwire import foreign
-from vehicle_sim import fastpaths, telemetry
+from vehicle_sim import fastpaths, gcs_services, telemetry
 from vehicle_sim.autopilot import commands, mission_protocol
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
 from vehicle_sim.autopilot.mission_protocol import MissionProtocol
-from vehicle_sim.autopilot.personality import ACCEPTED, DENIED, UNSUPPORTED
+from vehicle_sim.autopilot.personality import ACCEPTED, UNSUPPORTED
 from vehicle_sim.mavdecode import decode_single
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
 from vehicle_sim.params import VehicleParams
@@ -286,8 +286,10 @@ class SimVehicle:
         tel = self._links[link] if link else self.telemetry
         return tel.set_rate(msg_id, rate_hz, self._t_us)
 
-    def stream_rates_hz(self, link: int = 0) -> dict[int, float]:
-        """Message id -> rate (Hz) streamed on a link (0: the station's)."""
+    def stream_rates_hz(self, link: int | None = None) -> dict[int, float]:
+        """Message id -> rate (Hz) streamed on a link (0: the station's; None: that of the message
+        being handled, else 0)."""
+        link = self._rx_link if link is None else link
         return (self._links[link] if link else self.telemetry).rates_hz()
 
     # ---- for the handlers ----------------------------------------------------------------
@@ -448,11 +450,6 @@ class SimVehicle:
             self.last_gcs_heartbeat_s = self.time_s
         self.failsafes.note_heartbeat(sysid, msg.type, now_s)
 
-    def _handle_timesync(self, msg: Any, now_s: float) -> None:
-        if msg.tc1 == 0:  # a request: answer with our time since boot (ns) and echo theirs
-            self._send_all(self.encoder.encode(M.MAVLink_timesync_message,
-                                               max(1, (self._t_us - self.telemetry.boot_us) * 1000), msg.ts1))
-
     def _handle_command_long(self, msg: Any, now_s: float) -> None:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         self._command(msg, msg.command, params, M.MAV_FRAME_GLOBAL, now_s)
@@ -471,16 +468,6 @@ class SimVehicle:
             if after is not None:
                 after(self, p, self._t_us)
 
-    def _command_reboot(self, p: tuple[float, ...], frame: int, now_s: float) -> int:
-        """PREFLIGHT_REBOOT_SHUTDOWN p1 = 1 reboots the autopilot, landed and disarmed only."""
-        if int(p[0]) != 1:
-            return UNSUPPORTED
-        ap = self.autopilot
-        return ACCEPTED if ap.landed and not ap.armed else DENIED
-
-    def _reboot_after_ack(self, p: tuple[float, ...], t_us: int) -> None:
-        self.reboot(self.time_s)
-
 
 MessageHandler = Callable[[SimVehicle, Any, float], None]
 CommandHandler = Callable[[SimVehicle, tuple[float, ...], int, float], int]
@@ -488,24 +475,24 @@ AfterAck = Callable[[SimVehicle, tuple[float, ...], int], None]
 
 _HANDLERS: dict[int, MessageHandler] = {
     M.MAVLINK_MSG_ID_HEARTBEAT: SimVehicle._handle_heartbeat,
-    M.MAVLINK_MSG_ID_TIMESYNC: SimVehicle._handle_timesync,
     M.MAVLINK_MSG_ID_COMMAND_LONG: SimVehicle._handle_command_long,
     M.MAVLINK_MSG_ID_COMMAND_INT: SimVehicle._handle_command_int,
     **commands.MESSAGES,
     **telemetry.MESSAGES,
     **mission_protocol.MESSAGES,
+    **gcs_services.MESSAGES,
 }
 """Message id -> handler(vehicle, msg, now_s vehicle time); other messages are ignored."""
 
 _COMMANDS: dict[int, CommandHandler] = {
     **commands.COMMANDS,
     **telemetry.COMMANDS,
-    M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: SimVehicle._command_reboot,
+    **gcs_services.COMMANDS,
 }
 """MAV_CMD -> handler(vehicle, p1..p7, frame, now_s) -> MAV_RESULT; others are UNSUPPORTED."""
 
 _AFTER_ACK: dict[int, AfterAck] = {
     **telemetry.AFTER_ACK,
-    M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: SimVehicle._reboot_after_ack,
+    **gcs_services.AFTER_ACK,
 }
 """MAV_CMD -> what follows its ACCEPTED ack: handler(vehicle, p1..p7, t_us)."""

@@ -20,6 +20,8 @@ _FIELDS = {  # mavlink/mavlink common.xml / development.xml, in declaration orde
                              ("uint16_t", "tx_overflows"), ("uint16_t", "rx_overflows"),
                              ("uint32_t", "messages_sent"), ("uint32_t", "messages_received"),
                              ("uint32_t", "messages_lost")]),
+    300: ("PROTOCOL_VERSION", [("uint16_t", "version"), ("uint16_t", "min_version"), ("uint16_t", "max_version"),
+                               ("uint8_t[8]", "spec_version_hash"), ("uint8_t[8]", "library_version_hash")]),
     380: ("TIME_ESTIMATE_TO_TARGET", [("int32_t", n) for n in ("safe_return", "land", "mission_next_item",
                                                                 "mission_end", "commanded_action")]),
     410: ("EVENT", [("uint8_t", "destination_component"), ("uint8_t", "destination_system"), ("uint32_t", "id"),

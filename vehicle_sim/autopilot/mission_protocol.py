@@ -142,6 +142,16 @@ class MissionProtocol:
         self.retry_s, self.timeout_s = (1.0, 8.0) if self._arducopter else (0.25, 5.0)
 
     @property
+    def home(self) -> MissionItem:
+        """The home the vehicle reports (HOME_POSITION, ArduCopter's item 0): x, y degE7, z m AMSL."""
+        return self._home
+
+    def set_home(self, lat_e7: int, lon_e7: int, alt_m: float) -> None:
+        """DO_SET_HOME: the reported home moves (flight, fence and swap stay on the boot origin)."""
+        self._home = MissionItem(int(M.MAV_FRAME_GLOBAL), int(M.MAV_CMD_NAV_WAYPOINT), 0, 1, 0.0, 0.0, 0.0, 0.0,
+                                 lat_e7, lon_e7, alt_m)
+
+    @property
     def uploading(self) -> bool:
         return bool(self._uploads)
 
