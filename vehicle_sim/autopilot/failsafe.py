@@ -159,16 +159,19 @@ class Failsafes:
 
     def prearm_failure(self, battery: BatteryState, dyn: DynState) -> str | None:
         """The text of the first failed pre-arm check, None if arming may go on. ArduCopter: the
-        battery latch, the pack below BATT_LOW_VOLT / BATT_CRT_VOLT now, FENCE_ENABLE without a
-        fence, a fence breached; PX4: below BAT_CRIT_THR of capacity."""
+        battery latch, the pack below BATT_LOW_VOLT / BATT_CRT_VOLT now (unless ARMING_CHECK
+        leaves out ALL and BATTERY), FENCE_ENABLE without a fence, a fence breached; PX4: below BAT_CRIT_THR of capacity."""
         s = self.autopilot.settings
         if self._arducopter:
             if self.battery_latched:
                 return "PreArm: Battery failsafe"
             v = battery.voltage_v + self._voltage_bias_v
-            if battery.depleted or (s["low_voltage_v"] > 0.0 and v < s["low_voltage_v"]):
+            checks = int(s["arming_check"])  # ARMING_CHECK: 1 all, bit 8 (256) the battery monitor's
+            if not checks & (1 | 256):
+                pass
+            elif battery.depleted or (s["low_voltage_v"] > 0.0 and v < s["low_voltage_v"]):
                 return "PreArm: Battery 1 low voltage failsafe"
-            if s["critical_voltage_v"] > 0.0 and v < s["critical_voltage_v"]:
+            elif s["critical_voltage_v"] > 0.0 and v < s["critical_voltage_v"]:
                 return "PreArm: Battery 1 critical voltage failsafe"
             if s["fence_enable"] >= 0.5:
                 if self._fence_mask() == 0:
