@@ -46,6 +46,17 @@ def is_number(value: object) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def field_names(cls: type) -> tuple[str, ...]:
+    """The field names of dataclass ``cls`` (a section's allowed keys)."""
+    return tuple(cls.__dataclass_fields__)  # type: ignore[attr-defined]
+
+
+def present(value: float | None) -> float:
+    """``value`` read with a default, so never None (narrows the type)."""
+    assert value is not None
+    return value
+
+
 class Section:
     """One YAML mapping being read: rejects unknown keys, reads typed fields by name."""
 
@@ -73,6 +84,13 @@ class Section:
                 raise ConfigError(self.field(key), "required key is missing")
             return default
         return self.data[key]
+
+    def flag(self, key: str, default: bool) -> bool:
+        """A boolean (true/false only)."""
+        value = self.raw(key, default)
+        if not isinstance(value, bool):
+            raise ConfigError(self.field(key), f"expected true or false, got {type_name(value)}")
+        return value
 
     def number(self, key: str, default: Any = MISSING, *, gt: float | None = None,
                ge: float | None = None, le: float | None = None,

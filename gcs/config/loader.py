@@ -22,6 +22,7 @@ from gcs.common.errors import ConfigError, GcsError, GeometryError
 from gcs.common.geo import GeoOrigin, latlon_to_ned_m
 from gcs.config import checks as cc
 from gcs.config.connection import parse_address, parse_connection
+from gcs.config.failsafes import parse_failsafes
 from gcs.config.files import (
     FileRefused,
     SigningKeyError,
@@ -32,17 +33,12 @@ from gcs.config.files import (
 from gcs.config.schema import (
     AUTOPILOTS,
     DENSITY_KINDS,
-    FAILSAFE_ACTIONS,
     HANDOVER_MODES,
     OUTPUT_ERROR_MODES,
     OVERRIDE_MODES,
     SHUTDOWN_MODES,
-    AutopilotFailsafesConfig,
     ControlConfig,
     DensityConfig,
-    FailsafeBatteryConfig,
-    FailsafeFenceConfig,
-    FailsafeGcsLossConfig,
     GaussianComponent,
     LinkConfig,
     MissionConfig,
@@ -125,26 +121,26 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
     names are read here, once each."""
     base = Path(base_dir)
     root = cc.Section(mapping, "", TOP_KEYS)
-    control = _parse_control(cc.Section(root.raw("control", {}), "control", _fields(ControlConfig)))
-    link = _parse_link(cc.Section(root.raw("link", {}), "link", _fields(LinkConfig)), base)
+    control = _parse_control(cc.Section(root.raw("control", {}), "control", cc.field_names(ControlConfig)))
+    link = _parse_link(cc.Section(root.raw("link", {}), "link", cc.field_names(LinkConfig)), base)
     origin = None
     if root.has("origin"):
-        sec = cc.Section(root.raw("origin"), "origin", _fields(OriginConfig))
-        origin = OriginConfig(lat_deg=_f(sec.number("lat_deg", ge=-90.0, le=90.0)),
-                              lon_deg=_f(sec.number("lon_deg", ge=-180.0, le=180.0)),
-                              alt_m=_f(sec.number("alt_m", 0.0)))
+        sec = cc.Section(root.raw("origin"), "origin", cc.field_names(OriginConfig))
+        origin = OriginConfig(lat_deg=cc.present(sec.number("lat_deg", ge=-90.0, le=90.0)),
+                              lon_deg=cc.present(sec.number("lon_deg", ge=-180.0, le=180.0)),
+                              alt_m=cc.present(sec.number("alt_m", 0.0)))
     region = _parse_region(cc.Section(root.raw("region"), "region",
                                       ("vertices_ned_m", "vertices_latlon_deg")), origin)
     density = _parse_density(cc.Section(root.raw("density", {}), "density",
                                         ("kind", "floor", "components", "file")), base)
     default_model = _path(root, "battery_model", base, optional=True)
     vehicles = _parse_vehicles(root, base, region.shape, control, link, default_model, origin)
-    mission = _parse_mission(_section(root.raw("mission"), "mission", _fields(MissionSettings)),
+    mission = _parse_mission(_section(root.raw("mission"), "mission", cc.field_names(MissionSettings)),
                              len(vehicles), control, link)
     sim = _parse_sim(root, {v.system_id for v in vehicles})
-    failsafes = _parse_failsafes(root.raw("autopilot_failsafes", {}), origin is not None,
+    failsafes = parse_failsafes(root.raw("autopilot_failsafes", {}), origin is not None,
                                  max(v.altitude_m for v in vehicles))
-    out_sec = cc.Section(root.raw("outputs", {}), "outputs", _fields(OutputsConfig))
+    out_sec = cc.Section(root.raw("outputs", {}), "outputs", cc.field_names(OutputsConfig))
     outputs = OutputsConfig(on_error=str(out_sec.string("on_error", "continue", choices=OUTPUT_ERROR_MODES)))
     return MissionConfig(mission=mission, region=region, density=density, control=control,
                          link=link, vehicles=vehicles, sim=sim, origin=origin,
@@ -153,15 +149,6 @@ def parse_config(mapping: object, base_dir: str | Path) -> MissionConfig:
 
 
 # --- sections ----------------------------------------------------------------------------------
-
-def _fields(cls: type) -> tuple[str, ...]:
-    return tuple(cls.__dataclass_fields__)  # type: ignore[attr-defined]
-
-
-def _f(value: float | None) -> float:
-    assert value is not None
-    return value
-
 
 def _i(value: int | None) -> int:
     assert value is not None
@@ -182,21 +169,21 @@ def _path(sec: cc.Section, key: str, base: Path, optional: bool = False) -> Path
 
 def _parse_control(sec: cc.Section) -> ControlConfig:
     d = ControlConfig()
-    v_s = _f(sec.number("v_s_v", d.v_s_v, gt=0.0))
-    v_empty = _f(sec.number("v_empty_v", d.v_empty_v, gt=0.0))
+    v_s = cc.present(sec.number("v_s_v", d.v_s_v, gt=0.0))
+    v_empty = cc.present(sec.number("v_empty_v", d.v_empty_v, gt=0.0))
     if not v_empty < v_s:
         raise ConfigError("control.v_empty_v", f"must be < control.v_s_v ({v_s:g} V), "
                                                f"got {v_empty:g} V")
     return ControlConfig(
         law=str(sec.string("law", d.law, choices=LAWS)),
-        gamma=_f(sec.number("gamma", d.gamma, gt=0.0)),
-        kappa=_f(sec.number("kappa", d.kappa, gt=0.0)),
-        gamma_alpha=_f(sec.number("gamma_alpha", d.gamma_alpha, gt=0.0)),
-        eps=_f(sec.number("eps", d.eps, gt=0.0)),
+        gamma=cc.present(sec.number("gamma", d.gamma, gt=0.0)),
+        kappa=cc.present(sec.number("kappa", d.kappa, gt=0.0)),
+        gamma_alpha=cc.present(sec.number("gamma_alpha", d.gamma_alpha, gt=0.0)),
+        eps=cc.present(sec.number("eps", d.eps, gt=0.0)),
         v_s_v=v_s, v_empty_v=v_empty,
-        margin_s=_f(sec.number("margin_s", d.margin_s, ge=0.0)),
-        sensor_radius_m=_f(sec.number("sensor_radius_m", d.sensor_radius_m, gt=0.0)),
-        arrive_radius_m=_f(sec.number("arrive_radius_m", d.arrive_radius_m, gt=0.0)))
+        margin_s=cc.present(sec.number("margin_s", d.margin_s, ge=0.0)),
+        sensor_radius_m=cc.present(sec.number("sensor_radius_m", d.sensor_radius_m, gt=0.0)),
+        arrive_radius_m=cc.present(sec.number("arrive_radius_m", d.arrive_radius_m, gt=0.0)))
 
 
 def _parse_signing(raw: object, base: Path) -> SigningConfig | None:
@@ -237,24 +224,17 @@ def _parse_link(sec: cc.Section, base: Path) -> LinkConfig:
         signing=_parse_signing(sec.raw("signing", None), base),
         connection=None if conn is None else cc.check_connection(conn, "link.connection"),
         gcs_system_id=_i(sec.integer("gcs_system_id", d.gcs_system_id, ge=1, le=255)),
-        heartbeat_timeout_s=_f(sec.number("heartbeat_timeout_s", d.heartbeat_timeout_s, gt=0.0)),
-        telemetry_rate_hz=_f(sec.number("telemetry_rate_hz", d.telemetry_rate_hz, gt=0.0)),
-        command_timeout_s=_f(sec.number("command_timeout_s", d.command_timeout_s, gt=0.0)),
+        heartbeat_timeout_s=cc.present(sec.number("heartbeat_timeout_s", d.heartbeat_timeout_s, gt=0.0)),
+        telemetry_rate_hz=cc.present(sec.number("telemetry_rate_hz", d.telemetry_rate_hz, gt=0.0)),
+        command_timeout_s=cc.present(sec.number("command_timeout_s", d.command_timeout_s, gt=0.0)),
         command_retries=_i(sec.integer("command_retries", d.command_retries, ge=0)),
-        allow_roaming=_flag(sec, "allow_roaming", d.allow_roaming),
+        allow_roaming=sec.flag("allow_roaming", d.allow_roaming),
         position_stale_s=_opt_f(sec.number("position_stale_s", None, ge=0.3, optional=True)),
-        voltage_stale_s=_f(sec.number("voltage_stale_s", d.voltage_stale_s, gt=0.0)))
+        voltage_stale_s=cc.present(sec.number("voltage_stale_s", d.voltage_stale_s, gt=0.0)))
 
 
 def _opt_f(value: float | None) -> float | None:
-    return None if value is None else _f(value)
-
-
-def _flag(sec: cc.Section, key: str, default: bool) -> bool:
-    value = sec.raw(key, default)
-    if not isinstance(value, bool):
-        raise ConfigError(sec.field(key), f"expected true or false, got {cc.type_name(value)}")
-    return value
+    return None if value is None else cc.present(value)
 
 
 def _parse_region(sec: cc.Section, origin: OriginConfig | None) -> RegionConfig:
@@ -318,9 +298,9 @@ def _parse_density(sec: cc.Section, base: Path) -> DensityConfig:
     for i, item in enumerate(comps_raw):
         c = cc.Section(item, f"density.components[{i}]", ("centre_ned_m", "sigma_m", "weight"))
         comps.append(GaussianComponent(centre_ned_m=_pt(c.point("centre_ned_m")),
-                                       sigma_m=_f(c.number("sigma_m", gt=0.0)),
-                                       weight=_f(c.number("weight", 1.0, gt=0.0))))
-    floor = _f(sec.number("floor", 0.0, ge=0.0))
+                                       sigma_m=cc.present(c.number("sigma_m", gt=0.0)),
+                                       weight=cc.present(c.number("weight", 1.0, gt=0.0))))
+    floor = cc.present(sec.number("floor", 0.0, ge=0.0))
     try:
         phi = GaussianMixtureDensity([c.centre_ned_m for c in comps], [c.sigma_m for c in comps],
                                      [c.weight for c in comps], floor=floor)
@@ -386,12 +366,12 @@ def _parse_vehicles(root: cc.Section, base: Path, region: ConvexRegion, control:
         if model_path is None:
             raise ConfigError(sec.field("battery_model"), "no battery model: set it here or set "
                                                           "the top-level battery_model")
-        speed = _f(sec.number("speed_limit_m_s", 1.0, gt=0.0))
+        speed = cc.present(sec.number("speed_limit_m_s", 1.0, gt=0.0))
         if model_path not in models:
             models[model_path] = _load_model(model_path, sec.field("battery_model"))
         vehicle = VehicleConfig(
             system_id=sysid, base_ned_m=base_pt, access_ned_m=access,
-            altitude_m=_f(sec.number("altitude_m", gt=0.0)), speed_limit_m_s=speed,
+            altitude_m=cc.present(sec.number("altitude_m", gt=0.0)), speed_limit_m_s=speed,
             connection=str(conn), battery_model=model_path,
             autopilot=AutopilotKind(sec.string("autopilot", AutopilotKind.ARDUCOPTER.value, choices=AUTOPILOTS)),
             access_edge=edge, address=address, voltage_model=models[model_path])
@@ -432,19 +412,19 @@ def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig, lin
     if field_count > n_vehicles:
         raise ConfigError("mission.field_count", f"must be <= the number of vehicles "
                                                  f"({n_vehicles}), got {field_count}")
-    charged = _f(sec.number("charged_voltage_v", d.charged_voltage_v, gt=0.0))
+    charged = cc.present(sec.number("charged_voltage_v", d.charged_voltage_v, gt=0.0))
     if not charged > control.v_s_v:
         raise ConfigError("mission.charged_voltage_v", f"must be > control.v_s_v "
                                                        f"({control.v_s_v:g} V), got {charged:g} V")
     return MissionSettings(
         duration_s=duration, cycles=cycles, field_count=field_count,
-        control_rate_hz=_f(sec.number("control_rate_hz", d.control_rate_hz, gt=0.0)),
-        launch_interval_s=_f(sec.number("launch_interval_s", d.launch_interval_s, ge=0.0)),
-        swap_s=_f(sec.number("swap_s", d.swap_s, ge=0.0)),
+        control_rate_hz=cc.present(sec.number("control_rate_hz", d.control_rate_hz, gt=0.0)),
+        launch_interval_s=cc.present(sec.number("launch_interval_s", d.launch_interval_s, ge=0.0)),
+        swap_s=cc.present(sec.number("swap_s", d.swap_s, ge=0.0)),
         charged_voltage_v=charged,
-        altitude_tolerance_m=_f(sec.number("altitude_tolerance_m", d.altitude_tolerance_m,
+        altitude_tolerance_m=cc.present(sec.number("altitude_tolerance_m", d.altitude_tolerance_m,
                                            gt=0.0)),
-        action_backoff_s=_f(sec.number("action_backoff_s", d.action_backoff_s, ge=0.0)),
+        action_backoff_s=cc.present(sec.number("action_backoff_s", d.action_backoff_s, ge=0.0)),
         action_timeout_s=_action_timeout_s(sec, d.action_timeout_s, link),
         shutdown=str(sec.string("shutdown", d.shutdown, choices=SHUTDOWN_MODES)),
         handover=str(sec.string("handover", d.handover, choices=HANDOVER_MODES)),
@@ -454,7 +434,7 @@ def _parse_mission(sec: cc.Section, n_vehicles: int, control: ControlConfig, lin
 
 def _action_timeout_s(sec: cc.Section, default: float, link: LinkConfig) -> float:
     """The mission's bound on an action without a result: beyond the link's last resend of it."""
-    timeout_s = _f(sec.number("action_timeout_s", default, gt=0.0))
+    timeout_s = cc.present(sec.number("action_timeout_s", default, gt=0.0))
     sends = 1 + link.command_retries
     if not timeout_s > sends * link.command_timeout_s:
         raise ConfigError(sec.field("action_timeout_s"), f"must be > the link's {sends} sends x "
@@ -477,38 +457,7 @@ def _parse_sim(root: cc.Section, system_ids: set[int]) -> SimConfig:
             raise ConfigError(path, f"no vehicle has system id {sysid} "
                                     f"(known: {sorted(system_ids)})")
         v = cc.Section(item, path, ("capacity_scale", "voltage_bias_v"))
-        per[sysid] = SimVehicleConfig(capacity_scale=_f(v.number("capacity_scale", 1.0, gt=0.0)),
-                                      voltage_bias_v=_f(v.number("voltage_bias_v", 0.0)))
-    return SimConfig(speedup=_f(sec.number("speedup", 1.0, gt=0.0)),
+        per[sysid] = SimVehicleConfig(capacity_scale=cc.present(v.number("capacity_scale", 1.0, gt=0.0)),
+                                      voltage_bias_v=cc.present(v.number("voltage_bias_v", 0.0)))
+    return SimConfig(speedup=cc.present(sec.number("speedup", 1.0, gt=0.0)),
                      seed=_i(sec.integer("seed", 0)), vehicles=per)
-
-
-def _parse_failsafes(raw: object, has_origin: bool, max_altitude_m: float) -> AutopilotFailsafesConfig:
-    """``autopilot_failsafes``; the fence is on by default only when there is an ``origin`` (it is
-    uploaded in latitude/longitude), and asking for it without one is an error."""
-    path = "autopilot_failsafes"
-    sec = cc.Section(raw, path, _fields(AutopilotFailsafesConfig))
-    gsec = cc.Section(sec.raw("gcs_loss", {}), f"{path}.gcs_loss", _fields(FailsafeGcsLossConfig))
-    bsec = cc.Section(sec.raw("battery", {}), f"{path}.battery", _fields(FailsafeBatteryConfig))
-    fsec = cc.Section(sec.raw("fence", {}), f"{path}.fence", _fields(FailsafeFenceConfig))
-    g, b, f = FailsafeGcsLossConfig(), FailsafeBatteryConfig(), FailsafeFenceConfig()
-    fence_on = _flag(fsec, "enabled", has_origin)
-    if fence_on and not has_origin:
-        raise ConfigError(fsec.field("enabled"), "the fence is uploaded in latitude/longitude: it needs `origin`")
-    max_alt = fsec.number("max_alt_m", None, gt=0.0, optional=True)
-    if max_alt is not None and max_alt <= max_altitude_m:
-        raise ConfigError(fsec.field("max_alt_m"), f"{max_alt:g} m is not above the highest vehicles[].altitude_m "
-                                                   f"({max_altitude_m:g} m): the fence would stop the mission")
-    return AutopilotFailsafesConfig(
-        enabled=_flag(sec, "enabled", AutopilotFailsafesConfig.enabled),
-        gcs_loss=FailsafeGcsLossConfig(
-            action=str(gsec.string("action", g.action, choices=FAILSAFE_ACTIONS)),
-            timeout_s=_f(gsec.number("timeout_s", g.timeout_s, gt=0.0, le=120.0))),
-        battery=FailsafeBatteryConfig(
-            action=str(bsec.string("action", b.action, choices=FAILSAFE_ACTIONS)),
-            low_voltage_v=bsec.number("low_voltage_v", None, gt=0.0, optional=True)),
-        fence=FailsafeFenceConfig(
-            enabled=fence_on,
-            margin_m=_f(fsec.number("margin_m", f.margin_m, ge=0.0)),
-            action=str(fsec.string("action", f.action, choices=FAILSAFE_ACTIONS)),
-            max_alt_m=max_alt))
