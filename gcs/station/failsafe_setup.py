@@ -8,7 +8,10 @@ cell count (``AutopilotProfile.cells_param``) has been read; then, with the fenc
 uploaded by the mission protocol. The vehicle is then ``ready``; a read-back that disagrees, a
 parameter or an upload that failed after its retries, or a vehicle not heard within
 ``SETUP_TIMEOUT_S`` makes it ``failed``: the station does not launch it, and shows it RELEASED
-('failsafe_readback', ``apply_gates``) with the reason in the status view (``describe``).
+('failsafe_readback', ``apply_gates``) with the reason in the status view (``describe``). A vehicle
+first heard after that deadline (switched on late, or out of radio range at the start) gets its
+own: its setup begins when it is heard and must end within ``SETUP_TIMEOUT_S`` of that; once
+ready it is STANDBY like the others (event ``failsafe_setup_late``).
 
 A resumed mission (``resume``, after ``gcs run --resume``) has no setup deadline: each vehicle's
 setup runs again once it is heard disarmed (on the ground: its parameters may have been changed or
@@ -84,6 +87,7 @@ class _VehicleSetup:
     jobs: dict[str, ParamJob] = field(default_factory=dict)
     bad: bool = False
     failure: str = ""                  # the first thing that failed, for the status view
+    deadline_s: float = math.inf       # its own deadline, when first heard after the mission's
 
 
 class FailsafeSetup:
@@ -147,6 +151,10 @@ class FailsafeSetup:
         """The vehicle has been heard (a HEARTBEAT): its setup begins (once); resumed, only once it
         is heard disarmed, and an armed vehicle verified before the restart is ready at once."""
         vs = self._vehicles.get(system_id)
+        if vs is not None and vs.state == "failed" and not vs.jobs and not self.resumed:
+            vs.state, vs.failure, vs.bad = "waiting", "", False  # never heard before: late, not lost
+            vs.deadline_s = now_s + SETUP_TIMEOUT_S
+            self._events.append((now_s, "failsafe_setup_late", system_id, {"deadline_s": vs.deadline_s}))
         if vs is None or vs.state != "waiting":
             return
         if self.resumed:
@@ -179,7 +187,8 @@ class FailsafeSetup:
             self._fence_done(up.system_id, up.state, up.reason, now_s)
         if now_s >= self._deadline_s:
             for sid, vs in self._vehicles.items():
-                if vs.state not in ("ready", "failed"):
+                own_s = vs.deadline_s if math.isfinite(vs.deadline_s) else self._deadline_s
+                if vs.state not in ("ready", "failed") and now_s >= own_s:
                     self._fail(sid, vs, now_s, f"setup not finished within {SETUP_TIMEOUT_S:g} s ({vs.state})")
 
     def _job_done(self, job: ParamJob, now_s: float) -> None:

@@ -22,6 +22,7 @@ from gcs.mavlink.profiles import profile_for
 from gcs.station.failsafe_setup import failsafe_settings
 from gcs.station.ground_station import GroundStation
 from vehicle_sim.driver import VehicleDriver
+from vehicle_sim.faults import Faults
 from vehicle_sim.geo import latlon_to_ned
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -93,6 +94,30 @@ def test_a_vehicle_whose_read_back_disagrees_is_never_launched() -> None:
     assert 1 not in launched and launched == {2, 3}  # the standby took the slot
     assert not vm.vehicles[1].armed
     assert vm.station.failsafe_setup is not None and vm.station.failsafe_setup.mismatches == 1
+
+
+def test_a_vehicle_first_heard_after_the_setup_deadline_is_set_up_and_joins_the_standby() -> None:
+    cfg = _cfg()  # vehicle 1's radio is out for the first 90 s: not heard by the 60 s deadline
+    vm = VirtualMission(cfg, faults={1: Faults(blackout_windows_s=((0.0, 90.0),))})
+    events = _run(vm, 150.0)
+    setup_kinds = ("failsafe_setup", "failsafe_params", "fence")
+    mine = [e for e in events if e.get("system_id") == 1 and e["event"].startswith(setup_kinds)]
+    assert [e["event"] for e in mine] == ["failsafe_setup_failed", "failsafe_setup_late",
+                                          "failsafe_params_verified", "fence_uploaded"]
+    failed, late, verified = mine[0], mine[1], mine[2]
+    assert 60.0 <= failed["t_s"] < 61.0 and "waiting" in failed["reason"]
+    assert 90.0 <= late["t_s"] < 95.0 and late["deadline_s"] == pytest.approx(late["t_s"] + 60.0)
+    assert late["t_s"] < verified["t_s"] < late["t_s"] + 10.0
+    station = vm.station
+    assert station.failsafe_setup is not None and station.failsafe_setup.describe(1) == "verified"
+    assert station.planner.vehicle(1).phase.value == "standby"  # released while unheard, back once ready
+    phases = [(e["to"], e["reason"]) for e in events if e["event"] == "phase" and e["system_id"] == 1]
+    assert phases[0] == ("released", "failsafe_readback") and phases[-1] == ("standby", "autopilot failsafes verified")
+    wanted = profile_for(cfg.vehicles[0].autopilot).failsafe_params(failsafe_settings(cfg))
+    for name, value in wanted.items():
+        assert _held(vm.vehicles[1], name) == pytest.approx(value, rel=1e-6), name
+    launched = {e["system_id"] for e in events if e["event"] == "launch"}
+    assert launched == {2, 3}
 
 
 def test_fence_downloaded_by_an_independent_client_encloses_q_and_the_bases() -> None:
