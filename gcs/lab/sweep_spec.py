@@ -16,7 +16,7 @@ A spec is a YAML file::
 validation before anything runs: a misspelt key or a bad value anywhere in the grid is a
 ``ConfigError`` naming the field (and the point). Each point carries ``config_hash``: the
 sha256 of its resolved config (every field, absolute file paths, the battery models'
-coefficients) and of its link faults, the key a resumed sweep finds its finished runs by.
+coefficients, a grid density's cells) and of its link faults, the key a resumed sweep finds its finished runs by.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from gcs.common.errors import ConfigError
@@ -36,6 +37,7 @@ from gcs.config import checks as cc
 from gcs.config.loader import read_config_mapping
 from gcs.config.overrides import config_with_overrides, parse_path
 from gcs.config.schema import MissionConfig
+from gcs.control.density import GridDensity
 from gcs.lab.experiments import mission_time_limit_s
 from vehicle_sim.faults import Faults
 
@@ -126,10 +128,20 @@ def point_key(values: Mapping[str, Scalar]) -> str:
     return ", ".join(f"{k}={_format(v)}" for k, v in values.items())
 
 
+def _density_digest(phi: object) -> str:
+    """sha256 of a grid density's cells (a grid file's contents are not in the config's repr);
+    '' for the analytic densities, which the config's fields describe in full."""
+    if not isinstance(phi, GridDensity):
+        return ""
+    h = hashlib.sha256(np.ascontiguousarray(phi.values, dtype=np.float64).tobytes())
+    h.update(repr((tuple(float(x) for x in phi.origin_ned_m), phi.cell_m, phi.values.shape)).encode())
+    return h.hexdigest()
+
+
 def config_hash(cfg: MissionConfig, faults: Mapping[int, Faults]) -> str:
     """sha256 (hex) of a resolved config and its link faults (see the module docstring)."""
     models = sorted({repr(v.voltage_model) for v in cfg.vehicles})
-    text = json.dumps({"config": repr(cfg), "models": models,
+    text = json.dumps({"config": repr(cfg), "models": models, "density": _density_digest(cfg.density.phi),
                        "faults": [[sid, repr(f)] for sid, f in sorted(faults.items())]}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 

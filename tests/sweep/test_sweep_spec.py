@@ -4,9 +4,12 @@ runs; grid order, ranges, fault profiles, fleet size and config hashes."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
+import yaml
 
 from gcs.common.errors import ConfigError
 from gcs.config.loader import load_config, read_config_mapping
@@ -146,3 +149,24 @@ def test_the_cli_refuses_a_bad_spec_before_it_starts_a_cluster(tmp_path: Path,
     err = capsys.readouterr().err
     assert "control.gamma_alpha: must be > 0, got 0 (sweep point control.law=paper, control.gamma_alpha=0)" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_grid_density_file_is_part_of_the_hash(tmp_path: Path) -> None:
+    data = yaml.safe_load(DEMO.read_text())
+    data["density"] = {"kind": "grid", "file": "phi.npz"}
+    shutil.copytree(CONFIG_DIR / "battery", tmp_path / "battery")
+    base = tmp_path / "grid.yaml"
+    base.write_text(yaml.safe_dump(data))
+    values = np.ones((4, 5))
+
+    def hashes() -> list[str]:
+        np.savez(tmp_path / "phi.npz", values=values, origin_ned_m=[0.0, 0.0], cell_m=1.0)
+        return [p.config_hash for p in resolve_points(load_spec(write_spec(tmp_path, {"control.gamma": [1.0, 2.0]},
+                                                                           base=base)))]
+
+    first = hashes()
+    again = hashes()
+    values[2, 3] = 4.0  # same path, same config text, other cells: other runs
+    changed = hashes()
+    assert again == first  # same file contents, same keys: a resumed sweep skips these runs
+    assert len(set(first + changed)) == 4
