@@ -37,7 +37,7 @@ class ArduCopter:
     binary's tree's)."""
 
     name = "arducopter"
-    autopilot = AutopilotKind.ARDUCOPTER
+    autopilots = frozenset({AutopilotKind.ARDUCOPTER})
 
     def __init__(self, defaults: Path | None = None) -> None:
         self.defaults = defaults

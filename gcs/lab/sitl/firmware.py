@@ -6,7 +6,7 @@ system id ``vehicles[i].system_id``, home at that vehicle's base projected from 
 directory of its own) and asks the backend for everything firmware-specific.
 
 How a backend plugs in: write a class with the members of :class:`Firmware` (a ``name`` and
-the ``autopilot`` the config names it by;
+the ``autopilots`` kinds it flies;
 ``check`` of a binary or tree; ``bench_params`` for a mission; ``launch`` of one instance
 returning a :class:`Launch`: argv, extra environment, files to write in the working directory
 first; ``bench_connection`` of one instance: a connection string for a second MAVLink link the
@@ -42,10 +42,12 @@ class Instance:
     """One SITL process of the fleet.
 
     ``index`` counts from the fleet's first instance number (a firmware offsets its ports by it);
+    ``autopilot`` the vehicle's configured kind;
     ``gcs_host``/``gcs_port`` where its MAVLink goes (the station's ``udpin`` port);
     ``speedup`` vehicle time / wall time; ``workdir`` its own folder (EEPROM, logs, firmware.log)."""
     index: int
     system_id: int
+    autopilot: AutopilotKind
     home: Home
     gcs_host: str
     gcs_port: int
@@ -68,8 +70,8 @@ class Firmware(Protocol):
 
     name: str
     """The ``--firmware`` name (``arducopter``, ``px4``)."""
-    autopilot: AutopilotKind
-    """The config's ``vehicles[].autopilot`` it flies as (the launcher refuses a vehicle configured otherwise)."""
+    autopilots: frozenset[AutopilotKind]
+    """The config's ``vehicles[].autopilot`` kinds it flies (the launcher refuses a vehicle configured otherwise)."""
 
     def check(self, binary: Path) -> None:
         """Refuse what cannot be launched (``ConfigError`` naming ``--binary``): a missing or
@@ -101,4 +103,4 @@ def firmware_named(name: str) -> Firmware:
 
 
 def _load_builtin_backends() -> None:
-    from gcs.lab.sitl import arducopter  # noqa: F401  (registers itself)
+    from gcs.lab.sitl import arducopter, vehiclesim  # noqa: F401  (each registers itself)

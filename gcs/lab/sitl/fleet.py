@@ -24,6 +24,7 @@ import subprocess
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
+from enum import Enum
 from pathlib import Path
 from typing import IO, Any
 
@@ -51,16 +52,17 @@ def plan_instances(cfg: MissionConfig, firmware: Firmware, workdir: Path, speedu
     origin = GeoOrigin(cfg.origin.lat_deg, cfg.origin.lon_deg, cfg.origin.alt_m)
     out = []
     for i, v in enumerate(cfg.vehicles):
-        if v.autopilot is not firmware.autopilot:
+        if v.autopilot not in firmware.autopilots:
+            flies = ", ".join(sorted(k.value for k in firmware.autopilots))
             raise ConfigError(f"vehicles[{i}].autopilot", f"is {v.autopilot.value}: --firmware {firmware.name} "
-                                                          f"flies {firmware.autopilot.value} vehicles only")
+                                                          f"flies {flies} vehicles only")
         spec = parse_connection(v.connection, f"vehicles[{i}].connection")
         if spec.kind != "udpin" or spec.port == 0:
             raise ConfigError(f"vehicles[{i}].connection", f"SITL instances send to the station's UDP port: "
                                                            f"needs udpin:HOST:PORT with a port, got '{v.connection}'")
         lat, lon = ned_m_to_latlon(v.base_ned_m, origin)
         host = "127.0.0.1" if spec.host in ("0.0.0.0", "localhost") else spec.host
-        out.append(Instance(index=first_index + i, system_id=v.system_id,
+        out.append(Instance(index=first_index + i, system_id=v.system_id, autopilot=v.autopilot,
                             home=Home(float(lat), float(lon), origin.alt_m), gcs_host=host, gcs_port=spec.port,
                             speedup=speedup, workdir=workdir / f"{first_index + i}"))
     return out
@@ -109,10 +111,10 @@ class SitlFleet:
         try:
             for inst in self.plan:
                 self.running.append(self._start_one(inst))
+            self._write_state()
         except BaseException:
             self.stop()
             raise
-        self._write_state()
 
     def _start_one(self, inst: Instance) -> Running:
         launch = self.firmware.launch(self.binary, inst, self.params)
@@ -154,7 +156,9 @@ class SitlFleet:
 
 
 def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: (str(v) if isinstance(v, Path) else _jsonable(v) if isinstance(v, dict) else v) for k, v in d.items()}
+    """``asdict`` of an Instance as JSON: paths as strings, enums by value."""
+    return {k: (str(v) if isinstance(v, Path) else v.value if isinstance(v, Enum)
+                else _jsonable(v) if isinstance(v, dict) else v) for k, v in d.items()}
 
 
 def _signal_group(pgid: int, sig: int) -> None:
