@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test test-sitl lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,6 +18,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q
+
+# Real ArduCopter SITL (README "Flying real SITL"): ARDUPILOT_SITL_BIN=.../build/sitl/bin/arducopter;
+# SITL_SPEEDUPS=1,3 (default) the speedups each scenario flies at. Skipped, with the reason, without it.
+test-sitl: $(STAMP)
+	$(BIN)/python -m pytest -m sitl -q tests/sitl
 
 lint: $(STAMP)
 	$(BIN)/ruff check

@@ -2,7 +2,8 @@
 bench does by hand while the station flies, such as forcing the pack voltage (``SIM_BATT_VOLTAGE``)
 or switching a mode from another ground station.
 
-It sends as system ``BENCH_SYSTEM_ID`` and never a HEARTBEAT, so the autopilot's GCS-loss failsafe
+It sends as system ``BENCH_SYSTEM_ID`` and never a HEARTBEAT (a TIMESYNC request while it waits for
+the first HEARTBEAT, so that a UDP autopilot hears it), so the autopilot's GCS-loss failsafe
 (which counts heartbeats from ``SYSID_MYGCS`` only) keeps watching the station alone.
 """
 
@@ -46,9 +47,12 @@ class BenchLink:
                 if time.monotonic() > deadline:
                     raise LinkError(f"bench link {connection}: no connection in {connect_timeout_s:g} s: {exc}") from None
                 time.sleep(0.5)  # the instance is still booting
-        if self.recv(("HEARTBEAT",), max(1.0, deadline - time.monotonic())) is None:
-            self.close()
-            raise LinkError(f"bench link {connection}: no HEARTBEAT from system {system_id}")
+        while self.recv(("HEARTBEAT",), RESEND_S) is None:
+            if time.monotonic() > deadline:
+                self.close()
+                raise LinkError(f"bench link {connection}: no HEARTBEAT from system {system_id}")
+            # a UDP autopilot answers only peers it has heard: a TIMESYNC request (both firmwares answer it)
+            self.conn.mav.timesync_send(0, time.monotonic_ns())
 
     def close(self) -> None:
         if self.conn is not None:
