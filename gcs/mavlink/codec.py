@@ -145,7 +145,7 @@ def _to_sys_status(m: Any, sysid: int, compid: int) -> SysStatus:
         None if m.voltage_battery == UINT16_MAX else m.voltage_battery / 1000.0,
         None if m.current_battery == -1 else m.current_battery / 100.0,
         None if m.battery_remaining == -1 else int(m.battery_remaining),
-        m.onboard_control_sensors_health,
+        m.onboard_control_sensors_health, m.onboard_control_sensors_present, m.onboard_control_sensors_enabled,
     )
 
 

@@ -99,7 +99,7 @@ def _sys_status(payload: Callable[[bytes, int], tuple[Any, ...]]) -> Callable[[b
         t = payload(frame, plen)
         vb, cb, br = t[4], t[5], t[12]
         return SysStatus(frame[5], frame[6], None if vb == UINT16_MAX else vb / 1000.0,
-                         None if cb == -1 else cb / 100.0, None if br == -1 else int(br), t[2])
+                         None if cb == -1 else cb / 100.0, None if br == -1 else int(br), t[2], t[0], t[1])
     return decode
 
 

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 from gcs.mavlink.autopilots import AutopilotKind
 
 UINT16_MAX = 65535
+MAV_SYS_STATUS_PREARM_CHECK = 0x10000000
+"""SYS_STATUS sensor bit: the autopilot's pre-arm checks (MAV_SYS_STATUS_SENSOR)."""
 
 
 class LandedState(enum.IntEnum):
@@ -76,7 +78,8 @@ class BatteryStatus:
 
 @dataclass(frozen=True, slots=True)
 class SysStatus:
-    """SYS_STATUS (1): the pack voltage fallback (``voltage_battery`` mV, UINT16_MAX unknown)."""
+    """SYS_STATUS (1): the pack voltage fallback (``voltage_battery`` mV, UINT16_MAX unknown) and
+    the sensor bitmasks (``prearm_ok`` reads the pre-arm one)."""
 
     system_id: int
     component_id: int
@@ -84,6 +87,17 @@ class SysStatus:
     current_a: float | None
     remaining_pct: int | None
     sensors_health: int
+    sensors_present: int = 0
+    sensors_enabled: int = 0
+
+    @property
+    def prearm_ok(self) -> bool | None:
+        """The autopilot's pre-arm checks pass (MAV_SYS_STATUS_PREARM_CHECK healthy); None when it
+        does not report that bit as present and enabled. ArduCopter clears it until it could arm
+        (measured on 4.5.4 SITL: the first ~40 s after boot, waiting for its position estimate)."""
+        if not self.sensors_present & self.sensors_enabled & MAV_SYS_STATUS_PREARM_CHECK:
+            return None
+        return bool(self.sensors_health & MAV_SYS_STATUS_PREARM_CHECK)
 
 
 @dataclass(frozen=True, slots=True)

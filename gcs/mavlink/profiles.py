@@ -111,7 +111,9 @@ class AutopilotProfile(abc.ABC):
     mission's altitude tolerance). ``takeoff_done_mode``: the mode the autopilot enters by itself
     when its takeoff ends (a planned transition, not an override). ``swap_radius_m``: the default
     distance from the base within which a landing counts as docked (``mission.swap_radius_m``).
-    ``land_at_position``: its NAV_LAND flies to the given lat/lon.
+    ``land_at_position``: its NAV_LAND flies to the given lat/lon. ``launch_waits_for_prearm``:
+    a launch waits until the autopilot's SYS_STATUS says its pre-arm checks pass (it refuses an
+    arm before, and the refusal faults the launch).
     """
 
     kind: ClassVar[AutopilotKind]
@@ -124,6 +126,7 @@ class AutopilotProfile(abc.ABC):
     takeoff_done_mode: ClassVar[str | None] = None
     swap_radius_m: ClassVar[float] = 0.5
     land_at_position: ClassVar[bool] = False
+    launch_waits_for_prearm: ClassVar[bool] = False
 
     param_encoding: ClassVar[ParamEncoding]
 
@@ -206,6 +209,9 @@ class ArduCopterProfile(AutopilotProfile):
     setpoint_timeout_s = 3.0
     launch_steps = ("mode", "arm", "takeoff", "climb")
     launch_streams_from = None
+    # 4.5.4 SITL refuses arming (FAILED, "Arm: Need Position Estimate") for ~40 s after boot, its
+    # SYS_STATUS PREARM_CHECK unhealthy meanwhile; PX4's pre-arm bit depends on the mode it is in
+    launch_waits_for_prearm = True
     param_encoding = ParamEncoding({
         "FS_GCS_ENABLE": MAV_PARAM_TYPE_INT8, "FS_GCS_TIMEOUT": MAV_PARAM_TYPE_REAL32,
         "BATT_LOW_VOLT": MAV_PARAM_TYPE_REAL32, "BATT_FS_LOW_ACT": MAV_PARAM_TYPE_INT8,

@@ -317,7 +317,7 @@ class MissionPlanner:
     def _launchable(self, vm: VehicleMission) -> bool:
         s, o = self.settings, vm.obs
         return (vm.phase == Phase.STANDBY and self.launch_gate.get(vm.system_id, True)
-                and o.alive and o.voltage_v is not None
+                and o.alive and o.prearm_ok is not False and o.voltage_v is not None
                 and o.voltage_v >= s.charged_voltage_v
                 and (s.cycles is None or vm.cycles_done < s.cycles))
 
@@ -327,6 +327,8 @@ class MissionPlanner:
             ready = [vm for vm in self.vehicles if self._launchable(vm)]
             if not ready:
                 break
+            if now_s - self.next_launch_s >= self.settings.launch_interval_s:
+                self.next_launch_s = now_s  # held (pre-arm checks, a pack): the stagger starts again from now
             ready[0].launch(now_s, self, f"initial launch {self.settings.field_count - self.initial_left + 1}"
                             f" of {self.settings.field_count}")
             launched.append(ready[0])

@@ -92,6 +92,9 @@ class Observation:
     mode_rx_s: float | None = None
     crash_rx_s: float | None = None
     """When the autopilot last reported a crash (its STATUSTEXT; None: never)."""
+    prearm_ok: bool | None = None
+    """The autopilot says its pre-arm checks pass (None: it does not say, or its profile's launch
+    does not wait for it): a vehicle is launched only once this is not False."""
 
 
 LAUNCH_STEPS = ("mode", "arm", "takeoff", "climb")

@@ -47,7 +47,7 @@ from gcs.mission.types import FLYING_PHASES, ControlView
 from gcs.station.battery_tick import ModelSlopes, fold_battery_health
 from gcs.station.binding import BindRule
 from gcs.station.failsafe_setup import FailsafeSetup
-from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
+from gcs.station.fleet import Fleet, FleetSnapshot, VehicleRecord, VehicleSpec
 from gcs.station.freshness import Freshness
 from gcs.station.intake import Intake, SourceGate
 from gcs.station.invariants import InvariantMonitor
@@ -173,6 +173,8 @@ class GroundStation:
         """The receive path: the gate, signing, rate-limited rejection events."""
         self.rejections = self.intake.rejections
         self.crash_reports_s: dict[int, float] = {}
+        self.prearm_seen: dict[int, bool | None] = {}
+        """The pre-arm state last logged per vehicle (a ``prearm`` event at each change)."""
         """When each vehicle's autopilot last reported a crash (STATUSTEXT)."""
 
     # ----------------------------------------------------------------- input
@@ -350,8 +352,21 @@ class GroundStation:
                 voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
                 guided=modes[i] == self._guided_modes[i] if mode_checked else None, mode_name=modes[i],
-                mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id)))
+                mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id),
+                prearm_ok=self._prearm_ok(rec, now_s)))
         return out
+
+    def _prearm_ok(self, rec: VehicleRecord, now_s: float) -> bool | None:
+        """What the vehicle's latest SYS_STATUS says of its pre-arm checks, for a profile whose
+        launch waits for them (None otherwise, or before any SYS_STATUS); each change is an event."""
+        sid = rec.spec.system_id
+        if not self.profiles[sid].launch_waits_for_prearm or rec.sys_status is None:
+            return None
+        ok = rec.sys_status.prearm_ok
+        if ok != self.prearm_seen.get(sid):
+            self.prearm_seen[sid] = ok
+            self._event(now_s, "prearm", sid, {"ok": ok})
+        return ok
 
     def _execute(self, action: Action, snap: FleetSnapshot, r: int, now_s: float) -> None:
         """Send a mission action as its vehicle's autopilot wants it; the result comes back to the

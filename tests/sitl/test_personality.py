@@ -1,0 +1,67 @@
+"""The bundled simulator's ArduCopter personality against the real firmware: the same probe
+(``probe.py``: unasked streams, HEARTBEAT fields, stream requests and rates, parameter names, types
+and defaults, ack codes, arming, auto-disarm, landed states through a takeoff and a landing)
+on real ArduCopter SITL and on ``vehicle-sim``, each started by the launcher, compared trait by
+trait. A difference found here is fixed in ``vehicle_sim`` with a regular test of its own
+(tests/sim/test_arducopter_measured.py holds the measured values)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+from probe import run_probe
+
+from gcs.lab.sitl.firmware import firmware_named
+
+pytestmark = [pytest.mark.sitl, pytest.mark.timeout(900)]
+
+SPEEDUP = 1.0
+TIME_TOLERANCE_S = 1.5
+"""Timings compared within this (the real landing detector and 1 Hz EXTENDED_SYS_STATE sampling)."""
+PARM_DEFAULTS = {"FENCE_RADIUS", "BATT_MONITOR", "SIM_BATT_VOLTAGE"}
+"""Values Tools/autotest/default_params/copter.parm (or the bench) sets on SITL: not firmware defaults."""
+
+
+@pytest.fixture(scope="module")
+def measured(arducopter_bin: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    return {"real": run_probe(firmware_named("arducopter"), arducopter_bin, SPEEDUP, tmp_path_factory.mktemp("real")),
+            "sim": run_probe(firmware_named("vehicle-sim"), Path(__import__("sys").executable), SPEEDUP,
+                             tmp_path_factory.mktemp("sim"))}
+
+
+@pytest.mark.parametrize("trait", ["unasked", "heartbeat", "interval_acks", "unknown_command_ack", "unknown_mode_ack",
+                                   "guided_ack", "disarm_when_disarmed_ack", "arm_ack", "takeoff_ack",
+                                   "takeoff_in_air_ack", "land_ack", "mode_after_land_disarm",
+                                   "landed_states_while_armed_on_ground"])
+def test_same_on_the_wire(measured: dict[str, dict[str, Any]], trait: str) -> None:
+    assert measured["sim"][trait] == measured["real"][trait]
+
+
+def test_same_stream_rates(measured: dict[str, dict[str, Any]]) -> None:
+    for name, real_hz in measured["real"]["rates_hz"].items():
+        assert measured["sim"]["rates_hz"][name] == pytest.approx(real_hz, rel=0.2, abs=0.2), name
+
+
+def test_same_parameters(measured: dict[str, dict[str, Any]]) -> None:
+    real, sim = measured["real"]["params"], measured["sim"]["params"]
+    for name, value in sim.items():
+        if value is None:
+            continue
+        assert real[name] is not None, f"{name}: the simulator has it, ArduCopter does not"
+        assert value["type"] == real[name]["type"], name
+        if name not in PARM_DEFAULTS:
+            assert value["value"] == pytest.approx(real[name]["value"], abs=1e-3), name
+
+
+@pytest.mark.parametrize("trait", ["auto_disarm_after_s", "land_disarm_after_touchdown_s"])
+def test_same_timing(measured: dict[str, dict[str, Any]], trait: str) -> None:
+    assert measured["sim"][trait] == pytest.approx(measured["real"][trait], abs=TIME_TOLERANCE_S)
+
+
+def test_same_landed_state_sequences(measured: dict[str, dict[str, Any]]) -> None:
+    for trait in ("takeoff_landed_states", "land_landed_states"):
+        real = [state for _, state in measured["real"][trait]]
+        sim = [state for _, state in measured["sim"][trait]]
+        assert sim == real, trait
