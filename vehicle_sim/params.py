@@ -133,6 +133,11 @@ class VehicleParams:
     personality does not have is a ValueError when the vehicle is built.
     `signing`: None (no signing) or the vehicle's key and policy; with it every frame sent is
     signed and, with `require`, unsigned or wrongly signed input and replays are rejected.
+    `land_detect_s`: on the ground this long before the autopilot says landed (None: the
+    personality's, ArduCopter 2 s, PX4 1 s). `position_fix_s` / `prearm_wait_s` (ArduCopter; 0:
+    ready at boot): a boot as real SITL boots, GLOBAL_POSITION_INT at 0/0 (no fix) for
+    `position_fix_s` after boot, and until `prearm_wait_s` arming refused (FAILED, "Arm: Need
+    Position Estimate") with SYS_STATUS's PREARM_CHECK unhealthy (4.5.4 SITL at 1x: 10 s and 42 s).
     """
 
     system_id: int = 1
@@ -154,7 +159,9 @@ class VehicleParams:
     offboard_loss_s: float = 1.0
     offboard_min_rate_hz: float = 2.0
     disarm_delay_s: float = 10.0
-    land_detect_s: float = 1.0
+    land_detect_s: float | None = None
+    position_fix_s: float = 0.0
+    prearm_wait_s: float = 0.0
     low_voltage_v: float = 10.5
     critical_voltage_v: float = 0.0
     low_remaining_frac: float = 0.15
@@ -179,5 +186,7 @@ class VehicleParams:
             raise ValueError("physics_step_s must be in (0, 0.2]")
         if self.low_battery_action not in ("none", "land", "rtl"):
             raise ValueError("low_battery_action must be 'none', 'land' or 'rtl'")
+        if self.position_fix_s < 0.0 or self.prearm_wait_s < 0.0 or (self.land_detect_s or 0.0) < 0.0:
+            raise ValueError("position_fix_s, prearm_wait_s and land_detect_s must be >= 0")
         if self.offboard_min_rate_hz <= 0.0 or self.offboard_loss_s <= 0.0 or self.guided_timeout_s <= 0.0:
             raise ValueError("offboard/guided timing parameters must be > 0")

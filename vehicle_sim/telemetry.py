@@ -33,7 +33,7 @@ from vehicle_sim import status_streams
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
 from vehicle_sim.autopilot.mission_protocol import MissionProtocol
-from vehicle_sim.autopilot.personality import ACCEPTED, DENIED
+from vehicle_sim.autopilot.personality import ACCEPTED, ARDUCOPTER, DENIED
 from vehicle_sim.geo import latlon_to_ned, ned_to_latlon
 from vehicle_sim.mavframe import FrameEncoder, mavlink
 from vehicle_sim.params import VehicleParams
@@ -229,12 +229,14 @@ class Telemetry:
         return round(100.0 * frac)
 
     def _system_status(self, v: TelemetrySource) -> int:
-        fs = self._fs
+        fs, ap = self._fs, self._ap
         if v.battery.depleted or v.crashed:
             return int(M.MAV_STATE_EMERGENCY)
         if fs.battery_critical_warned or fs.battery_failsafe_done or fs.battery_latched or fs.gcs_failsafe:
             return int(M.MAV_STATE_CRITICAL)
-        return int(M.MAV_STATE_ACTIVE if self._ap.armed else M.MAV_STATE_STANDBY)
+        if ap.personality.standby_until_airborne:  # ArduCopter: STANDBY while land_complete
+            return int(M.MAV_STATE_STANDBY if ap.landed else M.MAV_STATE_ACTIVE)
+        return int(M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY)
 
     # ---- builders ----------------------------------------------------------------------------
     def _px4_extras(self, v: TelemetrySource, t_us: int, out: list[bytes]) -> None:
@@ -257,6 +259,9 @@ class Telemetry:
         b = v.battery
         fs = self._fs
         health = SENSORS if not (b.depleted or fs.battery_latched) else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY
+        if self._ap.personality is ARDUCOPTER and not self._ap.armed and \
+                fs.prearm_failure(b, v.state, (t_us - self.boot_us) / 1e6) is not None:
+            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK  # AP_Notify's pre_arm_check: the checks, run while disarmed
         present = enabled = SENSORS
         fence_present, fence_enabled, fence_healthy = fs.fence_sensor_bits()
         if fence_present:
@@ -293,6 +298,8 @@ class Telemetry:
 
     def _global_position_int(self, v: TelemetrySource, t_us: int) -> bytes:
         lat, lon = self._latlon_e7(v, t_us)
+        if t_us - self.boot_us < self._params.position_fix_s * 1e6:
+            lat = lon = 0  # ArduCopter before its position estimate: 0/0
         st = v.state
         p, vel = st.pos_ned_m, st.vel_ned_m_s
         hdg = round(math.degrees(st.yaw_rad) * 100.0) % 36000

@@ -148,6 +148,10 @@ class SimVehicle:
         """Caller-clock time the vehicle has been advanced to."""
         return self._start_s + self._t_us / _US
 
+    def since_boot_s(self, now_s: float) -> float:
+        """Vehicle seconds at caller time ``now_s`` since the autopilot (re)booted."""
+        return (self._to_us(now_s) - self.telemetry.boot_us) / _US
+
     @property
     def mode_name(self) -> str:
         return self.autopilot.mode_name()

@@ -1,9 +1,10 @@
-"""A takeoff whose first ack is lost, on the virtual clock against the bundled ArduCopter: the
-tracker resends it, and the autopilot, already climbing, refuses the copy (ArduCopter answers a
-takeoff in the air with FAILED). With the landed state stale (EXTENDED_SYS_STATE lost, as at 30 %
-loss), the station once took the refusal for a failed launch on the ground: FAULTED, a disarm the
-flying vehicle refused, and the vehicle left hovering until its pack ran out (benchmarks/soak.py,
-seed 1, vehicle 3). The launch must go on: the climb wait decides."""
+"""A takeoff whose acks are lost until the vehicle has left the ground, on the virtual clock against
+the bundled ArduCopter: the tracker resends it, the autopilot accepts the copies while it spools up
+on the ground (land_complete still set, as ArduCopter 4.5 does for the 3.3 s before lift-off) and,
+climbing, refuses the next copy (ArduCopter answers a takeoff in the air with FAILED). With the
+landed state stale (EXTENDED_SYS_STATE lost, as at 30 % loss), the station once took the refusal
+for a failed launch on the ground: FAULTED, a disarm the flying vehicle refused, and the vehicle
+left hovering until its pack ran out (benchmarks/soak.py, seed 1, vehicle 3). The launch must go on: the climb wait decides."""
 
 from __future__ import annotations
 
@@ -17,6 +18,9 @@ from gcs.station.ground_station import GroundStation
 COMMAND_ACK, EXTENDED_SYS_STATE, MAV_CMD_NAV_TAKEOFF = 77, 245, 22
 STALE_LANDED_S = 20.0
 """How long after the takeoff is first sent the vehicle's landed state is kept from the station."""
+LOST_ACKS_S = 3.5
+"""How long after the takeoff is first sent its acks are lost: past the spool-up (3.3 s), so the
+first ack the station hears is the refusal of a copy that reached the vehicle in the air."""
 
 
 def _msg_id(datagram: bytes) -> int | None:
@@ -24,8 +28,8 @@ def _msg_id(datagram: bytes) -> int | None:
 
 
 def _lose_first_takeoff_ack(station: GroundStation, system_id: int) -> dict[str, Any]:
-    """The station misses ``system_id``'s first takeoff ack, and its EXTENDED_SYS_STATE for
-    ``STALE_LANDED_S`` after the takeoff was first sent (its last landed state: ON_GROUND)."""
+    """The station misses ``system_id``'s takeoff acks for ``LOST_ACKS_S`` and its EXTENDED_SYS_STATE
+    for ``STALE_LANDED_S`` after the takeoff was first sent (its last landed state: ON_GROUND)."""
     handle, take = station.handle_bytes, station.take_outbox
     state: dict[str, Any] = {"takeoff_s": None, "acks_dropped": 0, "states_dropped": 0}
 
@@ -40,7 +44,7 @@ def _lose_first_takeoff_ack(station: GroundStation, system_id: int) -> dict[str,
     def lossy(data: bytes, source: Any, now_s: float, stream: bool = False) -> bool:
         sent_s, msg_id = state["takeoff_s"], _msg_id(data)
         if sent_s is not None and data[5] == system_id:
-            if (msg_id == COMMAND_ACK and state["acks_dropped"] == 0
+            if (msg_id == COMMAND_ACK and now_s < sent_s + LOST_ACKS_S
                     and int.from_bytes(data[10:12], "little") == MAV_CMD_NAV_TAKEOFF):
                 state["acks_dropped"] += 1
                 return True
@@ -61,7 +65,7 @@ def test_refused_copy_of_an_accepted_takeoff_does_not_abandon_the_vehicle(demo_c
     events: list[dict[str, Any]] = []
     vm.run(90.0, lambda station, now_s: events.extend(station.take_events()))
 
-    assert state["takeoff_s"] is not None and state["acks_dropped"] == 1 and state["states_dropped"] > 0
+    assert state["takeoff_s"] is not None and state["acks_dropped"] >= 3 and state["states_dropped"] > 0
     mine = [e for e in events if e.get("system_id") == 1]
     refused = [e for e in mine if e["event"] == "command_failed" and e["command"] == "MAV_CMD_NAV_TAKEOFF"]
     assert len(refused) == 1  # the fault did what it is for: the resent copy was refused

@@ -73,7 +73,7 @@ def test_demo_over_real_udp_writes_a_report_folder(tmp_path: Path, capsys: pytes
     (tmp_path / "demo-3.yaml").write_text(yaml.safe_dump(doc))
     out = tmp_path / "udp"
     code = main(["demo", "--config", str(tmp_path / "demo-3.yaml"), "--realtime", "--speedup", "2",
-                 "--duration", "15", "--no-live", "--out", str(out)])
+                 "--duration", "20", "--no-live", "--out", str(out)])
     printed = capsys.readouterr().out
     assert code == 0, printed
     assert "real UDP on 127.0.0.1 at 2x" in printed and f"report: {out}" in printed

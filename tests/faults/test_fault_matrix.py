@@ -139,7 +139,8 @@ def test_a_reboot_in_the_air_renews_streams_reasserts_the_mode_and_keeps_the_mis
     record = rec.vm.station.fleet.records[1]
     assert record.position_rx_s is not None and rec.vm.now_s - record.position_rx_s < 0.5
     # Mission state kept: vehicle 1 never left COVER, and it moves under the law again.
-    assert [p for t, p in _phases(rec, 1) if t > 10.0] == []
+    t_cover = next(t for t, p in _phases(rec, 1) if p == "cover")
+    assert t_cover < reboot_s and [p for t, p in _phases(rec, 1) if t > t_cover] == []
     assert rec.vm.station.planner.vehicle(1).phase.value == "cover"
     assert not rec.kinds("command_failed", 1)
     assert max(abs(v) for v in sim.state.vel_ned_m_s[:2]) < 1.5

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from vehicle_sim.autopilot.personality import personality_for
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import BatteryParams, VehicleParams
@@ -29,7 +30,7 @@ def _pack_v(msg: object) -> float:
 
 def _flying(personality: str = "arducopter", dt_s: float = 0.5, **kwargs: Any) -> tuple[VehicleDriver, float]:
     """A vehicle hovering at 2 m over home (PX4: MIS_TAKEOFF_ALT 2.5 m) with BATTERY_STATUS at 1 Hz;
-    returns (driver, takeoff time)."""
+    returns (driver, takeoff time: when it leaves the ground, ArduCopter 3.3 s after the command)."""
     d = VehicleDriver(SimVehicle(VehicleParams(personality=personality, **kwargs), seed=2), dt_s=dt_s)
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_BATTERY_STATUS, 1_000_000)
     d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 1_000_000)
@@ -37,6 +38,8 @@ def _flying(personality: str = "arducopter", dt_s: float = 0.5, **kwargs: Any) -
         d.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 2.0)
+    while d.vehicle.state.on_ground:  # ArduCopter spools up on the ground first
+        d.step()
     t0 = d.now_s
     d.run_for(1.0)
     return d, t0
@@ -68,11 +71,15 @@ def test_hover_discharge_reaches_9v9_at_1050_s_and_follows_the_csv() -> None:
     compared = 0
     for t, v in record:
         k = t - t0
-        if 10.0 <= k <= 900.0 and abs(k - round(k)) < 1e-6:
-            worst = max(worst, abs(v - reference[int(round(k))]))
+        if 10.0 <= k <= 900.0:  # the CSV's 1 s samples, interpolated at the telemetry's times
+            lo = math.floor(k)
+            ref = reference[lo] + (reference[lo + 1] - reference[lo]) * (k - lo)
+            worst = max(worst, abs(v - ref))
             compared += 1
     assert compared > 800
-    assert worst < 0.005   # a few mV: 1 mV per-cell quantisation and the takeoff climb
+    # a few mV: 1 mV per-cell quantisation, the takeoff climb and ArduCopter's 3.3 s spool-up at
+    # armed idle before it (charge the CSV's hover from a rested pack does not spend): 7.8 mV at 12 s
+    assert worst < 0.009
     assert d.vehicle.counters.depletions == 0
     status = d.last("BATTERY_STATUS")
     assert status.current_battery == pytest.approx(100 * 79.35 / _pack_v(status), rel=0.01)
@@ -121,8 +128,8 @@ def test_swap_at_base_restores_a_fresh_pack(personality: str) -> None:
         d.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 2.0)
-    d.run_for(8.0)
-    assert _pack_v(d.last("BATTERY_STATUS")) == pytest.approx(_csv_voltage()[7], abs=0.01)
+    d.run_for(8.0 + personality_for(personality).takeoff_spool_s)  # 8 s in the air
+    assert _pack_v(d.last("BATTERY_STATUS")) == pytest.approx(_csv_voltage()[8], abs=0.01)
     d.run_for(60.0)
     assert d.vehicle.counters.swaps == 1     # no swap while flying
 

@@ -125,9 +125,10 @@ def test_arducopter_checks_the_battery_only_while_armed() -> None:
 def test_arducopter_disarms_when_the_failsafe_finds_it_landed() -> None:
     s = Setup(personality="arducopter", low_battery_action="rtl", low_battery_timer_s=1.0)
     s.ap.update(0.0, GROUND)
-    s.ap.update(1.5, GROUND)          # land detected, still armed
+    s.ap.update(s.ap.land_detect_s + 0.5, GROUND)          # land detected, still armed
     assert s.ap.landed and s.ap.armed
-    s.run(2.0, 3.1, GROUND, _volts(10.4))
+    t = s.ap.land_detect_s + 1.0
+    s.run(t, t + 1.1, GROUND, _volts(10.4))
     assert s.texts()[-1] == "Battery Failsafe - Disarming" and not s.ap.armed
 
 
@@ -218,7 +219,7 @@ def test_arducopter_gcs_loss_in_pilot_modes_disarmed_and_landed() -> None:
     disarmed = Setup(fly=False, personality="arducopter", firmware_params={"FS_GCS_ENABLE": 1})
     landed = Setup(personality="arducopter", mode=FlightMode.GUIDED, firmware_params={"FS_GCS_ENABLE": 1})
     landed.ap.update(0.0, GROUND)
-    landed.ap.update(1.5, GROUND)
+    landed.ap.update(landed.ap.land_detect_s + 0.5, GROUND)
     for s in (loiter, no_options, disarmed, landed):
         s.fs.note_heartbeat(255, GCS, 0.0)
         s.run(0.0, 5.1, GROUND if s is landed else AIR)

@@ -113,13 +113,14 @@ def test_arducopter_disarm_delay_is_a_parameter_and_zero_turns_it_off() -> None:
 def test_arducopter_disarms_ten_seconds_after_a_guided_landing() -> None:
     d = _timed("arducopter")
     _takeoff(d, 2.0)
+    descent_t = d.now_s
     d.run_for(8.0, lambda drv: drv.velocity(0.0, 0.0, 0.5))      # descend in GUIDED to the ground
     assert d.vehicle.landed and d.vehicle.armed                  # GUIDED does not disarm at touchdown
-    land_t = d.first("EXTENDED_SYS_STATE", after_s=_arm_time(d) + 2.0,
+    land_t = d.first("EXTENDED_SYS_STATE", after_s=descent_t,
                      cond=lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND)[0]
     d.run_for(12.0)
     disarm_t = next(e.t_s for e in d.vehicle.events if e.kind == "disarmed")
-    # land detected (1 s on the ground), then DISARM_DELAY 10 s; ON_GROUND is seen at 5 Hz
+    # land detected (2 s on the ground), then DISARM_DELAY 10 s; ON_GROUND is seen at 5 Hz
     assert 10.0 - 0.3 <= disarm_t - land_t <= 10.0 + 0.3
 
 

@@ -42,7 +42,8 @@ def test_every_command_is_acked_with_a_realistic_result(personality: str) -> Non
     takeoff = _last_ack(d, M.MAV_CMD_NAV_TAKEOFF)
     assert takeoff in (M.MAV_RESULT_DENIED, M.MAV_RESULT_FAILED)
     assert _last_ack(d, 31337) == M.MAV_RESULT_UNSUPPORTED
-    assert _last_ack(d, M.MAV_CMD_DO_SET_MODE) == M.MAV_RESULT_DENIED
+    assert _last_ack(d, M.MAV_CMD_DO_SET_MODE) == (M.MAV_RESULT_FAILED if personality == "arducopter"  # "No such mode 99"
+                                                   else M.MAV_RESULT_DENIED)
     assert _last_ack(d, M.MAV_CMD_SET_MESSAGE_INTERVAL) == M.MAV_RESULT_DENIED
     assert _last_ack(d, M.MAV_CMD_REQUEST_MESSAGE) == ACCEPTED
     version = d.last("AUTOPILOT_VERSION")

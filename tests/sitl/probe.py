@@ -29,6 +29,7 @@ if str(ROOT) not in sys.path:
 
 from gcs.lab.sitl.firmware import Firmware, Home, Instance, firmware_named  # noqa: E402
 from gcs.lab.sitl.fleet import SitlFleet  # noqa: E402
+from gcs.lab.sitl.vehiclesim import VehicleSim  # noqa: E402
 from gcs.mavlink.autopilots import AutopilotKind  # noqa: E402
 
 SYSID = 1
@@ -110,8 +111,7 @@ def probe(port: int, speedup: float) -> dict[str, Any]:
         unasked["HEARTBEAT"] += 1
         out["unasked"] = sorted(unasked)
         out["heartbeat"] = {"type": first.type, "autopilot": first.autopilot, "base_mode": first.base_mode,
-                            "custom_mode": first.custom_mode, "system_status": first.system_status,
-                            "mavlink_version": first.mavlink_version}
+                            "custom_mode": first.custom_mode, "mavlink_version": first.mavlink_version}
         p.heartbeat()
         out["interval_acks"] = {str(mid): p.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 1e6 / hz)
                                 for mid, hz in STREAMS_HZ.items()}
@@ -238,8 +238,17 @@ def timelines(log: list[tuple[float, Any]], t_take: float, t_land: float) -> dic
             for t0, trace in ((t_take, climb), (t_land, descent)):
                 if 0 <= t - t0 <= 12.0 and (not trace or round(t - t0, 1) >= trace[-1][0] + 0.5):
                     trace.append((round(t - t0, 1), alt))
-    return {"heartbeats": hb, "prearm_present_enabled_health": prearm, "position_fix_s": fix_s,
+    status: list[tuple[int, bool]] = []  # (system_status, armed) changes after the boot's first HEARTBEAT
+    for _, st, armed, _ in hb[1:]:
+        if not status or status[-1] != (st, armed):
+            status.append((st, armed))
+    return {"heartbeats": hb, "status_sequence": status, "prearm_present_enabled_health": prearm,
+            "prearm_sequence": [state for _, state in prearm], "position_fix_s": fix_s,
             "takeoff_alt_trace": climb, "land_alt_trace": descent}
+
+
+SIM_BOOT = {"position_fix_s": 10.0, "prearm_wait_s": 42.0}
+"""The simulator's boot knobs set to what ArduCopter 4.5.4 SITL measured at 1x (``--firmware vehicle-sim``)."""
 
 
 def run_probe(firmware: Firmware, binary: Path, speedup: float, workdir: Path) -> dict[str, Any]:
@@ -262,7 +271,8 @@ def main() -> None:
     ap.add_argument("--speedup", type=float, default=1.0)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
-        print(json.dumps(run_probe(firmware_named(args.firmware), args.binary, args.speedup, Path(d)), indent=1))
+        firmware = VehicleSim(SIM_BOOT) if args.firmware == "vehicle-sim" else firmware_named(args.firmware)
+    print(json.dumps(run_probe(firmware, args.binary, args.speedup, Path(d)), indent=1))
 
 
 if __name__ == "__main__":

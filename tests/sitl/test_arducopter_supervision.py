@@ -50,7 +50,8 @@ def run(request: pytest.FixtureRequest, arducopter_bin: Path, tmp_path: Path,
 
 def _watch(bench: BenchLink, until: Callable[[Any, Any], bool], vehicle_s: float) -> tuple[Any, Any]:
     """Read HEARTBEAT and GLOBAL_POSITION_INT on the bench link until ``until(heartbeat, position)``;
-    fail once ``vehicle_s`` vehicle seconds (``time_boot_ms``) have passed. The last pair."""
+    fail once ``vehicle_s`` vehicle seconds (``time_boot_ms``) have passed since the first position
+    read. The last pair."""
     hb, pos = None, None
     start_ms = None
     while True:
@@ -93,6 +94,8 @@ def test_override_by_a_second_gcs_then_the_station_killed(run: SitlMission) -> N
 
     # the station killed: what it flew returns by itself; vehicle 1 stays with the GCS that took it
     flown = {2, 3}
+    for sid in (1, 2, 3):
+        run.bench(sid).drain()
     run.proc.kill()
     run.proc.communicate(timeout=60)
     homes = {i.system_id: i.home for i in run.plan}

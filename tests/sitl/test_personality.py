@@ -7,34 +7,36 @@ trait. A difference found here is fixed in ``vehicle_sim`` with a regular test o
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-from probe import run_probe
+from probe import SIM_BOOT, run_probe
 
 from gcs.lab.sitl.firmware import firmware_named
+from gcs.lab.sitl.vehiclesim import VehicleSim
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(900)]
 
 SPEEDUP = 1.0
 TIME_TOLERANCE_S = 1.5
 """Timings compared within this (the real landing detector and 1 Hz EXTENDED_SYS_STATE sampling)."""
-PARM_DEFAULTS = {"FENCE_RADIUS", "BATT_MONITOR", "SIM_BATT_VOLTAGE"}
-"""Values Tools/autotest/default_params/copter.parm (or the bench) sets on SITL: not firmware defaults."""
+PARM_DEFAULTS = {"FENCE_RADIUS", "BATT_MONITOR", "SIM_BATT_VOLTAGE", "BATT_CAPACITY"}
+"""Values that are no firmware default: Tools/autotest/default_params/copter.parm's (FENCE_RADIUS 150,
+BATT_MONITOR 4), the bench's, and the simulated pack's capacity (2100 mAh; the firmware says 3300)."""
 
 
 @pytest.fixture(scope="module")
 def measured(arducopter_bin: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
     return {"real": run_probe(firmware_named("arducopter"), arducopter_bin, SPEEDUP, tmp_path_factory.mktemp("real")),
-            "sim": run_probe(firmware_named("vehicle-sim"), Path(__import__("sys").executable), SPEEDUP,
-                             tmp_path_factory.mktemp("sim"))}
+            "sim": run_probe(VehicleSim(SIM_BOOT), Path(sys.executable), SPEEDUP, tmp_path_factory.mktemp("sim"))}
 
 
 @pytest.mark.parametrize("trait", ["unasked", "heartbeat", "interval_acks", "unknown_command_ack", "unknown_mode_ack",
                                    "guided_ack", "disarm_when_disarmed_ack", "arm_ack", "takeoff_ack",
                                    "takeoff_in_air_ack", "land_ack", "mode_after_land_disarm",
-                                   "landed_states_while_armed_on_ground"])
+                                   "landed_states_while_armed_on_ground", "status_sequence", "prearm_sequence"])
 def test_same_on_the_wire(measured: dict[str, dict[str, Any]], trait: str) -> None:
     assert measured["sim"][trait] == measured["real"][trait]
 
@@ -53,6 +55,16 @@ def test_same_parameters(measured: dict[str, dict[str, Any]]) -> None:
         assert value["type"] == real[name]["type"], name
         if name not in PARM_DEFAULTS:
             assert value["value"] == pytest.approx(real[name]["value"], abs=1e-3), name
+
+
+def test_same_boot(measured: dict[str, dict[str, Any]]) -> None:
+    """With the simulator's boot knobs at the measured values: arming refused as the firmware
+    refuses it, positions at 0/0 until the fix (times within the probe's 1 s arm retry)."""
+    real, sim = measured["real"], measured["sim"]
+    assert set(sim["arm_refusals"]) == set(real["arm_refusals"]) == {"4"}
+    assert "Arm: Need Position Estimate" in sim["texts"] and "Arm: Need Position Estimate" in real["texts"]
+    assert sim["armed_at_s"] == pytest.approx(real["armed_at_s"], abs=3.0)
+    assert sim["position_fix_s"] == pytest.approx(real["position_fix_s"], abs=2.0)
 
 
 @pytest.mark.parametrize("trait", ["auto_disarm_after_s", "land_disarm_after_touchdown_s"])

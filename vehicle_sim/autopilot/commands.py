@@ -20,6 +20,7 @@ from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot, Setpoint
 from vehicle_sim.autopilot.personality import (
     ACCEPTED,
+    ARDUCOPTER,
     DENIED,
     PX4,
     UNSUPPORTED,
@@ -74,6 +75,9 @@ class CommandedVehicle(Protocol):
 
     @property
     def encoder(self) -> FrameEncoder: ...
+
+    def since_boot_s(self, now_s: float) -> float:
+        """Vehicle seconds since the autopilot (re)booted."""
 
     def ack(self, msg: Any, command: int, result: int) -> None:
         """Queue the COMMAND_ACK of `command` to the sender of `msg`."""
@@ -148,7 +152,7 @@ def handle_arm_disarm(v: CommandedVehicle, p: tuple[float, ...], frame: int, now
     """p1 > 0.5 arms; p2 = 21196 forces (past the battery check; a disarm in flight)."""
     arm = p[0] > 0.5
     force = abs(p[1] - 21196.0) < 0.5
-    failure = v.failsafes.prearm_failure(v.battery, v.state) if arm else None
+    failure = v.failsafes.prearm_failure(v.battery, v.state, v.since_boot_s(now_s)) if arm else None
     result = v.autopilot.request_arm(arm, force, now_s, v.state, failure)
     if arm and result == ACCEPTED:
         v.pack_used = True
@@ -178,10 +182,20 @@ def handle_return_to_launch(v: CommandedVehicle, p: tuple[float, ...], frame: in
     return v.autopilot.request_mode(FlightMode.RTL, now_s, v.state)
 
 
+def _no_such_mode(v: CommandedVehicle, custom_mode: float) -> int:
+    """A mode the firmware does not have: ArduCopter says "No such mode N" and FAILED, PX4 DENIED."""
+    ap = v.autopilot
+    if ap.personality is ARDUCOPTER:
+        ap.notify("rejected", f"No such mode {int(custom_mode)}")
+    return ap.personality.unknown_mode_result
+
+
 def handle_do_set_mode(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
     ap = v.autopilot
+    if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return DENIED
     mode = ap.personality.mode_from_do_set_mode(p[0], p[1], p[2])
-    return DENIED if mode is None else ap.request_mode(mode, now_s, v.state)
+    return _no_such_mode(v, p[1]) if mode is None else ap.request_mode(mode, now_s, v.state)
 
 
 def handle_do_reposition(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
@@ -216,7 +230,7 @@ def handle_set_mode(v: CommandedVehicle, msg: Any, now_s: float) -> None:
         result = UNSUPPORTED
     else:
         mode = ap.personality.mode_from_custom(msg.custom_mode)
-        result = DENIED if mode is None else ap.request_mode(mode, now_s, v.state)
+        result = _no_such_mode(v, msg.custom_mode) if mode is None else ap.request_mode(mode, now_s, v.state)
     v.ack(msg, M.MAV_CMD_DO_SET_MODE, result)
 
 

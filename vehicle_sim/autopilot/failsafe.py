@@ -34,6 +34,7 @@ Nothing here reads a clock or touches bytes.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Protocol
 
@@ -157,12 +158,15 @@ class Failsafes:
         self.fence.clear()
         self._pending = None
 
-    def prearm_failure(self, battery: BatteryState, dyn: DynState) -> str | None:
-        """The text of the first failed pre-arm check, None if arming may go on. ArduCopter: the
-        battery latch, the pack below BATT_LOW_VOLT / BATT_CRT_VOLT now (unless ARMING_CHECK
-        leaves out ALL and BATTERY), FENCE_ENABLE without a fence, a fence breached; PX4: below BAT_CRIT_THR of capacity."""
+    def prearm_failure(self, battery: BatteryState, dyn: DynState, since_boot_s: float = math.inf) -> str | None:
+        """The text of the first failed pre-arm check, None if arming may go on. ArduCopter: no
+        position estimate yet (``prearm_wait_s`` after boot), the battery latch, the pack below
+        BATT_LOW_VOLT / BATT_CRT_VOLT now (unless ARMING_CHECK leaves out ALL and BATTERY),
+        FENCE_ENABLE without a fence, a fence breached; PX4: below BAT_CRIT_THR of capacity."""
         s = self.autopilot.settings
         if self._arducopter:
+            if since_boot_s < s["prearm_wait_s"]:
+                return "Arm: Need Position Estimate"
             if self.battery_latched:
                 return "PreArm: Battery failsafe"
             v = battery.voltage_v + self._voltage_bias_v

@@ -98,7 +98,7 @@ class Autopilot:
             "rtl_alt_m": p.rtl_alt_m, "takeoff_alt_m": p.takeoff_alt_m,
             "guided_timeout_s": p.guided_timeout_s, "offboard_loss_s": p.offboard_loss_s,
             "disarm_delay_s": p.disarm_delay_s, "disarm_land_s": 2.0, "alt_acceptance_m": 0.1,
-            "land_drift_m": 0.0,
+            "land_drift_m": 0.0, "prearm_wait_s": p.prearm_wait_s,
             "capacity_mah": p.battery.capacity_ah * 1000.0, "cells": float(p.battery.cells),
             "low_voltage_v": p.low_voltage_v, "critical_voltage_v": p.critical_voltage_v,
             "low_remaining_frac": p.low_remaining_frac,
@@ -115,7 +115,8 @@ class Autopilot:
             self.settings[spec.key] = float(round(raw)) / spec.scale if spec.integer else float(raw) / spec.scale
         self.offboard_min_rate_hz = p.offboard_min_rate_hz
         self._tau = dyn.time_constant_s
-        self.land_detect_s = p.land_detect_s
+        self.land_detect_s = self.personality.land_detect_s if p.land_detect_s is None else p.land_detect_s
+        self._takeoff_go_s: float | None = None     # ArduCopter: an accepted takeoff leaves the ground then
         self.armed = False
         self.mode = self.personality.default_mode
         self.landed = True               # land complete (debounced on_ground)
@@ -202,6 +203,7 @@ class Autopilot:
         self.armed = False
         self._has_flown = False
         self._phase = _Phase.NONE
+        self._takeoff_go_s = None
         self._armed_ground_since_s = None
         self._dirty = True
 
@@ -245,6 +247,9 @@ class Autopilot:
         self._phase = _Phase.TAKEOFF
         self._target_alt_m = alt_m
         self._hold_ned_m = (dyn.pos_ned_m[0], dyn.pos_ned_m[1], -alt_m)
+        spool_s = self.personality.takeoff_spool_s
+        if self._takeoff_go_s is None:  # a copy accepted while spooling up goes on with the throttle it has
+            self._takeoff_go_s = now_s + spool_s if spool_s > 0.0 else None
         self._setpoint = None
         self._dirty = True
         return ACCEPTED
@@ -458,6 +463,9 @@ class Autopilot:
         elif self._phase == _LAND_PAUSE and now_s >= self._land_resume_s:
             self._phase = _DESCEND
             self._dirty = True
+        if self._takeoff_go_s is not None and (self._phase != _TAKEOFF or now_s >= self._takeoff_go_s):
+            self._takeoff_go_s = None   # spooled up (or the takeoff was left): the climb begins
+            self._dirty = True
         if self._dirty:
             self._command = self._make_command()
             self._dirty = False
@@ -471,6 +479,10 @@ class Autopilot:
         if self._phase == _LAND_PAUSE:
             return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
                            speed_up_m_s=vup, speed_down_m_s=vdn)
+        if self._phase == _TAKEOFF and self._takeoff_go_s is not None:  # spooling up: still on the ground
+            h = self._hold_ned_m
+            return Command(_POSITION, pos_ned_m=(h[0], h[1], 0.0), speed_xy_m_s=vxy, speed_up_m_s=vup,
+                           speed_down_m_s=vdn)
         if self._phase == _DESCEND or self.mode == _LAND:
             h = self._hold_ned_m
             return Command(_POSITION, (0.0, 0.0, s["land_speed_m_s"]), (h[0], h[1], 0.0),

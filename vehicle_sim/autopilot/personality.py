@@ -10,6 +10,9 @@ interval after the request (ArduPilot's deferred-message buckets; on with
 behaviours the simulator flies; each personality encodes its own subset. The MAV_RESULT codes the
 autopilot answers with are module constants here. Pure data and lookups: no state, no clock, no bytes.
 
+ArduCopter's WPNAV_SPEED reads the firmware default (1000 cm/s); what is flown is capped by the
+airframe's `DynamicsParams.max_speed_xy_m_s` (5 m/s) as a real frame caps it.
+
 Native failsafe parameter values, as the firmware numbers them (the failsafes map them to the
 behaviours the simulator flies, `failsafe.Failsafes`):
 - ArduCopter 4.5 FS_GCS_ENABLE: 0 off, 1 RTL, 2 RTL (continue in AUTO), 3 SmartRTL or RTL,
@@ -109,6 +112,10 @@ class Personality:
     bytewise_int_params: bool
     data_streams: bool                           # honours REQUEST_DATA_STREAM (ArduPilot; PX4 ignores it)
     stream_buckets: bool                         # a new stream rate may start one interval after its request
+    land_detect_s: float = 1.0                   # on the ground this long before landed (default of VehicleParams')
+    takeoff_spool_s: float = 0.0                 # an accepted takeoff waits this long on the ground first
+    unknown_mode_result: int = DENIED            # DO_SET_MODE / SET_MODE of a mode it does not have
+    standby_until_airborne: bool = False         # HEARTBEAT system_status STANDBY while landed, armed or not
 
     def spec(self, name: str) -> ParamSpec | None:
         """The ParamSpec of a parameter name, None if this firmware has no such parameter."""
@@ -177,7 +184,7 @@ ARDUCOPTER = Personality(
     default_mode=FlightMode.STABILIZE,
     hold_mode=FlightMode.BRAKE,
     params=(
-        ParamSpec("SYSID_THISMAV", "system_id", 1.0, _INT8, True),
+        ParamSpec("SYSID_THISMAV", "system_id", 1.0, mavlink.MAV_PARAM_TYPE_INT16, True),
         ParamSpec("SYSID_MYGCS", "gcs_system_id", 1.0, mavlink.MAV_PARAM_TYPE_INT16, True),
         ParamSpec("WPNAV_SPEED", "speed_xy_m_s", 100.0, _REAL),
         ParamSpec("WPNAV_SPEED_UP", "speed_up_m_s", 100.0, _REAL),
@@ -207,13 +214,21 @@ ARDUCOPTER = Personality(
     defaults={"critical_battery_action": 0.0, "gcs_failsafe": 0.0, "gcs_timeout_s": 5.0, "fs_options": 16.0,
               "fence_enable": 0.0, "fence_type": 7.0, "fence_action": 1.0, "fence_alt_max_m": 100.0,
               "fence_radius_m": 300.0, "fence_margin_m": 2.0, "failsafe_delay_s": 0.0,
-              "arming_check": 1.0},
+              "arming_check": 1.0, "speed_xy_m_s": 10.0},
     refuse_result=FAILED,
     flight_sw_version=(4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL,
     default_streams_hz={},
     bytewise_int_params=False,
     data_streams=True,
     stream_buckets=True,
+    # measured on ArduCopter 4.5.4 SITL (tests/sitl/probe.py): land complete ~2 s after touchdown
+    # (disarmed 2.6 s after the altitude read 0.1 m, 6.9 s after a LAND from 2 m); a GUIDED takeoff leaves the ground 3.3 s after
+    # its ack (spool-up and TKOFF_SLEW_TIME); "No such mode 99" and FAILED for an unknown mode;
+    # HEARTBEAT STANDBY on the ground, armed or not, ACTIVE from lift-off
+    land_detect_s=2.0,
+    takeoff_spool_s=3.3,
+    unknown_mode_result=FAILED,
+    standby_until_airborne=True,
 )
 
 _PX4_AUTO = F_CUSTOM | F_AUTO | F_STAB | F_GUIDED

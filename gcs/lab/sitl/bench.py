@@ -74,6 +74,13 @@ class BenchLink:
                 return msg
         return None
 
+    def drain(self) -> int:
+        """Drop what has queued up on the link (a bench that looks now wants now); how many."""
+        n = 0
+        while self.conn.recv_match(blocking=False) is not None:
+            n += 1
+        return n
+
     def set_param(self, name: str, value: float, timeout_s: float = 10.0) -> float:
         """PARAM_SET until the autopilot's PARAM_VALUE of ``name`` says ``value``; the value it says."""
         deadline = time.monotonic() + timeout_s

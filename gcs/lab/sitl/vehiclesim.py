@@ -26,10 +26,15 @@ PORT_STRIDE = 10
 
 
 class VehicleSim:
-    """``vehicle-sim`` per instance; either personality."""
+    """``vehicle-sim`` per instance; either personality. ``vehicle_params``: fields of the
+    simulator's ``VehicleParams`` for every instance (e.g. ``{"prearm_wait_s": 42}``: a boot as
+    real ArduCopter SITL boots)."""
 
     name = "vehicle-sim"
     autopilots = frozenset({AutopilotKind.ARDUCOPTER, AutopilotKind.PX4})
+
+    def __init__(self, vehicle_params: Mapping[str, object] | None = None) -> None:
+        self.vehicle_params = dict(vehicle_params or {})
 
     def check(self, binary: Path) -> None:
         if not binary.is_file() or not os.access(binary, os.X_OK):
@@ -43,8 +48,11 @@ class VehicleSim:
         h = instance.home
         vehicle: dict[str, object] = {"system_id": instance.system_id, "personality": instance.autopilot.value,
                                       "home": {"ned_m": [0.0, 0.0]}, "port": PORT_BASE + PORT_STRIDE * instance.index}
+        extra: dict[str, object] = dict(self.vehicle_params)
         if params:
-            vehicle["params"] = {"firmware_params": dict(params)}
+            extra["firmware_params"] = dict(params)
+        if extra:
+            vehicle["params"] = extra
         fleet = {"origin": {"lat_deg": h.lat_deg, "lon_deg": h.lon_deg, "alt_m": h.alt_m}, "vehicles": [vehicle]}
         argv = (str(binary), "-m", "vehicle_sim", "--fleet", FLEET_FILE, "--gcs",
                 f"{instance.gcs_host}:{instance.gcs_port}", "--speedup", f"{instance.speedup:g}",
