@@ -10,6 +10,8 @@ MAVLink bytes on the virtual clock:
 - Land complete ~2 s after touchdown (1 s): a LAND from 2 m disarms ~7 s after it began.
 - HEARTBEAT system_status is STANDBY on the ground, armed or not, ACTIVE from lift-off (ACTIVE
   from the arm).
+- STATUSTEXT "Arming motors" at an arm and "Disarming motors" at every disarm (the simulator said
+  nothing at an arm and "Auto disarmed" / "Land complete: disarmed", texts ArduCopter has not).
 - A fresh boot (``position_fix_s``, ``prearm_wait_s``): GLOBAL_POSITION_INT at 0/0 before the
   position estimate, arming refused (FAILED, "Arm: Need Position Estimate") with SYS_STATUS's
   PREARM_CHECK unhealthy until the EKF is ready; the bit follows every pre-arm check.
@@ -114,7 +116,7 @@ def test_land_complete_two_seconds_after_touchdown_and_standby_again() -> None:
     on_ground, _ = d.first("EXTENDED_SYS_STATE", t_land, lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND)
     assert 1.9 <= on_ground - touchdown <= 2.3
     assert 6.0 <= disarmed - t_land <= 8.0  # real: 6.9 s from 2 m
-    assert d.first("STATUSTEXT", t_land, lambda m: m.text == "Land complete: disarmed")
+    assert d.first("STATUSTEXT", t_land, lambda m: m.text == "Disarming motors")
     assert d.last("HEARTBEAT").system_status == M.MAV_STATE_STANDBY
 
 
@@ -159,3 +161,14 @@ def test_a_takeoff_resent_while_spooling_up_is_accepted_and_keeps_its_spool() ->
     lift_s = next(t for t, m in d.stamped if t > t_first and m.get_type() == "GLOBAL_POSITION_INT" and m.relative_alt > 20)
     assert 3.2 <= lift_s - t_first <= 3.6
     assert _cmd(d, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 2.0) == M.MAV_RESULT_FAILED  # in the air
+
+
+def test_arming_and_disarming_say_what_arducopter_says() -> None:
+    d = _vehicle()
+    _armed_in_guided(d)
+    assert _cmd(d, M.MAV_CMD_COMPONENT_ARM_DISARM, 0) == 0
+    d.run_for(0.2)
+    _armed_in_guided(d)
+    d.run_for(10.5)  # DISARM_DELAY
+    texts = [t for t in d.texts() if "motors" in t or "disarm" in t.lower()]
+    assert texts == ["Arming motors", "Disarming motors", "Arming motors", "Disarming motors"]

@@ -46,7 +46,8 @@ class Setup:
             assert self.ap.armed and not self.ap.landed
 
     def notify(self, kind: str, text: str) -> None:
-        self.events.append((kind, text))
+        if kind not in ("armed", "disarming"):  # ArduCopter's "Arming motors" / "Disarming motors": not failsafe events
+            self.events.append((kind, text))
 
     def kinds(self) -> list[str]:
         return [kind for kind, _ in self.events]

@@ -95,7 +95,8 @@ def test_armed_without_takeoff_disarms_at_ten_seconds_not_before(personality: st
     assert not d.vehicle.armed
     disarmed = [e for e in d.vehicle.events if e.kind == "disarmed"]
     assert len(disarmed) == 1 and armed_at + 10.0 - 1e-9 <= disarmed[0].t_s <= armed_at + 10.1 + 1e-9
-    assert "Auto disarmed" in d.texts()
+    # ArduCopter 4.5.4 says "Disarming motors" (AP_Arming), whatever the reason
+    assert ("Disarming motors" if personality == "arducopter" else "Auto disarmed") in d.texts()
 
 
 def test_arducopter_disarm_delay_is_a_parameter_and_zero_turns_it_off() -> None:

@@ -77,3 +77,9 @@ def test_same_landed_state_sequences(measured: dict[str, dict[str, Any]]) -> Non
         real = [state for _, state in measured["real"][trait]]
         sim = [state for _, state in measured["sim"][trait]]
         assert sim == real, trait
+
+
+def test_the_simulator_says_only_what_the_firmware_says(measured: dict[str, dict[str, Any]]) -> None:
+    """Every STATUSTEXT the simulator sent in the probe, the firmware sent too."""
+    assert set(measured["sim"]["texts"]) <= set(measured["real"]["texts"]), \
+        set(measured["sim"]["texts"]) - set(measured["real"]["texts"])

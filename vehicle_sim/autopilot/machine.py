@@ -187,6 +187,8 @@ class Autopilot:
             self.motors_failed = False
             self._armed_ground_since_s = now_s if self.landed else None
             self._dirty = True
+            if self.personality is ARDUCOPTER:
+                self.notify("armed", "Arming motors")  # AP_Arming::arm's text
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
@@ -196,7 +198,10 @@ class Autopilot:
         self.disarm()
         return ACCEPTED
 
-    def disarm(self) -> None:
+    def disarm(self, kind: str = "disarming") -> None:
+        """Disarm; ArduCopter says "Disarming motors" whatever the reason (an event of ``kind``)."""
+        if self.armed and self.personality is ARDUCOPTER:
+            self.notify(kind, "Disarming motors")
         if self.personality is PX4:
             self.mode = self._user_mode
             self._loiter_due_s = None
@@ -338,8 +343,8 @@ class Autopilot:
         disarms; a vehicle already disarmed (PX4 at depletion, or disarmed in the air) has no crash
         check running: the simulator's own report."""
         if self.personality is ARDUCOPTER and self.armed:
-            self.disarm()
             self.notify("crash", "Crash: Disarming")
+            self.disarm()
         else:
             self.notify("crash", "Crashed: hit the ground without power")
 
@@ -404,8 +409,7 @@ class Autopilot:
                 if self.armed:
                     self._armed_ground_since_s = now_s
                     if self.mode in (_LAND, _RTL) and self.personality is ARDUCOPTER:
-                        self.disarm()
-                        self.notify("landed", "Land complete: disarmed")
+                        self.disarm("landed")
         else:
             self._ground_since_s = None
             if self.armed:
@@ -423,8 +427,11 @@ class Autopilot:
             # ArduCopter: DISARM_DELAY either way (LAND/RTL disarm at touchdown above).
             delay = s["disarm_land_s"] if (self.personality is PX4 and self._has_flown) else s["disarm_delay_s"]
             if delay > 0.0 and now_s - t0 >= delay:
-                self.disarm()
-                self.notify("disarmed", "Auto disarmed")
+                if self.personality is ARDUCOPTER:
+                    self.disarm("disarmed")
+                else:
+                    self.disarm()
+                    self.notify("disarmed", "Auto disarmed")
 
         if self.mode == _OFFBOARD and self.armed and now_s - self._last_sp_s > s["offboard_loss_s"]:
             self._fall_back_to_hold(dyn, "Failsafe: offboard signal lost, holding")
