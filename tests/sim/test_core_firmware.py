@@ -95,7 +95,8 @@ def test_armed_without_takeoff_disarms_at_ten_seconds_not_before(personality: st
     assert not d.vehicle.armed
     disarmed = [e for e in d.vehicle.events if e.kind == "disarmed"]
     assert len(disarmed) == 1 and armed_at + 10.0 - 1e-9 <= disarmed[0].t_s <= armed_at + 10.1 + 1e-9
-    assert "Auto disarmed" in d.texts()
+    # ArduCopter 4.5.4 says "Disarming motors" (AP_Arming), whatever the reason
+    assert ("Disarming motors" if personality == "arducopter" else "Auto disarmed") in d.texts()
 
 
 def test_arducopter_disarm_delay_is_a_parameter_and_zero_turns_it_off() -> None:
@@ -113,13 +114,14 @@ def test_arducopter_disarm_delay_is_a_parameter_and_zero_turns_it_off() -> None:
 def test_arducopter_disarms_ten_seconds_after_a_guided_landing() -> None:
     d = _timed("arducopter")
     _takeoff(d, 2.0)
+    descent_t = d.now_s
     d.run_for(8.0, lambda drv: drv.velocity(0.0, 0.0, 0.5))      # descend in GUIDED to the ground
     assert d.vehicle.landed and d.vehicle.armed                  # GUIDED does not disarm at touchdown
-    land_t = d.first("EXTENDED_SYS_STATE", after_s=_arm_time(d) + 2.0,
+    land_t = d.first("EXTENDED_SYS_STATE", after_s=descent_t,
                      cond=lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND)[0]
     d.run_for(12.0)
     disarm_t = next(e.t_s for e in d.vehicle.events if e.kind == "disarmed")
-    # land detected (1 s on the ground), then DISARM_DELAY 10 s; ON_GROUND is seen at 5 Hz
+    # land detected (2 s on the ground), then DISARM_DELAY 10 s; ON_GROUND is seen at 5 Hz
     assert 10.0 - 0.3 <= disarm_t - land_t <= 10.0 + 0.3
 
 
