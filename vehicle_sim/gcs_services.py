@@ -8,7 +8,9 @@ handlers the vehicle's dispatch tables take in (`COMMANDS`, `AFTER_ACK`, `MESSAG
   streamed, 0 one that cannot be streamed.
 - DO_SET_HOME: p1 = 1 the current position, else p5 lat, p6 lon (deg), p7 alt (m; AMSL, above the
   reported home in a RELATIVE_ALT frame); lat/lon out of range or both 0 DENIED. HOME_POSITION follows
-  the ack. Only the reported home moves (HOME_POSITION, ArduCopter's mission item 0).
+  the ack. The reported home (HOME_POSITION, ArduCopter's mission item 0) and the point RTL returns
+  to and lands at move (both firmwares return to their home); the fences, the relative altitudes
+  and the ground crew's pad stay on the boot origin.
 - PREFLIGHT_REBOOT_SHUTDOWN p1 = 1: reboot, landed and disarmed only, after the ack.
 - TIMESYNC: a request (tc1 0) is answered with the time since boot (ns) and its ts1.
 - FILE_TRANSFER_PROTOCOL (MAVFTP, 110): no file system, every request NAKed at once so that a client
@@ -28,7 +30,7 @@ from mavwire import foreign
 from vehicle_sim.autopilot.machine import Autopilot
 from vehicle_sim.autopilot.mission_protocol import MissionProtocol
 from vehicle_sim.autopilot.personality import ACCEPTED, DENIED, UNSUPPORTED
-from vehicle_sim.geo import ned_to_latlon
+from vehicle_sim.geo import latlon_to_ned, ned_to_latlon
 from vehicle_sim.mavframe import FrameEncoder, mavlink
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.physics.dynamics import DynState
@@ -120,6 +122,8 @@ def handle_do_set_home(v: ServedVehicle, p: tuple[float, ...], frame: int, now_s
         if frame in _RELATIVE_FRAMES:
             alt_m += home.z
     v.missions.set_home(round(lat * 1e7), round(lon * 1e7), alt_m)
+    vp = v.params
+    v.autopilot.home_ned_m = latlon_to_ned(vp.home_lat_deg, vp.home_lon_deg, lat, lon)
     return ACCEPTED
 
 

@@ -11,7 +11,8 @@ Values are what a healthy simulated quadrotor with GPS and no RC receiver would 
   (hover throttle).
 - EKF_STATUS_REPORT / ESTIMATOR_STATUS: attitude, velocity and absolute position solutions good,
   variances / test ratios 0.1 (healthy); nothing good after a crash or with the motors failed.
-- MISSION_CURRENT: the mission's current item and its size (ArduCopter's home, item 0, counts).
+- MISSION_CURRENT: the mission's current item (`mission_flight.MissionFlight.current_fields`:
+  ArduCopter's total leaves out home; PX4 sends the seq only).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from vehicle_sim.autopilot.machine import Autopilot
+from vehicle_sim.autopilot.personality import FlightMode
 from vehicle_sim.mavframe import FrameEncoder, mavlink
 from vehicle_sim.physics.dynamics import DynState
 from vehicle_sim.protocol import UINT16_MAX
@@ -34,6 +36,7 @@ _NAV_GOOD = (M.EKF_ATTITUDE | M.EKF_VELOCITY_HORIZ | M.EKF_VELOCITY_VERT | M.EKF
              | M.EKF_POS_HORIZ_ABS | M.EKF_POS_VERT_ABS | M.EKF_PRED_POS_HORIZ_REL | M.EKF_PRED_POS_HORIZ_ABS)
 # ESTIMATOR_STATUS_FLAGS share the EKF_STATUS_FLAGS bit values for these solutions.
 _HEALTHY_RATIO = 0.1
+_AUTO = FlightMode.AUTO
 
 
 class StatusSource(Protocol):
@@ -66,10 +69,8 @@ def _system_time(tel: Any, v: StatusSource, t_us: int) -> bytes:
 
 
 def _mission_current(tel: Any, v: StatusSource, t_us: int) -> bytes:
-    missions = v.missions
-    total = len(missions.items_for_download(int(M.MAV_MISSION_TYPE_MISSION)))
-    state = M.MISSION_STATE_NOT_STARTED if missions.plans[int(M.MAV_MISSION_TYPE_MISSION)] else M.MISSION_STATE_NO_MISSION
-    return v.encoder.encode(M.MAVLink_mission_current_message, missions.current_seq, total, state, 0)
+    ap = v.autopilot
+    return v.encoder.encode(M.MAVLink_mission_current_message, *ap.mission.current_fields(ap.mode == _AUTO))
 
 
 def _rc_channels(tel: Any, v: StatusSource, t_us: int) -> bytes:

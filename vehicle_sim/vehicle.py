@@ -377,6 +377,9 @@ class SimVehicle:
         self.failsafes.step(t_end, new, battery)
         if self.missions.uploading:
             self.missions.step(t_end, self)
+        flight = ap.mission
+        if flight.reached or flight.changed or flight.streams_current:
+            self.missions.report(t_end, self)
         self._swap_pack_at_base(t_end)
 
     def _on_depleted(self) -> None:

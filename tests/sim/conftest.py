@@ -193,6 +193,33 @@ class MavClient(asyncio.DatagramProtocol):
                        mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
             self.request_interval(to, sysid, msg_id, rate_hz)
 
+    async def upload_plan(self, to: tuple[str, int], sysid: int, items: list[Any], plan: int = 0,
+                          timeout_s: float = 5.0) -> int:
+        """Upload MISSION_ITEM_INT messages (seq and mission_type set here) as the mission protocol
+        says: MISSION_COUNT, then each item the vehicle asks for (MISSION_REQUEST_INT or
+        MISSION_REQUEST), until its MISSION_ACK; the ack's MAV_MISSION_RESULT."""
+        mark = len(self.history)
+        self.send(self.mav.mission_count_encode(sysid, 1, len(items), plan), to)
+        answered = mark
+
+        def news() -> tuple[int, Any] | None:
+            for i in range(answered, len(self.history)):
+                m = self.history[i][1]
+                if m.get_srcSystem() == sysid and getattr(m, "mission_type", plan) == plan and m.get_type() in (
+                        "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"):
+                    return i, m
+            return None
+
+        deadline = self._now() + timeout_s
+        while True:
+            index, msg = await self.wait_for(news, max(0.0, deadline - self._now()), f"the mission protocol of {sysid}")
+            answered = index + 1
+            if msg.get_type() == "MISSION_ACK":
+                return int(msg.type)
+            item = items[msg.seq]
+            item.seq, item.mission_type, item.target_system, item.target_component = msg.seq, plan, sysid, 1
+            self.send(item, to)
+
     def velocity(self, to: tuple[str, int], sysid: int, vn_m_s: float, ve_m_s: float, vd_m_s: float = 0.0) -> None:
         self.send(self.mav.set_position_target_local_ned_encode(
             0, sysid, 1, MAV_FRAME_LOCAL_NED, VELOCITY_ONLY_MASK,

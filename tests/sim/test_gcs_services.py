@@ -178,7 +178,7 @@ def test_arming_check_is_a_parameter_and_0_skips_the_battery_voltage_check() -> 
             gcs.send(gcs.mav.param_request_read_encode(1, 1, b"ARMING_CHECK", -1), to)
             value = await gcs.wait_message(1, "PARAM_VALUE", lambda m: m.param_id == "ARMING_CHECK", timeout_s=1.0)
             assert (value.param_value, value.param_type) == (1.0, M.MAV_PARAM_TYPE_INT32)
-            assert value.param_index == value.param_count - 1
+            assert 0 <= value.param_index < value.param_count
             assert await gcs.command(to, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) != M.MAV_RESULT_ACCEPTED
             gcs.send(gcs.mav.param_set_encode(1, 1, b"ARMING_CHECK", 0.0, M.MAV_PARAM_TYPE_INT32), to)
             await gcs.wait_message(1, "PARAM_VALUE", lambda m: m.param_id == "ARMING_CHECK" and m.param_value == 0.0,

@@ -1,17 +1,18 @@
 """The status streams a full ground station expects, over real UDP (127.0.0.1, port 0) in virtual
 time: PX4's default set (VFR_HUD, SYSTEM_TIME, ESTIMATOR_STATUS, RC_CHANNELS, SERVO_OUTPUT_RAW) to a
 GCS that never asks, ArduCopter's REQUEST_DATA_STREAM groups carrying them, REQUEST_MESSAGE of each,
-MISSION_SET_CURRENT answered by MISSION_CURRENT, plausible values that follow the vehicle's state."""
+MISSION_SET_CURRENT answered as each firmware does, plausible values that follow the vehicle's state."""
 
 from __future__ import annotations
 
 import asyncio
 
 import pytest
-from conftest import MavClient, fleet_setups
+from conftest import ORIGIN, MavClient, fleet_setups
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from virtual_time import loop_clocks, run_in_virtual_time
 
+from vehicle_sim.geo import ned_to_latlon
 from vehicle_sim.runner import SimFleet
 from vehicle_sim.status_streams import UNIX_EPOCH_AT_BOOT_S
 
@@ -69,7 +70,7 @@ def test_arducopter_sends_nothing_unasked_then_the_groups_carry_the_status_messa
             ekf = gcs.last(1, "EKF_STATUS_REPORT")
             assert ekf.flags & NAV_GOOD == NAV_GOOD and ekf.pos_horiz_variance < 1.0
             mc = gcs.last(1, "MISSION_CURRENT")
-            assert (mc.seq, mc.total, mc.mission_state) == (0, 1, M.MISSION_STATE_NO_MISSION)  # home only
+            assert (mc.seq, mc.total, mc.mission_state) == (0, 0, M.MISSION_STATE_NO_MISSION)  # home only, left out
             # Armed on the ground, the motors spin at idle.
             assert await gcs.command(to, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
             await gcs.wait_message(1, "SERVO_OUTPUT_RAW", lambda m: m.servo1_raw == 1100)
@@ -96,19 +97,59 @@ def test_request_message_answers_each_status_message(personality: str) -> None:
     _run(body)
 
 
-def test_mission_set_current_is_answered_by_mission_current() -> None:
+def _waypoint(north_m: float, east_m: float, alt_m: float = 5.0) -> object:
+    lat, lon = ned_to_latlon(ORIGIN["lat_deg"], ORIGIN["lon_deg"], north_m, east_m)
+    return M.MAVLink_mission_item_int_message(1, 1, 0, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT,
+                                              0, 1, 0, 0, 0, 0, round(lat * 1e7), round(lon * 1e7), alt_m, 0)
+
+
+def test_mission_set_current_is_answered_by_mission_current_arducopter() -> None:
+    """ArduCopter answers with MISSION_CURRENT of the seq asked (total without home) and ignores
+    a seq outside the mission (GCS_MAVLINK::handle_mission_set_current)."""
     async def body() -> None:
         async with MavClient.opened() as gcs, \
                 SimFleet(fleet_setups(["arducopter"]), gcs=gcs.address, clock=loop_clocks()[1]) as fleet:
             to = fleet.addresses[1]
             await gcs.wait_message(1, "HEARTBEAT")
-            gcs.send(gcs.mav.mission_set_current_encode(1, 1, 0), to)
-            mc = await gcs.wait_message(1, "MISSION_CURRENT", timeout_s=1.0)
-            assert (mc.seq, mc.total) == (0, 1)
             mark = len(gcs.history)
-            gcs.send(gcs.mav.mission_set_current_encode(1, 1, 5), to)  # beyond the mission: refused
+            gcs.send(gcs.mav.mission_set_current_encode(1, 1, 0), to)  # home alone: no mission to set
+            await asyncio.sleep(1.0)
+            assert not [m for _, m in gcs.history[mark:] if m.get_type() == "MISSION_CURRENT"]
+            wps = [_waypoint(0.0, 0.0), _waypoint(5.0, 0.0), _waypoint(5.0, 5.0)]  # item 0 is taken as home
+            assert await gcs.upload_plan(to, 1, wps) == M.MAV_MISSION_ACCEPTED
+            gcs.send(gcs.mav.mission_set_current_encode(1, 1, 2), to)
+            mc = await gcs.wait_message(1, "MISSION_CURRENT", timeout_s=1.0)
+            assert (mc.seq, mc.total, mc.mission_state) == (2, 2, M.MISSION_STATE_NOT_STARTED)
+            mark = len(gcs.history)
+            gcs.send(gcs.mav.mission_set_current_encode(1, 1, 5), to)  # beyond the mission: ignored
+            await asyncio.sleep(1.0)
+            assert not [m for _, m in gcs.history[mark:] if m.get_type() == "MISSION_CURRENT"]
+            assert fleet.vehicles[1].autopilot.mission.wire_seq == 2
+
+    _run(body)
+
+
+def test_mission_set_current_px4_streams_the_new_current_and_refuses_outside() -> None:
+    """PX4 streams MISSION_CURRENT at 10 Hz while it has a mission (seq only), so the new seq
+    follows; a seq outside the mission is "WPM: WP CURR CMD: Not in list"."""
+    async def body() -> None:
+        async with MavClient.opened() as gcs, \
+                SimFleet(fleet_setups(["px4"]), gcs=gcs.address, clock=loop_clocks()[1]) as fleet:
+            to = fleet.addresses[1]
+            await gcs.wait_message(1, "HEARTBEAT")
+            assert not gcs.of_type(1, "MISSION_CURRENT")  # no mission, none streamed
+            assert await gcs.upload_plan(to, 1, [_waypoint(5.0, 0.0), _waypoint(5.0, 5.0)]) == M.MAV_MISSION_ACCEPTED
+            loop = asyncio.get_running_loop()
+            start = loop.time()
+            await asyncio.sleep(2.0)
+            assert _count(gcs, "MISSION_CURRENT", start, start + 2.0) == pytest.approx(20, abs=2)
+            gcs.send(gcs.mav.mission_set_current_encode(1, 1, 1), to)
+            mc = await gcs.wait_message(1, "MISSION_CURRENT", lambda m: m.seq == 1, timeout_s=1.0)
+            assert (mc.total, mc.mission_state) == (0, 0)  # v1.14 fills in the seq only
+            mark = len(gcs.history)
+            gcs.send(gcs.mav.mission_set_current_encode(1, 1, 7), to)
             text = await gcs.wait_message(1, "STATUSTEXT", after=mark, timeout_s=1.0)
-            assert "out of range" in text.text
-            assert fleet.vehicles[1].missions.current_seq == 0
+            assert text.text == "WPM: WP CURR CMD: Not in list" and text.severity == M.MAV_SEVERITY_CRITICAL
+            assert fleet.vehicles[1].autopilot.mission.wire_seq == 1
 
     _run(body)

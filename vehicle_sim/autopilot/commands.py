@@ -22,6 +22,7 @@ from vehicle_sim.autopilot.personality import (
     ACCEPTED,
     DENIED,
     PX4,
+    TEMPORARILY_REJECTED,
     UNSUPPORTED,
     FlightMode,
 )
@@ -178,6 +179,25 @@ def handle_return_to_launch(v: CommandedVehicle, p: tuple[float, ...], frame: in
     return v.autopilot.request_mode(FlightMode.RTL, now_s, v.state)
 
 
+def handle_mission_start(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
+    """MAV_CMD_MISSION_START. ArduCopter: AUTO and "auto armed" (a landed, armed vehicle takes
+    off; p1/p2 unused). PX4 (Commander): with a mission and p1 (first item) in -1..count-1,
+    AUTO.MISSION and an arm; no mission: "Mission start denied! No valid mission"."""
+    ap = v.autopilot
+    if ap.personality is not PX4:
+        return ap.start_mission(now_s, v.state)
+    total = len(ap.mission.items)
+    if not total:
+        ap.notify("rejected", "Mission start denied! No valid mission")
+        return DENIED
+    if not (math.isfinite(p[0]) and -1 <= p[0] < total):
+        return DENIED
+    if ap.request_mode(FlightMode.AUTO, now_s, v.state) == ACCEPTED \
+            and handle_arm_disarm(v, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), frame, now_s) == ACCEPTED:
+        return ACCEPTED
+    return TEMPORARILY_REJECTED
+
+
 def handle_do_set_mode(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
     ap = v.autopilot
     mode = ap.personality.mode_from_do_set_mode(p[0], p[1], p[2])
@@ -205,6 +225,7 @@ COMMANDS: dict[int, CommandHandler] = {
     M.MAV_CMD_DO_SET_MODE: handle_do_set_mode,
     M.MAV_CMD_DO_REPOSITION: handle_do_reposition,
     M.MAV_CMD_DO_CHANGE_SPEED: handle_do_change_speed,
+    M.MAV_CMD_MISSION_START: handle_mission_start,
 }
 
 

@@ -28,6 +28,7 @@ from enum import IntEnum
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from vehicle_sim.autopilot.mission_flight import MissionFlight
 from vehicle_sim.autopilot.personality import (
     ACCEPTED,
     ARDUCOPTER,
@@ -77,6 +78,7 @@ LAND_PAUSE_S = 4.0
 # Enum members as module constants: attribute access on an Enum class costs ~0.1 us, and the hot
 # paths below (run every physics step / setpoint) compare against them several times.
 _GUIDED, _RTL, _LAND, _OFFBOARD = FlightMode.GUIDED, FlightMode.RTL, FlightMode.LAND, FlightMode.OFFBOARD
+_AUTO = FlightMode.AUTO
 _NONE, _TAKEOFF, _RTL_CLIMB, _RTL_RETURN, _DESCEND = (_Phase.NONE, _Phase.TAKEOFF, _Phase.RTL_CLIMB,
                                                       _Phase.RTL_RETURN, _Phase.DESCEND)
 _LAND_PAUSE = _Phase.LAND_PAUSE
@@ -136,6 +138,9 @@ class Autopilot:
         self._takeoff_target_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._landings = 0
         self._system_id = p.system_id
+        self.mission = MissionFlight(self.personality, p.home_lat_deg, p.home_lon_deg, p.home_alt_m)
+        self.auto_armed = False  # ArduCopter: a takeoff may start in AUTO (set by MISSION_START, a takeoff)
+        self.home_ned_m: tuple[float, float] = (0.0, 0.0)  # where RTL returns (DO_SET_HOME moves it)
 
     # ---- queries -------------------------------------------------------------------------
     def setting(self, key: str) -> float:
@@ -152,8 +157,8 @@ class Autopilot:
         return b | F_ARMED if self.armed else b
 
     def is_landing(self) -> bool:
-        """In LAND, or in RTL's final descent (Mode::is_landing)."""
-        return self.mode == FlightMode.LAND or (self.mode == FlightMode.RTL and self._phase == _DESCEND)
+        """In LAND, or in the final descent of RTL or of AUTO's land or RTL (Mode::is_landing)."""
+        return self.mode == FlightMode.LAND or self._phase == _DESCEND
 
     def landed_state(self, dyn: DynState) -> int:
         if self.landed:
@@ -175,8 +180,10 @@ class Autopilot:
             if prearm_failure is not None and not force:
                 self.notify("rejected", prearm_failure)
                 return self.personality.refuse_result
-            if self.mode in (FlightMode.RTL, FlightMode.LAND) and self.personality is ARDUCOPTER:
-                self.notify("rejected", "Arm: Mode not armable")
+            if self.personality is ARDUCOPTER and (
+                    self.mode in (FlightMode.RTL, FlightMode.LAND)
+                    or (self.mode == _AUTO and not int(self.settings["auto_options"]) & 1)):
+                self.notify("rejected", "Arm: Mode not armable")  # AUTO: AUTO_OPTIONS bit 0
                 return FAILED
             if self.mode == _OFFBOARD and not self.offboard_available(now_s):
                 # modeCheck.cpp: an arming-check failure reported as an EVENT only (no STATUSTEXT)
@@ -186,6 +193,8 @@ class Autopilot:
             self.motors_failed = False
             self._armed_ground_since_s = now_s if self.landed else None
             self._dirty = True
+            if self.mode == _AUTO and self.personality is PX4:
+                self._start_mission()  # PX4 armed in AUTO.MISSION: the mission (its takeoff) begins
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
@@ -197,8 +206,13 @@ class Autopilot:
 
     def disarm(self) -> None:
         if self.personality is PX4:
+            if self.mode == _AUTO:
+                self.mission.stop()
             self.mode = self._user_mode
             self._loiter_due_s = None
+        else:
+            self.mission.reset()  # AP_Arming_Copter::disarm resets the mission to its first item
+        self.auto_armed = False
         self.armed = False
         self._has_flown = False
         self._phase = _Phase.NONE
@@ -215,9 +229,38 @@ class Autopilot:
             return TEMPORARILY_REJECTED
         if mode == FlightMode.TAKEOFF:
             return self.request_takeoff(self.settings["takeoff_alt_m"], now_s, dyn)
+        if mode == _AUTO:
+            refused = self._auto_refused()
+            if refused is not None:
+                return refused
         self._enter(mode, dyn)
         self._note_user_mode(mode)
         return ACCEPTED
+
+    def _auto_refused(self) -> int | None:
+        """Why AUTO / AUTO.MISSION cannot be entered now (a MAV_RESULT), None if it can: no mission;
+        ArduCopter armed on the ground with a mission that does not start with a takeoff."""
+        items = self.mission.items
+        if self.personality is PX4:
+            if not items:
+                self.notify("rejected", "Switching to Mission is currently not available")
+                return TEMPORARILY_REJECTED
+            return None
+        if items and self.armed and self.landed and items[0].command != mavlink.MAV_CMD_NAV_TAKEOFF:
+            self.notify("rejected", "Auto: Missing Takeoff Cmd")
+        elif items:
+            return None
+        self.notify("mission", "Mode change to AUTO failed: init failed")
+        return FAILED
+
+    def start_mission(self, now_s: float, dyn: DynState) -> int:
+        """ArduCopter MAV_CMD_MISSION_START: AUTO, "auto armed" (so a landed vehicle takes off)."""
+        result = self.request_mode(_AUTO, now_s, dyn)
+        if result == ACCEPTED:
+            self.auto_armed = self.armed
+            if not self.mission.running:
+                self._start_mission()
+        return result
 
     def _note_user_mode(self, mode: FlightMode) -> None:
         """PX4: a mode the user asked for is where a disarm returns, unless it prevents arming."""
@@ -242,11 +285,9 @@ class Autopilot:
             if alt_m < floor_m - 0.1:
                 self.notify("info", f"Using minimum takeoff altitude: {floor_m:.2f} m")
             alt_m = max(alt_m, floor_m)
-        self._phase = _Phase.TAKEOFF
-        self._target_alt_m = alt_m
-        self._hold_ned_m = (dyn.pos_ned_m[0], dyn.pos_ned_m[1], -alt_m)
+        self.auto_armed = True
+        self.nav_climb(alt_m, dyn)
         self._setpoint = None
-        self._dirty = True
         return ACCEPTED
 
     def set_setting(self, key: str, value: float) -> None:
@@ -349,17 +390,14 @@ class Autopilot:
 
     # ---- internals -----------------------------------------------------------------------
     def _enter(self, mode: FlightMode, dyn: DynState) -> None:
+        if self.mode == _AUTO and mode != _AUTO:
+            self.mission.stop()
         self.mode = mode
         self._phase = _Phase.NONE
         self._dirty = True
         p = dyn.pos_ned_m
-        if mode == FlightMode.RTL and self.landed:
-            self._phase = _Phase.DESCEND          # already home and down: nothing to fly
-            self._hold_ned_m = (p[0], p[1], 0.0)
-        elif mode == FlightMode.RTL:
-            self._phase = _Phase.RTL_CLIMB
-            self._target_alt_m = self.rtl_alt_m(-p[2])
-            self._hold_ned_m = (p[0], p[1], -self._target_alt_m)
+        if mode == FlightMode.RTL:
+            self.nav_return(dyn)
         elif mode == FlightMode.LAND:
             self._phase = _Phase.DESCEND
             self._hold_ned_m = self._land_point((p[0], p[1]))
@@ -367,6 +405,71 @@ class Autopilot:
             self._hold_at_stopping_point(dyn)
         if mode == FlightMode.GUIDED:
             self._setpoint = None
+        if mode == _AUTO and (self.personality is ARDUCOPTER or self.armed):
+            self._start_mission()  # ArduCopter runs its mission at once; PX4 once armed
+
+    def _start_mission(self) -> None:
+        self.mission.start()
+        if self.personality is PX4 and self.mission.running:
+            self.notify("info", "Executing Mission")
+
+    # ---- navigation primitives (RTL and the mission fly through these) ------------------------
+    def nav_busy(self) -> bool:
+        """A takeoff climb, a return or a descent is under way."""
+        return self._phase != _NONE
+
+    def nav_climb(self, alt_m: float, dyn: DynState) -> None:
+        """Climb at the current position to alt_m above home (done within `alt_acceptance_m`)."""
+        self._phase = _TAKEOFF
+        self._target_alt_m = alt_m
+        self._hold_ned_m = (dyn.pos_ned_m[0], dyn.pos_ned_m[1], -alt_m)
+        self._dirty = True
+
+    def nav_to(self, pos_ned_m: tuple[float, float, float]) -> None:
+        """Fly to pos_ned_m and hold there."""
+        self._phase = _NONE
+        self._hold_ned_m = pos_ned_m
+        self._dirty = True
+
+    def nav_land(self, dyn: DynState) -> None:
+        """Descend where the vehicle is (touching down `land_drift_m` off)."""
+        p = dyn.pos_ned_m
+        self._phase = _DESCEND
+        self._hold_ned_m = self._land_point((p[0], p[1]))
+        self._dirty = True
+
+    def nav_return(self, dyn: DynState) -> None:
+        """RTL: climb to the return altitude, fly to home (`home_ned_m`), descend there."""
+        p = dyn.pos_ned_m
+        self._dirty = True
+        if self.landed:
+            self._phase = _DESCEND          # already down: nothing to fly
+            self._hold_ned_m = (p[0], p[1], 0.0)
+            return
+        self._phase = _RTL_CLIMB
+        self._target_alt_m = self.rtl_alt_m(-p[2])
+        self._hold_ned_m = (p[0], p[1], -self._target_alt_m)
+
+    def nav_hold(self, dyn: DynState) -> None:
+        """Hold at the stopping point (ArduCopter's AUTO at the end of its mission)."""
+        self._phase = _NONE
+        self._hold_at_stopping_point(dyn)
+        self._dirty = True
+
+    def mission_disarm(self) -> None:
+        """ArduCopter: the mission's landing (or its end on the ground) disarms."""
+        self.disarm()
+        self.notify("landed", "Disarming motors")
+
+    def mission_end_loiter(self, dyn: DynState) -> None:
+        """PX4: the mission finished in the air; commander switches to AUTO.LOITER at the last target."""
+        self.mode = self._user_mode = FlightMode.LOITER
+        self._phase = _NONE
+        self._dirty = True
+
+    def mission_rtl(self, dyn: DynState) -> None:
+        """PX4: a mission's NAV_RETURN_TO_LAUNCH, carried out by commander as AUTO.RTL."""
+        self._enter(FlightMode.RTL, dyn)
 
     def _land_point(self, aim_ned_m: tuple[float, float]) -> tuple[float, float, float]:
         """Where a landing aimed at aim_ned_m touches down: `land_drift_m` off, its direction turning
@@ -443,21 +546,24 @@ class Autopilot:
             self._dirty = True
         if self._phase == _TAKEOFF and -p[2] >= self._target_alt_m - s["alt_acceptance_m"]:
             self._phase = _NONE
-            if self.personality is PX4:
+            if self.mode == FlightMode.TAKEOFF:
                 self._loiter_due_s = now_s + COMMANDER_CYCLE_S
                 self._takeoff_target_ned_m = self._hold_ned_m
             self._dirty = True
         elif self._phase == _RTL_CLIMB and -p[2] >= self._target_alt_m - 0.1:
             self._phase = _RTL_RETURN
-            self._hold_ned_m = (0.0, 0.0, -self._target_alt_m)
+            home = self.home_ned_m
+            self._hold_ned_m = (home[0], home[1], -self._target_alt_m)
             self._dirty = True
-        elif self._phase == _RTL_RETURN and math.hypot(p[0], p[1]) < 0.2:
+        elif self._phase == _RTL_RETURN and math.hypot(p[0] - self.home_ned_m[0], p[1] - self.home_ned_m[1]) < 0.2:
             self._phase = _DESCEND
-            self._hold_ned_m = (0.0, 0.0, 0.0)
+            self._hold_ned_m = (self.home_ned_m[0], self.home_ned_m[1], 0.0)
             self._dirty = True
         elif self._phase == _LAND_PAUSE and now_s >= self._land_resume_s:
             self._phase = _DESCEND
             self._dirty = True
+        if self.mode == _AUTO and self.mission.running:
+            self.mission.step(self, now_s, dyn)
         if self._dirty:
             self._command = self._make_command()
             self._dirty = False

@@ -31,7 +31,7 @@ from typing import Any, Protocol
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.fence import check_fence_item, fence_plan_from_items
 from vehicle_sim.autopilot.machine import Autopilot
-from vehicle_sim.autopilot.personality import ARDUCOPTER, Personality
+from vehicle_sim.autopilot.personality import ARDUCOPTER, FlightMode, Personality
 from vehicle_sim.mavframe import FrameEncoder, mavlink
 from vehicle_sim.params import VehicleParams
 
@@ -138,8 +138,10 @@ class MissionProtocol:
         self._home = MissionItem(int(M.MAV_FRAME_GLOBAL), int(M.MAV_CMD_NAV_WAYPOINT), 0, 1, 0.0, 0.0, 0.0, 0.0,
                                  round(home_lat_deg * 1e7), round(home_lon_deg * 1e7), home_alt_m)
         self._warned: set[str] = set()
-        self.current_seq = 0  # MISSION_SET_CURRENT / MISSION_CURRENT (ArduCopter: 0 is home)
         self.retry_s, self.timeout_s = (1.0, 8.0) if self._arducopter else (0.25, 5.0)
+        self._next_current_s = 0.0  # PX4: the next MISSION_CURRENT of its 10 Hz
+        self._last_reached = -1
+        self._reached_resends = 0
 
     @property
     def home(self) -> MissionItem:
@@ -194,9 +196,9 @@ class MissionProtocol:
                 return _ERROR
             v.failsafes.set_fence_plan(geometry)
         if plan == MISSION:
-            self.current_seq = 0
             if self._arducopter:
                 items = items[1:]  # item 0 is home
+            v.autopilot.mission.load(items)
         self.plans[plan] = items
         return _ACCEPTED
 
@@ -314,15 +316,43 @@ class MissionProtocol:
         self._ack(v, sysid, compid, _ACCEPTED, plan)
 
     def handle_set_current(self, v: MissionVehicle, msg: Any, now_s: float) -> None:
-        """MISSION_SET_CURRENT: a seq inside the mission becomes current, MISSION_CURRENT answers
-        (a seq outside it is refused with a STATUSTEXT, as ArduCopter; the current item stays)."""
-        total = len(self.items_for_download(MISSION))
-        if 0 <= msg.seq < total:
-            self.current_seq = int(msg.seq)
-            state = M.MISSION_STATE_NOT_STARTED
-            v.reply(v.encoder.encode(M.MAVLink_mission_current_message, self.current_seq, total, state, 0))
-        else:
-            v.autopilot.notify("mission", f"Mission seq {msg.seq} out of range")
+        """MISSION_SET_CURRENT: a seq inside the mission becomes current (in AUTO the vehicle flies
+        there). ArduCopter answers with MISSION_CURRENT of the seq asked (its seq 0 means the first
+        item) and ignores a seq outside the mission; PX4's MISSION_CURRENT follows from `report`, a
+        seq outside is "WPM: WP CURR CMD: Not in list"."""
+        ap = v.autopilot
+        if ap.mission.set_current(int(msg.seq)):
+            if self._arducopter:
+                fields = ap.mission.current_fields(ap.mode == FlightMode.AUTO, int(msg.seq))
+                v.reply(v.encoder.encode(M.MAVLink_mission_current_message, *fields))
+        elif not self._arducopter:
+            ap.notify("mission_error", "WPM: WP CURR CMD: Not in list")
+
+    def report(self, now_s: float, v: MissionVehicle) -> None:
+        """What the flown mission tells the stations (after each physics step while it has news):
+        MISSION_ITEM_REACHED at once; PX4 (mavlink_mission.cpp) also MISSION_CURRENT on every
+        change and at 10 Hz while a mission is stored, with the last item reached sent 10 more
+        times at that rate. ArduCopter's MISSION_CURRENT is its EXTENDED_STATUS stream's."""
+        flight = v.autopilot.mission
+        enc = v.encoder
+        for seq in flight.reached:
+            v.reply(enc.encode(M.MAVLink_mission_item_reached_message, seq))
+            self._last_reached, self._reached_resends = seq, 0
+        if self._arducopter:
+            flight.reached.clear()
+            flight.changed = False
+            return
+        fresh = bool(flight.reached)
+        flight.reached.clear()
+        if flight.changed or now_s >= self._next_current_s:
+            flight.changed = False
+            if flight.items:
+                v.reply(enc.encode(M.MAVLink_mission_current_message, *flight.current_fields(False)))
+            if now_s >= self._next_current_s:
+                self._next_current_s = now_s + 0.1 - 1e-9
+                if self._last_reached >= 0 and self._reached_resends < 10 and not fresh and flight.items:
+                    v.reply(enc.encode(M.MAVLink_mission_item_reached_message, self._last_reached))
+                    self._reached_resends += 1
 
     # ---- time ----------------------------------------------------------------------------------
     def step(self, now_s: float, v: MissionVehicle) -> None:

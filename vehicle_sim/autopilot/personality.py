@@ -26,6 +26,9 @@ behaviours the simulator flies, `failsafe.Failsafes`):
   and read back; the simulated remaining charge is counted from BAT1_CAPACITY. GF_ACTION: 0 none,
   1 warning, 2 Hold, 3 Return, 4 Terminate, 5 Land. COM_FAIL_ACT_T: Hold this long before a
   failsafe's Return or Land.
+- The mission (`mission_flight`): ArduCopter WPNAV_RADIUS (cm, REAL32, 200) and AUTO_OPTIONS
+  (bit 0 arming in AUTO, bit 1 takeoff without raising the throttle; 0); PX4 NAV_ACC_RAD (m, 2, the
+  multicopter default of rc.mc_defaults) and NAV_MC_ALT_RAD.
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ class FlightMode(IntEnum):
     POSCTL = 6      # PX4 POSCTL (no sticks: holds)
     OFFBOARD = 7    # PX4 OFFBOARD
     TAKEOFF = 8     # PX4 AUTO.TAKEOFF
+    AUTO = 9        # ArduCopter AUTO / PX4 AUTO.MISSION: the uploaded mission (`mission_flight`)
 
 
 
@@ -167,13 +171,14 @@ ARDUCOPTER = Personality(
     name="arducopter",
     autopilot_id=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
     modes={FlightMode.STABILIZE: 0, FlightMode.GUIDED: 4, FlightMode.LOITER: 5, FlightMode.RTL: 6,
-           FlightMode.LAND: 9, FlightMode.BRAKE: 17},
+           FlightMode.LAND: 9, FlightMode.BRAKE: 17, FlightMode.AUTO: 3},
     mode_names={FlightMode.STABILIZE: "STABILIZE", FlightMode.GUIDED: "GUIDED",
                 FlightMode.LOITER: "LOITER", FlightMode.RTL: "RTL", FlightMode.LAND: "LAND",
-                FlightMode.BRAKE: "BRAKE"},
+                FlightMode.BRAKE: "BRAKE", FlightMode.AUTO: "AUTO"},
     base_flags={FlightMode.STABILIZE: _AP_BASE, FlightMode.GUIDED: _AP_BASE | F_GUIDED,
                 FlightMode.LOITER: _AP_BASE | F_GUIDED, FlightMode.RTL: _AP_BASE | F_GUIDED,
-                FlightMode.LAND: _AP_BASE | F_GUIDED, FlightMode.BRAKE: _AP_BASE | F_GUIDED},
+                FlightMode.LAND: _AP_BASE | F_GUIDED, FlightMode.BRAKE: _AP_BASE | F_GUIDED,
+                FlightMode.AUTO: _AP_BASE | F_GUIDED},  # GCS_MAVLINK_Copter::base_mode: no AUTO flag
     default_mode=FlightMode.STABILIZE,
     hold_mode=FlightMode.BRAKE,
     params=(
@@ -202,12 +207,14 @@ ARDUCOPTER = Personality(
         ParamSpec("FENCE_RADIUS", "fence_radius_m", 1.0, _REAL),
         ParamSpec("FENCE_MARGIN", "fence_margin_m", 1.0, _REAL),
         ParamSpec("ARMING_CHECK", "arming_check", 1.0, _INT32, True),
+        ParamSpec("WPNAV_RADIUS", "wp_radius_m", 100.0, _REAL),
+        ParamSpec("AUTO_OPTIONS", "auto_options", 1.0, _INT32, True),
     ),
     failsafe_map=_AP_FS,
     defaults={"critical_battery_action": 0.0, "gcs_failsafe": 0.0, "gcs_timeout_s": 5.0, "fs_options": 16.0,
               "fence_enable": 0.0, "fence_type": 7.0, "fence_action": 1.0, "fence_alt_max_m": 100.0,
               "fence_radius_m": 300.0, "fence_margin_m": 2.0, "failsafe_delay_s": 0.0,
-              "arming_check": 1.0},
+              "arming_check": 1.0, "wp_radius_m": 2.0, "auto_options": 0.0},
     refuse_result=FAILED,
     flight_sw_version=(4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL,
     default_streams_hz={},
@@ -221,13 +228,14 @@ PX4 = Personality(
     name="px4",
     autopilot_id=mavlink.MAV_AUTOPILOT_PX4,
     modes={FlightMode.POSCTL: _px4(3), FlightMode.OFFBOARD: _px4(6), FlightMode.TAKEOFF: _px4(4, 2),
-           FlightMode.LOITER: _px4(4, 3), FlightMode.RTL: _px4(4, 5), FlightMode.LAND: _px4(4, 6)},
+           FlightMode.LOITER: _px4(4, 3), FlightMode.RTL: _px4(4, 5), FlightMode.LAND: _px4(4, 6),
+           FlightMode.AUTO: _px4(4, 4)},
     mode_names={FlightMode.POSCTL: "POSCTL", FlightMode.OFFBOARD: "OFFBOARD",
                 FlightMode.TAKEOFF: "AUTO.TAKEOFF", FlightMode.LOITER: "AUTO.LOITER",
-                FlightMode.RTL: "AUTO.RTL", FlightMode.LAND: "AUTO.LAND"},
+                FlightMode.RTL: "AUTO.RTL", FlightMode.LAND: "AUTO.LAND", FlightMode.AUTO: "AUTO.MISSION"},
     base_flags={FlightMode.POSCTL: F_CUSTOM | F_STAB | F_MANUAL, FlightMode.OFFBOARD: _PX4_AUTO,
                 FlightMode.TAKEOFF: _PX4_AUTO, FlightMode.LOITER: _PX4_AUTO,
-                FlightMode.RTL: _PX4_AUTO, FlightMode.LAND: _PX4_AUTO},
+                FlightMode.RTL: _PX4_AUTO, FlightMode.LAND: _PX4_AUTO, FlightMode.AUTO: _PX4_AUTO},
     default_mode=FlightMode.POSCTL,
     hold_mode=FlightMode.LOITER,
     params=(
@@ -257,9 +265,10 @@ PX4 = Personality(
         ParamSpec("GF_ACTION", "fence_action", 1.0, _INT32, True),
         ParamSpec("GF_MAX_VER_DIST", "fence_alt_max_m", 1.0, _REAL),
         ParamSpec("GF_MAX_HOR_DIST", "fence_radius_m", 1.0, _REAL),
+        ParamSpec("NAV_ACC_RAD", "acceptance_radius_m", 1.0, _REAL),
     ),
     failsafe_map=_PX4_FS,
-    defaults={"alt_acceptance_m": 0.8, "land_drift_m": 0.9,
+    defaults={"alt_acceptance_m": 0.8, "acceptance_radius_m": 2.0, "land_drift_m": 0.9,
               "emergency_remaining_frac": 0.05, "failsafe_delay_s": 5.0, "gcs_failsafe": 0.0,
               "gcs_timeout_s": 10.0, "fence_action": 2.0, "fence_alt_max_m": 0.0, "fence_radius_m": 0.0,
               "cell_empty_v": 3.6, "cell_charged_v": 4.05, "cell_load_drop_v": 0.1},
