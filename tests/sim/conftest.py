@@ -145,12 +145,16 @@ class MavClient(asyncio.DatagramProtocol):
     async def wait_message(self, sysid: int, msg_type: str, predicate: Callable[[Any], bool] = lambda m: True,
                            timeout_s: float = 10.0, after: int | None = None) -> Any:
         """Wait for a message of `msg_type` from `sysid` (newer than history index `after`)."""
-        start = len(self.history) if after is None else after
+        cursor = len(self.history) if after is None else after
 
-        def found() -> Any:
-            for _, msg in self.history[start:]:
+        def found() -> Any:  # reads each message once: a long wait on a busy port stays linear
+            nonlocal cursor
+            history = self.history
+            for i in range(cursor, len(history)):
+                msg = history[i][1]
                 if msg.get_srcSystem() == sysid and msg.get_type() == msg_type and predicate(msg):
                     return msg
+            cursor = len(history)
             return None
 
         return await self.wait_for(found, timeout_s, f"{msg_type} from {sysid}")

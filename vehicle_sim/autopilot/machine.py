@@ -431,11 +431,11 @@ class Autopilot:
         self._hold_ned_m = pos_ned_m
         self._dirty = True
 
-    def nav_land(self, dyn: DynState) -> None:
-        """Descend where the vehicle is (touching down `land_drift_m` off)."""
+    def nav_land(self, dyn: DynState, aim_ned_m: tuple[float, float] | None = None) -> None:
+        """Descend onto aim_ned_m (None: where the vehicle is), touching down `land_drift_m` off."""
         p = dyn.pos_ned_m
         self._phase = _DESCEND
-        self._hold_ned_m = self._land_point((p[0], p[1]))
+        self._hold_ned_m = self._land_point((p[0], p[1]) if aim_ned_m is None else aim_ned_m)
         self._dirty = True
 
     def nav_return(self, dyn: DynState) -> None:

@@ -107,7 +107,7 @@ class NavAutopilot(Protocol):
 
     def nav_to(self, pos_ned_m: Vec3) -> None: ...
 
-    def nav_land(self, dyn: DynState) -> None: ...
+    def nav_land(self, dyn: DynState, aim_ned_m: tuple[float, float] | None = None) -> None: ...
 
     def nav_return(self, dyn: DynState) -> None: ...
 
@@ -272,8 +272,8 @@ class MissionFlight:
             return False
         if stage == _TO_LAND:
             if self._within(ap, item, p, self._target):
-                self._stage = _DESCEND
-                ap.nav_land(dyn)
+                self._stage = _DESCEND  # the position target stays the landing point
+                ap.nav_land(dyn, (self._target[0], self._target[1]))
             return False
         if stage == _DESCEND:
             if not ap.landed:
