@@ -162,6 +162,12 @@ def test_arducopter_auto_entered_on_the_ground_waits_for_auto_armed_unless_auto_
             assert _reached(d)[:1] == [1] and d.vehicle.armed
         else:  # not auto armed, no throttle stick: idle on the ground until DISARM_DELAY disarms
             assert _reached(d) == [] and not d.vehicle.armed and d.vehicle.landed
+    # Do commands before the takeoff are skipped by starts_with_takeoff_cmd: MISSION_START flies.
+    d = _driver("arducopter")
+    _upload(d, [_item(M.MAV_CMD_DO_CHANGE_SPEED, here=True, p2=3.0), _item(M.MAV_CMD_NAV_TAKEOFF, alt=3.0)])
+    _start(d)
+    _run_until(d, lambda: _reached(d) == [1, 2], 10.0)
+    assert d.vehicle.autopilot.settings["speed_xy_m_s"] == 3.0 and -d.vehicle.state.pos_ned_m[2] > 2.8
     d = _driver("arducopter")
     _upload(d, [_item(M.MAV_CMD_NAV_TAKEOFF, alt=3.0)])
     d.command(M.MAV_CMD_DO_SET_MODE, 1, AP_AUTO)

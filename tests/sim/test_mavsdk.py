@@ -229,3 +229,113 @@ def test_mavsdk_mission_raw_uploads_and_downloads_a_fence(personality: str) -> N
                     _destroy(mission_raw)
 
     asyncio.run(asyncio.wait_for(body(), 60.0))
+
+
+MISSION_SPEEDUP = 4.0  # no setpoint stream to keep up: the mission flies on its own
+
+
+async def _ask_ardupilot_streams(system: Any) -> None:
+    """ArduCopter 4.5 streams nothing but HEARTBEAT until asked (its SRn_ defaults are 0,
+    ArduCopter/GCS_Mavlink.cpp) and MAVSDK does not ask: ask as MAVProxy and QGC do,
+    REQUEST_DATA_STREAM(ALL, 2 Hz), through MAVSDK's own MavlinkDirect."""
+    import json
+
+    from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
+    from mavsdk.plugins.mavlink_direct import MavlinkMessage
+
+    direct = MavlinkDirectAsync(system)
+    try:
+        fields = {"target_system": 1, "target_component": 1, "req_stream_id": 0, "req_message_rate": 2, "start_stop": 1}
+        await direct.send_message(MavlinkMessage(message_name="REQUEST_DATA_STREAM", system_id=245, component_id=190,
+                                                 target_system_id=1, target_component_id=1,
+                                                 fields_json=json.dumps(fields)))
+    finally:
+        _destroy(direct)
+
+
+@pytest.mark.parametrize("personality", ["arducopter", "px4"])
+def test_mavsdk_health_all_ok_on_a_fresh_vehicle(personality: str) -> None:
+    """PX4 streams its defaults and is healthy unasked; ArduCopter once its streams are asked for."""
+    async def body() -> None:
+        port = free_udp_port()  # see the module docstring
+        async with _mavsdk() as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            async with SimFleet(fleet_setups([personality]), gcs=("127.0.0.1", port), speedup=SPEEDUP):
+                system = await mavsdk.first_autopilot(timeout_s=10.0)
+                assert system is not None
+                telemetry = TelemetryAsync(system)
+                try:
+                    if personality == "arducopter":
+                        await asyncio.sleep(3.0)
+                        assert not await telemetry.health_all_ok()  # HEARTBEAT alone tells nothing
+                        await _ask_ardupilot_streams(system)
+                    assert await first(telemetry.subscribe_health_all_ok(), bool, timeout_s=20.0)
+                    health = await telemetry.health()
+                    assert health.is_armable and health.is_global_position_ok and health.is_home_position_ok
+                finally:
+                    _destroy(telemetry)
+
+    asyncio.run(asyncio.wait_for(body(), 60.0))
+
+
+def _mission_plan(lat0_deg: float, lon0_deg: float, personality: str) -> Any:
+    """Takeoff to 4 m at home, two waypoints 8 m out (the second held 1 s), then down: PX4 lands at
+    the second (NAV_LAND, reported reached once landed); ArduCopter returns home (its NAV_LAND
+    disarms without MISSION_ITEM_REACHED, so MAVSDK would never see the end; its RTL is reported).
+    ArduPilot takes the first uploaded item as home, and MAVSDK's Mission plugin does not add one
+    (mavlink/MAVSDK-Python#703): a placeholder at home comes first, as ArduPilot users do."""
+    from mavsdk.plugins.mission import MissionItem, MissionPlan
+
+    def at(north: float, east: float, action: Any = None, loiter_s: float | None = None, speed: float = 4.0) -> Any:
+        lat = lat0_deg + math.degrees(north / EARTH_RADIUS_M)
+        lon = lon0_deg + math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(lat0_deg))))
+        return MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=4.0, speed_m_s=speed,
+                           is_fly_through=False, loiter_time_s=loiter_s, acceptance_radius_m=1.0,
+                           vehicle_action=action)
+
+    items = [at(0.0, 0.0, MissionItem.VehicleAction.TAKEOFF), at(8.0, 0.0), at(8.0, 8.0, loiter_s=1.0)]
+    if personality == "arducopter":
+        return MissionPlan([at(0.0, 0.0, speed=math.nan), *items])
+    return MissionPlan([*items, at(8.0, 8.0, MissionItem.VehicleAction.LAND)])
+
+
+@pytest.mark.parametrize("personality", ["arducopter", "px4"])
+def test_mavsdk_mission_uploads_starts_and_progresses_to_the_end(personality: str) -> None:
+    from mavsdk.asyncio.plugins.mission import MissionAsync
+    from mavsdk.asyncio.plugins.param import ParamAsync
+
+    async def body() -> None:
+        port = free_udp_port()  # see the module docstring
+        async with _mavsdk() as mavsdk:
+            await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+            setups = fleet_setups([personality])
+            async with SimFleet(setups, gcs=("127.0.0.1", port), speedup=MISSION_SPEEDUP) as fleet:
+                system = await mavsdk.first_autopilot(timeout_s=10.0)
+                assert system is not None
+                mission, action, telemetry, param = (MissionAsync(system), ActionAsync(system),
+                                                     TelemetryAsync(system), ParamAsync(system))
+                try:
+                    if personality == "arducopter":
+                        await _ask_ardupilot_streams(system)  # MISSION_CURRENT is in EXTENDED_STATUS
+                        # No throttle stick: ArduCopter takes off in AUTO only with AUTO_OPTIONS bit 1.
+                        await param.set_param_int("AUTO_OPTIONS", 2)
+                    home = setups[0].params
+                    plan = _mission_plan(home.home_lat_deg, home.home_lon_deg, personality)
+                    await mission.set_return_to_launch_after_mission(personality == "arducopter")
+                    await mission.upload_mission(plan)
+                    assert await first(telemetry.subscribe_health_all_ok(), bool, timeout_s=20.0)
+                    await action.arm()
+                    await mission.start_mission()
+                    progress = await first(mission.subscribe_mission_progress(),
+                                           lambda p: p.total > 0 and p.current == p.total, timeout_s=60.0)
+                    assert progress.total == len(plan.mission_items)
+                    assert await mission.is_mission_finished()
+                    await first(telemetry.subscribe_armed(), lambda armed: not armed, timeout_s=30.0)
+                    vehicle = fleet.vehicles[1]
+                    p = vehicle.state.pos_ned_m
+                    end = (0.0, 0.0) if personality == "arducopter" else (8.0, 8.0)
+                    assert vehicle.landed and math.hypot(p[0] - end[0], p[1] - end[1]) < 2.0
+                finally:
+                    _destroy(mission, action, telemetry, param)
+
+    asyncio.run(asyncio.wait_for(body(), 120.0))

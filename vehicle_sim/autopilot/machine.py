@@ -246,7 +246,7 @@ class Autopilot:
                 self.notify("rejected", "Switching to Mission is currently not available")
                 return TEMPORARILY_REJECTED
             return None
-        if items and self.armed and self.landed and items[0].command != mavlink.MAV_CMD_NAV_TAKEOFF:
+        if items and self.armed and self.landed and not self.mission.starts_with_takeoff():
             self.notify("rejected", "Auto: Missing Takeoff Cmd")
         elif items:
             return None

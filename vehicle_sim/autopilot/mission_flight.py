@@ -59,6 +59,7 @@ _LAND, _RTL = M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH
 _RELATIVE = frozenset({M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                        M.MAV_FRAME_GLOBAL_TERRAIN_ALT, M.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})  # flat ground
 _NAV = frozenset({_TAKEOFF, _WAYPOINT, _LOITER_TIME, _LAND, _RTL})
+_NAV_LAST = M.MAV_CMD_NAV_LAST  # ArduPilot: ids up to this one are nav commands
 Vec3 = tuple[float, float, float]
 
 # Stages of the current item.
@@ -386,6 +387,14 @@ class MissionFlight:
             return dn * dn + de * de + dd * dd <= radius * radius
         radius = item.param2 if item.command == _WAYPOINT and item.param2 > 0.0 else ap.setting("acceptance_radius_m")
         return math.hypot(dn, de) <= radius and abs(dd) <= ap.setting("alt_acceptance_m")
+
+    def starts_with_takeoff(self) -> bool:
+        """ArduCopter's AP_Mission::starts_with_takeoff_cmd: the first nav command from where the
+        mission resumes (do commands and NAV_DELAY skipped) is a takeoff."""
+        for item in self.items[self.index if self.loaded else 0:]:
+            if item.command <= _NAV_LAST and item.command != M.MAV_CMD_NAV_DELAY:
+                return bool(item.command == _TAKEOFF)
+        return False
 
     def _takeoff_next(self) -> bool:
         """ArduCopter's continue_after_land_check_for_takeoff: the next nav command is a takeoff."""
