@@ -15,7 +15,8 @@ on request. Builders read the vehicle through `TelemetrySource` and encode with 
 
 Streamable (`protocol.STREAMABLE_MESSAGES`): HEARTBEAT, SYS_STATUS, GPS_RAW_INT, ATTITUDE,
 LOCAL_POSITION_NED, GLOBAL_POSITION_INT, VFR_HUD, BATTERY_STATUS, HOME_POSITION, EXTENDED_SYS_STATE
-and the status messages of `status_streams`; AUTOPILOT_VERSION on request only. Requests: SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
+the status messages of `status_streams` and the raw sensors of `sensor_streams`; AUTOPILOT_VERSION on
+request only. Requests: SET_MESSAGE_INTERVAL, REQUEST_MESSAGE,
 REQUEST_AUTOPILOT_CAPABILITIES, GET_HOME_POSITION (`COMMANDS`, with what follows their ack in
 `AFTER_ACK`) and REQUEST_DATA_STREAM (`MESSAGES`; ArduCopter only).
 """
@@ -29,7 +30,7 @@ from collections.abc import Callable
 from typing import Any, Protocol
 
 from mavwire import foreign
-from vehicle_sim import status_streams
+from vehicle_sim import sensor_streams, status_streams
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
 from vehicle_sim.autopilot.mission_protocol import MissionProtocol
@@ -39,7 +40,7 @@ from vehicle_sim.mavframe import FrameEncoder, mavlink
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.physics import battery as bat
 from vehicle_sim.physics.battery import BatteryState
-from vehicle_sim.physics.dynamics import GRAVITY_M_S2, DynState
+from vehicle_sim.physics.dynamics import DynState
 from vehicle_sim.protocol import (
     DATA_STREAMS,
     NO_EXT_CELLS,
@@ -120,6 +121,8 @@ class Telemetry:
         self._latlon = (0, 0)
         self._px4 = autopilot.personality.autopilot_id == M.MAV_AUTOPILOT_PX4
         self._link_node_t_us = 0
+        self.home_alt_m = params.home_alt_m  # what the sensor builders read
+        self.earth_field_ned_mgauss = sensor_streams.earth_field_ned_mgauss(params.home_lat_deg)
 
     # ---- schedule --------------------------------------------------------------------------
     def restart(self, t_us: int) -> None:
@@ -321,13 +324,8 @@ class Telemetry:
     def _attitude(self, v: TelemetrySource, t_us: int) -> bytes:
         """Roll and pitch of a multirotor holding its acceleration against gravity."""
         st = v.state
-        an, ae, _ = st.accel_ned_m_s2
-        c, s = math.cos(st.yaw_rad), math.sin(st.yaw_rad)
-        fwd = an * c + ae * s
-        right = -an * s + ae * c
-        g = GRAVITY_M_S2
-        return v.encoder.encode(M.MAVLink_attitude_message, self._time_boot_ms(t_us),
-                                math.atan2(right, g), -math.atan2(fwd, g), st.yaw_rad,
+        roll, pitch = sensor_streams.tilt_rad(st.accel_ned_m_s2, st.yaw_rad)
+        return v.encoder.encode(M.MAVLink_attitude_message, self._time_boot_ms(t_us), roll, pitch, st.yaw_rad,
                                 0.0, 0.0, st.yaw_rate_rad_s)
 
     def _vfr_hud(self, v: TelemetrySource, t_us: int) -> bytes:
@@ -375,6 +373,7 @@ _BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: Telemetry._extended_sys_state,
     M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: Telemetry._autopilot_version,
     **status_streams.BUILDERS,
+    **sensor_streams.BUILDERS,
 }
 
 

@@ -6,6 +6,7 @@ MISSION_SET_CURRENT answered as each firmware does, plausible values that follow
 from __future__ import annotations
 
 import asyncio
+import math
 
 import pytest
 from conftest import ORIGIN, MavClient, fleet_setups
@@ -151,5 +152,58 @@ def test_mission_set_current_px4_streams_the_new_current_and_refuses_outside() -
             text = await gcs.wait_message(1, "STATUSTEXT", after=mark, timeout_s=1.0)
             assert text.text == "WPM: WP CURR CMD: Not in list" and text.severity == M.MAV_SEVERITY_CRITICAL
             assert fleet.vehicles[1].autopilot.mission.wire_seq == 1
+
+    _run(body)
+
+
+def test_raw_sensors_follow_the_flight_arducopter_group_and_px4_pressure_unasked() -> None:
+    """RAW_IMU and SCALED_PRESSURE in ArduCopter's RAW_SENSORS group; PX4 streams SCALED_PRESSURE
+    at 1 Hz unasked. At rest the accelerometer reads -1 g on z and the field is the dipole's; the
+    pressure is the ISA's at the altitude and falls ~0.12 hPa per metre climbed; in flight the
+    specific force rotated by ATTITUDE back to NED is the acceleration minus gravity."""
+    async def body() -> None:
+        async with MavClient.opened() as gcs, \
+                SimFleet(fleet_setups(["arducopter", "px4"]), gcs=gcs.address, clock=loop_clocks()[1]) as fleet:
+            to = fleet.addresses[1]
+            await gcs.wait_message(1, "HEARTBEAT")
+            gcs.send(gcs.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 4, 1), to)
+            gcs.request_interval(to, 1, M.MAVLINK_MSG_ID_ATTITUDE, 4.0)
+            loop = asyncio.get_running_loop()
+            start = loop.time() + 1.0
+            await asyncio.sleep(5.0)
+            for name in ("RAW_IMU", "SCALED_PRESSURE"):
+                n = sum(1 for t, m in gcs.history if start <= t < start + 4.0 and m.get_type() == name
+                        and m.get_srcSystem() == 1)
+                assert n == pytest.approx(16, abs=1), name
+            assert not [m for m in gcs.of_type(2, "RAW_IMU")]  # PX4: on request only
+            assert 3 <= len(gcs.of_type(2, "SCALED_PRESSURE")) <= 5  # ... and 1 Hz unasked
+            imu, baro = gcs.last(1, "RAW_IMU"), gcs.last(1, "SCALED_PRESSURE")
+            assert (imu.xacc, imu.yacc, imu.zacc) == (0, 0, -1000)
+            assert math.hypot(imu.xmag, imu.ymag, imu.zmag) == pytest.approx(494, abs=3) and imu.zmag > 400
+            assert baro.press_abs == pytest.approx(1013.25, abs=0.01) and baro.temperature == 1500
+            ground_hpa = baro.press_abs
+            assert await gcs.command(to, 1, M.MAV_CMD_DO_SET_MODE, 1, 4) == M.MAV_RESULT_ACCEPTED
+            assert await gcs.command(to, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED
+            assert await gcs.command(to, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10.0) == M.MAV_RESULT_ACCEPTED
+            await gcs.wait_message(1, "SCALED_PRESSURE", lambda m: m.press_abs < ground_hpa - 1.15, timeout_s=20.0)
+            await asyncio.sleep(2.0)  # the takeoff done: GUIDED takes setpoints
+            gcs.velocity(to, 1, 4.0, 0.0)  # accelerate north: the vehicle pitches and the IMU sees it
+            mark = len(gcs.history)
+            await asyncio.sleep(0.6)
+            pairs, att = [], None  # each RAW_IMU with the ATTITUDE of the same instant (same 4 Hz ticks)
+            for _, m in gcs.history[mark:]:
+                if m.get_srcSystem() == 1 and m.get_type() == "ATTITUDE":
+                    att = m
+                elif m.get_srcSystem() == 1 and m.get_type() == "RAW_IMU" and att is not None:
+                    pairs.append((m, att))
+            imu, att = pairs[-1]
+            assert att.pitch < -0.02 and imu.xacc != 0
+            cr, sr, cp, sp = math.cos(att.roll), math.sin(att.roll), math.cos(att.pitch), math.sin(att.pitch)
+            cy, sy = math.cos(att.yaw), math.sin(att.yaw)
+            x, y, z = imu.xacc, imu.yacc, imu.zacc  # body -> NED by R = Rz(yaw) Ry(pitch) Rx(roll)
+            down = -sp * x + sr * cp * y + cr * cp * z
+            assert down == pytest.approx(-1000.0, abs=120)  # level flight: ~ -1 g vertically
+            north = cp * cy * x + (sr * sp * cy - cr * sy) * y + (cr * sp * cy + sr * sy) * z
+            assert north > 50.0  # the forward acceleration, in mG
 
     _run(body)

@@ -289,6 +289,7 @@ PX4 = Personality(
         mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
         mavlink.MAVLINK_MSG_ID_RC_CHANNELS: 5.0,
         mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
+        mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
     },
     bytewise_int_params=True,
     data_streams=False,
