@@ -1,7 +1,9 @@
 """Simulator benchmark: vehicles one process keeps in real time, and the virtual clock's speed.
 
 1. Real time, one core: N vehicles stream 10 Hz telemetry (SYS_STATUS, LOCAL_POSITION_NED,
-   GLOBAL_POSITION_INT, BATTERY_STATUS, EXTENDED_SYS_STATE; HEARTBEAT 1 Hz) over UDP to a sink
+   GLOBAL_POSITION_INT, BATTERY_STATUS, EXTENDED_SYS_STATE; HEARTBEAT 1 Hz: what the station asks
+   for; with `--streams firmware` on top of what each personality streams unasked, PX4's
+   MAVLINK_MODE_NORMAL set and its messages beside each HEARTBEAT) over UDP to a sink
    socket on 127.0.0.1, paced by SimFleet at a 0.1 s tick (= the telemetry period). N keeps up when
    the pacing loop is busy <= 90% of the wall time, its mean lag is < 10% of a tick and vehicle
    time is less than a tick behind the clock at the end (an overloaded SimFleet runs slower than
@@ -13,7 +15,7 @@
    By default the full 4 simulated hours are run; a shorter --virtual-span-s is extrapolated
    linearly (and the output says so).
 
-The last line is JSON: {"realtime_vehicles_one_core": int, "virtual_4h_7_vehicles_wall_s": float}.
+The last line is JSON: {"streams": str, "realtime_vehicles_one_core": int, "virtual_4h_7_vehicles_wall_s": float}.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from vehicle_sim.autopilot.personality import personality_for  # noqa: E402
 from vehicle_sim.fleet import VehicleSetup  # noqa: E402
 from vehicle_sim.params import VehicleParams  # noqa: E402
 from vehicle_sim.runner import SimFleet, VirtualFleet  # noqa: E402
@@ -39,16 +42,24 @@ FLEET_MAX = 250
 FOUR_HOURS_S = 4 * 3600.0
 
 
-def _setups(count: int, first_id: int = 1) -> list[VehicleSetup]:
-    rates = {msg_id: TELEMETRY_HZ for msg_id in TELEMETRY_IDS}
-    return [
-        VehicleSetup(VehicleParams(system_id=first_id + i, personality="arducopter" if i % 2 == 0 else "px4",
-                                   home_lat_deg=47.3977 + 1e-5 * i, stream_rates_hz=rates))
-        for i in range(count)
-    ]
+STREAMS = ("station", "firmware")
 
 
-async def _realtime_run(count: int, duration_real_s: float, tick_s: float) -> dict[str, float]:
+def _setups(count: int, first_id: int = 1, streams: str = "station") -> list[VehicleSetup]:
+    """ArduCopter and PX4 vehicles in turn, streaming the station's set (`streams` "station") or the
+    personality's defaults with the station's set on top ("firmware")."""
+    station = {msg_id: TELEMETRY_HZ for msg_id in TELEMETRY_IDS}
+    setups = []
+    for i in range(count):
+        personality = "arducopter" if i % 2 == 0 else "px4"
+        defaults = personality_for(personality).default_streams_hz if streams == "firmware" else {}
+        setups.append(VehicleSetup(VehicleParams(system_id=first_id + i, personality=personality,
+                                                 home_lat_deg=47.3977 + 1e-5 * i,
+                                                 stream_rates_hz={**defaults, **station})))
+    return setups
+
+
+async def _realtime_run(count: int, duration_real_s: float, tick_s: float, streams: str) -> dict[str, float]:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
@@ -56,7 +67,8 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float) -> di
     remaining = count
     while remaining > 0:
         size = min(FLEET_MAX, remaining)
-        fleets.append(SimFleet(_setups(size), gcs=sink.getsockname(), tick_s=tick_s, seed=len(fleets) + 1))
+        fleets.append(SimFleet(_setups(size, streams=streams), gcs=sink.getsockname(), tick_s=tick_s,
+                               seed=len(fleets) + 1))
         remaining -= size
     received = 0
     try:
@@ -94,9 +106,9 @@ def keeps_up(result: dict[str, float]) -> bool:
             and result["behind_tick_fraction"] < 1.0)
 
 
-def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: int) -> int:
+def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: int, streams: str = "station") -> int:
     def trial(count: int) -> bool:
-        result = asyncio.run(_realtime_run(count, duration_real_s, tick_s))
+        result = asyncio.run(_realtime_run(count, duration_real_s, tick_s, streams))
         ok = keeps_up(result)
         print(f"realtime N={count:5d}: busy {100 * result['busy_fraction']:5.1f}%  "
               f"cpu {100 * result['cpu_fraction']:5.1f}%  "
@@ -127,8 +139,8 @@ def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: 
     return low
 
 
-def virtual_wall_s(span_s: float, dt_s: float) -> float:
-    fleet = VirtualFleet(_setups(7), seed=1, dt_s=dt_s)
+def virtual_wall_s(span_s: float, dt_s: float, streams: str = "station") -> float:
+    fleet = VirtualFleet(_setups(7, streams=streams), seed=1, dt_s=dt_s)
     started = time.perf_counter()
     cpu_started = time.process_time()
     delivered = fleet.run(span_s)
@@ -148,15 +160,17 @@ def main() -> None:
     parser.add_argument("--virtual-span-s", type=float, default=FOUR_HOURS_S,
                         help="simulated seconds timed for the virtual run (extrapolated to 4 h)")
     parser.add_argument("--virtual-dt", type=float, default=0.1, help="lockstep step of the virtual run (s)")
+    parser.add_argument("--streams", choices=STREAMS, default="station",
+                        help="station: the station's 10 Hz set only; firmware: each personality's defaults too")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    capacity = realtime_capacity(args.trial_s, args.tick, args.start, args.limit)
-    wall_s = virtual_wall_s(args.virtual_span_s, args.virtual_dt)
+    capacity = realtime_capacity(args.trial_s, args.tick, args.start, args.limit, args.streams)
+    wall_s = virtual_wall_s(args.virtual_span_s, args.virtual_dt, args.streams)
     four_hours_s = wall_s * FOUR_HOURS_S / args.virtual_span_s
     how = "measured" if args.virtual_span_s >= FOUR_HOURS_S else f"extrapolated from {args.virtual_span_s:.0f} s"
     print(f"virtual 4 h for 7 vehicles: {four_hours_s:.1f} s wall ({how})")
-    print(json.dumps({"realtime_vehicles_one_core": capacity,
+    print(json.dumps({"streams": args.streams, "realtime_vehicles_one_core": capacity,
                       "virtual_4h_7_vehicles_wall_s": round(four_hours_s, 2)}))
 
 

@@ -17,6 +17,10 @@ is raised to MIS_TAKEOFF_ALT and ends within NAV_MC_ALT_RAD of its target, after
 switches to AUTO.LOITER on its next cycle (`COMMANDER_CYCLE_S`), undoing a mode requested in
 between; NAV_LAND lands at the current position whatever its lat/lon ("Landing at current
 position") and touches down `land_drift_m` from there (SIH ~1 m).
+
+AUTO (ArduCopter AUTO, PX4 AUTO.MISSION) flies the uploaded mission (`mission`, a
+`mission_flight.MissionFlight`) through the navigation primitives (`nav_climb`, `nav_to`,
+`nav_land`, `nav_return`, `nav_hold`) that RTL and LAND use too; RTL returns to `home_ned_m`.
 """
 
 from __future__ import annotations
