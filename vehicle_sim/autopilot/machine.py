@@ -384,6 +384,7 @@ class Autopilot:
             self.notify("crash", "Crashed: hit the ground without power")
 
     def reboot(self) -> None:
+        self.mission.stop()  # the mission's progress is RAM; the plan is stored
         self.mode = self.personality.default_mode if self.landed else self.personality.hold_mode
         self._user_mode = self.mode
         self._setpoint = None
