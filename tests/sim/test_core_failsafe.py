@@ -330,3 +330,18 @@ def test_px4_polygon_inclusion_is_a_union() -> None:
     assert s.events == []
     s.fs.step(0.1, _at(15.0, 0.0, 5.0), FULL)   # between them
     assert s.texts() == ["Geofence violation", "Failsafe activated"] and s.ap.mode is FlightMode.RTL
+
+
+@pytest.mark.parametrize("personality", ["arducopter", "px4"])
+def test_a_circle_inclusion_zone_of_the_fence_plan_acts_on_leaving_it(personality: str) -> None:
+    """The plan's NAV_FENCE_CIRCLE_INCLUSION (a zone, not FENCE_RADIUS): leaving it is a breach and
+    the configured action follows (ArduCopter FENCE_ACTION 1: RTL; PX4 GF_ACTION 3: Return)."""
+    params = ({"FENCE_ENABLE": 1, "FENCE_TYPE": 4, "FENCE_ACTION": 1} if personality == "arducopter"
+              else {"GF_ACTION": 3, "COM_FAIL_ACT_T": 0})
+    s = Setup(personality=personality, mode=FlightMode.GUIDED if personality == "arducopter" else None,
+              firmware_params=params)
+    s.fs.set_fence_plan(FencePlan(inclusion_circles=((5.0, 5.0, 15.0),)))
+    s.fs.step(0.0, _at(5.0, 19.0, 5.0), FULL)   # 14 m from the centre: inside
+    assert s.events == [] and s.ap.mode is not FlightMode.RTL
+    s.fs.step(0.1, _at(5.0, 20.5, 5.0), FULL)   # 15.5 m out
+    assert s.texts()[0] in ("Fence Breached", "Geofence violation") and s.ap.mode is FlightMode.RTL
