@@ -19,12 +19,14 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import socket
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vehicle_sim import fastpaths
 from vehicle_sim.clock import Clock, ScaledClock, VirtualClock
 from vehicle_sim.fleet import (
     FleetStepper,
@@ -140,20 +142,42 @@ def parse_address(text: str) -> Address:
     return host, int(port)
 
 
+def _udp_socket(host: str, port: int) -> socket.socket:
+    """A non-blocking UDP socket bound to (host, port) (port 0: the OS picks one)."""
+    family, _, _, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
+    sock = socket.socket(family, socket.SOCK_DGRAM)
+    try:
+        sock.setblocking(False)
+        sock.bind(address)
+    except OSError:
+        sock.close()
+        raise
+    return sock
+
+
 class _Endpoint(asyncio.DatagramProtocol):
     """One UDP socket: forwards what arrives, sends to configured and learned peers.
 
     Each peer has a link id: the configured ground stations (or, with none, the first peer learned)
     share link 0, every other learned peer has its own (1, 2, ...), so that its stream requests
-    change only what it gets (`SimVehicle.receive(..., link)`)."""
+    change only what it gets (`SimVehicle.receive(..., link)`).
+
+    Sending: the fast path (`vehicle_sim.fastpaths`) writes to the socket itself (this endpoint
+    made it, `sock`), the transport only queueing what the kernel refuses for now (and, while it
+    holds any, everything after it, to keep the order); with fast paths off every datagram goes
+    through the transport. Errors reach `error_received` either way."""
 
     def __init__(self, name: str, on_datagram: Callable[[bytes, int], None], targets: Sequence[Address],
-                 learn_peers: bool) -> None:
+                 learn_peers: bool, sock: socket.socket | None = None) -> None:
         self.name = name
         self._on_datagram = on_datagram
         self._peers: dict[Address, int] = dict.fromkeys(targets, 0)
+        self._targets: tuple[Address, ...] = tuple(self._peers)  # the link-0 peers
         self._by_link: dict[int, Address] = {}
         self._learn = learn_peers
+        self._sock = sock
+        self._open = False      # the transport is up and not closing
+        self._queued = False    # the transport may hold datagrams: send through it until it is empty
         self.transport: asyncio.DatagramTransport | None = None
         self.closed: asyncio.Future[None] = asyncio.get_running_loop().create_future()
         self.rx_datagrams = 0
@@ -172,6 +196,12 @@ class _Endpoint(asyncio.DatagramProtocol):
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = transport  # type: ignore[assignment]
+        self._open = True
+
+    def close(self) -> None:
+        self._open = False
+        if self.transport is not None:
+            self.transport.close()
 
     def datagram_received(self, data: bytes, addr: tuple[str | Any, int]) -> None:
         self.rx_datagrams += 1
@@ -182,12 +212,15 @@ class _Endpoint(asyncio.DatagramProtocol):
             self._peers[peer] = link
             if link:
                 self._by_link[link] = peer
+            else:
+                self._targets = (*self._targets, peer)
         try:
             self._on_datagram(data, link)
         except Exception:  # a bad datagram must not stop the endpoint
             log.exception("%s: datagram handler failed", self.name)
 
     def connection_lost(self, exc: Exception | None) -> None:
+        self._open = False
         if not self.closed.done():
             self.closed.set_result(None)
 
@@ -197,19 +230,34 @@ class _Endpoint(asyncio.DatagramProtocol):
         log.debug("%s: %s", self.name, exc)
 
     def send(self, datagram: bytes) -> None:
-        transport = self.transport
-        if transport is None or transport.is_closing():
+        """Send to the link-0 peers (see the class docstring)."""
+        if not self._open:
             return
-        for peer, link in self._peers.items():
-            if not link:
+        transport = self.transport
+        assert transport is not None
+        sock = self._sock
+        if self._queued and not transport.get_write_buffer_size():  # type: ignore[attr-defined]  # selector transports have it
+            self._queued = False
+        if sock is None or self._queued or not fastpaths.ENABLED:
+            for peer in self._targets:
                 transport.sendto(datagram, peer)
-                self.tx_datagrams += 1
+            self.tx_datagrams += len(self._targets)
+            return
+        for peer in self._targets:
+            try:
+                sock.sendto(datagram, peer)
+            except (BlockingIOError, InterruptedError):
+                transport.sendto(datagram, peer)  # the kernel's buffer is full: the transport queues it
+                self._queued = True
+            except OSError as exc:
+                self.error_received(exc)
+        self.tx_datagrams += len(self._targets)
 
     def send_link(self, link: int, datagram: bytes) -> None:
         """Send to the one peer on link >= 1."""
         transport = self.transport
         peer = self._by_link.get(link)
-        if transport is None or transport.is_closing() or peer is None:
+        if not self._open or transport is None or peer is None:
             return
         transport.sendto(datagram, peer)
         self.tx_datagrams += 1
@@ -348,20 +396,20 @@ class SimFleet:
         try:
             if self.shared_port is not None:
                 shared = _Endpoint("shared", lambda data, link: stepper.deliver(data, now(), None, link), self.gcs,
-                                   self.learn_peers)
-                await loop.create_datagram_endpoint(lambda: shared, local_addr=(self.bind_host, self.shared_port))
+                                   self.learn_peers, _udp_socket(self.bind_host, self.shared_port))
                 for sid in self._setups:
                     self._endpoints[sid] = shared
+                await loop.create_datagram_endpoint(lambda: shared, sock=shared._sock)
             else:
-                for sid in self._setups:
+                for sid, setup in self._setups.items():
                     self._endpoints[sid] = _Endpoint(f"vehicle {sid}", self._deliver_to(sid), self.gcs,
-                                                     self.learn_peers)
+                                                     self.learn_peers, _udp_socket(self.bind_host, setup.port or 0))
                 # All at once: a few loop iterations however many vehicles (other fleets' pacing
                 # loops may be busy in the same event loop).
                 results = await asyncio.gather(
                     *(loop.create_datagram_endpoint(lambda e=self._endpoints[sid]: e,  # type: ignore[misc]
-                                                    local_addr=(self.bind_host, setup.port or 0))
-                      for sid, setup in self._setups.items()),
+                                                    sock=self._endpoints[sid]._sock)
+                      for sid in self._setups),
                     return_exceptions=True)
                 errors = [r for r in results if isinstance(r, BaseException)]
                 if errors:
@@ -395,8 +443,10 @@ class SimFleet:
         closing = []
         for endpoint in set(self._endpoints.values()):
             if endpoint.transport is not None:
-                endpoint.transport.close()
+                endpoint.close()
                 closing.append(endpoint.closed)
+            elif endpoint._sock is not None:
+                endpoint._sock.close()  # made, never handed to a transport
         self._endpoints.clear()
         return closing
 

@@ -277,3 +277,75 @@ def test_gcs_loss_failsafes_bring_both_personalities_down_over_udp() -> None:
             assert all(fleet.vehicles[s].landed and not fleet.vehicles[s].crashed for s in (1, 2))
 
     _run(body, timeout_s=300.0)
+
+
+class _Recorder(asyncio.DatagramProtocol):
+    """The raw datagrams a socket receives, with their source."""
+
+    def __init__(self) -> None:
+        self.datagrams: list[tuple[tuple[str, int], bytes]] = []
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        self.datagrams.append((addr, data))
+
+
+def _record(shared: bool, full_buffer_sends: int = 0) -> list[tuple[int, bytes]]:
+    """5 vehicle seconds of two vehicles' datagrams as a ground station receives them, in order:
+    (the sending system id of its header, datagram). `full_buffer_sends`: that many of the fleet's first
+    socket writes find the kernel's buffer full (BlockingIOError)."""
+    async def body() -> list[tuple[int, bytes]]:
+        loop = asyncio.get_running_loop()
+        recorder = _Recorder()
+        transport, _ = await loop.create_datagram_endpoint(lambda: recorder, local_addr=("127.0.0.1", 0))
+        try:
+            fleet = SimFleet(fleet_setups(["arducopter", "px4"], params={"stream_rates_hz": {33: 10.0, 1: 2.0}}),
+                             gcs=transport.get_extra_info("sockname")[:2], shared_port=0 if shared else None,
+                             clock=_clock())
+            async with fleet:
+                endpoints = list(set(fleet._endpoints.values()))
+                stubs = [_FullThenFine(endpoint._sock, full_buffer_sends) for endpoint in endpoints]
+                if full_buffer_sends:
+                    for endpoint, stub in zip(endpoints, stubs):
+                        endpoint._sock = stub  # type: ignore[assignment]
+                await asyncio.sleep(5.0)
+                assert not full_buffer_sends or all(stub._left == 0 for stub in stubs)  # each refused its n
+        finally:
+            transport.close()
+        return [(data[5], data) for _, data in recorder.datagrams]
+
+    return run_in_virtual_time(asyncio.wait_for(body(), 30.0))
+
+
+class _FullThenFine:
+    """A socket whose first `n` sendto calls find its buffer full (the kernel's EAGAIN)."""
+
+    def __init__(self, sock: Any, n: int) -> None:
+        self._sock, self._left = sock, n
+
+    def sendto(self, data: bytes, address: tuple[str, int]) -> int:
+        if self._left > 0:
+            self._left -= 1
+            raise BlockingIOError
+        return int(self._sock.sendto(data, address))
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+@pytest.mark.parametrize("shared", [False, True])
+def test_the_direct_socket_send_delivers_what_the_transport_does(shared: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The endpoint's fast path (its own socket) and the transport's sendto (fast paths off) put
+    the same datagrams on the wire in the same order; writes the kernel refuses are queued by the
+    transport, in order, and every datagram still arrives."""
+    from vehicle_sim import fastpaths
+
+    fast = _record(shared)
+    monkeypatch.setattr(fastpaths, "ENABLED", False)
+    reference = _record(shared)
+    monkeypatch.setattr(fastpaths, "ENABLED", True)
+    assert len(fast) > 100 and fast == reference
+    assert _record(shared, full_buffer_sends=7) == fast
