@@ -11,6 +11,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet --no-deps 'MAVProxy==1.8.75'  # headless: without its GUI/3D requirements
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -23,6 +23,7 @@ from vehicle_sim.autopilot.personality import (
     ARDUCOPTER,
     DENIED,
     PX4,
+    TEMPORARILY_REJECTED,
     UNSUPPORTED,
     FlightMode,
 )
@@ -190,6 +191,25 @@ def _no_such_mode(v: CommandedVehicle, custom_mode: float) -> int:
     return ap.personality.unknown_mode_result
 
 
+def handle_mission_start(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
+    """MAV_CMD_MISSION_START. ArduCopter: AUTO and "auto armed" (a landed, armed vehicle takes
+    off; p1/p2 unused). PX4 (Commander): with a mission and p1 (first item) in -1..count-1,
+    AUTO.MISSION and an arm; no mission: "Mission start denied! No valid mission"."""
+    ap = v.autopilot
+    if ap.personality is not PX4:
+        return ap.start_mission(now_s, v.state)
+    total = len(ap.mission.items)
+    if not total:
+        ap.notify("rejected", "Mission start denied! No valid mission")
+        return DENIED
+    if not (math.isfinite(p[0]) and -1 <= p[0] < total):
+        return DENIED
+    if ap.request_mode(FlightMode.AUTO, now_s, v.state) == ACCEPTED \
+            and handle_arm_disarm(v, (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), frame, now_s) == ACCEPTED:
+        return ACCEPTED
+    return TEMPORARILY_REJECTED
+
+
 def handle_do_set_mode(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
     ap = v.autopilot
     if not int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -219,6 +239,7 @@ COMMANDS: dict[int, CommandHandler] = {
     M.MAV_CMD_DO_SET_MODE: handle_do_set_mode,
     M.MAV_CMD_DO_REPOSITION: handle_do_reposition,
     M.MAV_CMD_DO_CHANGE_SPEED: handle_do_change_speed,
+    M.MAV_CMD_MISSION_START: handle_mission_start,
 }
 
 
