@@ -1,6 +1,6 @@
 """Raw sensor messages (`telemetry.Telemetry` streams them): RAW_IMU and SCALED_PRESSURE, as
-ArduPilot's RAW_SENSORS group and PX4's SCALED_PRESSURE stream send them (PX4: on request here,
-see `personality.PX4.default_streams_hz`), consistent with the simulated flight.
+ArduPilot's RAW_SENSORS group and PX4's streams send them (PX4: SCALED_PRESSURE unasked at 1 Hz,
+`personality.PX4.default_streams_hz`; RAW_IMU on request), consistent with the simulated flight.
 
 - Attitude: roll and pitch of a multirotor holding its acceleration against gravity (`tilt_rad`,
   what ATTITUDE reports), yaw the vehicle's.

@@ -12,13 +12,18 @@ times; a MISSION_ACK other than ACCEPTED, or the retries spent, fails the upload
 except INVALID_SEQUENCE: ArduPilot answers so an item out of turn (duplicated on the link, or a
 resend that crossed its request) and goes on with the upload; and any other refusal first starts
 the upload over, ``restarts`` times (the vehicle's ACCEPTED lost, the last item sent again: the
-vehicle, no longer receiving, answers ERROR).
+vehicle, no longer receiving, answers ERROR). A refusal in the middle of a transfer that the
+vehicle is still asking for (a request within ``timeout_s``) is not acted on: PX4 answers a
+MISSION_COUNT duplicated on the link ERROR ("busy") and goes on with the first transfer, and a
+restart would be one more COUNT in the middle of it; if the transfer really died, no request
+comes, the resend of the last item is refused in turn, and that refusal restarts the upload.
 Pure: handed ``now_s``; ``take_outbox`` gives ``[(system_id, datagram)]``.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -72,6 +77,8 @@ class FenceUpload:
     last: bytes = b""
     items_sent: set[int] = field(default_factory=set)
     restarts: int = 0
+    last_request_s: float = -math.inf
+    busy_refusals: int = 0             # refusals ignored mid-transfer (see the module docstring)
 
 
 class FenceUploader:
@@ -111,6 +118,10 @@ class FenceUploader:
                 return None  # an item out of turn (a duplicate, or a resend crossing a request): not final
             if message.result == MAV_MISSION_ACCEPTED and len(up.items_sent) == len(up.vertices_e7):
                 up.state = UploadState.DONE
+            elif message.result != MAV_MISSION_ACCEPTED and up.items_sent \
+                    and now_s - up.last_request_s < self.timeout_s:
+                up.busy_refusals += 1  # the answer to a duplicated COUNT: the transfer goes on
+                return None
             elif up.restarts < self.restarts:  # e.g. its ACCEPTED lost, the last item resent: ERROR
                 up.restarts += 1
                 up.items_sent.clear()
@@ -127,6 +138,7 @@ class FenceUploader:
             return up
         lat_e7, lon_e7 = up.vertices_e7[seq]
         up.items_sent.add(seq)
+        up.last_request_s = now_s
         up.attempts = 0
         self._send(up, self.codec.encode_mission_item_int(
             up.system_id, seq, MAV_FRAME_GLOBAL_INT, MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,

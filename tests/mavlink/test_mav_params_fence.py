@@ -161,3 +161,33 @@ def test_fence_polygon_is_the_hull_grown_by_the_margin() -> None:
                for s in np.linspace(0, hull.length, 7)[1:-1] if not math.isclose(s, 0.0))
     with pytest.raises(ValueError, match="span an area"):
         fence_polygon_ned_m([(0, 0), (1, 1), (2, 2)], 1.0)
+
+
+def test_a_duplicated_count_answered_busy_mid_upload_does_not_restart_it() -> None:
+    """PX4 v1.14 answers a MISSION_COUNT that arrives mid-transfer (a duplicate on the link)
+    MISSION_ERROR and goes on with the transfer; restarting would send one more COUNT into it."""
+    vehicle = SimVehicle(VehicleParams(system_id=4, personality="px4"))
+    codec = MavlinkCodec()
+    up = FenceUploader(codec, timeout_s=0.5)
+    verts = [(473977000, 85456000), (473978000, 85456000), (473978000, 85458000), (473977000, 85458000)]
+    job = up.start(4, verts, 0.0)
+    count_datagram = up.take_outbox()[0][1]
+    vehicle.receive(count_datagram, 0.0)
+    acks, t = [], 0.0
+    while t < 5.0 and job.state is UploadState.SENDING:
+        t += 0.05
+        for _, data in up.take_outbox():
+            vehicle.receive(data, t)
+            if len(job.items_sent) == 2 and not acks:
+                vehicle.receive(count_datagram, t)  # the link delivers the COUNT a second time
+        for datagram in vehicle.advance(t):
+            for msg in codec.decode(datagram):
+                if type(msg).__name__ == "MissionAck":
+                    acks.append(msg.result)
+                up.handle_message(msg, t)
+        up.poll(t)
+    assert acks[0] == 1  # MAV_MISSION_ERROR: busy, from the duplicate
+    assert job.state is UploadState.DONE, job.reason
+    assert (job.restarts, job.busy_refusals) == (0, 1)
+    stored = vehicle.missions.plans[1]
+    assert [(it.x, it.y) for it in stored] == verts

@@ -156,9 +156,9 @@ def test_mission_set_current_px4_streams_the_new_current_and_refuses_outside() -
     _run(body)
 
 
-def test_raw_sensors_follow_the_flight_in_the_arducopter_group_and_px4_on_request() -> None:
+def test_raw_sensors_follow_the_flight_in_the_arducopter_group_and_px4_unasked() -> None:
     """RAW_IMU and SCALED_PRESSURE in ArduCopter's RAW_SENSORS group; PX4 streams SCALED_PRESSURE
-    on request here (v1.14 streams it unasked at 1 Hz; see personality.PX4). At rest the
+    unasked at 1 Hz (v1.14's normal mode) and RAW_IMU only when asked. At rest the
     accelerometer reads -1 g on z and the field is the dipole's; the pressure is the ISA's at the
     altitude and falls ~0.12 hPa per metre climbed; in flight the specific force rotated by
     ATTITUDE back to NED is the acceleration minus gravity."""
@@ -169,7 +169,6 @@ def test_raw_sensors_follow_the_flight_in_the_arducopter_group_and_px4_on_reques
             await gcs.wait_message(1, "HEARTBEAT")
             gcs.send(gcs.mav.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_RAW_SENSORS, 4, 1), to)
             gcs.request_interval(to, 1, M.MAVLINK_MSG_ID_ATTITUDE, 4.0)
-            gcs.request_interval(fleet.addresses[2], 2, M.MAVLINK_MSG_ID_SCALED_PRESSURE, 1.0)
             loop = asyncio.get_running_loop()
             start = loop.time() + 1.0
             await asyncio.sleep(5.0)
@@ -177,7 +176,7 @@ def test_raw_sensors_follow_the_flight_in_the_arducopter_group_and_px4_on_reques
                 n = sum(1 for t, m in gcs.history if start <= t < start + 4.0 and m.get_type() == name
                         and m.get_srcSystem() == 1)
                 assert n == pytest.approx(16, abs=1), name
-            assert not [m for m in gcs.of_type(2, "RAW_IMU")]  # PX4: asked for SCALED_PRESSURE only
+            assert not [m for m in gcs.of_type(2, "RAW_IMU")]  # PX4: not in its unasked set
             assert 3 <= len(gcs.of_type(2, "SCALED_PRESSURE")) <= 5
             imu, baro = gcs.last(1, "RAW_IMU"), gcs.last(1, "SCALED_PRESSURE")
             assert (imu.xacc, imu.yacc, imu.zacc) == (0, 0, -1000)

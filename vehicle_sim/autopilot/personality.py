@@ -304,10 +304,7 @@ PX4 = Personality(
         mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
         mavlink.MAVLINK_MSG_ID_RC_CHANNELS: 5.0,
         mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
-        # Not here, though v1.14's normal mode streams it at 1 Hz: SCALED_PRESSURE (on request). One
-        # more downlink datagram a second moves the fault draws of tests/faults/test_fault_matrix.py
-        # onto a duplicated MISSION_COUNT mid-upload, which PX4 answers MISSION_ERROR (busy) and the
-        # station's fence uploader takes as final (gcs/mavlink/fence.py): that is the station's to fix.
+        mavlink.MAVLINK_MSG_ID_SCALED_PRESSURE: 1.0,
     },
     bytewise_int_params=True,
     data_streams=False,
