@@ -28,7 +28,8 @@ ALLOWED: dict[str, set[str]] = {
     "station": {"common", "control", "battery", "config", "mavlink", "mission"},
     "edge": {"common", "control", "battery", "config", "mavlink", "mission", "station"},
     "lab": {"common", "control", "battery", "config", "mavlink", "mission", "station", "edge"},
-    "cli": {"common", "control", "battery", "config", "mavlink", "mission", "station", "edge", "lab"},
+    "web": {"common", "control", "battery", "config", "mavlink", "mission", "station", "edge"},
+    "cli": {"common", "control", "battery", "config", "mavlink", "mission", "station", "edge", "lab", "web"},
 }
 OUTSIDE = {"lab": {"vehicle_sim"}, "cli": {"vehicle_sim"}}
 """Project packages other than gcs a gcs package may import (besides ``mavwire``, which all may)."""

@@ -113,6 +113,8 @@ class MissionPlanner:
         self._events: list[MissionEvent] = []
         self.launch_gate: dict[int, bool] = {}
         """Per vehicle, whether it may be launched (``set_launch_gate``); absent: it may."""
+        self.launches_held = False
+        """The operator holds every launch (``gcs.mission.operator.hold_launches``): releases wait."""
 
     # ----------------------------------------------------------------- helpers for vehicles
     def event(self, t_s: float, kind: str, system_id: int | None = None,
@@ -316,7 +318,7 @@ class MissionPlanner:
 
     def _launchable(self, vm: VehicleMission) -> bool:
         s, o = self.settings, vm.obs
-        return (vm.phase == Phase.STANDBY and self.launch_gate.get(vm.system_id, True)
+        return (vm.phase == Phase.STANDBY and not self.launches_held and self.launch_gate.get(vm.system_id, True)
                 and o.alive and o.voltage_v is not None
                 and o.voltage_v >= s.charged_voltage_v
                 and (s.cycles is None or vm.cycles_done < s.cycles))
@@ -371,6 +373,7 @@ class MissionPlanner:
                 "pending_releases": self.pending_releases, "ending": self.ending,
                 "end_reason": self.end_reason, "end_mode": self.end_mode,
                 "finished": self.finished, "next_action_id": self._next_id,
+                "launches_held": self.launches_held,
                 "entry_s": {str(k): v for k, v in self.entry_s.items()},
                 "counters": self.counters(),
                 "vehicles": [vm.to_dict() for vm in self.vehicles]}
@@ -391,6 +394,7 @@ class MissionPlanner:
                     "ending", "end_reason", "end_mode", "finished"):
             setattr(plan, key, data[key])
         plan._next_id = data["next_action_id"]
+        plan.launches_held = bool(data.get("launches_held", False))
         plan.entry_s = {int(k): float(v) for k, v in data.get("entry_s", {}).items()}
         for name in _COUNTERS:
             setattr(plan, name, data["counters"].get(name, 0))

@@ -51,6 +51,7 @@ from gcs.station.fleet import Fleet, FleetSnapshot, VehicleSpec
 from gcs.station.freshness import Freshness
 from gcs.station.intake import Intake, SourceGate
 from gcs.station.invariants import InvariantMonitor
+from gcs.station.operator import apply_operator_command
 from gcs.station.rejections import rejection_counters
 from gcs.station.reporting import metrics_row, status_rows
 
@@ -449,6 +450,12 @@ class GroundStation:
     def request_shutdown(self, now_s: float, mode: str | None = None) -> None:
         """Land or return every airborne vehicle (mission.shutdown by default)."""
         self.planner.request_shutdown(now_s, mode)
+
+    def operator_command(self, command: str, now_s: float, system_id: int | None = None,
+                         via: str = "") -> dict[str, Any]:
+        """An operator's command between ticks (``gcs.station.operator``): return one vehicle,
+        return all, land all, hold or resume launches; its ``operator_command`` event record."""
+        return apply_operator_command(self, command, now_s, system_id, via)
 
     @property
     def finished(self) -> bool:
