@@ -19,12 +19,14 @@ from typing import Any
 
 from gcs.cli import sweep
 from gcs.cli.mission import add_failsafe_flag, apply_failsafe_flag, check_out_folder
+from gcs.cli.web import add_web_flags, start_live_web, web_settings, write_scene_file
 from gcs.common.errors import ConfigError
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig
 from gcs.control.laws import LAWS
 from gcs.lab.experiments import (
     PersistentResult,
+    PersistentRun,
     experiment_config,
     load_persistent,
     run_fig4,
@@ -32,8 +34,11 @@ from gcs.lab.experiments import (
     summarize,
 )
 from gcs.station.ground_station import GroundStation
+from gcs.web.server import WebSettings
 
 DEFAULT_CONFIG = "persistent-7.yaml"
+WEB_SLICE_S = 0.02
+"""With ``--web`` on the virtual clock: wall seconds the mission flies between two turns of the loop."""
 HANDOVERS = ("reactive", "predictive")
 REGENERATE = ("gcs experiment persistent --law all --handover both --out docs/results\n"
               "gcs experiment fig4 --out docs/results/fig4")
@@ -150,6 +155,7 @@ def add_parser(subparsers: Any) -> None:
     demo.add_argument("--predictive", action="store_true", help="predictive hand-over (beyond the paper)")
     demo.add_argument("--no-live", action="store_true", help="print progress lines instead of the live view")
     add_failsafe_flag(demo)
+    add_web_flags(demo)
     demo.set_defaults(func=cmd_demo)
 
     exp = subparsers.add_parser("experiment", help="the paper's experiments: fig4 | persistent | sweep")
@@ -213,20 +219,51 @@ def cmd_demo(args: argparse.Namespace) -> int:
     cfg = experiment_config(apply_failsafe_flag(_config(args.config), args), law=args.law,
                             predictive=True if args.predictive else None,
                             duration_s=args.duration)
+    web = web_settings(args)
     out = check_out_folder(args.out or Path("runs") / f"demo-{time.strftime('%Y%m%d-%H%M%S')}")
+    write_scene_file(cfg, out)
     if args.realtime or args.speedup is not None:
-        result = _demo_udp(cfg, out, args.speedup or 1.0, args.no_live)
+        result = _demo_udp(cfg, out, args.speedup or 1.0, args.no_live, args)
     else:
         print(f"gcs demo: {len(cfg.vehicles)} vehicles, law {cfg.control.law}, {cfg.mission.handover} hand-over, "
               f"virtual clock through MAVLink; run folder {out}", flush=True)
-        result = _with_progress(cfg, "demo", args.no_live,
-                                lambda p: run_persistent(cfg, on_progress=p, out_dir=out))
+        if web is None:
+            result = _with_progress(cfg, "demo", args.no_live,
+                                    lambda p: run_persistent(cfg, on_progress=p, out_dir=out))
+        else:
+            result = _with_progress(cfg, "demo", args.no_live,
+                                    lambda p: asyncio.run(_demo_virtual_web(cfg, out, p, web)))
     write_run_report(result, out)
     _print_summary(result.summary, out)
     return 0 if result.summary["finished"] else 1
 
 
-def _demo_udp(cfg: MissionConfig, out: Path, speedup: float, no_live: bool) -> PersistentResult:
+async def _demo_virtual_web(cfg: MissionConfig, out: Path, progress: LiveProgress, web: WebSettings) -> PersistentResult:
+    """The virtual-clock demo with its web view: the mission flies in slices of about
+    ``WEB_SLICE_S`` of wall time, and between them the loop serves the pages (at the hub's rate,
+    in wall time, whatever the mission's speed)."""
+    run = PersistentRun(cfg, on_progress=progress, out_dir=out)
+    try:
+        page = await start_live_web(web, run.station, lambda: run.vm.now_s, None, "demo")
+        run.on_records = page.source.records
+        try:
+            steps = 10
+            while not run.done:
+                started = time.perf_counter()
+                run.advance(steps)
+                took = time.perf_counter() - started
+                steps = max(1, min(10_000, int(steps * WEB_SLICE_S / max(took, 1e-6))))
+                await asyncio.sleep(0)
+            result = run.result()
+        finally:
+            await page.stop()
+    finally:
+        run.close()
+    return result
+
+
+def _demo_udp(cfg: MissionConfig, out: Path, speedup: float, no_live: bool,
+              args: argparse.Namespace | None = None) -> PersistentResult:
     """The service and the bundled fleet over UDP on 127.0.0.1 at ``speedup``, then read back."""
     from gcs.cli.mission import fly_simulated
     from gcs.lab.harness import sim_config
@@ -238,6 +275,8 @@ def _demo_udp(cfg: MissionConfig, out: Path, speedup: float, no_live: bool) -> P
 
     ns = build_parser().parse_args(["sim", "--config", str(cfg.base_dir)])
     ns.out, ns.duration, ns.no_live = out, None, no_live
+    if args is not None:
+        ns.web, ns.web_token_file = args.web, args.web_token_file
     t0 = time.perf_counter()
     service = asyncio.run(fly_simulated(cfg, ns, speedup))
     wall_s = time.perf_counter() - t0

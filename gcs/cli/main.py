@@ -1,4 +1,4 @@
-"""The ``gcs`` command (also ``python -m gcs``): ``battery fit | run | sim | demo | experiment``.
+"""The ``gcs`` command (also ``python -m gcs``): ``battery fit | run | sim | demo | experiment | view``.
 
 Each subcommand lives in its own module and registers itself with ``add_parser(subparsers)``;
 this module only assembles them and turns a ``GcsError`` into one line on stderr (``gcs: error:
@@ -13,10 +13,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from gcs.cli import battery, demo, mission
+from gcs.cli import battery, demo, mission, web
 from gcs.common.errors import GcsError
 
-_COMMAND_MODULES = (battery, mission, demo)
+_COMMAND_MODULES = (battery, mission, demo, web)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from gcs.cli.web import add_web_flags, start_live_web, web_settings, write_scene_file
 from gcs.common.errors import ConfigError
 from gcs.config.limits import YEAR_S
 from gcs.config.loader import load_config
@@ -68,6 +69,7 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                    help="mission journal, rewritten atomically after every tick with events (default: <out>/journal.json)")
     p.add_argument("--resume", action="store_true",
                    help="take the mission back from the journal (after a crash or kill); needs --out or --journal")
+    add_web_flags(p)
 
 
 def add_failsafe_flag(p: argparse.ArgumentParser) -> None:
@@ -97,7 +99,9 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
                before: Any = None) -> ServiceResult:
     if args.resume and args.out is None and args.journal is None:
         raise ConfigError("--resume", "needs --out (the earlier run's folder) or --journal")
+    web = web_settings(args)
     out = check_out_folder(args.out or default_out_dir(kind))
+    write_scene_file(cfg, out)
     journal_path = args.journal or out / "journal.json"
     if args.journal is not None:
         check_out_folder(journal_path.parent, "--journal")
@@ -115,13 +119,17 @@ async def _fly(cfg: MissionConfig, clock: ScaledClock, args: argparse.Namespace,
             resume_station(station, record, clock.now_s(), logged_events=_count_lines(outputs.events_path))
             print(f"gcs {kind}: resuming from {journal_path} (journaled at t={record.t_s:.1f} s, "
                   f"now t={clock.now_s():.1f} s)", flush=True)
-        show, close = make_status_printer(station, live=False if args.no_live else None, outputs=outputs)
         print(f"gcs {kind}: {len(cfg.vehicles)} vehicles, law {cfg.control.law}, outputs in {out}", flush=True)
+        page = None if web is None else await start_live_web(web, station, clock.now_s, clock.speedup, kind)
+        show, close = make_status_printer(station, live=False if args.no_live else None, outputs=outputs)
         try:
             result = await run_service(station, clock, duration_s=args.duration, outputs=outputs, status=show,
-                                       on_endpoints=before, journal=journal)
+                                       on_endpoints=before, journal=journal,
+                                       on_records=None if page is None else page.source.records)
         finally:
             close()
+            if page is not None:
+                await page.stop()
         c = station.planner.counters()
         print(f"gcs {kind}: {result.reason} after {result.mission_s:.1f} s mission time; dockings "
               f"{c['dockings_succeeded']}/{c['dockings_attempted']}, fail-safe {c['failsafe_activations']}, "

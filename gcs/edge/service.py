@@ -23,6 +23,7 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 from gcs.config.connection import is_ipv4, parse_connection
 from gcs.config.schema import MissionConfig
@@ -50,11 +51,13 @@ async def run_service(
     status_period_s: float = 0.5, shutdown_grace_s: float = 600.0, install_signal_handlers: bool = True,
     on_endpoints: Callable[[list[Endpoint]], None] | None = None,
     on_tick: Callable[[float, float], None] | None = None, journal: MissionJournal | None = None,
+    on_records: Callable[[list[dict[str, Any]], list[dict[str, Any]]], None] | None = None,
 ) -> ServiceResult:
     """Fly the mission until it finishes, ``duration_s`` (mission seconds) passes, or a stop.
 
     ``on_tick(now_s, tick_wall_s)`` is called after every tick with the wall time the tick and
-    its sends took (benchmarks use it).
+    its sends took (benchmarks use it). ``on_records(events, metrics_rows)`` is handed every
+    tick's events and metrics rows after the outputs have queued them (the web view's feed).
     """
     cfg = station.cfg
     # Signing timestamps follow the wall clock, its date and its pace whatever the speedup, so
@@ -92,12 +95,16 @@ async def run_service(
                 loop.add_signal_handler(sig, stop.set)
 
     def write_logs(now_s: float) -> None:
-        if outputs is None and journal is None:
+        if outputs is None and journal is None and on_records is None:
             return
         events = station.take_events()
-        if outputs is not None:  # queued: the writer task writes them between ticks
-            outputs.write_events(events)
-            outputs.write_metrics(station.take_metrics())
+        if outputs is not None or on_records is not None:
+            rows = station.take_metrics()
+            if outputs is not None:  # queued: the writer task writes them between ticks
+                outputs.write_events(events)
+                outputs.write_metrics(rows)
+            if on_records is not None:
+                on_records(events, rows)
         if journal is not None and events:  # after the events log: the journal never runs ahead of it
             if outputs is not None:
                 outputs.queue_journal(journal, journal.snapshot(station, now_s, time.time(), len(events)))

@@ -293,42 +293,98 @@ def run_persistent(cfg: MissionConfig, *, duration_s: float | None = None, law: 
     events.jsonl and metrics.jsonl (and telemetry.tlog with ``tlog``); None writes nothing.
     ``faults``: link faults per system id (``vehicle_sim.faults``; None: perfect links).
     """
-    cfg = experiment_config(cfg, law=law, predictive=predictive, duration_s=duration_s)
-    outputs = RunOutputs(out_dir, tlog=tlog) if out_dir is not None else None
-    events: list[dict[str, Any]] = []
-    metrics: list[dict[str, Any]] = []
+    run = PersistentRun(cfg, duration_s=duration_s, law=law, predictive=predictive, on_progress=on_progress,
+                        out_dir=out_dir, tlog=tlog, physics_dt_s=physics_dt_s, progress_period_s=progress_period_s,
+                        faults=faults)
     try:
-        vm = VirtualMission(cfg, physics_dt_s=physics_dt_s, faults=faults,
-                            tlog=outputs.tlog if outputs is not None else None)
-        next_progress = [0.0]
+        run.advance(run.steps_left)
+        return run.result()
+    finally:
+        run.close()
 
-        def collect(station: GroundStation, now_s: float) -> None:
-            new_events = station.take_events()
-            if new_events:
-                events.extend(new_events)
-                if outputs is not None:
-                    outputs.write_events(new_events)
-            if station._metrics:  # noqa: SLF001 - cheap check before the list swap
-                rows = station.take_metrics()
-                metrics.extend(rows)
-                if outputs is not None:
-                    outputs.write_metrics(rows)
-            if on_progress is not None and now_s >= next_progress[0]:
-                next_progress[0] = now_s + progress_period_s
-                on_progress(station, now_s)
 
-        t0 = time.perf_counter()
-        stats = vm.run(mission_time_limit_s(cfg), collect)
-        wall_s = time.perf_counter() - t0
-        collect(vm.station, vm.now_s)
+class PersistentRun:
+    """``run_persistent`` in pieces, for a caller that must do other things between them (the web
+    view of ``gcs demo`` serves its pages from the same event loop): ``advance(steps)`` flies up
+    to that many physics steps more, ``done`` says whether the mission is over, ``result()``
+    summarises it, ``close()`` closes the run folder. Flown in pieces or at once, a mission is the
+    same, step for step. ``on_records(events, metrics_rows)`` is handed what each tick logged."""
+
+    def __init__(self, cfg: MissionConfig, *, duration_s: float | None = None, law: str | None = None,
+                 predictive: bool | None = None, on_progress: ProgressCallback | None = None,
+                 out_dir: str | Path | None = None, tlog: bool = False, physics_dt_s: float | None = None,
+                 progress_period_s: float = 1.0, faults: Mapping[int, Faults] | None = None,
+                 on_records: Callable[[list[dict[str, Any]], list[dict[str, Any]]], None] | None = None) -> None:
+        self.cfg = cfg = experiment_config(cfg, law=law, predictive=predictive, duration_s=duration_s)
+        self.out_dir = None if out_dir is None else Path(out_dir)
+        self.outputs = outputs = RunOutputs(out_dir, tlog=tlog) if out_dir is not None else None
+        self.events: list[dict[str, Any]] = []
+        self.metrics: list[dict[str, Any]] = []
+        self.on_progress, self.progress_period_s, self.on_records = on_progress, progress_period_s, on_records
+        self._next_progress_s = 0.0
+        try:
+            self.vm = VirtualMission(cfg, physics_dt_s=physics_dt_s, faults=faults,
+                                     tlog=outputs.tlog if outputs is not None else None)
+        except BaseException:
+            self.close()
+            raise
+        self.steps_left = max(0, math.ceil(mission_time_limit_s(cfg) / self.vm.physics_dt_s - 1e-9))
+        self._t0: float | None = None
+        self.wall_s = 0.0
+
+    @property
+    def station(self) -> GroundStation:
+        return self.vm.station
+
+    @property
+    def done(self) -> bool:
+        return self.steps_left <= 0 or self.vm.station.finished
+
+    def _collect(self, station: GroundStation, now_s: float) -> None:
+        new_events = station.take_events()
+        outputs = self.outputs
+        rows: list[dict[str, Any]] = []
+        if new_events:
+            self.events.extend(new_events)
+            if outputs is not None:
+                outputs.write_events(new_events)
+        if station._metrics:  # noqa: SLF001 - cheap check before the list swap
+            rows = station.take_metrics()
+            self.metrics.extend(rows)
+            if outputs is not None:
+                outputs.write_metrics(rows)
+        if self.on_records is not None and (new_events or rows):
+            self.on_records(new_events, rows)
+        if self.on_progress is not None and now_s >= self._next_progress_s:
+            self._next_progress_s = now_s + self.progress_period_s
+            self.on_progress(station, now_s)
+
+    def advance(self, steps: int) -> bool:
+        """Fly up to ``steps`` more physics steps (fewer if the mission ends); returns ``done``."""
+        if self.done:
+            return True
+        if self._t0 is None:
+            self._t0 = time.perf_counter()
+        steps = min(steps, self.steps_left)
+        before = self.vm.stats.steps
+        self.vm.run(steps * self.vm.physics_dt_s, self._collect)
+        self.steps_left -= self.vm.stats.steps - before
+        self.wall_s = time.perf_counter() - self._t0
+        return self.done
+
+    def result(self) -> PersistentResult:
+        """The summary of the mission flown so far (the last events and rows collected first)."""
+        vm = self.vm
+        self._collect(vm.station, vm.now_s)
         station = vm.station
-        summary = summarize(cfg, events, metrics, wall_s=wall_s, mission_s=stats.mission_s,
+        summary = summarize(self.cfg, self.events, self.metrics, wall_s=self.wall_s, mission_s=vm.stats.mission_s,
                             finished=station.finished, counters=station.planner.counters(),
                             min_air_voltage_v=station.min_air_voltage_v)
-    finally:
-        if outputs is not None:
-            outputs.close()
-    return PersistentResult(summary, events, metrics, cfg, None if out_dir is None else Path(out_dir), station)
+        return PersistentResult(summary, self.events, self.metrics, self.cfg, self.out_dir, station)
+
+    def close(self) -> None:
+        if self.outputs is not None:
+            self.outputs.close()
 
 
 def read_jsonl_tolerant(path: str | Path) -> list[dict[str, Any]]:

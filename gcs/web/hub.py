@@ -1,0 +1,136 @@
+"""Frames to the connected pages, coalesced: at most one message waits per page (drop to latest),
+so a slow or dead browser costs the service nothing but its own socket.
+
+``Hub.run()`` wakes every ``period_s`` of wall time (10 Hz by default) and, while a page is
+connected, asks its ``FrameSource`` to ``publish`` (build the one shared frame of the moment),
+then wakes every page's sender. ``Hub.serve(client, send)`` is a page's sender: it takes the
+newest message the source has for that page (``message_for``: the latest frame plus the chart
+points and events it has not had yet; the first one also the scene), sends it, and waits for the
+next wake-up. A page whose previous message is still being sent is not queued another: its wake-up
+is counted in ``skipped`` and it gets the newest frame once its socket has taken the last. A send
+that takes longer than ``send_timeout_s`` ends that page's connection.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PERIOD_S = 0.1
+"""Wall seconds between frames (10 Hz)."""
+SEND_TIMEOUT_S = 10.0
+
+
+@dataclass(eq=False)
+class Client:
+    """One connected page and what it has been sent."""
+
+    peer: str
+    history_seq: int = 0
+    event_seq: int = 0
+    hello_sent: bool = False
+    sent: int = 0
+    skipped: int = 0
+    state: dict[str, Any] = field(default_factory=dict)
+    """What the source keeps per page (a replay's time, speed, play/pause)."""
+    wake: asyncio.Event = field(default_factory=asyncio.Event)
+
+
+class FrameSource(Protocol):
+    """Where the frames come from: the live station, or a run folder being replayed."""
+
+    mode: str
+
+    def publish(self, wall_s: float) -> None:
+        """Build what every page is to be sent now (called at most once per hub period)."""
+
+    def message_for(self, client: Client, wall_s: float) -> str | None:
+        """The next message (JSON text) for ``client`` (its first: the hello with the scene), or
+        None if there is nothing new; records what the page has now been sent."""
+
+    def client_message(self, client: Client, data: dict[str, Any]) -> None:
+        """A message a page sent (a replay's seek, play, pause, speed); ValueError if it is bad."""
+
+
+class Hub:
+    """The pages connected to one source, woken at the hub's rate."""
+
+    def __init__(self, source: FrameSource, period_s: float = DEFAULT_PERIOD_S,
+                 send_timeout_s: float = SEND_TIMEOUT_S, wall: Callable[[], float] = time.time) -> None:
+        self.source, self.period_s, self.send_timeout_s, self.wall = source, period_s, send_timeout_s, wall
+        self.clients: set[Client] = set()
+        self.frames_published = 0
+        self.timeouts = 0
+
+    def stats(self) -> dict[str, int]:
+        """Pages connected, frames built, messages sent and wake-ups skipped (a page still busy)."""
+        return {"pages": len(self.clients), "frames": self.frames_published,
+                "sent": sum(c.sent for c in self.clients), "skipped": sum(c.skipped for c in self.clients),
+                "timeouts": self.timeouts}
+
+    def publish_now(self) -> None:
+        """Build a frame and wake every page (the periodic step; also the last frame at the end)."""
+        if not self.clients:
+            return
+        self.source.publish(self.wall())
+        self.frames_published += 1
+        for client in self.clients:
+            if client.wake.is_set():
+                client.skipped += 1
+            client.wake.set()
+
+    async def run(self) -> None:
+        """Publish every ``period_s`` until cancelled; a failing publish is logged and the next
+        period tries again."""
+        loop = asyncio.get_running_loop()
+        next_s = loop.time()
+        while True:
+            next_s += self.period_s
+            delay = next_s - loop.time()
+            if delay < 0.0:  # far behind (a long tick): skip, don't burst
+                next_s, delay = loop.time(), 0.0
+            await asyncio.sleep(delay)
+            try:
+                self.publish_now()
+            except Exception:
+                log.exception("building a web frame failed")
+
+    async def serve(self, client: Client, send: Callable[[str], Awaitable[None]]) -> None:
+        """Send ``client`` its messages until its socket fails or a send times out (then return)."""
+        self.clients.add(client)
+        try:
+            client.wake.set()  # the hello at once, not at the next period
+            while True:
+                await client.wake.wait()
+                client.wake.clear()
+                message = self.source.message_for(client, self.wall())
+                if message is None:
+                    continue
+                try:
+                    await asyncio.wait_for(send(message), self.send_timeout_s)
+                except asyncio.TimeoutError:
+                    self.timeouts += 1
+                    log.warning("web page %s took more than %.0f s to take a frame: closed", client.peer,
+                                self.send_timeout_s)
+                    return
+                client.sent += 1
+        except (ConnectionError, RuntimeError):  # the page went away mid-send
+            return
+        finally:
+            self.clients.discard(client)
+
+
+async def cancel(task: asyncio.Task[Any] | None) -> None:
+    """Cancel ``task`` and wait for it."""
+    if task is None:
+        return
+    task.cancel()
+    with contextlib.suppress(asyncio.CancelledError):
+        await task
