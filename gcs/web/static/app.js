@@ -75,6 +75,7 @@ let layers = null;
 function buildStatic() {
   const map = $("map");
   while (map.firstChild) map.removeChild(map.firstChild);
+  buildLegend();  // before measuring the map: the legend takes its height from the map's pane
   computeTransform();
   const scene = ecg.scene, T = ecg.transform, v = T.view;
   const defs = svg("defs", {}, map);
@@ -110,7 +111,7 @@ function buildStatic() {
     svg("text", { x: px(v.w) - 5, y: py(n) + 4, class: "grid-label", "text-anchor": "end" }, grid).textContent = `${+n.toFixed(3)}`;
   }
   svg("text", { x: px(v.e), y: py(v.s) + 28, class: "grid-label", "text-anchor": "end" }, grid).textContent = "east (m)";
-  svg("text", { x: px(v.w) - 5, y: py(v.n) - 8, class: "grid-label", "text-anchor": "end" }, grid).textContent = "north (m)";
+  svg("text", { x: 6, y: py(v.n) - 10, class: "grid-label" }, grid).textContent = "north (m)";
   svg("polygon", { points: pts(scene.region_ned_m), class: "region", id: "region" }, map);
   const cells = svg("g", { id: "cells" }, map);
   const discs = svg("g", { id: "discs" }, map);
@@ -136,7 +137,7 @@ function buildStatic() {
   for (const x of [bx, bx + barM * T.scale]) svg("line", { x1: x, x2: x, y1: by - 5, y2: by + 1, class: "scalebar" }, map);
   svg("text", { x: bx + barM * T.scale / 2, y: by - 6, "text-anchor": "middle", class: "grid-label" }, map).textContent = `${barM} m`;
   const note = ecg.scene.density.kind === "uniform" ? "uniform density" : `${ecg.scene.density.kind} density (darker: more important)`;
-  svg("text", { x: T.W - 12, y: T.H - 10, "text-anchor": "end", class: "note" }, map).textContent =
+  svg("text", { x: 12, y: 16, class: "note" }, map).textContent =
     `${note}; discs: sensors (r = ${scene.sensor_radius_m} m); dashed: Voronoi cells`;
   layers = { cells, discs, trails, markers, vehicles: {} };
   for (const veh of scene.vehicles) {
@@ -152,7 +153,6 @@ function buildStatic() {
     const tag = svg("text", { class: "vtag", dx: 14, dy: -10 }, g);
     layers.vehicles[id] = { disc, cell, trail, g, ring, dot, tag };
   }
-  buildLegend();
   if (ecg.frame) drawFrame(ecg.frame);
 }
 
@@ -535,5 +535,9 @@ $("slider").addEventListener("change", () => { sliding = false; tell({ seek: Num
 $("play").addEventListener("click", () => tell({ play: !(ecg.replay && ecg.replay.playing) }));
 $("replay-speed").addEventListener("change", () => tell({ speed: Number($("replay-speed").value) }));
 
-window.addEventListener("resize", () => { if (ecg.scene) buildStatic(); });
+// redraw to scale whenever the map's box changes size (window, panes, legend)
+new ResizeObserver(() => {
+  const T = ecg.transform, el = $("map");
+  if (ecg.scene && T && (el.clientWidth !== T.W || el.clientHeight !== T.H)) buildStatic();
+}).observe($("map"));
 connect();
