@@ -125,7 +125,9 @@ class LiveSource:
         raise ValueError("a live view takes no messages from the page (controls are POST /api/command)")
 
     def hello(self) -> str:
-        """Everything a page needs at once (``GET /api/state``): what a new page's first message holds."""
+        """Everything a page needs at once (``GET /api/state``): what a new page's first message
+        holds, with a frame built now."""
+        self.publish(time.time())
         message = self.message_for(Client(peer="api"), time.time())
         assert message is not None
         return message

@@ -21,7 +21,6 @@ import asyncio
 import contextlib
 import json
 import math
-import time
 from bisect import bisect_right
 from collections import Counter, OrderedDict
 from pathlib import Path
@@ -123,6 +122,11 @@ class ReplayTimeline:
             self.rows.append(row)
             self.times.append(t)
             self._states.append(self._state.snapshot())
+        if self.finished and self.rows:  # what came after the last row (the last landings, the end) shows there
+            while self._next_event < len(self.events):
+                self._state.apply(self.events[self._next_event])
+                self._next_event += 1
+            self._states[-1] = self._state.snapshot()
 
     def index_at(self, t_s: float) -> int:
         """The row shown at ``t_s``: the last at or before it (the first before the first)."""
@@ -273,11 +277,16 @@ class ReplaySource:
     def publish(self, wall_s: float) -> None:
         return None  # every page has its own time: its message is built when it is sent
 
-    def _state(self, client: Client, wall_s: float) -> dict[str, Any]:
+    def _state(self, client: Client, wall_s: float | None) -> dict[str, Any]:
+        """The page's replay state, its time moved on to ``wall_s`` if it plays (None: as it is)."""
         st = client.state
         if not st:
             st.update(t_s=self.timeline.start_s, playing=True, speed=self.speed, wall_s=wall_s, index=None,
                       end_s=None)
+        if wall_s is None:
+            return st
+        if st["wall_s"] is None:
+            st["wall_s"] = wall_s
         t = self.timeline
         if st["playing"]:
             st["t_s"] = min(st["t_s"] + (wall_s - st["wall_s"]) * st["speed"], t.end_s)
@@ -295,7 +304,8 @@ class ReplaySource:
         replay = {"t_s": round(st["t_s"], 3), "start_s": t.start_s, "end_s": t.end_s, "playing": st["playing"],
                   "speed": st["speed"], "running": not t.finished, "row_t_s": t.times[i]}
         hello = not client.hello_sent
-        if not hello and i == st["index"] and st["end_s"] == t.end_s and not st.pop("changed", False):
+        changed = st.pop("changed", False)
+        if not hello and i == st["index"] and st["end_s"] == t.end_s and not changed:
             return None
         st["end_s"] = t.end_s
         parts = ['{"type":"frame"']
@@ -318,7 +328,7 @@ class ReplaySource:
         return "".join(parts)
 
     def client_message(self, client: Client, data: dict[str, Any]) -> None:
-        st = self._state(client, time.time())
+        st = self._state(client, None)
         t = self.timeline
         if "seek" in data:
             value = data["seek"]
