@@ -5,10 +5,14 @@ so a slow or dead browser costs the service nothing but its own socket.
 connected, asks its ``FrameSource`` to ``publish`` (build the one shared frame of the moment),
 then wakes every page's sender. ``Hub.serve(client, send)`` is a page's sender: it takes the
 newest message the source has for that page (``message_for``: the latest frame plus the chart
-points and events it has not had yet; the first one also the scene), sends it, and waits for the
-next wake-up. A page whose previous message is still being sent is not queued another: its wake-up
-is counted in ``skipped`` and it gets the newest frame once its socket has taken the last. A send
-that takes longer than ``send_timeout_s`` ends that page's connection.
+points and events it has not had yet; the first one also the scene), sends it, and waits until
+the page says it has drawn it (``ack``: the page sends ``{"ack": n}`` once its DOM shows the
+message) and the next wake-up. So at most one message is in flight per page, end to end (not
+only in the server: a socket's buffers would otherwise queue seconds of frames for a page slower
+than 10 Hz), and a page that is still busy with the last one is not queued another: its wake-ups
+are counted in ``skipped`` and it gets the newest frame when it is ready. A send that takes longer
+than ``send_timeout_s``, or a page that has not acknowledged for ``ack_timeout_s``, ends that
+page's connection (the page connects again and gets everything anew).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ log = logging.getLogger(__name__)
 DEFAULT_PERIOD_S = 0.1
 """Wall seconds between frames (10 Hz)."""
 SEND_TIMEOUT_S = 10.0
+ACK_TIMEOUT_S = 30.0
 
 
 @dataclass(eq=False)
@@ -41,6 +46,11 @@ class Client:
     state: dict[str, Any] = field(default_factory=dict)
     """What the source keeps per page (a replay's time, speed, play/pause)."""
     wake: asyncio.Event = field(default_factory=asyncio.Event)
+    acked: asyncio.Event = field(default_factory=asyncio.Event)
+    """The page has drawn the last message it was sent (set: it may be sent the next)."""
+
+    def __post_init__(self) -> None:
+        self.acked.set()
 
 
 class FrameSource(Protocol):
@@ -63,8 +73,10 @@ class Hub:
     """The pages connected to one source, woken at the hub's rate."""
 
     def __init__(self, source: FrameSource, period_s: float = DEFAULT_PERIOD_S,
-                 send_timeout_s: float = SEND_TIMEOUT_S, wall: Callable[[], float] = time.time) -> None:
-        self.source, self.period_s, self.send_timeout_s, self.wall = source, period_s, send_timeout_s, wall
+                 send_timeout_s: float = SEND_TIMEOUT_S, ack_timeout_s: float = ACK_TIMEOUT_S,
+                 wall: Callable[[], float] = time.time) -> None:
+        self.source, self.period_s, self.wall = source, period_s, wall
+        self.send_timeout_s, self.ack_timeout_s = send_timeout_s, ack_timeout_s
         self.clients: set[Client] = set()
         self.frames_published = 0
         self.timeouts = 0
@@ -109,10 +121,17 @@ class Hub:
             client.wake.set()  # the hello at once, not at the next period
             while True:
                 await client.wake.wait()
+                try:
+                    await asyncio.wait_for(client.acked.wait(), self.ack_timeout_s)
+                except asyncio.TimeoutError:
+                    self.timeouts += 1
+                    log.warning("web page %s drew no frame for %.0f s: closed", client.peer, self.ack_timeout_s)
+                    return
                 client.wake.clear()
                 message = self.source.message_for(client, self.wall())
                 if message is None:
                     continue
+                client.acked.clear()
                 try:
                     await asyncio.wait_for(send(message), self.send_timeout_s)
                 except asyncio.TimeoutError:

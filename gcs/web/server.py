@@ -218,6 +218,9 @@ class WebServer:
                 data = json.loads(msg.data)
                 if not isinstance(data, dict):
                     raise ValueError("a message is a JSON object")
+                if "ack" in data:  # the page has drawn the last frame
+                    client.acked.set()
+                    continue
                 self.source.client_message(client, data)
             except ValueError as exc:
                 self.bad_messages += 1

@@ -68,8 +68,8 @@ def build_frame(station: GroundStation, now_s: float) -> dict[str, Any]:
             "resume_phase": vm.resume_phase.value if vm.phase == Phase.LOST and vm.resume_phase else None,
             "returning": bool(vm.returning and vm.phase == Phase.COVER),
             "reason": vm.reason, "release_reason": vm.release_reason if vm.phase == Phase.RELEASED else "",
-            "north_m": _r(rec.position_ned_m[0]) if has_position else None,
-            "east_m": _r(rec.position_ned_m[1]) if has_position else None,
+            "north_m": _r(rec.position_ned_m[0], 3) if has_position else None,
+            "east_m": _r(rec.position_ned_m[1], 3) if has_position else None,
             "altitude_m": _r(rec.altitude_m, 3),
             "position_time_boot_ms": pos.time_boot_ms if pos is not None and has_position else None,
             "position_age_s": _age(now_s, rec.position_rx_s),
@@ -80,7 +80,7 @@ def build_frame(station: GroundStation, now_s: float) -> dict[str, Any]:
             "model_rate": round(rate, 3) if math.isfinite(rate) else None,
             "battery_model_disagreement": bool(health.disagreeing[i]),
             "failsafes": "off" if setup is None else setup.describe(cfg.system_id),
-            "cell": None if cell is None else [[round(float(p[0]), 4), round(float(p[1]), 4)] for p in cell.tolist()],
+            "cell": None if cell is None else [[round(float(p[0]), 3), round(float(p[1]), 3)] for p in cell.tolist()],
         })
     m = station.last_metrics or {}
     return {

@@ -192,7 +192,10 @@ def test_a_page_that_takes_no_frames_is_skipped_and_then_gets_the_latest(demo_cf
             hub.publish_now()
             await turns()
         assert len(sent) == 1 and client.skipped >= 19
-        gate.set()
+        gate.set()  # the socket takes it...
+        await turns()
+        assert len(sent) == 1  # ...but the page has not drawn it yet
+        client.acked.set()  # it has (its {"ack": n})
         await turns()
         assert len(sent) == 2
         latest = sent[1]

@@ -63,7 +63,7 @@ function computeTransform() {
 }
 const px = (east) => ecg.transform.ox + ecg.transform.scale * east;
 const py = (north) => ecg.transform.oy - ecg.transform.scale * north;
-const pts = (list) => list.map(([n, e]) => `${px(e).toFixed(2)},${py(n).toFixed(2)}`).join(" ");
+const pts = (list) => list.map(([n, e]) => `${px(e).toFixed(1)},${py(n).toFixed(1)}`).join(" ");
 
 function niceStep(span, target) {
   const raw = span / target, p = Math.pow(10, Math.floor(Math.log10(raw)));
@@ -173,47 +173,49 @@ function buildLegend() {
 }
 
 // ------------------------------------------------------------------ frames
+// DOM writes only where a value changed (a frame of 100 vehicles changes few of them)
+function setAttr(el, name, value) {
+  const cache = el._ecg || (el._ecg = {});
+  if (cache[name] !== value) { el.setAttribute(name, value); cache[name] = value; }
+}
+const FLYING = ["transit_in", "cover", "failsafe", "exit"];
 function drawFrame(frame) {
   if (!layers) return;
-  const T = ecg.transform;
+  const T = ecg.transform, discR = (ecg.scene.sensor_radius_m * T.scale).toFixed(1);
   for (const v of frame.vehicles) {
     const L = layers.vehicles[v.system_id];
     if (!L) continue;
     const colour = phaseColour(v.phase);
     const known = v.north_m !== null && v.east_m !== null;
     if (known) {
-      const x = px(v.east_m), y = py(v.north_m);
-      L.g.setAttribute("transform", `translate(${x.toFixed(2)},${y.toFixed(2)})`);
-      L.g.setAttribute("visibility", "visible");
-      L.dot.setAttribute("cx", "0"); L.dot.setAttribute("cy", "0");
-      L.g.dataset.x = x.toFixed(3); L.g.dataset.y = y.toFixed(3);
-      L.g.dataset.northM = v.north_m; L.g.dataset.eastM = v.east_m;
-      L.g.dataset.timeBootMs = v.position_time_boot_ms === null ? "" : v.position_time_boot_ms;
-      const flying = ["transit_in", "cover", "failsafe", "exit"].includes(v.phase) ||
-        (v.phase === "lost" && ["transit_in", "cover", "failsafe", "exit"].includes(v.resume_phase));
-      L.disc.setAttribute("cx", x); L.disc.setAttribute("cy", y);
-      L.disc.setAttribute("r", ecg.scene.sensor_radius_m * T.scale);
-      L.disc.setAttribute("fill", colour); L.disc.setAttribute("stroke", colour);
-      L.disc.setAttribute("visibility", flying ? "visible" : "hidden");
+      const x = px(v.east_m).toFixed(1), y = py(v.north_m).toFixed(1);
+      setAttr(L.g, "transform", `translate(${x},${y})`);
+      setAttr(L.g, "visibility", "visible");
+      setAttr(L.g, "data-time-boot-ms", v.position_time_boot_ms === null ? "" : String(v.position_time_boot_ms));
+      const flying = FLYING.includes(v.phase) || (v.phase === "lost" && FLYING.includes(v.resume_phase));
+      setAttr(L.disc, "cx", x); setAttr(L.disc, "cy", y); setAttr(L.disc, "r", discR);
+      setAttr(L.disc, "fill", colour); setAttr(L.disc, "stroke", colour);
+      setAttr(L.disc, "visibility", flying ? "visible" : "hidden");
     } else {
-      L.g.setAttribute("visibility", "hidden");
-      L.disc.setAttribute("visibility", "hidden");
+      setAttr(L.g, "visibility", "hidden");
+      setAttr(L.disc, "visibility", "hidden");
     }
-    L.g.dataset.phase = v.phase;
-    L.dot.setAttribute("fill", colour);
-    L.g.dataset.colour = colour;
-    L.ring.setAttribute("stroke", PHASE_COLOURS.exit);
-    L.ring.setAttribute("visibility", v.returning ? "visible" : "hidden");
+    setAttr(L.g, "data-phase", v.phase);
+    setAttr(L.dot, "fill", colour);
+    setAttr(L.ring, "stroke", PHASE_COLOURS.exit);
+    setAttr(L.ring, "visibility", v.returning ? "visible" : "hidden");
     const volts = v.voltage_v === null ? "" : ` ${fmt(v.voltage_v, 2)} V`;
-    L.tag.textContent = `${PHASE_NAMES[v.phase] || v.phase}${v.returning ? " (returning)" : ""}${volts}`;
+    const tag = `${PHASE_NAMES[v.phase] || v.phase}${v.returning ? " (returning)" : ""}${volts}`;
+    if (L.tagText !== tag) { L.tag.textContent = tag; L.tagText = tag; }
     if (v.cell) {
-      L.cell.setAttribute("points", pts(v.cell));
-      L.cell.setAttribute("visibility", "visible");
-    } else L.cell.setAttribute("visibility", "hidden");
-    const trail = (ecg.trails[v.system_id] || []).slice();
-    if (known) trail.push([v.north_m, v.east_m]);
-    L.trail.setAttribute("points", pts(trail));
-    L.trail.setAttribute("stroke", colour);
+      setAttr(L.cell, "points", pts(v.cell));
+      setAttr(L.cell, "visibility", "visible");
+    } else setAttr(L.cell, "visibility", "hidden");
+    const trail = ecg.trails[v.system_id] || [];
+    const head = known ? ` ${px(v.east_m).toFixed(1)},${py(v.north_m).toFixed(1)}` : "";
+    if (L.trailFrom !== trail) { L.trailFrom = trail; L.trailPts = pts(trail); }  // the trail changes at 1 Hz
+    setAttr(L.trail, "points", L.trailPts + head);
+    setAttr(L.trail, "stroke", colour);
   }
 }
 
@@ -252,7 +254,11 @@ function counter(label, value, bad, key) {
   el.append(b);
   return el;
 }
+let countersShown = "";
 function drawCounters(c) {
+  const key = JSON.stringify(c);
+  if (key === countersShown) return;
+  countersShown = key;
   const box = $("counters");
   box.textContent = "";
   const m = c.mission || {};
@@ -270,70 +276,94 @@ function drawCounters(c) {
   if (c.web && ecg.mode === "live") box.append(counter("pages", c.web.pages ?? "-", false, "pages"));
 }
 
-function voltageBar(v) {
-  const s = ecg.scene, lo = s.v_empty_v - 0.3, hi = Math.max(12.7, s.charged_voltage_v + 0.3);
-  const W = 96, H = 12, x = (val) => Math.max(0, Math.min(W, ((val - lo) / (hi - lo)) * W));
-  const el = document.createElementNS(SVGNS, "svg");
-  el.setAttribute("width", W); el.setAttribute("height", H); el.setAttribute("class", "vbar");
-  svg("rect", { x: 0, y: 1, width: W, height: H - 2, fill: "#eceff3", stroke: "#c5cbd3" }, el);
-  if (v.voltage_v !== null) {
-    const colour = v.v_crit_v !== null && v.voltage_v <= v.v_crit_v ? "#d7263d" : v.voltage_v < s.v_s_v ? "#e39b00" : "#2e9d4f";
-    svg("rect", { x: 0, y: 2, width: x(v.voltage_v), height: H - 4, fill: colour }, el);
-  }
-  svg("line", { x1: x(s.v_s_v), x2: x(s.v_s_v), y1: 0, y2: H, stroke: "#1d232b", "stroke-width": 2, class: "mark-vs" }, el);
-  if (v.v_crit_v !== null)
-    svg("line", { x1: x(v.v_crit_v), x2: x(v.v_crit_v), y1: 0, y2: H, stroke: "#d7263d", "stroke-width": 2, class: "mark-vcrit" }, el);
-  return el;
+// the fleet's panel: one row per vehicle, built once, its texts and marks updated per frame
+function voltageScale() {
+  const s = ecg.scene, lo = s.v_empty_v - 0.3, hi = Math.max(12.7, s.charged_voltage_v + 0.3), W = 96;
+  return { W, H: 12, x: (val) => Math.max(0, Math.min(W, ((val - lo) / (hi - lo)) * W)) };
 }
-
+function buildRow(v) {
+  const tr = document.createElement("tr");
+  tr.dataset.systemId = v.system_id;
+  for (let k = 0; k < 8; k++) tr.insertCell();
+  const c = tr.cells;
+  c[0].textContent = v.system_id;
+  c[1].textContent = v.autopilot;
+  const chip = document.createElement("span");
+  chip.className = "chip";
+  c[2].appendChild(chip);
+  const volt = document.createElement("span");
+  volt.className = "volt";
+  const S = voltageScale();
+  const bar = document.createElementNS(SVGNS, "svg");
+  bar.setAttribute("width", S.W); bar.setAttribute("height", S.H); bar.setAttribute("class", "vbar");
+  svg("rect", { x: 0, y: 1, width: S.W, height: S.H - 2, fill: "#eceff3", stroke: "#c5cbd3" }, bar);
+  const fill = svg("rect", { x: 0, y: 2, width: 0, height: S.H - 4 }, bar);
+  const vs = S.x(ecg.scene.v_s_v);
+  svg("line", { x1: vs, x2: vs, y1: 0, y2: S.H, stroke: "#1d232b", "stroke-width": 2, class: "mark-vs" }, bar);
+  const crit = svg("line", { y1: 0, y2: S.H, stroke: "#d7263d", "stroke-width": 2, class: "mark-vcrit" }, bar);
+  const text = document.createElement("span");
+  text.className = "vtext";
+  const critText = document.createElement("span");
+  critText.className = "vcrit";
+  volt.append(bar, text, critText);
+  c[3].appendChild(volt);
+  c[7].className = "ctl";
+  if (ecg.mode === "live" && ecg.controls && ecg.controls.available) {
+    const b = document.createElement("button");
+    b.type = "button"; b.textContent = "Return"; b.className = "return-one"; b.dataset.systemId = v.system_id;
+    b.addEventListener("click", () => ask(`Return vehicle ${v.system_id} to its base now?`,
+      { command: "return_vehicle", system_id: v.system_id }));
+    c[7].appendChild(b);
+  }
+  tr._ecg = { chip, fill, crit, text, critText, button: c[7].firstChild, last: {}, cells: [...c], id: String(v.system_id) };
+  return tr;
+}
+function setText(el, text, cache, key) {
+  if (cache[key] !== text) { el.textContent = text; cache[key] = text; }
+}
 function drawVehicles(frame) {
   const body = document.querySelector("#vehicles tbody");
-  const rows = body.rows;
-  const live = ecg.mode === "live" && ecg.controls && ecg.controls.available;
+  const rows = body.rows, S = voltageScale();
+  const trs = rowsShown.length === rows.length ? rowsShown : (rowsShown = [...rows]);
   frame.vehicles.forEach((v, i) => {
-    let tr = rows[i];
-    if (!tr || tr.dataset.systemId !== String(v.system_id)) {
-      tr = document.createElement("tr");
-      tr.dataset.systemId = v.system_id;
-      for (let k = 0; k < 8; k++) tr.insertCell();
-      if (rows[i]) body.replaceChild(tr, rows[i]); else body.appendChild(tr);
+    let tr = trs[i];
+    if (!tr || tr._ecg.id !== String(v.system_id)) {
+      const fresh = buildRow(v);
+      if (tr) body.replaceChild(fresh, tr); else body.appendChild(fresh);
+      tr = trs[i] = fresh;
     }
-    const cells = tr.cells;
-    cells[0].textContent = v.system_id;
-    cells[1].textContent = v.autopilot;
-    const chip = document.createElement("span");
-    chip.className = "chip"; chip.style.background = phaseColour(v.phase);
-    chip.textContent = (PHASE_NAMES[v.phase] || v.phase) + (v.resume_phase ? ` (${v.resume_phase})` : "") +
+    const E = tr._ecg, last = E.last, c = E.cells;
+    const phaseText = (PHASE_NAMES[v.phase] || v.phase) + (v.resume_phase ? ` (${v.resume_phase})` : "") +
       (v.returning ? " returning" : "") + (v.release_reason ? ` (${v.release_reason})` : "");
-    cells[2].replaceChildren(chip);
-    cells[2].dataset.phase = v.phase;
-    const volt = document.createElement("span");
-    volt.className = "volt";
-    const text = document.createElement("span");
-    text.className = "vtext";
-    text.textContent = `${fmt(v.voltage_v, 2)} V`;
-    text.dataset.value = v.voltage_v === null ? "" : v.voltage_v;
-    const crit = document.createElement("span");
-    crit.className = "vcrit"; crit.textContent = `crit ${fmt(v.v_crit_v, 2)}`;
-    volt.append(voltageBar(v), text, crit);
-    cells[3].replaceChildren(volt);
-    cells[4].textContent = fmt(v.alpha, 2);
+    setText(E.chip, phaseText, last, "phase");
+    if (last.colour !== v.phase) { E.chip.style.background = phaseColour(v.phase); c[2].dataset.phase = v.phase; last.colour = v.phase; }
+    setText(E.text, `${fmt(v.voltage_v, 2)} V`, last, "volts");
+    setAttr(E.text, "data-value", v.voltage_v === null ? "" : String(v.voltage_v));
+    setText(E.critText, `crit ${fmt(v.v_crit_v, 2)}`, last, "crit");
+    if (v.voltage_v !== null) {
+      const colour = v.v_crit_v !== null && v.voltage_v <= v.v_crit_v ? "#d7263d" : v.voltage_v < ecg.scene.v_s_v ? "#e39b00" : "#2e9d4f";
+      setAttr(E.fill, "width", S.x(v.voltage_v).toFixed(1)); setAttr(E.fill, "fill", colour);
+    } else setAttr(E.fill, "width", "0");
+    if (v.v_crit_v !== null) {
+      const x = S.x(v.v_crit_v).toFixed(1);
+      setAttr(E.crit, "x1", x); setAttr(E.crit, "x2", x); setAttr(E.crit, "visibility", "visible");
+    } else setAttr(E.crit, "visibility", "hidden");
+    setText(c[4], fmt(v.alpha, 2), last, "alpha");
     const age = v.link_age_s === null || v.link_age_s === undefined ? "" : ` ${fmt(v.link_age_s, 1)} s`;
-    cells[5].textContent = (v.link_alive ? "ok" : "LOST") + age;
-    cells[5].className = v.link_alive ? "" : "lost";
-    cells[6].textContent = v.cycles_done ?? "-";
-    cells[7].className = "ctl";
-    if (live && !cells[7].firstChild) {
-      const b = document.createElement("button");
-      b.type = "button"; b.textContent = "Return"; b.className = "return-one"; b.dataset.systemId = v.system_id;
-      b.addEventListener("click", () => ask(`Return vehicle ${v.system_id} to its base now?`,
-        { command: "return_vehicle", system_id: v.system_id }));
-      cells[7].appendChild(b);
-    }
-    if (cells[7].firstChild) cells[7].firstChild.disabled = !["launch", "transit_in", "cover"].includes(v.phase);
+    setText(c[5], (v.link_alive ? "ok" : "LOST") + age, last, "link");
+    if (last.alive !== v.link_alive) { c[5].className = v.link_alive ? "" : "lost"; last.alive = v.link_alive; }
+    setText(c[6], String(v.cycles_done ?? "-"), last, "cycles");
+    const off = !["launch", "transit_in", "cover"].includes(v.phase);
+    if (E.button && last.off !== off) { E.button.disabled = off; last.off = off; }
+    const tip = [v.mode && `mode ${v.mode}${v.armed ? ", armed" : ""}`, v.failsafes && `autopilot failsafes: ${v.failsafes}`,
+      v.model_rate !== null && v.model_rate !== undefined && `pack drains x${fmt(v.model_rate, 2)} the model${v.battery_model_disagreement ? " (disagrees)" : ""}`,
+      v.reason && `why: ${v.reason}`].filter(Boolean).join("\n");
+    if (last.tip !== tip) { tr.title = tip; last.tip = tip; }
   });
   while (rows.length > frame.vehicles.length) body.deleteRow(rows.length - 1);
+  if (trs.length !== rows.length) rowsShown = [...rows];
 }
+let rowsShown = [];
 
 // ------------------------------------------------------------------ charts
 function drawChart(canvas, t, y, opts) {
@@ -371,8 +401,12 @@ function drawChart(canvas, t, y, opts) {
     ctx.moveTo(X(opts.cursor), Tp); ctx.lineTo(X(opts.cursor), H - B); ctx.stroke(); ctx.setLineDash([]);
   }
 }
+let chartsShown = "";
 function drawCharts() {
   const h = ecg.history, cursor = ecg.replay ? ecg.replay.t_s : null, tEnd = ecg.replay ? ecg.replay.end_s : null;
+  const key = `${h.t.length}|${h.t[h.t.length - 1]}|${cursor}|${tEnd}|${$("chart-coverage").clientWidth}`;
+  if (key === chartsShown) return;
+  chartsShown = key;
   drawChart($("chart-coverage"), h.t, h.coverage, { ymax: 1, colour: "#2e9d4f", tick: (v) => v.toFixed(1), cursor, tEnd });
   drawChart($("chart-ec"), h.t, h.e_c, { colour: "#2462c9", tick: (v) => v.toPrecision(2), cursor, tEnd });
 }
@@ -388,9 +422,9 @@ function applyHistory(h, reset) {
   if (h.trail) {
     const ids = ecg.scene.vehicles.map((v) => v.system_id);
     for (const row of h.trail) row.forEach((p, i) => {
-      const list = (ecg.trails[ids[i]] = ecg.trails[ids[i]] || []);
+      const list = (ecg.trails[ids[i]] || []).slice(-19);  // a new array: the map sees it changed
       if (p) list.push(p);
-      if (list.length > 20) list.shift();
+      ecg.trails[ids[i]] = list;
     });
   }
 }
@@ -435,6 +469,7 @@ function onMessage(msg) {
     $("controls").hidden = !(msg.mode === "live" && ecg.controls && ecg.controls.available);
     $("replay").hidden = msg.mode !== "replay";
     document.querySelector("#vehicles tbody").textContent = "";
+    countersShown = ""; chartsShown = ""; rowsShown = [];
     buildStatic();
   }
   if (msg.replay) { ecg.replay = msg.replay; drawReplayBar(msg.replay); }
@@ -449,6 +484,7 @@ function onMessage(msg) {
   drawCharts();
   ecg.frames += 1;
   noteLatency(frame);
+  if (ws && ws.readyState === 1) ws.send(`{"ack":${ecg.frames}}`);  // drawn: the server may send the next
 }
 function noteLatency(frame) {
   const c = frame.clock || {};
