@@ -136,9 +136,6 @@ function buildStatic() {
     "data-metres": barM }, map);
   for (const x of [bx, bx + barM * T.scale]) svg("line", { x1: x, x2: x, y1: by - 5, y2: by + 1, class: "scalebar" }, map);
   svg("text", { x: bx + barM * T.scale / 2, y: by - 6, "text-anchor": "middle", class: "grid-label" }, map).textContent = `${barM} m`;
-  const note = ecg.scene.density.kind === "uniform" ? "uniform density" : `${ecg.scene.density.kind} density (darker: more important)`;
-  svg("text", { x: 12, y: 16, class: "note" }, map).textContent =
-    `${note}; discs: sensors (r = ${scene.sensor_radius_m} m); dashed: Voronoi cells`;
   layers = { cells, discs, trails, markers, vehicles: {} };
   for (const veh of scene.vehicles) {
     const id = veh.system_id;
@@ -169,7 +166,11 @@ function buildLegend() {
   }
   const base = document.createElement("span");
   base.className = "item"; base.innerHTML = '<span class="sq"></span> base B<i>n</i> &nbsp;&#9670; access point E<i>n</i>';
-  legend.append(base);
+  const scene = ecg.scene, note = document.createElement("span");
+  note.className = "item note";
+  note.textContent = `${scene.density.kind === "uniform" ? "uniform density" : `${scene.density.kind} density (darker: more weight)`}` +
+    ` · discs: sensors, r = ${scene.sensor_radius_m} m · dashed: Voronoi cells · ring: returning`;
+  legend.append(base, note);
 }
 
 // ------------------------------------------------------------------ frames
@@ -278,7 +279,7 @@ function drawCounters(c) {
 
 // the fleet's panel: one row per vehicle, built once, its texts and marks updated per frame
 function voltageScale() {
-  const s = ecg.scene, lo = s.v_empty_v - 0.3, hi = Math.max(12.7, s.charged_voltage_v + 0.3), W = 96;
+  const s = ecg.scene, lo = s.v_empty_v - 0.3, hi = Math.max(12.7, s.charged_voltage_v + 0.3), W = 84;
   return { W, H: 12, x: (val) => Math.max(0, Math.min(W, ((val - lo) / (hi - lo)) * W)) };
 }
 function buildRow(v) {
