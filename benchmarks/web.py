@@ -14,7 +14,9 @@ to core 1, so that what the browser draws does not compete with the service for 
 - the service's tick (snapshot -> control step -> mission update -> encode and send), p99, 100
   vehicles, with 0 and with 5 pages connected (web server running in both), each measured
   ``--repeats`` times alternately; the medians. Also printed: how late ticks start (the loop's
-  other work, frames included, delays them).
+  other work, frames included, delays them) and the service process's CPU (% of a core): on a
+  machine that other work keeps busy, the tick's wall time grows with the process's CPU demand,
+  so this is the load-independent figure of what the pages cost.
 
 Targets (issue 14): latency p99 <= 250 ms at 100 vehicles; tick p99 with 5 pages no more than 10 %
 above the figure with none. Usage: ``python benchmarks/web.py [--seconds 30] [--warmup 12]``.
@@ -107,10 +109,13 @@ def measure(n: int, pages: int, seconds: float, warmup_s: float) -> dict[str, An
         proc.start()
         procs.append(proc)
 
+    cpu: list[tuple[float, float]] = []
+
     def on_tick(now_s: float, tick_wall_s: float) -> None:
         if warmup_s <= now_s <= seconds - 1.0:
             ticks.append(tick_wall_s * 1e3)
             starts.append(now_s)
+            cpu.append((time.perf_counter(), time.process_time()))
 
     async def run() -> dict[str, int]:
         source = LiveSource(station, clock.now_s, clock.speedup)
@@ -143,7 +148,8 @@ def measure(n: int, pages: int, seconds: float, warmup_s: float) -> dict[str, An
     latencies = [ms for page_ms, _ in measured for ms in page_ms]
     frames = [f for _, f in measured]
     late = [1e3 * (b - a - period_s) for a, b in zip(starts, starts[1:])]
-    return {"vehicles": n, "pages": pages, "ticks": len(ticks),
+    cpu_pct = 100.0 * (cpu[-1][1] - cpu[0][1]) / (cpu[-1][0] - cpu[0][0]) if len(cpu) > 1 else float("nan")
+    return {"vehicles": n, "pages": pages, "ticks": len(ticks), "service_cpu_pct": cpu_pct,
             "tick_p50_ms": float(np.percentile(ticks, 50)), "tick_p99_ms": float(np.percentile(ticks, 99)),
             "tick_late_p99_ms": float(np.percentile(late, 99)) if late else float("nan"),
             "latency_p50_ms": float(np.percentile(latencies, 50)) if latencies else float("nan"),
@@ -160,12 +166,13 @@ def main() -> None:
     load_before = os.getloadavg()
     print(f"load average before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f} "
           f"({os.cpu_count()} cores)", flush=True)
-    print(f"{'N':>4} {'pages':>5} {'tick p50':>9} {'tick p99':>9} {'late p99':>9} {'lat p50':>8} {'lat p99':>8} "
-          f"{'samples':>8} frames/page", flush=True)
+    print(f"{'N':>4} {'pages':>5} {'tick p50':>9} {'tick p99':>9} {'late p99':>9} {'cpu':>5} {'lat p50':>8} "
+          f"{'lat p99':>8} {'samples':>8} frames/page", flush=True)
 
     def show(r: dict[str, Any]) -> None:
         print(f"{r['vehicles']:4d} {r['pages']:5d} {r['tick_p50_ms']:8.2f}ms {r['tick_p99_ms']:8.2f}ms "
-              f"{r['tick_late_p99_ms']:8.1f}ms {r['latency_p50_ms']:7.1f}ms {r['latency_p99_ms']:7.1f}ms "
+              f"{r['tick_late_p99_ms']:8.1f}ms {r['service_cpu_pct']:4.0f}% {r['latency_p50_ms']:7.1f}ms "
+              f"{r['latency_p99_ms']:7.1f}ms "
               f"{r['latency_samples']:8d} {r['frames_per_page']}", flush=True)
 
     latency: dict[str, dict[str, float]] = {}

@@ -2,17 +2,19 @@
 so a slow or dead browser costs the service nothing but its own socket.
 
 ``Hub.run()`` wakes every ``period_s`` of wall time (10 Hz by default) and, while a page is
-connected, asks its ``FrameSource`` to ``publish`` (build the one shared frame of the moment),
-then wakes every page's sender. ``Hub.serve(client, send)`` is a page's sender: it takes the
-newest message the source has for that page (``message_for``: the latest frame plus the chart
-points and events it has not had yet; the first one also the scene), sends it, and waits until
-the page says it has drawn it (``ack``: the page sends ``{"ack": n}`` once its DOM shows the
-message) and the next wake-up. So at most one message is in flight per page, end to end (not
-only in the server: a socket's buffers would otherwise queue seconds of frames for a page slower
-than 10 Hz), and a page that is still busy with the last one is not queued another: its wake-ups
-are counted in ``skipped`` and it gets the newest frame when it is ready. A send that takes longer
-than ``send_timeout_s``, or a page that has not acknowledged for ``ack_timeout_s``, ends that
-page's connection (the page connects again and gets everything anew).
+connected, tells its ``FrameSource`` a new period began (``publish``: the live source builds the
+one shared frame of the period when the first page that is ready asks for it, so no frame is built
+while every page is still busy with the last), then wakes every page's sender. ``Hub.serve(client,
+send)`` is a page's sender: it takes the newest message the source has for that page
+(``message_for``: the latest frame plus the chart points and events it has not had yet; the first
+one also the scene), sends it, and waits until the page says it has drawn it (``ack``: the page
+sends ``{"ack": n}`` once its DOM shows the message) and the next wake-up. So at most one message
+is in flight per page, end to end (not only in the server: a socket's buffers would otherwise
+queue seconds of frames for a page slower than 10 Hz), and a page that is still busy with the last
+one is not queued another: its wake-ups are counted in ``skipped`` and it gets the newest frame
+when it is ready. A send that takes longer than ``send_timeout_s``, or a page that has not
+acknowledged for ``ack_timeout_s``, ends that page's connection (the page connects again and gets
+everything anew).
 """
 
 from __future__ import annotations
@@ -78,21 +80,21 @@ class Hub:
         self.source, self.period_s, self.wall = source, period_s, wall
         self.send_timeout_s, self.ack_timeout_s = send_timeout_s, ack_timeout_s
         self.clients: set[Client] = set()
-        self.frames_published = 0
+        self.periods = 0
         self.timeouts = 0
 
     def stats(self) -> dict[str, int]:
-        """Pages connected, frames built, messages sent and wake-ups skipped (a page still busy)."""
-        return {"pages": len(self.clients), "frames": self.frames_published,
+        """Pages connected, periods published, messages sent, wake-ups skipped (a page still busy)."""
+        return {"pages": len(self.clients), "periods": self.periods,
                 "sent": sum(c.sent for c in self.clients), "skipped": sum(c.skipped for c in self.clients),
                 "timeouts": self.timeouts}
 
     def publish_now(self) -> None:
-        """Build a frame and wake every page (the periodic step; also the last frame at the end)."""
+        """Begin a period and wake every page (the periodic step; also the last frame at the end)."""
         if not self.clients:
             return
         self.source.publish(self.wall())
-        self.frames_published += 1
+        self.periods += 1
         for client in self.clients:
             if client.wake.is_set():
                 client.skipped += 1

@@ -84,6 +84,8 @@ class LiveSource:
         self.web_counters: dict[str, int] = {"commands": 0, "refused": 0}
         self._speed = SpeedMeter()
         self._frame: str | None = None
+        self._stale = True
+        self.frames_built = 0
 
     def records(self, events: list[dict[str, Any]], rows: list[dict[str, Any]]) -> None:
         """A tick's events and metrics rows (the service's ``on_records``)."""
@@ -93,16 +95,24 @@ class LiveSource:
             self.history.add_rows(rows)
 
     def publish(self, wall_s: float) -> None:
+        """A new period: the next page that is ready gets a frame built then (``message_for``), and
+        the pages ready in the same period share it; none is built while every page is busy."""
+        self._stale = True
+
+    def build(self, wall_s: float) -> None:
+        """Build the frame of the moment (shared by every page sent it until the next period)."""
+        self._stale = False
         now_s = self.now_s()
         frame = build_frame(self.station, now_s)
         frame["clock"] = {"speedup": self.speedup, "measured_speed": self._speed.add(wall_s, now_s),
                           "built_unix_s": wall_s}
         frame["counters"]["web"] = {**(self.stats() if self.stats is not None else {}), **self.web_counters}
         self._frame = dumps(frame)
+        self.frames_built += 1
 
     def message_for(self, client: Client, wall_s: float) -> str | None:
-        if self._frame is None:
-            self.publish(wall_s)
+        if self._frame is None or self._stale:
+            self.build(wall_s)
         assert self._frame is not None
         parts = ['{"type":"frame"']
         if not client.hello_sent:
@@ -127,7 +137,7 @@ class LiveSource:
     def hello(self) -> str:
         """Everything a page needs at once (``GET /api/state``): what a new page's first message
         holds, with a frame built now."""
-        self.publish(time.time())
+        self.build(time.time())
         message = self.message_for(Client(peer="api"), time.time())
         assert message is not None
         return message

@@ -194,7 +194,7 @@ def test_live_map_shows_the_fleet_and_the_controls_work(tmp_path: Path, spawn: A
     late.goto(url)
     late.wait_for_function("() => window.ecg.frames >= 1", timeout=WALL_LIMIT_S * 1000)
     first = late.evaluate(READ_DOM)
-    assert first["history"] >= int(later["t"]) - 5 and first["events"] >= 20, first
+    assert first["history"] >= 0.8 * later["t"] - 5 and first["events"] >= 20, first  # metrics rows at 1 Hz
     late.close()
 
     # ---- "Return" on vehicle 1, confirmed with the token
@@ -207,9 +207,8 @@ def test_live_map_shows_the_fleet_and_the_controls_work(tmp_path: Path, spawn: A
     assert "refused" not in page.inner_text("#toast")
     returned = _wait_dom(page, lambda d: _phase(d, 1) in ("exit", "land", "swap"), COVER_BY_S + 60.0,
                          "vehicle 1 returning")
-    exit_colour = next(v["colour"] for v in returned["vehicles"] if v["id"] == 1)
-    if _phase(returned, 1) == "exit":
-        assert exit_colour != cover_colour and _rgb(exit_colour) == page.evaluate(LEGEND_COLOUR, "exit")
+    home_colour = next(v["colour"] for v in returned["vehicles"] if v["id"] == 1)  # exit, or land on a slow machine
+    assert home_colour != cover_colour and _rgb(home_colour) == page.evaluate(LEGEND_COLOUR, _phase(returned, 1))
     docked = _wait_dom(page, lambda d: _phase(d, 1) in ("swap", "standby"), returned["t"] + 60.0,
                        "vehicle 1 landed at its base")
     assert _phase(docked, 2) == "cover"

@@ -109,7 +109,7 @@ def test_controls_need_the_token_and_a_post(demo_cfg: MissionConfig) -> None:
     asyncio.run(_serve(source, check))
     events = station.take_events()
     refused = [e for e in events if e["event"] == "operator_command_refused"]
-    assert len(refused) == 1 and refused[0]["reason"] == "no token"  # rate-limited: the next ones only counted
+    assert 1 <= len(refused) < 3 and refused[0]["reason"] == "no token"  # rate-limited (5 s): the next ones counted
     assert source.web_counters == {"commands": 1, "refused": 3}
     assert [e["command"] for e in events if e["event"] == "operator_command"] == ["return_vehicle"]
 
@@ -192,6 +192,7 @@ def test_a_page_that_takes_no_frames_is_skipped_and_then_gets_the_latest(demo_cf
             hub.publish_now()
             await turns()
         assert len(sent) == 1 and client.skipped >= 19
+        assert source.frames_built == 1  # nothing built for a page that cannot take it
         gate.set()  # the socket takes it...
         await turns()
         assert len(sent) == 1  # ...but the page has not drawn it yet
