@@ -66,10 +66,12 @@ def _fleet_process(n: int, port: int, seconds: float) -> None:
     gcs_scale._sim_process(n, port, seconds)
 
 
-def _browser_process(url: str, pages: int, warmup_s: float, measure_s: float, out: Any) -> None:
+def _browser_process(url: str, pages: int, warmup_s: float, measure_s: float, out: Any, nice: int) -> None:
     """Open ``pages`` pages, wait ``warmup_s``, clear their latencies, wait ``measure_s``; send
     back the latencies (ms) every page measured and the frames each drew."""
     _pin({1})
+    if nice:
+        os.nice(nice)  # the browser and everything it starts take only the CPU nothing else wants
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
@@ -90,7 +92,7 @@ def _browser_process(url: str, pages: int, warmup_s: float, measure_s: float, ou
     out.put(result)
 
 
-def measure(n: int, pages: int, seconds: float, warmup_s: float) -> dict[str, Any]:
+def measure(n: int, pages: int, seconds: float, warmup_s: float, browser_nice: int = 0) -> dict[str, Any]:
     """One real-time run: ``n`` vehicles, ``pages`` browser pages; tick and latency figures."""
     cfg = gcs_scale.scale_config(n)
     station = GroundStation(cfg)
@@ -123,7 +125,8 @@ def measure(n: int, pages: int, seconds: float, warmup_s: float) -> dict[str, An
         await server.start()
         if pages:
             browser = ctx.Process(target=_browser_process,
-                                  args=(server.url, pages, warmup_s - 2.0, measure_s - 1.0, results), daemon=True)
+                                  args=(server.url, pages, warmup_s - 2.0, measure_s - 1.0, results, browser_nice),
+                                  daemon=True)
             browser.start()
             procs.append(browser)
         try:
@@ -162,6 +165,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=30.0, help="real seconds per run")
     parser.add_argument("--warmup", type=float, default=12.0, help="seconds before measuring")
     parser.add_argument("--repeats", type=int, default=2, help="runs of 0 and of 5 pages each, alternately")
+    parser.add_argument("--browser-nice", type=int, default=0,
+                        help="nice the browser of the 5-page runs (e.g. 19: on a loaded 2-core machine the pages' "
+                             "drawing then takes no CPU from the service's core; default 0)")
     args = parser.parse_args()
     load_before = os.getloadavg()
     print(f"load average before: {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f} "
@@ -183,7 +189,7 @@ def main() -> None:
     p99: dict[int, list[float]] = {0: [], 5: []}
     for _ in range(args.repeats):
         for pages in (0, 5):
-            r = measure(100, pages, args.seconds, args.warmup)
+            r = measure(100, pages, args.seconds, args.warmup, args.browser_nice)
             show(r)
             p99[pages].append(r["tick_p99_ms"])
     load_after = os.getloadavg()

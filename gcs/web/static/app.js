@@ -14,6 +14,8 @@ const PHASE_NAMES = {
   exit: "exit", land: "land", swap: "swap", done: "done", faulted: "faulted", lost: "lost", released: "released",
 };
 const SVGNS = "http://www.w3.org/2000/svg";
+const TAGS_UP_TO = 12;
+// a fleet larger than TAGS_UP_TO gets its markers' ids only: no phase and voltage tags, no site labels
 const MAX_EVENTS_SHOWN = 150;
 const PAD_PX = 46;
 
@@ -116,14 +118,15 @@ function buildStatic() {
   const cells = svg("g", { id: "cells" }, map);
   const discs = svg("g", { id: "discs" }, map);
   const sites = svg("g", { id: "sites" }, map);
+  const labelled = scene.vehicles.length <= TAGS_UP_TO;
   for (const veh of scene.vehicles) {
-    const [bn, be] = veh.base_ned_m, [an, ae] = veh.access_ned_m, h = 7;
+    const [bn, be] = veh.base_ned_m, [an, ae] = veh.access_ned_m, h = labelled ? 7 : 4;
     svg("rect", { x: px(be) - h, y: py(bn) - h, width: 2 * h, height: 2 * h, class: "base",
       "data-system-id": veh.system_id }, sites);
-    svg("text", { x: px(be) + h + 3, y: py(bn) + h + 9, class: "site-label" }, sites).textContent = `B${veh.system_id}`;
+    if (labelled) svg("text", { x: px(be) + h + 3, y: py(bn) + h + 9, class: "site-label" }, sites).textContent = `B${veh.system_id}`;
     svg("polygon", { points: `${px(ae)},${py(an) - 6} ${px(ae) + 6},${py(an)} ${px(ae)},${py(an) + 6} ${px(ae) - 6},${py(an)}`,
       class: "access", "data-system-id": veh.system_id }, sites);
-    svg("text", { x: px(ae) + 8, y: py(an) - 7, class: "site-label" }, sites).textContent = `E${veh.system_id}`;
+    if (labelled) svg("text", { x: px(ae) + 8, y: py(an) - 7, class: "site-label" }, sites).textContent = `E${veh.system_id}`;
   }
   const trails = svg("g", { id: "trails" }, map);
   const markers = svg("g", { id: "markers" }, map);
@@ -147,7 +150,7 @@ function buildStatic() {
     const dot = svg("circle", { class: "marker", r: 9 }, g);
     const label = svg("text", { class: "vlabel", "text-anchor": "middle", dy: 4 }, g);
     label.textContent = id;
-    const tag = svg("text", { class: "vtag", dx: 14, dy: -10 }, g);
+    const tag = labelled ? svg("text", { class: "vtag", dx: 14, dy: -10 }, g) : null;
     layers.vehicles[id] = { disc, cell, trail, g, ring, dot, tag };
   }
   if (ecg.frame) drawFrame(ecg.frame);
@@ -207,7 +210,7 @@ function drawFrame(frame) {
     setAttr(L.ring, "visibility", v.returning ? "visible" : "hidden");
     const volts = v.voltage_v === null ? "" : ` ${fmt(v.voltage_v, 2)} V`;
     const tag = `${PHASE_NAMES[v.phase] || v.phase}${v.returning ? " (returning)" : ""}${volts}`;
-    if (L.tagText !== tag) { L.tag.textContent = tag; L.tagText = tag; }
+    if (L.tag && L.tagText !== tag) { L.tag.textContent = tag; L.tagText = tag; }
     if (v.cell) {
       setAttr(L.cell, "points", pts(v.cell));
       setAttr(L.cell, "visibility", "visible");
@@ -485,7 +488,11 @@ function onMessage(msg) {
   drawCharts();
   ecg.frames += 1;
   noteLatency(frame);
-  if (ws && ws.readyState === 1) ws.send(`{"ack":${ecg.frames}}`);  // drawn: the server may send the next
+  // acknowledged once painted (a hidden page paints nothing: at once): the server sends the next
+  // frame only then, so a page never works on a frame it will not show
+  const n = ecg.frames, sock = ws;
+  const ack = () => { if (sock && sock.readyState === 1) sock.send(`{"ack":${n}}`); };
+  if (document.hidden) ack(); else requestAnimationFrame(() => setTimeout(ack, 0));
 }
 function noteLatency(frame) {
   const c = frame.clock || {};
