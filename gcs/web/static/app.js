@@ -482,17 +482,15 @@ function onMessage(msg) {
   applyEvents(msg.events, msg.history_reset || msg.events_reset);
   const frame = msg.frame;
   ecg.frame = frame;
+  if (document.hidden) { ecg.frames += 1; if (ws && ws.readyState === 1) ws.send(`{"ack":${ecg.frames}}`); return; }
   drawFrame(frame);
   drawHeader(frame);
   drawVehicles(frame);
   drawCharts();
   ecg.frames += 1;
   noteLatency(frame);
-  // acknowledged once painted (a hidden page paints nothing: at once): the server sends the next
-  // frame only then, so a page never works on a frame it will not show
-  const n = ecg.frames, sock = ws;
-  const ack = () => { if (sock && sock.readyState === 1) sock.send(`{"ack":${n}}`); };
-  if (document.hidden) ack(); else requestAnimationFrame(() => setTimeout(ack, 0));
+  // acknowledged once in the DOM: the server sends the next frame only then (one in flight)
+  if (ws && ws.readyState === 1) ws.send(`{"ack":${ecg.frames}}`);
 }
 function noteLatency(frame) {
   const c = frame.clock || {};
@@ -579,6 +577,9 @@ $("slider").addEventListener("change", () => { sliding = false; tell({ seek: Num
 $("play").addEventListener("click", () => tell({ play: !(ecg.replay && ecg.replay.playing) }));
 $("replay-speed").addEventListener("change", () => tell({ speed: Number($("replay-speed").value) }));
 
+document.addEventListener("visibilitychange", () => {
+  if (!document.hidden && ecg.frame) { drawFrame(ecg.frame); drawHeader(ecg.frame); drawVehicles(ecg.frame); drawCharts(); }
+});
 // redraw to scale whenever the map's box changes size (window, panes, legend)
 new ResizeObserver(() => {
   const T = ecg.transform, el = $("map");
