@@ -282,7 +282,7 @@ function drawCounters(c) {
 
 // the fleet's panel: one row per vehicle, built once, its texts and marks updated per frame
 function voltageScale() {
-  const s = ecg.scene, lo = s.v_empty_v - 0.3, hi = Math.max(12.7, s.charged_voltage_v + 0.3), W = 84;
+  const s = ecg.scene, lo = s.v_empty_v - 0.3, hi = Math.max(12.7, s.charged_voltage_v + 0.3), W = 70;
   return { W, H: 12, x: (val) => Math.max(0, Math.min(W, ((val - lo) / (hi - lo)) * W)) };
 }
 function buildRow(v) {
@@ -309,6 +309,7 @@ function buildRow(v) {
   text.className = "vtext";
   const critText = document.createElement("span");
   critText.className = "vcrit";
+  critText.title = "v_crit: below it the vehicle docks at once (fail-safe)";
   volt.append(bar, text, critText);
   c[3].appendChild(volt);
   c[7].className = "ctl";
@@ -343,7 +344,7 @@ function drawVehicles(frame) {
     if (last.colour !== v.phase) { E.chip.style.background = phaseColour(v.phase); c[2].dataset.phase = v.phase; last.colour = v.phase; }
     setText(E.text, `${fmt(v.voltage_v, 2)} V`, last, "volts");
     setAttr(E.text, "data-value", v.voltage_v === null ? "" : String(v.voltage_v));
-    setText(E.critText, `crit ${fmt(v.v_crit_v, 2)}`, last, "crit");
+    setText(E.critText, fmt(v.v_crit_v, 2), last, "crit");
     if (v.voltage_v !== null) {
       const colour = v.v_crit_v !== null && v.voltage_v <= v.v_crit_v ? "#d7263d" : v.voltage_v < ecg.scene.v_s_v ? "#e39b00" : "#2e9d4f";
       setAttr(E.fill, "width", S.x(v.voltage_v).toFixed(1)); setAttr(E.fill, "fill", colour);
