@@ -371,8 +371,16 @@ function drawVehicles(frame) {
 let rowsShown = [];
 
 // ------------------------------------------------------------------ charts
+// the charts' sizes, kept by a ResizeObserver: reading clientWidth in a frame would force a layout
+const chartBox = new Map();
+const chartObserver = new ResizeObserver((entries) => {
+  for (const e of entries) chartBox.set(e.target, [e.contentRect.width, e.contentRect.height]);
+  chartsShown = "";
+  if (ecg.scene) drawCharts();
+});
 function drawChart(canvas, t, y, opts) {
-  const dpr = window.devicePixelRatio || 1, W = canvas.clientWidth, H = canvas.clientHeight;
+  if (!chartBox.has(canvas)) { chartBox.set(canvas, [canvas.clientWidth, canvas.clientHeight]); chartObserver.observe(canvas); }
+  const dpr = window.devicePixelRatio || 1, [W, H] = chartBox.get(canvas);
   if (canvas.width !== Math.round(W * dpr)) { canvas.width = Math.round(W * dpr); canvas.height = Math.round(H * dpr); }
   const ctx = canvas.getContext("2d");
   ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
@@ -409,7 +417,7 @@ function drawChart(canvas, t, y, opts) {
 let chartsShown = "";
 function drawCharts() {
   const h = ecg.history, cursor = ecg.replay ? ecg.replay.t_s : null, tEnd = ecg.replay ? ecg.replay.end_s : null;
-  const key = `${h.t.length}|${h.t[h.t.length - 1]}|${cursor}|${tEnd}|${$("chart-coverage").clientWidth}`;
+  const key = `${h.t.length}|${h.t[h.t.length - 1]}|${cursor}|${tEnd}`;
   if (key === chartsShown) return;
   chartsShown = key;
   drawChart($("chart-coverage"), h.t, h.coverage, { ymax: 1, colour: "#2e9d4f", tick: (v) => v.toFixed(1), cursor, tEnd });
