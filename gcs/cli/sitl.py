@@ -30,8 +30,13 @@ def add_parser(subparsers: Any) -> None:
     up = sub.add_parser("up", help="start one SITL instance per configured vehicle; Ctrl-C stops them all")
     up.add_argument("--config", required=True, type=Path, help="mission YAML (needs an origin: and udpin connections)")
     up.add_argument("--firmware", default="arducopter", help="the firmware backend (default arducopter)")
-    up.add_argument("--binary", required=True, type=Path,
-                    help="the SITL binary (ArduCopter: TREE/build/sitl/bin/arducopter)")
+    up.add_argument("--binary", type=Path, default=None,
+                    help="the SITL binary (ArduCopter: TREE/build/sitl/bin/arducopter; "
+                         "PX4: TREE/build/px4_sitl_default/bin/px4)")
+    up.add_argument("--source", type=Path, default=None,
+                    help="PX4: the source tree tools/sitl/build_px4.sh built (instead of --binary)")
+    up.add_argument("--drain-s", type=float, default=None,
+                    help="PX4: SIM_BAT_DRAIN, armed seconds from charged to empty (default 300)")
     up.add_argument("--speedup", type=float, default=1.0, help="vehicle time / wall time (default 1)")
     up.add_argument("--workdir", type=Path, default=None,
                     help="one folder per instance under it (default runs/sitl-<time>)")
@@ -55,7 +60,26 @@ def make_firmware(args: argparse.Namespace) -> Firmware:
             raise ConfigError("--defaults", f"only for --firmware arducopter (got {args.firmware})")
         from gcs.lab.sitl.arducopter import ArduCopter
         firmware = ArduCopter(defaults=args.defaults)
+    if args.drain_s is not None:
+        if args.firmware != "px4":
+            raise ConfigError("--drain-s", f"only for --firmware px4 (got {args.firmware})")
+        from gcs.lab.sitl.px4 import PX4
+        firmware = PX4(drain_s=args.drain_s)
     return firmware
+
+
+def binary_of(args: argparse.Namespace) -> Path:
+    """``--binary``, or PX4's in the ``--source`` tree (one of the two)."""
+    if args.source is not None:
+        if args.firmware != "px4":
+            raise ConfigError("--source", f"only for --firmware px4 (got {args.firmware}): give --binary")
+        if args.binary is not None:
+            raise ConfigError("--source", "give --source or --binary, not both")
+        from gcs.lab.sitl.px4 import binary_of_tree
+        return binary_of_tree(args.source)
+    if args.binary is None:
+        raise ConfigError("--binary", "required (the SITL binary; PX4: or --source TREE)")
+    return Path(args.binary)
 
 
 def cmd_up(args: argparse.Namespace) -> int:
@@ -63,6 +87,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         raise ConfigError("--first-instance", f"must be 0 .. 200, got {args.first_instance}")
     cfg = load_config(args.config)
     firmware = make_firmware(args)
+    binary = binary_of(args)
     workdir = args.workdir or Path("runs") / f"sitl-{time.strftime('%Y%m%d-%H%M%S')}"
     plan = plan_instances(cfg, firmware, workdir, speedup=args.speedup, first_index=args.first_instance)
     stop: list[int] = []
@@ -72,7 +97,7 @@ def cmd_up(args: argparse.Namespace) -> int:
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with SitlFleet(firmware, args.binary, plan, firmware.bench_params(cfg), workdir) as fleet:
+        with SitlFleet(firmware, binary, plan, firmware.bench_params(cfg), workdir) as fleet:
             for r in fleet.running:
                 i = r.instance
                 print(f"gcs sitl: instance {i.index} sysid {i.system_id} pgid {r.pgid} home "

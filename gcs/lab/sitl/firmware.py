@@ -103,4 +103,4 @@ def firmware_named(name: str) -> Firmware:
 
 
 def _load_builtin_backends() -> None:
-    from gcs.lab.sitl import arducopter, vehiclesim  # noqa: F401  (each registers itself)
+    from gcs.lab.sitl import arducopter, px4, vehiclesim  # noqa: F401  (each registers itself)
