@@ -80,7 +80,8 @@ SEVERITY = {"swap": M.MAV_SEVERITY_INFO, "depleted": M.MAV_SEVERITY_EMERGENCY,
              "disarmed": M.MAV_SEVERITY_INFO, "reboot": M.MAV_SEVERITY_INFO,
              "fence": M.MAV_SEVERITY_NOTICE, "fence_px4": M.MAV_SEVERITY_CRITICAL,
              "failsafe_px4": M.MAV_SEVERITY_CRITICAL, "link": M.MAV_SEVERITY_INFO,
-             "mission": M.MAV_SEVERITY_WARNING, "mission_timeout": M.MAV_SEVERITY_CRITICAL}
+             "mission": M.MAV_SEVERITY_WARNING, "mission_timeout": M.MAV_SEVERITY_CRITICAL,
+             "critical": M.MAV_SEVERITY_CRITICAL}
 
 
 

@@ -55,6 +55,15 @@ __all__ = ["AFTER_ACK", "COMMANDS", "MESSAGES", "Telemetry", "TelemetrySource"]
 
 M = mavlink
 _US = 1_000_000
+INT16_MAX = 32767
+PX4_VOLTAGE_FILTER_S = 1.0
+"""lib/battery: ``_voltage_filter_v.setParameters(sample_interval, 1.f)``."""
+_F32 = struct.Struct("<f")
+
+
+def _f32(x: float) -> float:
+    """x rounded to float32, as PX4 computes."""
+    return float(_F32.unpack(_F32.pack(x))[0])
 _NEVER_US = 1 << 62
 _GEOFENCE = int(M.MAV_SYS_STATUS_GEOFENCE)
 
@@ -120,6 +129,7 @@ class Telemetry:
         self._latlon = (0, 0)
         self._px4 = autopilot.personality.autopilot_id == M.MAV_AUTOPILOT_PX4
         self._link_node_t_us = 0
+        self._pack_filtered_v: float | None = None  # PX4: its battery's voltage low-pass (filter_pack)
 
     # ---- schedule --------------------------------------------------------------------------
     def restart(self, t_us: int) -> None:
@@ -203,6 +213,26 @@ class Telemetry:
         """One frame of msg_id (streamable or on request) as of t_us."""
         return _BUILDERS[msg_id](self, v, t_us)
 
+    def filter_pack(self, battery: BatteryState, dt_s: float) -> None:
+        """PX4: feed its battery's voltage filter one sample (each physics step). lib/battery
+        reports a 1 s AlphaFilter of the pack voltage (float32) in BATTERY_STATUS and SYS_STATUS;
+        after a step up (a swap) it approaches the new voltage from below and stalls there, a few
+        tens of uV short (12 V reads 11.999 V for good)."""
+        v = _f32(battery.voltage_v + self._bparams.voltage_bias_v)
+        vf = self._pack_filtered_v
+        if vf is None:
+            self._pack_filtered_v = v
+        else:
+            alpha = _f32(dt_s / (dt_s + PX4_VOLTAGE_FILTER_S))
+            self._pack_filtered_v = _f32(vf + _f32(alpha * _f32(v - vf)))
+
+    def _pack_mv_px4(self, v: TelemetrySource) -> int:
+        """PX4's reported pack voltage (mV, truncated as its uint16 conversion does)."""
+        vf = self._pack_filtered_v
+        if vf is None:
+            vf = v.battery.voltage_v + self._bparams.voltage_bias_v
+        return max(0, min(UINT16_MAX - 1, int(vf * 1000.0)))
+
     # ---- what several builders share ---------------------------------------------------------
     def _time_boot_ms(self, t_us: int) -> int:
         return ((t_us - self.boot_us) // 1000) & 0xFFFFFFFF
@@ -265,16 +295,24 @@ class Telemetry:
             enabled |= _GEOFENCE
         if fence_healthy:
             health |= _GEOFENCE
-        return v.encoder.encode(M.MAVLink_sys_status_message, present, enabled, health, 200,
-                                min(sum(cells), UINT16_MAX - 1),
+        pack_mv = self._pack_mv_px4(v) if self._px4 else min(sum(cells), UINT16_MAX - 1)
+        return v.encoder.encode(M.MAVLink_sys_status_message, present, enabled, health, 200, pack_mv,
                                 round(b.current_a * 100.0), self._remaining_pct(b),
                                 0, 0, 0, 0, 0, 0, 0, 0, 0)
 
     def _battery_status(self, v: TelemetrySource, t_us: int) -> bytes:
-        cells = self._cells_mv(v, t_us)
-        n = len(cells)
-        voltages = cells[:10] + UNUSED_CELLS[:10 - n] if n < 10 else cells[:10]
-        ext = (cells[10:14] + (0, 0, 0, 0))[:4] if n > 10 else NO_EXT_CELLS
+        temperature_cdeg = 2500
+        voltages: tuple[int, ...]
+        ext: tuple[int, ...]
+        if self._px4:
+            # streams/BATTERY_STATUS.hpp: no cell voltages measured (a power module, or SIH): the
+            # filtered pack voltage in the first field, the rest unused; no temperature sensor
+            voltages, ext, temperature_cdeg = (self._pack_mv_px4(v),) + UNUSED_CELLS[:9], NO_EXT_CELLS, INT16_MAX
+        else:
+            cells = self._cells_mv(v, t_us)
+            n = len(cells)
+            voltages = cells[:10] + UNUSED_CELLS[:10 - n] if n < 10 else cells[:10]
+            ext = (cells[10:14] + (0, 0, 0, 0))[:4] if n > 10 else NO_EXT_CELLS
         b = v.battery
         fs = self._fs
         if b.depleted:
@@ -286,7 +324,7 @@ class Telemetry:
         else:
             charge_state = M.MAV_BATTERY_CHARGE_STATE_OK
         return v.encoder.encode(M.MAVLink_battery_status_message, 0, M.MAV_BATTERY_FUNCTION_ALL,
-                                M.MAV_BATTERY_TYPE_LIPO, 2500, voltages,
+                                M.MAV_BATTERY_TYPE_LIPO, temperature_cdeg, voltages,
                                 round(b.current_a * 100.0), round(b.consumed_mah),
                                 int(b.energy_j / 100.0), self._remaining_pct(b), 0, charge_state,
                                 ext, 0, 0)

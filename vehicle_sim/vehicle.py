@@ -44,7 +44,7 @@ from vehicle_sim.autopilot import commands, mission_protocol
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
 from vehicle_sim.autopilot.mission_protocol import MissionProtocol
-from vehicle_sim.autopilot.personality import ACCEPTED, UNSUPPORTED
+from vehicle_sim.autopilot.personality import ACCEPTED, PX4, UNSUPPORTED
 from vehicle_sim.mavdecode import decode_single
 from vehicle_sim.mavframe import FrameEncoder, mavlink, new_parser
 from vehicle_sim.params import VehicleParams
@@ -130,6 +130,7 @@ class SimVehicle:
         self._swap_since_s: float | None = None
         self._crashed = False
         self.telemetry = Telemetry(params, self.autopilot, self.failsafes, seed)
+        self._px4_battery = self.autopilot.personality is PX4  # its reported voltage is filtered
         self.telemetry.restart(self._t_us)
         self._links: dict[int, Telemetry] = {}  # link id >= 1 -> that peer's own stream schedule
         self._link_out: dict[int, list[bytes]] = {}
@@ -371,6 +372,8 @@ class SimVehicle:
             power = bat.power_demand_w(0.0, 0.0, False, ap.armed, bp)
         was_depleted = self.battery.depleted
         self.battery = battery = bat.step(self.battery, power, dt_s, bp)
+        if self._px4_battery:
+            self.telemetry.filter_pack(battery, dt_s)
         t_end = t_s + dt_s
         if battery.depleted and not was_depleted:
             self._on_depleted()

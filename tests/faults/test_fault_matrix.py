@@ -138,8 +138,10 @@ def test_a_reboot_in_the_air_renews_streams_reasserts_the_mode_and_keeps_the_mis
     assert sim.stream_rates_hz().get(33) == pytest.approx(rate) and seen["rates"] != sim.stream_rates_hz()
     record = rec.vm.station.fleet.records[1]
     assert record.position_rx_s is not None and rec.vm.now_s - record.position_rx_s < 0.5
-    # Mission state kept: vehicle 1 never left COVER, and it moves under the law again.
-    assert [p for t, p in _phases(rec, 1) if t > 10.0] == []
+    # Mission state kept: vehicle 1 never left COVER (entered by 20 s: PX4's takeoff spools up on
+    # the ground for ~5 s), and it moves under the law again.
+    assert "cover" in [p for t, p in _phases(rec, 1) if t <= 20.0]
+    assert [p for t, p in _phases(rec, 1) if t > 20.0] == []
     assert rec.vm.station.planner.vehicle(1).phase.value == "cover"
     assert not rec.kinds("command_failed", 1)
     assert max(abs(v) for v in sim.state.vel_ned_m_s[:2]) < 1.5

@@ -258,3 +258,30 @@ def test_arming_before_any_landed_state_still_takes_off() -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     pytest.main([__file__, "-q"])
+
+
+def test_a_stalled_station_gets_px4s_setpoint_loss_fallback_back_instead_of_releasing() -> None:
+    # The station stops ticking for 1.5 s (a busy machine: measured on real PX4 at 3x): PX4 falls
+    # back to POSCTL after COM_OF_LOSS_T 1 s, ArduCopter keeps GUIDED (GUID_TIMEOUT 3 s). The
+    # fallback is the autopilot's answer to the station's own gap: the mode is asked again, nobody
+    # is released, and PX4 flies OFFBOARD on.
+    run = Run(_override_cfg())
+    run.hook = _until_cover(1, 2, 3)
+    run.run(200.0)
+    assert [run.phase(s) for s in (1, 2, 3)] == [Phase.COVER] * 3
+    st, tick = run.station, run.station.tick
+    stall_from = run.vm.now_s + 0.05
+    st.tick = lambda now_s: None if stall_from <= now_s < stall_from + 1.5 else tick(now_s)  # type: ignore[method-assign]
+    fell_back = _heartbeat_time(run, 3, lambda hb: hb.mode_name == "POSCTL")
+    run.hook = fell_back
+    run.run(8.0)
+    assert run.seen[3] >= stall_from + 1.0  # PX4's fallback showed
+    gaps = [e for e in run.kinds("invariant_violation") if e["invariant"] == "setpoint_gap"]
+    assert {e["system_id"] for e in gaps} == {3}  # the station knows it stalled past PX4's 1 s
+    asked = run.kinds("mode_rerequested", 3)
+    assert [(e["cause"], e["mode"], e["phase"]) for e in asked][:1] == [("setpoint_gap", "POSCTL", "cover")]
+    assert len(asked) <= 5 and not run.kinds("mode_rerequested", 1) and not run.kinds("mode_rerequested", 2)
+    assert [run.phase(s) for s in (1, 2, 3)] == [Phase.COVER] * 3
+    assert not run.kinds("override") and run.station.planner.counters()["released"] == 0
+    assert run.station.fleet.records[3].heartbeat.mode_name == "OFFBOARD"
+    assert run.vm.vehicles[3].mode_name == "OFFBOARD"

@@ -4,7 +4,7 @@ The simulated fleet runs in its own process (``vehicle-sim``, fleet YAML generat
 config/demo-3.yaml), the service in another (``gcs run``), both at SPEEDUP. All three vehicles are
 launched (field_count 3) so that both autopilots are in the air at the kill. While the service is
 dead the autopilots hold on their own timeouts (ArduCopter: GUIDED velocity timeout, 3 s, then it
-brakes to a stop; PX4: offboard loss, 1 s, then AUTO.LOITER); ``gcs run --resume`` then takes the
+brakes to a stop; PX4: offboard loss, 1 s, then POSCTL); ``gcs run --resume`` then takes the
 mission back: every vehicle LOST until it is heard, mode re-asserted, setpoints flow, COVER again,
 and the mission goes on to its end with its cycle counts and events log continued.
 
@@ -103,7 +103,8 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path, spawn: Callable[..
             v = listener.vehicles.get(sid)
             if v is None or not v.history or v.history[-1][0] <= killed_s:
                 return False
-            mode_ok = v.mode == "LOITER" if cfg.vehicle(sid).autopilot is AutopilotKind.PX4 else v.mode == "GUIDED"
+            # PX4 v1.14: offboard lost -> POSCTL (COM_OBL_RC_ACT 0); ArduCopter brakes in GUIDED
+            mode_ok = v.mode == "POSCTL" if cfg.vehicle(sid).autopilot is AutopilotKind.PX4 else v.mode == "GUIDED"
             return mode_ok and v.armed and v.speed_m_s < HOLD_SPEED_M_S and v.altitude_m > 1.0
 
         for v in cfg.vehicles:
@@ -139,7 +140,7 @@ def test_sigkill_then_resume_from_the_journal(tmp_path: Path, spawn: Callable[..
         took_back_s = wait_for("every vehicle back in COVER", taken_back, restart_s + 150.0, listener, procs, logs)
         held_s = took_back_s - killed_s
         print(f"held for {held_s:.1f} vehicle s; taken back {took_back_s - restart_s:.1f} vehicle s after the restart")
-        # Setpoints flow again: PX4 stays in OFFBOARD (it would drop to hold within 1 s without them).
+        # Setpoints flow again: PX4 stays in OFFBOARD (it would drop to POSCTL within 1 s without them).
         px4 = [v.system_id for v in cfg.vehicles if v.autopilot is AutopilotKind.PX4]
 
         def offboard_for(sid: int, span_s: float) -> bool:

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from vehicle_sim.autopilot.machine import PX4_LIFTOFF_S
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import BatteryParams, VehicleParams
@@ -121,7 +122,7 @@ def test_swap_at_base_restores_a_fresh_pack(personality: str) -> None:
         d.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 2.0)
-    d.run_for(8.0)
+    d.run_for(8.0 if personality == "arducopter" else 8.0 + PX4_LIFTOFF_S)  # PX4 lifts off later
     assert _pack_v(d.last("BATTERY_STATUS")) == pytest.approx(_csv_voltage()[7], abs=0.01)
     d.run_for(60.0)
     assert d.vehicle.counters.swaps == 1     # no swap while flying

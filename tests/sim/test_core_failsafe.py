@@ -44,6 +44,7 @@ class Setup:
             assert self.ap.request_arm(True, False, 0.0, AIR) == ACCEPTED
             self.ap.update(0.0, AIR)
             assert self.ap.armed and not self.ap.landed
+            self.events.clear()  # PX4's "Armed by external command": the setup's, not the failsafes'
 
     def notify(self, kind: str, text: str) -> None:
         self.events.append((kind, text))
@@ -148,7 +149,7 @@ def test_px4_warns_at_low_and_acts_at_critical_after_holding(action: str, mode: 
     s.fs.step(0.1, AIR, _remaining(0.14))
     assert s.events == [("low_battery", "Low battery level! Return advised")] and s.counts.failsafes == 0
     s.fs.step(0.2, AIR, _remaining(0.06))
-    assert s.texts()[1:] == ["Critical battery level! Land now", "Failsafe activated"]
+    assert s.texts()[1:] == ["Critical battery level! Land now", "Failsafe activated\t"]
     assert s.ap.mode is FlightMode.LOITER                      # COM_FAIL_ACT_T: hold 5 s first
     s.run(0.3, 5.1, battery=_remaining(0.06))
     assert s.ap.mode is FlightMode.LOITER
@@ -165,7 +166,7 @@ def test_px4_return_or_land_lands_at_emergency() -> None:
     assert s.ap.mode is FlightMode.RTL           # COM_LOW_BAT_ACT 3 at critical: Return
     s.fs.step(0.1, AIR, _remaining(0.04))
     assert s.ap.mode is FlightMode.LAND          # at BAT_EMERGEN_THR: Land
-    assert s.texts()[-2:] == ["Emergency battery level! Landing", "Failsafe activated"]
+    assert s.texts()[-2:] == ["Emergency battery level! Landing", "Failsafe activated\t"]
 
 
 def test_no_action_on_the_ground_and_a_fresh_pack_rearms() -> None:
@@ -235,7 +236,7 @@ def test_px4_datalink_loss_holds_then_acts(act: int, mode: FlightMode) -> None:
     s.run(0.0, 10.0)                     # COM_DL_LOSS_T 10 s
     assert s.events == []
     s.fs.step(10.1, AIR, FULL)
-    assert s.texts() == ["Connection to ground station lost", "Failsafe activated"]
+    assert s.texts() == ["Connection to ground station lost", "Failsafe activated\t"]
     assert s.ap.mode is FlightMode.LOITER
     s.run(10.2, 15.0)
     assert s.ap.mode is FlightMode.LOITER
@@ -248,13 +249,13 @@ def test_px4_datalink_loss_reported_without_action_by_default_and_cancelled_when
     off.fs.note_heartbeat(7, GCS, 0.0)
     off.fs.note_heartbeat(7, int(M.MAV_TYPE_QUADROTOR), 8.0)   # not a ground station
     off.run(0.0, 10.1)
-    assert off.texts() == ["Connection to ground station lost"] and off.ap.mode is FlightMode.POSCTL
+    assert off.texts() == ["Connection to ground station lost"] and off.ap.mode is FlightMode.LOITER  # its boot mode
     back = Setup(personality="px4", firmware_params={"NAV_DLL_ACT": 2})
     back.fs.note_heartbeat(7, GCS, 0.0)
     back.run(0.0, 10.1)
     back.fs.note_heartbeat(7, GCS, 12.0)
     back.run(12.0, 20.0)
-    assert back.texts() == ["Connection to ground station lost", "Failsafe activated", "Data link regained"]
+    assert back.texts() == ["Connection to ground station lost", "Failsafe activated\t", "Data link regained"]
     assert back.ap.mode is FlightMode.LOITER   # the Return never came
 
 
@@ -312,7 +313,7 @@ def test_px4_geofence_holds_then_lands_and_is_off_without_gf_action() -> None:
     s = Setup(personality="px4", firmware_params={"GF_ACTION": 5, "GF_MAX_VER_DIST": 10})
     assert s.fs.fence_sensor_bits() == (True, True, True)
     s.fs.step(0.0, _at(0.0, 0.0, 10.5), FULL)
-    assert s.texts() == ["Geofence exceeded max vertical distance by 0.5 m", "Failsafe activated"]
+    assert s.texts() == ["Geofence exceeded max vertical distance by 0.5 m", "Failsafe activated\t"]
     assert s.ap.mode is FlightMode.LOITER
     s.run(0.1, 5.0, _at(0.0, 0.0, 10.5))
     assert s.ap.mode is FlightMode.LAND
@@ -329,4 +330,4 @@ def test_px4_polygon_inclusion_is_a_union() -> None:
     s.fs.step(0.0, _at(30.0, 0.0, 5.0), FULL)   # inside the second zone only: inside
     assert s.events == []
     s.fs.step(0.1, _at(15.0, 0.0, 5.0), FULL)   # between them
-    assert s.texts() == ["Geofence violation", "Failsafe activated"] and s.ap.mode is FlightMode.RTL
+    assert s.texts() == ["Geofence violation", "Failsafe activated\t"] and s.ap.mode is FlightMode.RTL

@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from vehicle_sim.autopilot.machine import PX4_LIFTOFF_S
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.geo import ned_to_latlon
 from vehicle_sim.mavframe import mavlink as M
@@ -75,6 +76,7 @@ def _takeoff(d: Timed, alt_m: float = 3.0) -> None:
     else:
         d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt_m)
+        d.run_for(PX4_LIFTOFF_S)  # PX4: spool-up and the takeoff ramp on the ground first
     d.run_for(6.0)
     assert -d.vehicle.state.pos_ned_m[2] == pytest.approx(alt_m, abs=0.2)
 
@@ -95,7 +97,8 @@ def test_armed_without_takeoff_disarms_at_ten_seconds_not_before(personality: st
     assert not d.vehicle.armed
     disarmed = [e for e in d.vehicle.events if e.kind == "disarmed"]
     assert len(disarmed) == 1 and armed_at + 10.0 - 1e-9 <= disarmed[0].t_s <= armed_at + 10.1 + 1e-9
-    assert "Auto disarmed" in d.texts()
+    # commander's arm_disarm_reason_str (PX4), ArduCopter's own
+    assert ("Disarmed by auto preflight disarming\t" if personality == "px4" else "Auto disarmed") in d.texts()
 
 
 def test_arducopter_disarm_delay_is_a_parameter_and_zero_turns_it_off() -> None:
@@ -348,7 +351,7 @@ def test_px4_max_altitude_breach_holds_then_lands() -> None:
     d.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, math.nan, math.nan, 6.0)  # AMSL = relative here
     d.run_for(30.0)
     assert any(t.startswith("Geofence exceeded max vertical distance by 0.") for t in d.texts())
-    t_hold = d.first("STATUSTEXT", cond=lambda m: m.text == "Failsafe activated")[0]
+    t_hold = d.first("STATUSTEXT", cond=lambda m: m.text == "Failsafe activated\t")[0]
     t_land, _ = d.first("HEARTBEAT", after_s=t_hold, cond=lambda m: m.custom_mode == PX4_LAND)
     assert 5.0 <= t_land - t_hold <= 6.2
     assert d.vehicle.landed and not d.vehicle.armed

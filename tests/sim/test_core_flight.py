@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
+from vehicle_sim.autopilot.machine import PX4_LIFTOFF_S
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import VehicleParams
@@ -49,7 +50,7 @@ def _takeoff(d: VehicleDriver, alt_m: float) -> None:
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
               alt_m if d.vehicle.params.personality == "arducopter" else alt_m + d.vehicle.params.home_alt_m)
-    d.run_for(8.0)
+    d.run_for(8.0 if d.vehicle.params.personality == "arducopter" else 8.0 + PX4_LIFTOFF_S)
 
 
 def _offboard(d: VehicleDriver) -> None:
@@ -127,7 +128,7 @@ def test_arducopter_stops_three_seconds_after_last_velocity_command() -> None:
     assert d.last("LOCAL_POSITION_NED").x == pytest.approx(stopped.x, abs=0.05)   # holds there
 
 
-def test_px4_offboard_needs_setpoint_stream_and_falls_back_to_hold() -> None:
+def test_px4_offboard_needs_setpoint_stream_and_falls_back_to_posctl_until_it_streams_again() -> None:
     d = _driver("px4")
     _takeoff(d, 2.0)
     d.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
@@ -149,11 +150,16 @@ def test_px4_offboard_needs_setpoint_stream_and_falls_back_to_hold() -> None:
     d.run_until(t_last + 0.9)
     assert d.vehicle.mode_name == "OFFBOARD"
     d.run_until(t_last + 1.2)
-    assert d.vehicle.mode_name == "AUTO.LOITER"
-    assert any("offboard" in t.lower() for t in d.texts())
+    # COM_OBL_RC_ACT 0 (v1.14 failsafe.cpp): Position mode while the signal is lost, holding there
+    assert d.vehicle.mode_name == "POSCTL"
+    assert "Failsafe activated\t" in d.texts()
     d.run_for(3.0)
-    assert _mode(d) == "LOITER"
+    assert _mode(d) == "POSCTL"
     assert abs(d.last("LOCAL_POSITION_NED").vy) < 0.05
+    # not latched: the user's mode is still OFFBOARD, and it is back as soon as setpoints stream
+    d.run_for(1.2, _stream_velocity(0.0, 1.0, 0.0))
+    assert _mode(d) == "OFFBOARD" and len(d.acks(M.MAV_CMD_DO_SET_MODE)) == 3  # without a command
+    assert d.last("LOCAL_POSITION_NED").vy > 0.5
 
 
 @pytest.mark.parametrize("personality", ["arducopter", "px4"])

@@ -112,7 +112,7 @@ def test_takeoff_is_raised_to_mis_takeoff_alt_and_ends_in_loiter_within_nav_mc_a
     d = _px4()
     _cmd(d, ARM, 1)
     _cmd(d, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 2.0)  # AMSL 2.0, home 0
-    assert "Using minimum takeoff altitude: 2.50 m" in d.texts()
+    assert "Using minimum takeoff altitude: 2.50 m\t" in d.texts()  # mavlink_log_critical, and an event
     switched_alt_m = None
     while d.vehicle.time_s < 20.0:
         d.run_for(0.1)
@@ -173,7 +173,7 @@ def test_landing_is_where_it_is_and_drifts_about_a_metre(with_position: bool) ->
         _cmd(d, M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, lat, lon, 0)
     else:
         _cmd(d, M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 0)
-    assert "Landing at current position" in d.texts()
+    assert "Landing at current position\t" in d.texts()
     d.run_for(15.0)
     p = d.vehicle.state.pos_ned_m
     assert d.vehicle.landed

@@ -1,7 +1,8 @@
 """The status streams a full ground station expects, over real UDP (127.0.0.1, port 0) in virtual
-time: PX4's default set (VFR_HUD, SYSTEM_TIME, ESTIMATOR_STATUS, RC_CHANNELS, SERVO_OUTPUT_RAW) to a
-GCS that never asks, ArduCopter's REQUEST_DATA_STREAM groups carrying them, REQUEST_MESSAGE of each,
-MISSION_SET_CURRENT answered by MISSION_CURRENT, plausible values that follow the vehicle's state."""
+time: PX4's default set (VFR_HUD, ESTIMATOR_STATUS, RC_CHANNELS, SERVO_OUTPUT_RAW; SYSTEM_TIME only
+when asked, as v1.14's normal mode) to a GCS that never asks, ArduCopter's REQUEST_DATA_STREAM
+groups carrying them, REQUEST_MESSAGE of each, MISSION_SET_CURRENT answered by MISSION_CURRENT,
+plausible values that follow the vehicle's state."""
 
 from __future__ import annotations
 
@@ -30,17 +31,20 @@ def _run(body) -> None:
 def test_px4_streams_its_normal_mode_status_set_unasked() -> None:
     async def body() -> None:
         async with MavClient.opened() as gcs, \
-                SimFleet(fleet_setups(["px4"]), gcs=gcs.address, clock=loop_clocks()[1]):
+                SimFleet(fleet_setups(["px4"]), gcs=gcs.address, clock=loop_clocks()[1]) as fleet:
             await asyncio.sleep(12.0)
             start, end = 2.0, 12.0
             rates = {name: _count(gcs, name, start, end) / (end - start)
                      for name in ("VFR_HUD", "SYSTEM_TIME", "ESTIMATOR_STATUS", "RC_CHANNELS", "SERVO_OUTPUT_RAW")}
-            assert rates == pytest.approx({"VFR_HUD": 4.0, "SYSTEM_TIME": 1.0, "ESTIMATOR_STATUS": 0.5,
+            assert rates == pytest.approx({"VFR_HUD": 4.0, "SYSTEM_TIME": 0.0, "ESTIMATOR_STATUS": 0.5,
                                            "RC_CHANNELS": 5.0, "SERVO_OUTPUT_RAW": 1.0}, abs=0.15)
-            st = gcs.last(1, "SYSTEM_TIME")
+            mark = len(gcs.history)
+            assert await gcs.command(fleet.addresses[1], 1, M.MAV_CMD_REQUEST_MESSAGE,
+                                     M.MAVLINK_MSG_ID_SYSTEM_TIME) == M.MAV_RESULT_ACCEPTED
+            st = await gcs.wait_message(1, "SYSTEM_TIME", after=mark, timeout_s=1.0)
             # Unix time runs with vehicle time from a fixed date; time_boot_ms as every stream.
             assert st.time_unix_usec - UNIX_EPOCH_AT_BOOT_S * 1_000_000 == pytest.approx(st.time_boot_ms * 1000, abs=1000)
-            assert 10_000 <= st.time_boot_ms <= 12_000
+            assert 12_000 <= st.time_boot_ms <= 13_000
             est = gcs.last(1, "ESTIMATOR_STATUS")
             assert est.flags & NAV_GOOD == NAV_GOOD and est.pos_horiz_ratio < 1.0
             assert gcs.last(1, "SERVO_OUTPUT_RAW").servo1_raw == 1000  # disarmed

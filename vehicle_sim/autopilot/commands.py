@@ -156,11 +156,11 @@ def handle_arm_disarm(v: CommandedVehicle, p: tuple[float, ...], frame: int, now
 
 
 def handle_takeoff(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
-    """p7: ArduCopter altitude above home (m); PX4 AMSL (NaN: MIS_TAKEOFF_ALT)."""
+    """p7: ArduCopter altitude above home (m); PX4 AMSL (NaN: MIS_TAKEOFF_ALT, `request_takeoff`)."""
     ap = v.autopilot
     alt = p[6]
-    if ap.personality is PX4:
-        alt = ap.settings["takeoff_alt_m"] if not math.isfinite(alt) else alt - v.params.home_alt_m
+    if ap.personality is PX4 and math.isfinite(alt):
+        alt = alt - v.params.home_alt_m
     return ap.request_takeoff(alt, now_s, v.state)
 
 
@@ -170,7 +170,7 @@ def handle_land(v: CommandedVehicle, p: tuple[float, ...], frame: int, now_s: fl
     ap = v.autopilot
     result = ap.request_mode(FlightMode.LAND, now_s, v.state)
     if result == ACCEPTED and ap.personality is PX4 and not ap.landed:
-        ap.notify("info", "Landing at current position")
+        ap.notify("info", "Landing at current position\t")  # PX4's tab: sent as an event too
     return result
 
 

@@ -389,7 +389,7 @@ class Failsafes:
     def _act_px4(self, action: str, dyn: DynState, t_s: float, cause: str) -> None:
         """PX4: a Return or Land holds COM_FAIL_ACT_T first; "Failsafe activated"."""
         delay_s = self.autopilot.settings["failsafe_delay_s"]
-        self._notify("failsafe_px4", "Failsafe activated")
+        self._notify("failsafe_px4", "Failsafe activated\t")  # PX4's tab: sent as an event too
         if action in ("rtl", "land") and delay_s > 0.0:
             self._act("hold", dyn, t_s)
             self._pending = (action, t_s + delay_s, cause)

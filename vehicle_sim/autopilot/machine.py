@@ -16,7 +16,15 @@ RTL); an arm in OFFBOARD without an offboard signal is refused ("No offboard sig
 is raised to MIS_TAKEOFF_ALT and ends within NAV_MC_ALT_RAD of its target, after which commander
 switches to AUTO.LOITER on its next cycle (`COMMANDER_CYCLE_S`), undoing a mode requested in
 between; NAV_LAND lands at the current position whatever its lat/lon ("Landing at current
-position") and touches down `land_drift_m` from there (SIH ~1 m).
+position") and touches down `land_drift_m` from there (SIH ~1 m). Measured on v1.14.3 SIH and
+imitated here: it boots in AUTO.LOITER (UserModeIntention's initial mode); a takeoff spools up and
+ramps (COM_SPOOLUP_TIME, MPC_TKO_RAMP_T) on the ground, "Takeoff detected" `PX4_TAKEOFF_DETECTED_S`
+after the command (landed no more), lifts off `PX4_LIFTOFF_S` after it and climbs at
+MPC_TKO_SPEED; offboard lost for COM_OF_LOSS_T falls back to POSCTL (COM_OBL_RC_ACT 0) while the
+user's mode stays OFFBOARD, and is back in OFFBOARD as soon as setpoints stream again; commander's
+texts end in a tab (sent as events too): "Armed by external command", "Takeoff detected",
+"Landing detected", "Disarmed by landing", "Failsafe activated" (CRITICAL), "Using minimum
+takeoff altitude" (CRITICAL).
 """
 
 from __future__ import annotations
@@ -69,6 +77,16 @@ COMMANDER_CYCLE_S = 0.01
 """PX4: commander acts on the navigator's finished takeoff on its next cycle (Commander.hpp
 COMMANDER_MONITORING_INTERVAL 10 ms; here at the next physics step)."""
 _GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))
+
+PX4_TAKEOFF_DETECTED_S = 1.65
+"""PX4 v1.14.3 SIH: "Takeoff detected" 1.42-1.69 s after a takeoff's ack (6 takeoffs measured)."""
+PX4_LIFTOFF_S = 4.8
+"""PX4 v1.14.3 SIH: the spool-up and the takeoff ramp keep it on the ground this long after the
+command (it is at 1.2 m 5.4-6.1 s after the ack, climbing at MPC_TKO_SPEED)."""
+PX4_TAKEOFF_SPEED_M_S = 1.5
+"""MPC_TKO_SPEED (v1.14 default)."""
+PX4_TAB = "\t"
+"""PX4 ends a STATUSTEXT it also sends as an event with a tab (QGC then shows the event instead)."""
 
 LAND_PAUSE_S = 4.0
 """ArduCopter `set_mode_land_with_pause`: a failsafe's LAND waits this long before descending."""
@@ -132,6 +150,8 @@ class Autopilot:
         self.motors_failed = False
         self._has_flown = False
         self._user_mode = self.mode                 # PX4: the mode a disarm returns to
+        self._offboard_fallback = False             # PX4: in POSCTL because offboard was lost
+        self._takeoff_cmd_s: float | None = None    # PX4: when the takeoff on the ground was commanded
         self._loiter_due_s: float | None = None     # PX4: takeoff done, commander's switch pending
         self._takeoff_target_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._landings = 0
@@ -186,6 +206,8 @@ class Autopilot:
             self.motors_failed = False
             self._armed_ground_since_s = now_s if self.landed else None
             self._dirty = True
+            if self.personality is PX4:
+                self.notify("info", "Armed by external command" + PX4_TAB)
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
@@ -193,12 +215,16 @@ class Autopilot:
             self.notify("rejected", "Disarm: vehicle in flight")
             return self.personality.refuse_result
         self.disarm()
+        if self.personality is PX4:
+            self.notify("info", "Disarmed by external command" + PX4_TAB)
         return ACCEPTED
 
     def disarm(self) -> None:
         if self.personality is PX4:
             self.mode = self._user_mode
             self._loiter_due_s = None
+            self._offboard_fallback = False
+            self._takeoff_cmd_s = None
         self.armed = False
         self._has_flown = False
         self._phase = _Phase.NONE
@@ -225,7 +251,8 @@ class Autopilot:
             self._user_mode = mode
 
     def request_takeoff(self, alt_m: float, now_s: float, dyn: DynState) -> int:
-        """NAV_TAKEOFF to alt_m above home (ArduCopter: in GUIDED; PX4: enters AUTO.TAKEOFF)."""
+        """NAV_TAKEOFF to alt_m above home (ArduCopter: in GUIDED; PX4: enters AUTO.TAKEOFF, NaN:
+        MIS_TAKEOFF_ALT)."""
         if not self.armed:
             self.notify("rejected", "Takeoff: vehicle not armed")
             return FAILED if self.personality is ARDUCOPTER else DENIED
@@ -233,15 +260,22 @@ class Autopilot:
             return FAILED if self.personality is ARDUCOPTER else ACCEPTED
         if self.personality is ARDUCOPTER and self.mode not in (FlightMode.GUIDED, FlightMode.LOITER):
             return FAILED
-        if not alt_m > 0.0 or not math.isfinite(alt_m):
+        px4 = self.personality is PX4
+        if not (alt_m > 0.0 and math.isfinite(alt_m)) and not (px4 and math.isnan(alt_m)):
             return DENIED
-        if self.personality is PX4:
+        if px4:
             self.mode = FlightMode.TAKEOFF
             self._note_user_mode(FlightMode.TAKEOFF)
+            self._offboard_fallback = False
+            self._takeoff_cmd_s = now_s
             floor_m = self.settings["takeoff_alt_m"]
-            if alt_m < floor_m - 0.1:
-                self.notify("info", f"Using minimum takeoff altitude: {floor_m:.2f} m")
-            alt_m = max(alt_m, floor_m)
+            # navigator takeoff.cpp: a target below the floor is raised and complained about; no
+            # target at all is the floor, said as information
+            if math.isnan(alt_m):
+                self.notify("info", f"Using minimum takeoff altitude: {floor_m:.2f} m" + PX4_TAB)
+            elif alt_m < floor_m - 0.1:
+                self.notify("critical", f"Using minimum takeoff altitude: {floor_m:.2f} m" + PX4_TAB)
+            alt_m = floor_m if math.isnan(alt_m) else max(alt_m, floor_m)
         self._phase = _Phase.TAKEOFF
         self._target_alt_m = alt_m
         self._hold_ned_m = (dyn.pos_ned_m[0], dyn.pos_ned_m[1], -alt_m)
@@ -350,6 +384,8 @@ class Autopilot:
     # ---- internals -----------------------------------------------------------------------
     def _enter(self, mode: FlightMode, dyn: DynState) -> None:
         self.mode = mode
+        self._offboard_fallback = False
+        self._takeoff_cmd_s = None
         self._phase = _Phase.NONE
         self._dirty = True
         p = dyn.pos_ned_m
@@ -383,17 +419,25 @@ class Autopilot:
         p, v = dyn.pos_ned_m, dyn.vel_ned_m_s
         self._hold_ned_m = (p[0] + v[0] * tau, p[1] + v[1] * tau, min(0.0, p[2] + v[2] * tau))
 
-    def _fall_back_to_hold(self, dyn: DynState, text: str) -> None:
-        self.notify("failsafe", text)
-        self._enter(self.personality.hold_mode if self.personality is PX4 else self.mode, dyn)
-
     def update(self, now_s: float, dyn: DynState) -> Command:
         """One physics tick: land detection, auto-disarm, timeouts and phases; the command to fly."""
         s = self.settings
+        spooling = self._takeoff_cmd_s is not None  # PX4: its takeoff still on the ground
+        if spooling:
+            elapsed_s = now_s - self._takeoff_cmd_s  # type: ignore[operator]
+            self._ground_since_s = None  # on the ground by its own choice: not a landing
+            if self.landed and elapsed_s >= PX4_TAKEOFF_DETECTED_S:
+                self.landed = False
+                self._armed_ground_since_s = None
+                self._dirty = True
+                self.notify("info", "Takeoff detected" + PX4_TAB)
+            if elapsed_s >= PX4_LIFTOFF_S:
+                self._takeoff_cmd_s = None
+                self._dirty = True
         if dyn.on_ground:
             if self._ground_since_s is None:
                 self._ground_since_s = now_s
-            if not self.landed and now_s - self._ground_since_s >= self.land_detect_s:
+            if not self.landed and not spooling and now_s - self._ground_since_s >= self.land_detect_s:
                 self.landed = True
                 self._dirty = True
                 if self.armed:
@@ -401,6 +445,8 @@ class Autopilot:
                     if self.mode in (_LAND, _RTL) and self.personality is ARDUCOPTER:
                         self.disarm()
                         self.notify("landed", "Land complete: disarmed")
+                    elif self.personality is PX4:
+                        self.notify("info", "Landing detected" + PX4_TAB)
         else:
             self._ground_since_s = None
             if self.armed:
@@ -416,13 +462,26 @@ class Autopilot:
                 self._armed_ground_since_s = t0 = now_s
             # PX4: COM_DISARM_LAND after a landing, COM_DISARM_PRFLT if it never took off;
             # ArduCopter: DISARM_DELAY either way (LAND/RTL disarm at touchdown above).
-            delay = s["disarm_land_s"] if (self.personality is PX4 and self._has_flown) else s["disarm_delay_s"]
+            landing = self.personality is PX4 and self._has_flown
+            delay = s["disarm_land_s"] if landing else s["disarm_delay_s"]
             if delay > 0.0 and now_s - t0 >= delay:
                 self.disarm()
-                self.notify("disarmed", "Auto disarmed")
+                if self.personality is PX4:  # commander's arm_disarm_reason_str
+                    self.notify("disarmed", "Disarmed by " + ("landing" if landing else "auto preflight disarming")
+                                + PX4_TAB)
+                else:
+                    self.notify("disarmed", "Auto disarmed")
 
         if self.mode == _OFFBOARD and self.armed and now_s - self._last_sp_s > s["offboard_loss_s"]:
-            self._fall_back_to_hold(dyn, "Failsafe: offboard signal lost, holding")
+            # failsafe.cpp checkModeFallback: COM_OBL_RC_ACT 0 -> Position mode; the user's mode stays OFFBOARD
+            self._enter(FlightMode.POSCTL, dyn)
+            self._offboard_fallback = True
+            self.notify("failsafe_px4", "Failsafe activated" + PX4_TAB)
+        elif self._offboard_fallback and self.offboard_available(now_s):
+            self._offboard_fallback = False  # the fallback is not latched: OFFBOARD again
+            self.mode = _OFFBOARD
+            self._phase = _NONE
+            self._dirty = True
         if (self.mode == _GUIDED and self._setpoint is not None
                 and self._setpoint.vel_ned_m_s is not None
                 and now_s - self._last_sp_s > s["guided_timeout_s"]):
@@ -475,6 +534,11 @@ class Autopilot:
             h = self._hold_ned_m
             return Command(_POSITION, (0.0, 0.0, s["land_speed_m_s"]), (h[0], h[1], 0.0),
                            speed_xy_m_s=vxy, speed_up_m_s=vup, speed_down_m_s=s["land_speed_m_s"])
+        if self._phase == _TAKEOFF and self.personality is PX4:
+            if self._takeoff_cmd_s is not None:  # spooling up and ramping on the ground
+                return Command(_VELOCITY, speed_xy_m_s=vxy)
+            return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
+                           speed_up_m_s=min(vup, PX4_TAKEOFF_SPEED_M_S), speed_down_m_s=vdn)
         if self._phase != _NONE:
             return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
                            speed_up_m_s=vup, speed_down_m_s=vdn)

@@ -225,10 +225,12 @@ PX4 = Personality(
     mode_names={FlightMode.POSCTL: "POSCTL", FlightMode.OFFBOARD: "OFFBOARD",
                 FlightMode.TAKEOFF: "AUTO.TAKEOFF", FlightMode.LOITER: "AUTO.LOITER",
                 FlightMode.RTL: "AUTO.RTL", FlightMode.LAND: "AUTO.LAND"},
-    base_flags={FlightMode.POSCTL: F_CUSTOM | F_STAB | F_MANUAL, FlightMode.OFFBOARD: _PX4_AUTO,
+    # HEARTBEAT.base_mode from vehicle_control_mode (streams/HEARTBEAT.hpp): OFFBOARD velocity
+    # control has no auto flag (so no AUTO/GUIDED bits), only attitude control's STABILIZE
+    base_flags={FlightMode.POSCTL: F_CUSTOM | F_STAB | F_MANUAL, FlightMode.OFFBOARD: F_CUSTOM | F_STAB,
                 FlightMode.TAKEOFF: _PX4_AUTO, FlightMode.LOITER: _PX4_AUTO,
                 FlightMode.RTL: _PX4_AUTO, FlightMode.LAND: _PX4_AUTO},
-    default_mode=FlightMode.POSCTL,
+    default_mode=FlightMode.LOITER,       # UserModeIntention's initial mode (v1.14): Hold
     hold_mode=FlightMode.LOITER,
     params=(
         ParamSpec("MAV_SYS_ID", "system_id", 1.0, _INT32, True),
@@ -274,9 +276,9 @@ PX4 = Personality(
         mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
         mavlink.MAVLINK_MSG_ID_ATTITUDE: 5.0,
         mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
-        # ... and the status streams of PX4's MAVLINK_MODE_NORMAL (mavlink_main.cpp)
+        # ... and the status streams of PX4's MAVLINK_MODE_NORMAL (mavlink_main.cpp; SYSTEM_TIME
+        # is not one: only on request, or in the onboard modes)
         mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
-        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
         mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
         mavlink.MAVLINK_MSG_ID_RC_CHANNELS: 5.0,
         mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,

@@ -1,0 +1,166 @@
+"""The PX4 v1.14 personality against what real PX4 v1.14.3 SIH did under the station (3-vehicle
+runs, README "Real SITL"), each checked here with MAVLink bytes on the vehicle's own clock: the
+boot mode, OFFBOARD's HEARTBEAT flags, the takeoff's time on the ground, the offboard-loss
+fallback that is not latched, BATTERY_STATUS as a power module reports it (a filtered pack voltage
+that stalls short of a step up), SYSTEM_TIME only on request, and commander's texts."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from vehicle_sim.autopilot.machine import PX4_LIFTOFF_S, PX4_TAKEOFF_DETECTED_S
+from vehicle_sim.driver import VehicleDriver
+from vehicle_sim.mavframe import mavlink as M
+from vehicle_sim.params import VehicleParams
+from vehicle_sim.vehicle import SimVehicle
+
+OFFBOARD, LOITER, POSCTL = 6 << 16, (4 << 16) | (3 << 24), 3 << 16
+ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
+F_CUSTOM, F_STAB, F_GUIDED, F_AUTO, F_ARMED = 1, 16, 8, 4, 128
+
+
+def _px4(**kwargs: float) -> VehicleDriver:
+    d = VehicleDriver(SimVehicle(VehicleParams(personality="px4", **kwargs), seed=4))
+    for msg_id in (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, M.MAVLINK_MSG_ID_BATTERY_STATUS,
+                   M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT):
+        d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 100_000)
+    d.run_for(0.5)
+    return d
+
+
+def _stream(d: VehicleDriver) -> None:
+    d.velocity(0.0, 0.0, 0.0)
+
+
+def _takeoff(d: VehicleDriver) -> float:
+    d.command(ARM, 1)
+    d.run_for(0.1)
+    d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    t = d.now_s
+    d.run_for(0.05)
+    return t
+
+
+def _offboard(d: VehicleDriver) -> None:
+    d.run_for(8.0)
+    d.run_for(1.0, _stream)
+    d.command(M.MAV_CMD_DO_SET_MODE, F_CUSTOM, 6, 0)
+    d.run_for(1.1, _stream)
+    assert d.vehicle.autopilot.custom_mode() == OFFBOARD
+
+
+def test_boots_in_hold_and_offboard_reports_only_the_stabilize_flag() -> None:
+    d = _px4()
+    hb = d.last("HEARTBEAT")
+    assert hb.custom_mode == LOITER  # UserModeIntention's initial mode, not POSCTL
+    assert hb.base_mode == F_CUSTOM | F_AUTO | F_STAB | F_GUIDED and hb.system_status == M.MAV_STATE_STANDBY
+    _takeoff(d)
+    _offboard(d)
+    hb = d.last("HEARTBEAT")  # measured: 145 armed (17 after the disarm); no auto control in OFFBOARD
+    assert (hb.custom_mode, hb.base_mode) == (OFFBOARD, F_CUSTOM | F_STAB | F_ARMED)
+
+
+def test_takeoff_spools_up_on_the_ground_then_climbs_at_mis_tko_speed() -> None:
+    d = _px4()
+    t0 = _takeoff(d)
+    states: list[tuple[float, int, float]] = []  # (t, landed_state, altitude)
+
+    def record(drv: VehicleDriver) -> None:
+        states.append((drv.now_s - t0, drv.vehicle.autopilot.landed_state(drv.vehicle.state),
+                       -drv.vehicle.state.pos_ned_m[2]))
+
+    d.run_for(9.0, record)
+    detected = next(t for t, ls, _ in states if ls == M.MAV_LANDED_STATE_TAKEOFF)
+    lifted = next(t for t, _, alt in states if alt > 0.05)
+    at_1_2 = next(t for t, _, alt in states if alt >= 1.2)
+    # measured on SIH: "Takeoff detected" 1.42-1.69 s after the ack, at 1.2 m 5.4-6.1 s after it
+    assert detected == pytest.approx(PX4_TAKEOFF_DETECTED_S, abs=0.1) and 1.4 <= detected <= 1.75
+    assert all(ls == M.MAV_LANDED_STATE_ON_GROUND for t, ls, _ in states if t < detected - 0.06)
+    assert PX4_LIFTOFF_S <= lifted <= PX4_LIFTOFF_S + 0.3
+    assert 5.4 <= at_1_2 <= 6.1
+    at_0_3 = next(t for t, _, alt in states if alt >= 0.3)
+    assert 0.9 / (at_1_2 - at_0_3) <= 1.5 + 0.05  # MPC_TKO_SPEED, not MPC_Z_VEL_MAX_UP (3 m/s)
+    assert [t for t in d.texts() if "akeoff" in t] == ["Using minimum takeoff altitude: 2.50 m\t", "Takeoff detected\t"]
+    ranked = {m.text: m.severity for m in d.by_type["STATUSTEXT"]}
+    assert ranked["Using minimum takeoff altitude: 2.50 m\t"] == M.MAV_SEVERITY_INFO  # no target: information
+    assert d.vehicle.autopilot.custom_mode() == LOITER  # then its takeoff ended, as before
+
+
+def test_offboard_loss_falls_back_to_posctl_and_comes_back_with_the_setpoints() -> None:
+    d = _px4()
+    _takeoff(d)
+    _offboard(d)
+    d.run_for(1.05)  # COM_OF_LOSS_T 1 s without a setpoint
+    assert d.vehicle.autopilot.custom_mode() == POSCTL and d.vehicle.armed
+    assert d.texts()[-1] == "Failsafe activated\t"
+    fallback = [m for m in d.by_type["STATUSTEXT"] if m.text == "Failsafe activated\t"]
+    assert [m.severity for m in fallback] == [M.MAV_SEVERITY_CRITICAL]
+    d.run_for(3.0)
+    assert d.vehicle.autopilot.custom_mode() == POSCTL  # holds while they stay away
+    d.run_for(0.2, _stream)
+    assert d.vehicle.autopilot.custom_mode() == OFFBOARD  # no command: the user's mode is OFFBOARD
+    assert len(d.acks(M.MAV_CMD_DO_SET_MODE)) == 1
+    # an operator's POSCTL is the user's mode: setpoints do not bring OFFBOARD back
+    d.command(M.MAV_CMD_DO_SET_MODE, F_CUSTOM, 3, 0)
+    d.run_for(1.0, _stream)
+    assert d.vehicle.autopilot.custom_mode() == POSCTL
+
+
+def _pack_mv(d: VehicleDriver) -> tuple[int, ...]:
+    return tuple(d.last("BATTERY_STATUS").voltages)
+
+
+def test_battery_status_is_a_filtered_pack_voltage_that_stalls_short_of_a_step_up() -> None:
+    d = _px4()
+    d.run_for(1.0)  # SYS_STATUS at its default 1 Hz
+    batt = d.last("BATTERY_STATUS")
+    # streams/BATTERY_STATUS.hpp without cell voltages: the pack in the first field
+    assert batt.voltages[1:] == [65535] * 9 and batt.temperature == 32767
+    assert d.last("SYS_STATUS").voltage_battery == batt.voltages[0]
+    assert abs(batt.voltages[0] - d.vehicle.battery.voltage_v * 1000) < 5  # the 1 s low-pass, mV
+    telemetry = d.vehicle.telemetry
+    step_v = 12.0
+    samples = []
+    telemetry._pack_filtered_v = 11.0  # a pack just swapped for one at step_v: the filter starts low
+    for k in range(6000):  # 60 s of 10 ms samples, PX4's battery rate
+        telemetry.filter_pack(type(d.vehicle.battery)(used_as=0.0, voltage_v=step_v, current_a=0.0), 0.01)
+        if k % 100 == 99:
+            samples.append(telemetry._pack_mv_px4(d.vehicle))
+    assert samples[0] == pytest.approx(11_000 + 1000 * (1 - math.exp(-1.0)), abs=8)  # tau = 1 s
+    assert samples[-1] == 11_999 and samples[-30:] == [11_999] * 30  # float32: never 12.000 V
+
+
+def test_commander_texts_on_arm_landing_and_disarm() -> None:
+    d = _px4()
+    _takeoff(d)
+    _offboard(d)
+    d.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 0)
+    d.run_for(12.0)
+    assert not d.vehicle.armed
+    texts = [t for t in d.texts() if t.endswith("\t")]
+    assert texts == ["Armed by external command\t", "Using minimum takeoff altitude: 2.50 m\t",
+                     "Takeoff detected\t", "Landing at current position\t", "Landing detected\t",
+                     "Disarmed by landing\t"]
+    severity = {m.text: m.severity for m in d.by_type["STATUSTEXT"]}
+    assert severity["Takeoff detected\t"] == severity["Landing detected\t"] == M.MAV_SEVERITY_INFO
+    # a target below MIS_TAKEOFF_ALT is raised with a complaint (the station's 2 m, measured)
+    again = _px4()
+    again.command(ARM, 1)
+    again.run_for(0.1)
+    again.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 2.0)  # AMSL, home at 0 m
+    again.run_for(0.1)
+    raised = [m for m in again.by_type["STATUSTEXT"] if m.text.startswith("Using minimum")]
+    assert [(m.text, m.severity) for m in raised] == [("Using minimum takeoff altitude: 2.50 m\t",
+                                                        M.MAV_SEVERITY_CRITICAL)]
+    assert again.vehicle.autopilot.custom_mode() == (4 << 16) | (2 << 24)
+
+
+def test_system_time_only_when_asked() -> None:
+    d = _px4()
+    d.run_for(5.0)
+    assert "SYSTEM_TIME" not in d.by_type
+    d.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYSTEM_TIME)
+    d.run_for(0.1)
+    assert d.last("SYSTEM_TIME").time_boot_ms > 5000
