@@ -9,7 +9,8 @@ guided mode (setpoints fly) GUIDED (custom mode 4)              OFFBOARD (main m
 MAV_CMD_DO_SET_MODE (176)   p1 = 1 (custom), p2 = custom mode   p1 = 1, p2 = main mode, p3 = sub
 MAV_CMD_NAV_TAKEOFF (22)    p7 = altitude above home            p7 = AMSL (home + altitude), p4-p6
                                                                 NaN (current yaw and position)
-setpoint timeout            3 s (GUID_TIMEOUT: then it brakes)  1 s (COM_OF_LOSS_T: leaves OFFBOARD)
+setpoint timeout            3 s (GUID_TIMEOUT: then it brakes,  1 s (COM_OF_LOSS_T: POSCTL until
+                            still GUIDED)                       they stream again, COM_OBL_RC_ACT)
 launch order                mode, arm, takeoff, climb (GUIDED   hold, arm, takeoff, climb, mode
                             first: its takeoff runs in it)      (AUTO.LOITER first: after a disarm
                                                                 it is back in OFFBOARD, where it
@@ -109,7 +110,9 @@ class AutopilotProfile(abc.ABC):
     ``hold_mode``: the mode of a launch's "hold" step (None: the profile's launch has none).
     ``climb_acceptance_m``: how far below the altitude a climb counts as done (None: the
     mission's altitude tolerance). ``takeoff_done_mode``: the mode the autopilot enters by itself
-    when its takeoff ends (a planned transition, not an override). ``swap_radius_m``: the default
+    when its takeoff ends (a planned transition, not an override). ``setpoint_loss_modes``: the
+    modes it falls back to by itself when the setpoints stop for ``setpoint_timeout_s`` (after
+    the station's own gap, a planned transition). ``swap_radius_m``: the default
     distance from the base within which a landing counts as docked (``mission.swap_radius_m``).
     ``land_at_position``: its NAV_LAND flies to the given lat/lon.
     """
@@ -122,6 +125,7 @@ class AutopilotProfile(abc.ABC):
     hold_mode: ClassVar[str | None] = None
     climb_acceptance_m: ClassVar[float | None] = None
     takeoff_done_mode: ClassVar[str | None] = None
+    setpoint_loss_modes: ClassVar[tuple[str, ...]] = ()
     swap_radius_m: ClassVar[float] = 0.5
     land_at_position: ClassVar[bool] = False
 
@@ -260,6 +264,9 @@ class PX4Profile(AutopilotProfile):
     hold_mode = "LOITER"
     climb_acceptance_m = 0.8            # NAV_MC_ALT_RAD (v1.14 default)
     takeoff_done_mode = "LOITER"        # commander: AUTO.TAKEOFF done -> AUTO.LOITER
+    # COM_OBL_RC_ACT 0 (v1.14 default): offboard lost -> Position mode, else Altitude, else
+    # Stabilized (failsafe/framework.cpp); back in OFFBOARD once setpoints stream again
+    setpoint_loss_modes = ("POSCTL", "ALTCTL", "STABILIZED")
     swap_radius_m = 1.5                 # SIH lands 0.85-1.1 m from where it was told
     land_at_position = False            # v1.14 Commander ignores NAV_LAND's lat/lon
     param_encoding = ParamEncoding({

@@ -15,6 +15,12 @@
   OFFBOARD acked just before) in a HEARTBEAT received after the station's mode step succeeded,
   in LAUNCH or TRANSIT_IN, is a planned transition: the mode step is redone at once (event
   ``mode_rerequested``), at most ``MAX_MODE_REREQUESTS`` times a launch; then it is judged as above.
+- The autopilot's own setpoint-loss fallback (PX4: POSCTL when no setpoint came for COM_OF_LOSS_T,
+  back in OFFBOARD once they stream again) in a HEARTBEAT received within ``FALLBACK_WINDOW_S``
+  of the start of a gap beyond that timeout in the station's own setpoint stream (the
+  ``setpoint_gap`` invariant: a stalled station, not an operator) is explained: the mode step is redone (event
+  ``mode_rerequested`` with ``cause: setpoint_gap``), at most ``MAX_FALLBACK_REREQUESTS`` times a
+  sortie; then it is judged as above.
 - RELEASED: its field slot is freed (a standby vehicle is launched), nothing is commanded, until
   it is seen disarmed and on the ground within the swap radius of its base: then SWAP.
 - A vehicle disarmed during its launch after it was seen armed (ArduCopter's DISARM_DELAY) goes
@@ -48,6 +54,12 @@ ARM_GRACE_S = 1.0
 before the arm (reordered on the way)."""
 MAX_MODE_REREQUESTS = 3
 """Mode steps a launch may redo after the autopilot's own takeoff-done mode showed."""
+MAX_FALLBACK_REREQUESTS = 5
+"""Mode steps a sortie may redo after the autopilot's setpoint-loss fallback showed."""
+FALLBACK_WINDOW_S = 10.0
+"""Seconds from the start of the station's own setpoint gap within which a setpoint-loss fallback
+mode in a HEARTBEAT is the autopilot's answer to it (PX4 falls back 1 s into the gap, and stays
+until the setpoints are back; its HEARTBEAT comes at 1 Hz)."""
 MAX_REARMS = 3
 CRASH_PHASES = FLYING_PHASES | {Phase.LAUNCH, Phase.LAND}
 """Phases in which an autopilot's crash report releases the vehicle."""
@@ -118,6 +130,15 @@ def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
         vm.mode_rerequests += 1
         plan.event(now_s, "mode_rerequested", vm.system_id, {"mode": o.mode_name, "phase": vm.phase.value,
                                                              "tries": vm.mode_rerequests})
+        _redo_mode_step(vm, now_s)
+        return False
+    gap_s = o.setpoint_gap_s
+    if o.mode_rx_s > owned and o.mode_name in vm.setpoint_loss_modes and gap_s is not None \
+            and 0.0 <= o.mode_rx_s - gap_s <= FALLBACK_WINDOW_S and vm.fallback_rerequests < MAX_FALLBACK_REREQUESTS:
+        vm.fallback_rerequests += 1
+        plan.event(now_s, "mode_rerequested", vm.system_id, {"mode": o.mode_name, "phase": vm.phase.value,
+                                                             "tries": vm.fallback_rerequests, "cause": "setpoint_gap",
+                                                             "gap_at_s": gap_s})
         _redo_mode_step(vm, now_s)
         return False
     if o.mode_rx_s < owned + OVERRIDE_GRACE_S:

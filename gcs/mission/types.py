@@ -92,6 +92,9 @@ class Observation:
     mode_rx_s: float | None = None
     crash_rx_s: float | None = None
     """When the autopilot last reported a crash (its STATUSTEXT; None: never)."""
+    setpoint_gap_s: float | None = None
+    """When the station's own setpoint stream to it last stopped for longer than its autopilot's
+    setpoint timeout while it flew (the start of the ``setpoint_gap`` invariant's gap; None: never)."""
 
 
 LAUNCH_STEPS = ("mode", "arm", "takeoff", "climb")
@@ -122,7 +125,9 @@ class LaunchProgram(Protocol):
     Optional attributes the machine reads when present (``gcs.mavlink.profiles``): ``climb_acceptance_m``
     (a climb is done this far below the altitude, in the air; None: the altitude tolerance),
     ``takeoff_done_mode`` (the mode its takeoff ends in by itself: re-requested, not an
-    override) and ``swap_radius_m`` (its default docking radius).
+    override), ``setpoint_loss_modes`` (the modes it falls back to by itself when the setpoints
+    stop: after the station's own setpoint gap, re-requested, not an override) and
+    ``swap_radius_m`` (its default docking radius).
     """
 
     @property

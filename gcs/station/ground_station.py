@@ -325,7 +325,7 @@ class GroundStation:
         landed_known = snap.landed_known[rows].tolist()
         hb_ages, volt_ages = snap.heartbeat_age_s[rows].tolist(), snap.voltage_age_s[rows].tolist()
         modes = [snap.mode_names[r] for r in rows.tolist()]
-        records, crashes = self.fleet.records, self.crash_reports_s
+        records, crashes, gaps = self.fleet.records, self.crash_reports_s, self.invariants.gap_starts_s(now_s)
         alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
         v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
         switched = step.switched_to_docking.tolist()
@@ -350,7 +350,8 @@ class GroundStation:
                 voltage_v=volt if volt_known else None, v_crit_v=vc if isfinite(vc) else None,
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
                 guided=modes[i] == self._guided_modes[i] if mode_checked else None, mode_name=modes[i],
-                mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id)))
+                mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id),
+                setpoint_gap_s=gaps[i]))
         return out
 
     def _execute(self, action: Action, snap: FleetSnapshot, r: int, now_s: float) -> None:

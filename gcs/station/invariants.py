@@ -117,6 +117,8 @@ class InvariantMonitor:
         self._watch_since_s = np.full(n, math.nan)
         """Since when each vehicle has been airborne, streaming and alive (NaN: it is not)."""
         self._gap_reported = np.zeros(n, dtype=bool)
+        self.last_gap_s: list[float | None] = [None] * n
+        """When each vehicle's last setpoint gap began: its last setpoint before it (None: none yet)."""
         self._below_empty = np.zeros(n, dtype=bool)
 
     @property
@@ -162,8 +164,19 @@ class InvariantMonitor:
         gap = np.where(watched, now_s - ref, 0.0)
         for i in np.flatnonzero((gap > self.setpoint_timeouts_s) & ~self._gap_reported):
             self._gap_reported[i] = True
+            self.last_gap_s[i] = float(now_s - gap[i])
             out.append(self._violation("setpoint_gap", now_s, self.system_ids[i], {
                 "gap_s": float(gap[i]), "timeout_s": float(self.setpoint_timeouts_s[i])}))
+        return out
+
+    def gap_starts_s(self, now_s: float) -> list[float | None]:
+        """Per vehicle, when its latest setpoint gap beyond its autopilot's timeout began (its last
+        setpoint before it), counting a gap still open at ``now_s`` (a stalled station sees it at
+        the start of its next tick, before the check); None: none yet."""
+        out = list(self.last_gap_s)
+        open_gap = ~np.isnan(self._watch_since_s) & (now_s - self.last_setpoint_s > self.setpoint_timeouts_s)
+        for i in np.flatnonzero(open_gap):
+            out[i] = float(self.last_setpoint_s[i])
         return out
 
     # ----------------------------------------------------------------- per datagram
