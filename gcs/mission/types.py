@@ -95,6 +95,9 @@ class Observation:
     setpoint_gap_s: float | None = None
     """When the station's own setpoint stream to it last stopped for longer than its autopilot's
     setpoint timeout while it flew (the start of the ``setpoint_gap`` invariant's gap; None: never)."""
+    prearm_ok: bool | None = None
+    """The autopilot says its pre-arm checks pass (None: it does not say, or its profile's launch
+    does not wait for it): a vehicle is launched only once this is not False."""
 
 
 LAUNCH_STEPS = ("mode", "arm", "takeoff", "climb")

@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from vehicle_sim.autopilot.machine import PX4_LIFTOFF_S
+from vehicle_sim.autopilot.personality import PX4
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.geo import ned_to_latlon
 from vehicle_sim.mavframe import mavlink as M
@@ -76,7 +76,7 @@ def _takeoff(d: Timed, alt_m: float = 3.0) -> None:
     else:
         d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt_m)
-        d.run_for(PX4_LIFTOFF_S)  # PX4: spool-up and the takeoff ramp on the ground first
+        d.run_for(PX4.takeoff_spool_s)  # PX4: spool-up and the takeoff ramp on the ground first
     d.run_for(6.0)
     assert -d.vehicle.state.pos_ned_m[2] == pytest.approx(alt_m, abs=0.2)
 
@@ -97,8 +97,8 @@ def test_armed_without_takeoff_disarms_at_ten_seconds_not_before(personality: st
     assert not d.vehicle.armed
     disarmed = [e for e in d.vehicle.events if e.kind == "disarmed"]
     assert len(disarmed) == 1 and armed_at + 10.0 - 1e-9 <= disarmed[0].t_s <= armed_at + 10.1 + 1e-9
-    # commander's arm_disarm_reason_str (PX4), ArduCopter's own
-    assert ("Disarmed by auto preflight disarming\t" if personality == "px4" else "Auto disarmed") in d.texts()
+    # commander's arm_disarm_reason_str (PX4); ArduCopter 4.5.4 says "Disarming motors" (AP_Arming)
+    assert ("Disarmed by auto preflight disarming\t" if personality == "px4" else "Disarming motors") in d.texts()
 
 
 def test_arducopter_disarm_delay_is_a_parameter_and_zero_turns_it_off() -> None:
@@ -116,13 +116,14 @@ def test_arducopter_disarm_delay_is_a_parameter_and_zero_turns_it_off() -> None:
 def test_arducopter_disarms_ten_seconds_after_a_guided_landing() -> None:
     d = _timed("arducopter")
     _takeoff(d, 2.0)
+    descent_t = d.now_s
     d.run_for(8.0, lambda drv: drv.velocity(0.0, 0.0, 0.5))      # descend in GUIDED to the ground
     assert d.vehicle.landed and d.vehicle.armed                  # GUIDED does not disarm at touchdown
-    land_t = d.first("EXTENDED_SYS_STATE", after_s=_arm_time(d) + 2.0,
+    land_t = d.first("EXTENDED_SYS_STATE", after_s=descent_t,
                      cond=lambda m: m.landed_state == M.MAV_LANDED_STATE_ON_GROUND)[0]
     d.run_for(12.0)
     disarm_t = next(e.t_s for e in d.vehicle.events if e.kind == "disarmed")
-    # land detected (1 s on the ground), then DISARM_DELAY 10 s; ON_GROUND is seen at 5 Hz
+    # land detected (2 s on the ground), then DISARM_DELAY 10 s; ON_GROUND is seen at 5 Hz
     assert 10.0 - 0.3 <= disarm_t - land_t <= 10.0 + 0.3
 
 

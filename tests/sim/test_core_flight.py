@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from vehicle_sim.autopilot.machine import PX4_LIFTOFF_S
+from vehicle_sim.autopilot.personality import PX4
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import VehicleParams
@@ -50,7 +50,7 @@ def _takeoff(d: VehicleDriver, alt_m: float) -> None:
     d.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     d.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan,
               alt_m if d.vehicle.params.personality == "arducopter" else alt_m + d.vehicle.params.home_alt_m)
-    d.run_for(8.0 if d.vehicle.params.personality == "arducopter" else 8.0 + PX4_LIFTOFF_S)
+    d.run_for(8.0 if d.vehicle.params.personality == "arducopter" else 8.0 + PX4.takeoff_spool_s)
 
 
 def _offboard(d: VehicleDriver) -> None:

@@ -10,7 +10,8 @@ import math
 
 import pytest
 
-from vehicle_sim.autopilot.machine import PX4_LIFTOFF_S, PX4_TAKEOFF_DETECTED_S
+from vehicle_sim.autopilot.machine import PX4_TAKEOFF_DETECTED_S
+from vehicle_sim.autopilot.personality import PX4
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import VehicleParams
@@ -78,7 +79,7 @@ def test_takeoff_spools_up_on_the_ground_then_climbs_at_mis_tko_speed() -> None:
     # measured on SIH: "Takeoff detected" 1.42-1.69 s after the ack, at 1.2 m 5.4-6.1 s after it
     assert detected == pytest.approx(PX4_TAKEOFF_DETECTED_S, abs=0.1) and 1.4 <= detected <= 1.75
     assert all(ls == M.MAV_LANDED_STATE_ON_GROUND for t, ls, _ in states if t < detected - 0.06)
-    assert PX4_LIFTOFF_S <= lifted <= PX4_LIFTOFF_S + 0.3
+    assert PX4.takeoff_spool_s <= lifted <= PX4.takeoff_spool_s + 0.3
     assert 5.4 <= at_1_2 <= 6.1
     at_0_3 = next(t for t, _, alt in states if alt >= 0.3)
     assert 0.9 / (at_1_2 - at_0_3) <= 1.5 + 0.05  # MPC_TKO_SPEED, not MPC_Z_VEL_MAX_UP (3 m/s)

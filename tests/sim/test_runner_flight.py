@@ -165,10 +165,10 @@ def test_px4_arm_takeoff_offboard_velocity_legs_land() -> None:
                 await client.wait_for(lambda: _local(client, sysid)[1] - e1 >= 2.0, timeout_s=15.0,
                                       what="east leg")
                 assert abs(_local(client, sysid)[0] - n1) < 0.6
-            # Setpoints stop: PX4 leaves OFFBOARD for hold after COM_OF_LOSS_T.
+            # Setpoints stop: PX4 falls back to Position mode after COM_OF_LOSS_T (COM_OBL_RC_ACT 0).
             await client.wait_for(lambda: _heartbeat(client, sysid).custom_mode != PX4_OFFBOARD,
-                                  timeout_s=10.0, what="offboard loss -> hold")
-            assert _heartbeat(client, sysid).custom_mode == PX4_AUTO_LOITER
+                                  timeout_s=10.0, what="offboard loss -> POSCTL")
+            assert _heartbeat(client, sysid).custom_mode == 3 << 16  # POSCTL
             assert _relative_alt_m(client, sysid) == pytest.approx(TAKEOFF_ALT_M, abs=0.3)
 
             assert await client.command(to, sysid, mavlink2.MAV_CMD_NAV_LAND) == 0

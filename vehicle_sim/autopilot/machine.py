@@ -19,7 +19,7 @@ between; NAV_LAND lands at the current position whatever its lat/lon ("Landing a
 position") and touches down `land_drift_m` from there (SIH ~1 m). Measured on v1.14.3 SIH and
 imitated here: it boots in AUTO.LOITER (UserModeIntention's initial mode); a takeoff spools up and
 ramps (COM_SPOOLUP_TIME, MPC_TKO_RAMP_T) on the ground, "Takeoff detected" `PX4_TAKEOFF_DETECTED_S`
-after the command (landed no more), lifts off `PX4_LIFTOFF_S` after it and climbs at
+after the command (landed no more), lifts off `Personality.takeoff_spool_s` after it and climbs at
 MPC_TKO_SPEED; offboard lost for COM_OF_LOSS_T falls back to POSCTL (COM_OBL_RC_ACT 0) while the
 user's mode stays OFFBOARD, and is back in OFFBOARD as soon as setpoints stream again; commander's
 texts end in a tab (sent as events too): "Armed by external command", "Takeoff detected",
@@ -80,9 +80,6 @@ _GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))
 
 PX4_TAKEOFF_DETECTED_S = 1.65
 """PX4 v1.14.3 SIH: "Takeoff detected" 1.42-1.69 s after a takeoff's ack (6 takeoffs measured)."""
-PX4_LIFTOFF_S = 4.8
-"""PX4 v1.14.3 SIH: the spool-up and the takeoff ramp keep it on the ground this long after the
-command (it is at 1.2 m 5.4-6.1 s after the ack, climbing at MPC_TKO_SPEED)."""
 PX4_TAKEOFF_SPEED_M_S = 1.5
 """MPC_TKO_SPEED (v1.14 default)."""
 PX4_TAB = "\t"
@@ -116,7 +113,7 @@ class Autopilot:
             "rtl_alt_m": p.rtl_alt_m, "takeoff_alt_m": p.takeoff_alt_m,
             "guided_timeout_s": p.guided_timeout_s, "offboard_loss_s": p.offboard_loss_s,
             "disarm_delay_s": p.disarm_delay_s, "disarm_land_s": 2.0, "alt_acceptance_m": 0.1,
-            "land_drift_m": 0.0,
+            "land_drift_m": 0.0, "prearm_wait_s": p.prearm_wait_s,
             "capacity_mah": p.battery.capacity_ah * 1000.0, "cells": float(p.battery.cells),
             "low_voltage_v": p.low_voltage_v, "critical_voltage_v": p.critical_voltage_v,
             "low_remaining_frac": p.low_remaining_frac,
@@ -133,7 +130,8 @@ class Autopilot:
             self.settings[spec.key] = float(round(raw)) / spec.scale if spec.integer else float(raw) / spec.scale
         self.offboard_min_rate_hz = p.offboard_min_rate_hz
         self._tau = dyn.time_constant_s
-        self.land_detect_s = p.land_detect_s
+        self.land_detect_s = self.personality.land_detect_s if p.land_detect_s is None else p.land_detect_s
+        self._takeoff_go_s: float | None = None     # an accepted takeoff leaves the ground then (takeoff_spool_s)
         self.armed = False
         self.mode = self.personality.default_mode
         self.landed = True               # land complete (debounced on_ground)
@@ -151,7 +149,7 @@ class Autopilot:
         self._has_flown = False
         self._user_mode = self.mode                 # PX4: the mode a disarm returns to
         self._offboard_fallback = False             # PX4: in POSCTL because offboard was lost
-        self._takeoff_cmd_s: float | None = None    # PX4: when the takeoff on the ground was commanded
+        self._takeoff_detect_s: float | None = None  # PX4: when its land detector says "Takeoff detected"
         self._loiter_due_s: float | None = None     # PX4: takeoff done, commander's switch pending
         self._takeoff_target_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._landings = 0
@@ -206,7 +204,9 @@ class Autopilot:
             self.motors_failed = False
             self._armed_ground_since_s = now_s if self.landed else None
             self._dirty = True
-            if self.personality is PX4:
+            if self.personality is ARDUCOPTER:
+                self.notify("armed", "Arming motors")  # AP_Arming::arm's text
+            else:
                 self.notify("info", "Armed by external command" + PX4_TAB)
             return ACCEPTED
         if not self.armed:
@@ -219,12 +219,15 @@ class Autopilot:
             self.notify("info", "Disarmed by external command" + PX4_TAB)
         return ACCEPTED
 
-    def disarm(self) -> None:
+    def disarm(self, kind: str = "disarming") -> None:
+        """Disarm; ArduCopter says "Disarming motors" whatever the reason (an event of ``kind``)."""
+        if self.armed and self.personality is ARDUCOPTER:
+            self.notify(kind, "Disarming motors")
         if self.personality is PX4:
             self.mode = self._user_mode
             self._loiter_due_s = None
             self._offboard_fallback = False
-            self._takeoff_cmd_s = None
+            self._takeoff_detect_s = None
         self.armed = False
         self._has_flown = False
         self._phase = _Phase.NONE
@@ -267,7 +270,8 @@ class Autopilot:
             self.mode = FlightMode.TAKEOFF
             self._note_user_mode(FlightMode.TAKEOFF)
             self._offboard_fallback = False
-            self._takeoff_cmd_s = now_s
+            if self._takeoff_go_s is None:
+                self._takeoff_detect_s = now_s + PX4_TAKEOFF_DETECTED_S
             floor_m = self.settings["takeoff_alt_m"]
             # navigator takeoff.cpp: a target below the floor is raised and complained about; no
             # target at all is the floor, said as information
@@ -279,6 +283,9 @@ class Autopilot:
         self._phase = _Phase.TAKEOFF
         self._target_alt_m = alt_m
         self._hold_ned_m = (dyn.pos_ned_m[0], dyn.pos_ned_m[1], -alt_m)
+        spool_s = self.personality.takeoff_spool_s
+        if self._takeoff_go_s is None:  # a copy accepted while spooling up goes on with the throttle it has
+            self._takeoff_go_s = now_s + spool_s if spool_s > 0.0 else None
         self._setpoint = None
         self._dirty = True
         return ACCEPTED
@@ -367,8 +374,8 @@ class Autopilot:
         disarms; a vehicle already disarmed (PX4 at depletion, or disarmed in the air) has no crash
         check running: the simulator's own report."""
         if self.personality is ARDUCOPTER and self.armed:
-            self.disarm()
             self.notify("crash", "Crash: Disarming")
+            self.disarm()
         else:
             self.notify("crash", "Crashed: hit the ground without power")
 
@@ -385,7 +392,7 @@ class Autopilot:
     def _enter(self, mode: FlightMode, dyn: DynState) -> None:
         self.mode = mode
         self._offboard_fallback = False
-        self._takeoff_cmd_s = None
+        self._takeoff_detect_s = None
         self._phase = _Phase.NONE
         self._dirty = True
         p = dyn.pos_ned_m
@@ -422,18 +429,16 @@ class Autopilot:
     def update(self, now_s: float, dyn: DynState) -> Command:
         """One physics tick: land detection, auto-disarm, timeouts and phases; the command to fly."""
         s = self.settings
-        spooling = self._takeoff_cmd_s is not None  # PX4: its takeoff still on the ground
-        if spooling:
-            elapsed_s = now_s - self._takeoff_cmd_s  # type: ignore[operator]
-            self._ground_since_s = None  # on the ground by its own choice: not a landing
-            if self.landed and elapsed_s >= PX4_TAKEOFF_DETECTED_S:
+        spooling = self._takeoff_go_s is not None and self._phase == _TAKEOFF  # still on the ground
+        if self._takeoff_detect_s is not None and now_s >= self._takeoff_detect_s:
+            self._takeoff_detect_s = None  # PX4's land detector: no longer landed while it ramps up
+            if self.landed and self._phase == _TAKEOFF:
                 self.landed = False
                 self._armed_ground_since_s = None
                 self._dirty = True
                 self.notify("info", "Takeoff detected" + PX4_TAB)
-            if elapsed_s >= PX4_LIFTOFF_S:
-                self._takeoff_cmd_s = None
-                self._dirty = True
+        if spooling and not self.landed:
+            self._ground_since_s = None  # on the ground by its own choice: not a landing
         if dyn.on_ground:
             if self._ground_since_s is None:
                 self._ground_since_s = now_s
@@ -443,8 +448,7 @@ class Autopilot:
                 if self.armed:
                     self._armed_ground_since_s = now_s
                     if self.mode in (_LAND, _RTL) and self.personality is ARDUCOPTER:
-                        self.disarm()
-                        self.notify("landed", "Land complete: disarmed")
+                        self.disarm("landed")
                     elif self.personality is PX4:
                         self.notify("info", "Landing detected" + PX4_TAB)
         else:
@@ -465,12 +469,12 @@ class Autopilot:
             landing = self.personality is PX4 and self._has_flown
             delay = s["disarm_land_s"] if landing else s["disarm_delay_s"]
             if delay > 0.0 and now_s - t0 >= delay:
-                self.disarm()
-                if self.personality is PX4:  # commander's arm_disarm_reason_str
+                if self.personality is ARDUCOPTER:
+                    self.disarm("disarmed")
+                else:  # commander's arm_disarm_reason_str
+                    self.disarm()
                     self.notify("disarmed", "Disarmed by " + ("landing" if landing else "auto preflight disarming")
                                 + PX4_TAB)
-                else:
-                    self.notify("disarmed", "Auto disarmed")
 
         if self.mode == _OFFBOARD and self.armed and now_s - self._last_sp_s > s["offboard_loss_s"]:
             # failsafe.cpp checkModeFallback: COM_OBL_RC_ACT 0 -> Position mode; the user's mode stays OFFBOARD
@@ -517,6 +521,9 @@ class Autopilot:
         elif self._phase == _LAND_PAUSE and now_s >= self._land_resume_s:
             self._phase = _DESCEND
             self._dirty = True
+        if self._takeoff_go_s is not None and (self._phase != _TAKEOFF or now_s >= self._takeoff_go_s):
+            self._takeoff_go_s = None   # spooled up (or the takeoff was left): the climb begins
+            self._dirty = True
         if self._dirty:
             self._command = self._make_command()
             self._dirty = False
@@ -534,9 +541,11 @@ class Autopilot:
             h = self._hold_ned_m
             return Command(_POSITION, (0.0, 0.0, s["land_speed_m_s"]), (h[0], h[1], 0.0),
                            speed_xy_m_s=vxy, speed_up_m_s=vup, speed_down_m_s=s["land_speed_m_s"])
-        if self._phase == _TAKEOFF and self.personality is PX4:
-            if self._takeoff_cmd_s is not None:  # spooling up and ramping on the ground
-                return Command(_VELOCITY, speed_xy_m_s=vxy)
+        if self._phase == _TAKEOFF and self._takeoff_go_s is not None:  # spooling up: still on the ground
+            h = self._hold_ned_m
+            return Command(_POSITION, pos_ned_m=(h[0], h[1], 0.0), speed_xy_m_s=vxy, speed_up_m_s=vup,
+                           speed_down_m_s=vdn)
+        if self._phase == _TAKEOFF and self.personality is PX4:  # the climb at MPC_TKO_SPEED
             return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
                            speed_up_m_s=min(vup, PX4_TAKEOFF_SPEED_M_S), speed_down_m_s=vdn)
         if self._phase != _NONE:
