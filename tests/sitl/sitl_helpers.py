@@ -78,9 +78,9 @@ def tlog_messages(path: Path, types: tuple[str, ...]) -> list[Any]:
     return out
 
 
-def sitl_config(tmp_path: Path, port: int, **mission: Any) -> Path:
-    """config/sitl-3.yaml with the station on ``port`` and ``mission`` changes."""
-    doc = yaml.safe_load((CONFIG_DIR / "sitl-3.yaml").read_text())
+def sitl_config(tmp_path: Path, port: int, config: str = "sitl-3.yaml", **mission: Any) -> Path:
+    """config/``config`` (default sitl-3.yaml) with the station on ``port`` and ``mission`` changes."""
+    doc = yaml.safe_load((CONFIG_DIR / config).read_text())
     doc["battery_model"] = str(CONFIG_DIR / doc["battery_model"])
     doc["link"]["connection"] = f"udpin:127.0.0.1:{port}"
     doc["link"]["heartbeat_timeout_s"] = 5.0  # a busy machine can stall a SITL for a second
@@ -101,9 +101,11 @@ class SitlMission:
     mission: dict[str, Any] = field(default_factory=dict)
     firmware: Firmware = field(default_factory=ArduCopter)
     benches: dict[int, BenchLink] = field(default_factory=dict)
+    config: str = "sitl-3.yaml"
+    """The mission config in config/ (PX4: sitl-px4-3.yaml)."""
 
     def start(self) -> None:
-        self.config_path = sitl_config(self.tmp_path, free_udp_port(), **self.mission)
+        self.config_path = sitl_config(self.tmp_path, free_udp_port(), self.config, **self.mission)
         self.cfg: MissionConfig = load_config(self.config_path)
         self.out = self.tmp_path / "run"
         self.plan: list[Instance] = plan_instances(self.cfg, self.firmware, self.tmp_path / "sitl", self.speedup)
