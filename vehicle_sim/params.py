@@ -137,7 +137,9 @@ class VehicleParams:
     personality's, ArduCopter 2 s, PX4 1 s). `position_fix_s` / `prearm_wait_s` (ArduCopter; 0:
     ready at boot): a boot as real SITL boots, GLOBAL_POSITION_INT at 0/0 (no fix) for
     `position_fix_s` after boot, and until `prearm_wait_s` arming refused (FAILED, "Arm: Need
-    Position Estimate") with SYS_STATUS's PREARM_CHECK unhealthy (4.5.4 SITL at 1x: 10 s and 42 s).
+    Position Estimate") with SYS_STATUS's PREARM_CHECK unhealthy (4.5.4 SITL at 1x: 10 s and 42 s);
+    PX4 refuses it TEMPORARILY_REJECTED, "Preflight Fail: horizontal velocity unstable" (v1.14.3
+    SIH failed EKF2's checks so for tens of seconds at a time, on the ground between sorties).
     """
 
     system_id: int = 1

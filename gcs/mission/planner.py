@@ -297,7 +297,7 @@ class MissionPlanner:
         """Release the standby vehicle once a covering one is due to turn within its entry time."""
         if self.initial_left > 0 or self.pending_releases > 0:
             return
-        ready = sorted((vm for vm in self.vehicles if self._launchable(vm)),
+        ready = sorted((vm for vm in self.vehicles if self._launchable(vm, now_s)),
                        key=lambda vm: vm.standby_since_s)
         if not ready:
             return
@@ -314,9 +314,10 @@ class MissionPlanner:
                             "lead_s": lead_s, "voltage_v": vm.obs.voltage_v})
                 return
 
-    def _launchable(self, vm: VehicleMission) -> bool:
+    def _launchable(self, vm: VehicleMission, now_s: float) -> bool:
         s, o = self.settings, vm.obs
         return (vm.phase == Phase.STANDBY and self.launch_gate.get(vm.system_id, True)
+                and now_s >= vm.launch_not_before_s
                 and o.alive and o.prearm_ok is not False and o.voltage_v is not None
                 and o.voltage_v >= s.charged_voltage_v
                 and (s.cycles is None or vm.cycles_done < s.cycles))
@@ -324,7 +325,7 @@ class MissionPlanner:
     def _schedule(self, now_s: float) -> list[VehicleMission]:
         launched: list[VehicleMission] = []
         while self.initial_left > 0 and now_s >= self.next_launch_s:
-            ready = [vm for vm in self.vehicles if self._launchable(vm)]
+            ready = [vm for vm in self.vehicles if self._launchable(vm, now_s)]
             if not ready:
                 break
             if now_s - self.next_launch_s >= self.settings.launch_interval_s:
@@ -335,7 +336,7 @@ class MissionPlanner:
             self.initial_left -= 1
             self.next_launch_s += self.settings.launch_interval_s
         while self.pending_releases > 0:
-            ready = sorted((vm for vm in self.vehicles if self._launchable(vm)),
+            ready = sorted((vm for vm in self.vehicles if self._launchable(vm, now_s)),
                            key=lambda vm: vm.standby_since_s)
             if not ready:
                 break

@@ -58,12 +58,14 @@ def action_kind(action: Action) -> str:
 @dataclass(frozen=True)
 class ActionResult:
     """What became of an action: ``ok`` (accepted) or failed with ``reason``; ``resent``: the
-    command went out more than once (a refusal may answer a copy of one already carried out)."""
+    command went out more than once (a refusal may answer a copy of one already carried out);
+    ``temporary``: the autopilot's last answer was "temporarily rejected" (it may take it later)."""
     action_id: int
     system_id: int
     ok: bool
     reason: str = ""
     resent: bool = False
+    temporary: bool = False
 
 
 @dataclass(frozen=True)

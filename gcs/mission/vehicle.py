@@ -45,6 +45,10 @@ if TYPE_CHECKING:
 
 LAND_STEPS = ("land", "touchdown", "disarm", "disarmed")
 WAIT_STEPS = frozenset({"climb", "touchdown", "disarmed"})
+MAX_LAUNCH_DEFERRALS = 6
+"""Launches in a row a vehicle may give back to STANDBY on a temporarily rejected arm; then it faults."""
+LAUNCH_RETRY_S = 15.0
+"""Mission seconds before a deferred launch is tried again (PX4 repeats its pre-arm report every few)."""
 
 
 class VehicleMission:
@@ -100,6 +104,10 @@ class VehicleMission:
         """Mode steps redone this launch after the autopilot's own takeoff-done mode showed."""
         self.fallback_rerequests = 0
         """Mode steps redone this sortie after the autopilot's setpoint-loss fallback showed."""
+        self.launch_deferrals = 0
+        """Launches of this cycle given back to STANDBY because the arm stayed temporarily rejected."""
+        self.launch_not_before_s = -math.inf
+        """A deferred launch is not tried again before this (mission time)."""
 
     @property
     def system_id(self) -> int:
@@ -205,8 +213,20 @@ class VehicleMission:
             if kind == "mode":
                 self.mode_owned_s = now_s
             elif kind == "arm":
-                self.arm_acked_s = now_s
+                self.arm_acked_s, self.launch_deferrals = now_s, 0
             self.step, self.step_since_s = self.step + 1, now_s
+        elif kind == "arm" and result.temporary and self.phase == Phase.LAUNCH and self.obs.armed is not True \
+                and not self.airborne(plan.settings.altitude_tolerance_m) \
+                and self.launch_deferrals < MAX_LAUNCH_DEFERRALS:
+            # "temporarily rejected" to the end: its pre-arm checks fail for now (PX4 v1.14 SIH
+            # measured: EKF2's "High Accelerometer Bias" / "horizontal velocity unstable" for
+            # tens of seconds on the ground). Nothing flew: back to STANDBY, its slot freed, to
+            # be launched again after LAUNCH_RETRY_S.
+            self.launch_deferrals += 1
+            plan.event(now_s, "launch_deferred", self.system_id, {"reason": result.reason,
+                                                                  "tries": self.launch_deferrals})
+            self.launch_not_before_s = now_s + LAUNCH_RETRY_S
+            self.set_phase(Phase.STANDBY, now_s, f"launch deferred: {result.reason}", plan)
         elif kind == "takeoff" and result.resent and self.obs.armed is not False:
             # ArduCopter refuses a takeoff once it is in the air: a resent copy (the first one's
             # ack lost) is refused by a vehicle that is climbing, while its landed state may still

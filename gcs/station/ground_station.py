@@ -38,7 +38,7 @@ from gcs.control.setpoints import setpoint_velocities
 from gcs.mavlink.autopilots import AutopilotKind
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandTracker
-from gcs.mavlink.messages import CommandAck, Heartbeat, StatusText
+from gcs.mavlink.messages import CommandAck, Heartbeat, MavResult, StatusText
 from gcs.mavlink.profiles import AutopilotProfile, profile_for
 from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
@@ -387,7 +387,8 @@ class GroundStation:
             t_s = now_s if handle.completed_s is None else handle.completed_s
             reason = "" if handle.error is None else str(handle.error)
             self.planner.handle_result(ActionResult(action.action_id, sid, handle.accepted, reason,
-                                                    resent=handle.attempts > 1), t_s)
+                                                    resent=handle.attempts > 1,
+                                                    temporary=handle.result is MavResult.TEMPORARILY_REJECTED), t_s)
             if handle.error is not None:  # with what the vehicle said meanwhile (STATUSTEXT, PX4 EVENT)
                 said = list(dict.fromkeys(m.text for t, m in rec.statustexts if now_s - 0.5 <= t <= t_s + 0.5))
                 self._event(t_s, "command_failed", sid, {"command": handle.name, "error": reason,

@@ -82,7 +82,7 @@ def test_gcs_sitl_up_px4_boots_the_fleet_at_the_bases(px4_bin: Path, tmp_path: P
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
     sock.settimeout(0.5)
-    tree = px4_bin.parents[2]
+    tree = px4_bin.parents[3]  # TREE/build/px4_sitl_default/bin/px4
     proc = spawn([sys.executable, "-m", "gcs", "sitl", "up", "--config", str(config), "--firmware", "px4",
                   "--source", str(tree), "--speedup", f"{speedup:g}", "--drain-s", "240",
                   "--workdir", str(tmp_path / "sitl")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -163,7 +163,11 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_relaunch_and_docking_cou
     end = next(e for e in ev if e["event"] == "mission_end")
     assert end["reason"] == "cycles", end
     n = len(run.cfg.vehicles)
-    assert end["launches"] == n * CYCLES and end["dockings_succeeded"] == end["dockings_attempted"] == n * CYCLES, end
+    # a launch whose arm stayed temporarily rejected (EKF2's pre-flight checks, on the ground
+    # between sorties) goes back to STANDBY and is tried again: counted, never a fault
+    deferred = [e for e in ev if e["event"] == "launch_deferred"]
+    assert end["launches"] == n * CYCLES + len(deferred), end
+    assert end["dockings_succeeded"] == end["dockings_attempted"] == n * CYCLES, end
     assert end["swaps"] == n * CYCLES and end["released"] == 0 and end["overrides"] == 0, end
     assert end["invariants"]["total"] == 0 and not any(end.get("rejected", {}).values()), end
     bad = [e for e in ev if e["event"] in ("fault", "action_failed", "command_failed", "failsafe", "released",
@@ -172,7 +176,7 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_relaunch_and_docking_cou
     for sid in (v.system_id for v in run.cfg.vehicles):  # every relaunch after a docking went up
         launches = [e for e in ev if e["event"] == "launch" and e["system_id"] == sid]
         docked = [e for e in ev if e["event"] == "docking_succeeded" and e["system_id"] == sid]
-        assert [e["cycle"] for e in launches] == list(range(1, CYCLES + 1)) and len(docked) == CYCLES, sid
+        assert sorted({e["cycle"] for e in launches}) == list(range(1, CYCLES + 1)) and len(docked) == CYCLES, sid
     status = [line for line in out.splitlines() if "dropped=" in line]
     assert status and all(line.split("dropped=")[1].split()[0] == "0" for line in status), status[-1:]
     # the tlog: each sortie flew OFFBOARD, and after each disarm PX4 was back in OFFBOARD (the hold
@@ -195,8 +199,8 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_relaunch_and_docking_cou
         rates.append((mine[-1].time_boot_ms - mine[0].time_boot_ms) / 1000.0 / (mine[-1]._timestamp - mine[0]._timestamp))
     wall_s = time.monotonic() - run.started_wall_s
     print(f"\nPX4 SIH x{run.speedup:g}, SIM_BAT_DRAIN {run.firmware.bench_params(run.cfg)['SIM_BAT_DRAIN']:g} s: "
-          f"mission {end['t_s']:.0f} s in {wall_s:.0f} s wall; launches {end['launches']}, dockings "
-          f"{end['dockings_succeeded']}/{end['dockings_attempted']}, relaunch failures 0, dropped=0; "
+          f"mission {end['t_s']:.0f} s in {wall_s:.0f} s wall; launches {end['launches']} ({len(deferred)} "
+          f"deferred), dockings {end['dockings_succeeded']}/{end['dockings_attempted']}, faults 0, dropped=0; "
           f"vehicle/mission time {min(rates):.4f}-{max(rates):.4f}")
     print(f"OFFBOARD acks {len(race)}: undone by the takeoff-done LOITER {sum(r['undone'] for r in race)}, "
           f"mode_rerequested {len(rerequested)}; takeoff ack -> OFFBOARD ack median "

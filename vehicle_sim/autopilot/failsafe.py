@@ -162,7 +162,8 @@ class Failsafes:
         """The text of the first failed pre-arm check, None if arming may go on. ArduCopter: no
         position estimate yet (``prearm_wait_s`` after boot), the battery latch, the pack below
         BATT_LOW_VOLT / BATT_CRT_VOLT now (unless ARMING_CHECK leaves out ALL and BATTERY),
-        FENCE_ENABLE without a fence, a fence breached; PX4: below BAT_CRIT_THR of capacity."""
+        FENCE_ENABLE without a fence, a fence breached; PX4: EKF2's pre-flight check until
+        ``prearm_wait_s`` after boot, below BAT_CRIT_THR of capacity."""
         s = self.autopilot.settings
         if self._arducopter:
             if since_boot_s < s["prearm_wait_s"]:
@@ -184,6 +185,8 @@ class Failsafes:
                 if self.fence.breached:
                     return f"PreArm: Vehicle breaching {fence_names(self.fence.breached)}"
             return None
+        if since_boot_s < s["prearm_wait_s"]:  # EKF2's checks, as v1.14.3 SIH failed them for a while
+            return "Preflight Fail: horizontal velocity unstable"
         if battery.depleted or bat.remaining_frac(battery, s["capacity_mah"] / 1000.0) <= s["critical_remaining_frac"]:
             return "Arming denied: battery too low"
         return None
