@@ -21,6 +21,7 @@ test: $(STAMP)
 
 # Real ArduCopter SITL (README "Flying real SITL"): ARDUPILOT_SITL_BIN=.../build/sitl/bin/arducopter;
 # SITL_SPEEDUPS=1,3 (default) the speedups each scenario flies at. Skipped, with the reason, without it.
+# Real PX4 v1.14.3 SIH: PX4_SITL_TREE=... (built by tools/sitl/build_px4.sh); PX4_SITL_SPEEDUPS=3 (default).
 test-sitl: $(STAMP)
 	$(BIN)/python -m pytest -m sitl -q tests/sitl
 
