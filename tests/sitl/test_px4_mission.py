@@ -166,7 +166,10 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_relaunch_and_docking_cou
     # a launch whose arm stayed temporarily rejected (EKF2's pre-flight checks, on the ground
     # between sorties) goes back to STANDBY and is tried again: counted, never a fault
     deferred = [e for e in ev if e["event"] == "launch_deferred"]
-    assert end["launches"] == n * CYCLES + len(deferred), end
+    notable = [(round(e["t_s"], 1), e.get("system_id"), e["event"]) for e in ev if e["event"] in (
+        "launch", "launch_deferred", "link_lost", "link_back", "lost_slot_released", "fault", "action_failed",
+        "docking_failed", "landed_away", "override", "mode_rerequested", "predictive_release")]
+    assert end["launches"] == n * CYCLES + len(deferred), (end, notable)
     assert end["dockings_succeeded"] == end["dockings_attempted"] == n * CYCLES, end
     assert end["swaps"] == n * CYCLES and end["released"] == 0 and end["overrides"] == 0, end
     assert end["invariants"]["total"] == 0 and not any(end.get("rejected", {}).values()), end
