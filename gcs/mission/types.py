@@ -58,12 +58,14 @@ def action_kind(action: Action) -> str:
 @dataclass(frozen=True)
 class ActionResult:
     """What became of an action: ``ok`` (accepted) or failed with ``reason``; ``resent``: the
-    command went out more than once (a refusal may answer a copy of one already carried out)."""
+    command went out more than once (a refusal may answer a copy of one already carried out);
+    ``temporary``: the autopilot's last answer was "temporarily rejected" (it may take it later)."""
     action_id: int
     system_id: int
     ok: bool
     reason: str = ""
     resent: bool = False
+    temporary: bool = False
 
 
 @dataclass(frozen=True)
@@ -92,6 +94,9 @@ class Observation:
     mode_rx_s: float | None = None
     crash_rx_s: float | None = None
     """When the autopilot last reported a crash (its STATUSTEXT; None: never)."""
+    setpoint_gap_s: float | None = None
+    """When the station's own setpoint stream to it last stopped for longer than its autopilot's
+    setpoint timeout while it flew (the start of the ``setpoint_gap`` invariant's gap; None: never)."""
     prearm_ok: bool | None = None
     """The autopilot says its pre-arm checks pass (None: it does not say, or its profile's launch
     does not wait for it): a vehicle is launched only once this is not False."""
@@ -125,7 +130,9 @@ class LaunchProgram(Protocol):
     Optional attributes the machine reads when present (``gcs.mavlink.profiles``): ``climb_acceptance_m``
     (a climb is done this far below the altitude, in the air; None: the altitude tolerance),
     ``takeoff_done_mode`` (the mode its takeoff ends in by itself: re-requested, not an
-    override) and ``swap_radius_m`` (its default docking radius).
+    override), ``setpoint_loss_modes`` (the modes it falls back to by itself when the setpoints
+    stop: after the station's own setpoint gap, re-requested, not an override) and
+    ``swap_radius_m`` (its default docking radius).
     """
 
     @property

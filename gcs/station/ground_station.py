@@ -38,7 +38,7 @@ from gcs.control.setpoints import setpoint_velocities
 from gcs.mavlink.autopilots import AutopilotKind
 from gcs.mavlink.codec import MavlinkCodec
 from gcs.mavlink.commands import CommandHandle, CommandTracker
-from gcs.mavlink.messages import CommandAck, Heartbeat, StatusText
+from gcs.mavlink.messages import CommandAck, Heartbeat, MavResult, StatusText
 from gcs.mavlink.profiles import AutopilotProfile, profile_for
 from gcs.mavlink.signing import LinkSigner
 from gcs.mavlink.streams import StreamManager
@@ -328,7 +328,7 @@ class GroundStation:
         landed_known = snap.landed_known[rows].tolist()
         hb_ages, volt_ages = snap.heartbeat_age_s[rows].tolist(), snap.voltage_age_s[rows].tolist()
         modes = [snap.mode_names[r] for r in rows.tolist()]
-        records, crashes = self.fleet.records, self.crash_reports_s
+        records, crashes, gaps = self.fleet.records, self.crash_reports_s, self.invariants.gap_starts_s(now_s)
         alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
         v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
         switched = step.switched_to_docking.tolist()
@@ -354,6 +354,7 @@ class GroundStation:
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
                 guided=modes[i] == self._guided_modes[i] if mode_checked else None, mode_name=modes[i],
                 mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id),
+                setpoint_gap_s=gaps[i],
                 prearm_ok=self._prearm_ok(rec, now_s)))
         return out
 
@@ -387,7 +388,8 @@ class GroundStation:
             t_s = now_s if handle.completed_s is None else handle.completed_s
             reason = "" if handle.error is None else str(handle.error)
             self.planner.handle_result(ActionResult(action.action_id, sid, handle.accepted, reason,
-                                                    resent=handle.attempts > 1), t_s)
+                                                    resent=handle.attempts > 1,
+                                                    temporary=handle.result is MavResult.TEMPORARILY_REJECTED), t_s)
             if handle.error is not None:  # with what the vehicle said meanwhile (STATUSTEXT, PX4 EVENT)
                 said = list(dict.fromkeys(m.text for t, m in rec.statustexts if now_s - 0.5 <= t <= t_s + 0.5))
                 self._event(t_s, "command_failed", sid, {"command": handle.name, "error": reason,

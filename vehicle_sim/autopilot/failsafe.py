@@ -162,7 +162,8 @@ class Failsafes:
         """The text of the first failed pre-arm check, None if arming may go on. ArduCopter: no
         position estimate yet (``prearm_wait_s`` after boot), the battery latch, the pack below
         BATT_LOW_VOLT / BATT_CRT_VOLT now (unless ARMING_CHECK leaves out ALL and BATTERY),
-        FENCE_ENABLE without a fence, a fence breached; PX4: below BAT_CRIT_THR of capacity."""
+        FENCE_ENABLE without a fence, a fence breached; PX4: EKF2's pre-flight check until
+        ``prearm_wait_s`` after boot, below BAT_CRIT_THR of capacity."""
         s = self.autopilot.settings
         if self._arducopter:
             if since_boot_s < s["prearm_wait_s"]:
@@ -184,6 +185,8 @@ class Failsafes:
                 if self.fence.breached:
                     return f"PreArm: Vehicle breaching {fence_names(self.fence.breached)}"
             return None
+        if since_boot_s < s["prearm_wait_s"]:  # EKF2's checks, as v1.14.3 SIH failed them for a while
+            return "Preflight Fail: horizontal velocity unstable"
         if battery.depleted or bat.remaining_frac(battery, s["capacity_mah"] / 1000.0) <= s["critical_remaining_frac"]:
             return "Arming denied: battery too low"
         return None
@@ -393,7 +396,7 @@ class Failsafes:
     def _act_px4(self, action: str, dyn: DynState, t_s: float, cause: str) -> None:
         """PX4: a Return or Land holds COM_FAIL_ACT_T first; "Failsafe activated"."""
         delay_s = self.autopilot.settings["failsafe_delay_s"]
-        self._notify("failsafe_px4", "Failsafe activated")
+        self._notify("failsafe_px4", "Failsafe activated\t")  # PX4's tab: sent as an event too
         if action in ("rtl", "land") and delay_s > 0.0:
             self._act("hold", dyn, t_s)
             self._pending = (action, t_s + delay_s, cause)

@@ -16,7 +16,15 @@ RTL); an arm in OFFBOARD without an offboard signal is refused ("No offboard sig
 is raised to MIS_TAKEOFF_ALT and ends within NAV_MC_ALT_RAD of its target, after which commander
 switches to AUTO.LOITER on its next cycle (`COMMANDER_CYCLE_S`), undoing a mode requested in
 between; NAV_LAND lands at the current position whatever its lat/lon ("Landing at current
-position") and touches down `land_drift_m` from there (SIH ~1 m).
+position") and touches down `land_drift_m` from there (SIH ~1 m). Measured on v1.14.3 SIH and
+imitated here: it boots in AUTO.LOITER (UserModeIntention's initial mode); a takeoff spools up and
+ramps (COM_SPOOLUP_TIME, MPC_TKO_RAMP_T) on the ground, "Takeoff detected" `PX4_TAKEOFF_DETECTED_S`
+after the command (landed no more), lifts off `Personality.takeoff_spool_s` after it and climbs at
+MPC_TKO_SPEED; offboard lost for COM_OF_LOSS_T falls back to POSCTL (COM_OBL_RC_ACT 0) while the
+user's mode stays OFFBOARD, and is back in OFFBOARD as soon as setpoints stream again; commander's
+texts end in a tab (sent as events too): "Armed by external command", "Takeoff detected",
+"Landing detected", "Disarmed by landing", "Failsafe activated" (CRITICAL), "Using minimum
+takeoff altitude" (CRITICAL).
 
 AUTO (ArduCopter AUTO, PX4 AUTO.MISSION) flies the uploaded mission (`mission`, a
 `mission_flight.MissionFlight`) through the navigation primitives (`nav_climb`, `nav_to`,
@@ -75,6 +83,13 @@ COMMANDER_CYCLE_S = 0.01
 COMMANDER_MONITORING_INTERVAL 10 ms; here at the next physics step)."""
 _GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))
 
+PX4_TAKEOFF_DETECTED_S = 1.65
+"""PX4 v1.14.3 SIH: "Takeoff detected" 1.42-1.69 s after a takeoff's ack (6 takeoffs measured)."""
+PX4_TAKEOFF_SPEED_M_S = 1.5
+"""MPC_TKO_SPEED (v1.14 default)."""
+PX4_TAB = "\t"
+"""PX4 ends a STATUSTEXT it also sends as an event with a tab (QGC then shows the event instead)."""
+
 LAND_PAUSE_S = 4.0
 """ArduCopter `set_mode_land_with_pause`: a failsafe's LAND waits this long before descending."""
 
@@ -122,7 +137,7 @@ class Autopilot:
         self.offboard_min_rate_hz = p.offboard_min_rate_hz
         self._tau = dyn.time_constant_s
         self.land_detect_s = self.personality.land_detect_s if p.land_detect_s is None else p.land_detect_s
-        self._takeoff_go_s: float | None = None     # ArduCopter: an accepted takeoff leaves the ground then
+        self._takeoff_go_s: float | None = None     # an accepted takeoff leaves the ground then (takeoff_spool_s)
         self.armed = False
         self.mode = self.personality.default_mode
         self.landed = True               # land complete (debounced on_ground)
@@ -139,6 +154,8 @@ class Autopilot:
         self.motors_failed = False
         self._has_flown = False
         self._user_mode = self.mode                 # PX4: the mode a disarm returns to
+        self._offboard_fallback = False             # PX4: in POSCTL because offboard was lost
+        self._takeoff_detect_s: float | None = None  # PX4: when its land detector says "Takeoff detected"
         self._loiter_due_s: float | None = None     # PX4: takeoff done, commander's switch pending
         self._takeoff_target_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._landings = 0
@@ -200,6 +217,8 @@ class Autopilot:
             self._dirty = True
             if self.personality is ARDUCOPTER:
                 self.notify("armed", "Arming motors")  # AP_Arming::arm's text
+            else:
+                self.notify("info", "Armed by external command" + PX4_TAB)
             if self.mode == _AUTO and self.personality is PX4:
                 self._start_mission()  # PX4 armed in AUTO.MISSION: the mission (its takeoff) begins
             return ACCEPTED
@@ -209,6 +228,8 @@ class Autopilot:
             self.notify("rejected", "Disarm: vehicle in flight")
             return self.personality.refuse_result
         self.disarm()
+        if self.personality is PX4:
+            self.notify("info", "Disarmed by external command" + PX4_TAB)
         return ACCEPTED
 
     def disarm(self, kind: str = "disarming") -> None:
@@ -220,13 +241,14 @@ class Autopilot:
                 self.mission.stop()
             self.mode = self._user_mode
             self._loiter_due_s = None
+            self._offboard_fallback = False
+            self._takeoff_detect_s = None
         else:
             self.mission.reset()  # AP_Arming_Copter::disarm resets the mission to its first item
         self.auto_armed = False
         self.armed = False
         self._has_flown = False
         self._phase = _Phase.NONE
-        self._takeoff_go_s = None
         self._armed_ground_since_s = None
         self._dirty = True
 
@@ -279,7 +301,8 @@ class Autopilot:
             self._user_mode = mode
 
     def request_takeoff(self, alt_m: float, now_s: float, dyn: DynState) -> int:
-        """NAV_TAKEOFF to alt_m above home (ArduCopter: in GUIDED; PX4: enters AUTO.TAKEOFF)."""
+        """NAV_TAKEOFF to alt_m above home (ArduCopter: in GUIDED; PX4: enters AUTO.TAKEOFF, NaN:
+        MIS_TAKEOFF_ALT)."""
         if not self.armed:
             self.notify("rejected", "Takeoff: vehicle not armed")
             return FAILED if self.personality is ARDUCOPTER else DENIED
@@ -287,15 +310,23 @@ class Autopilot:
             return FAILED if self.personality is ARDUCOPTER else ACCEPTED
         if self.personality is ARDUCOPTER and self.mode not in (FlightMode.GUIDED, FlightMode.LOITER):
             return FAILED
-        if not alt_m > 0.0 or not math.isfinite(alt_m):
+        px4 = self.personality is PX4
+        if not (alt_m > 0.0 and math.isfinite(alt_m)) and not (px4 and math.isnan(alt_m)):
             return DENIED
-        if self.personality is PX4:
+        if px4:
             self.mode = FlightMode.TAKEOFF
             self._note_user_mode(FlightMode.TAKEOFF)
+            self._offboard_fallback = False
+            if self._takeoff_go_s is None:
+                self._takeoff_detect_s = now_s + PX4_TAKEOFF_DETECTED_S
             floor_m = self.settings["takeoff_alt_m"]
-            if alt_m < floor_m - 0.1:
-                self.notify("info", f"Using minimum takeoff altitude: {floor_m:.2f} m")
-            alt_m = max(alt_m, floor_m)
+            # navigator takeoff.cpp: a target below the floor is raised and complained about; no
+            # target at all is the floor, said as information
+            if math.isnan(alt_m):
+                self.notify("info", f"Using minimum takeoff altitude: {floor_m:.2f} m" + PX4_TAB)
+            elif alt_m < floor_m - 0.1:
+                self.notify("critical", f"Using minimum takeoff altitude: {floor_m:.2f} m" + PX4_TAB)
+            alt_m = floor_m if math.isnan(alt_m) else max(alt_m, floor_m)
         self.auto_armed = True
         self.nav_climb(alt_m, dyn)
         spool_s = self.personality.takeoff_spool_s
@@ -408,6 +439,8 @@ class Autopilot:
         if self.mode == _AUTO and mode != _AUTO:
             self.mission.stop()
         self.mode = mode
+        self._offboard_fallback = False
+        self._takeoff_detect_s = None
         self._phase = _Phase.NONE
         self._dirty = True
         p = dyn.pos_ned_m
@@ -501,23 +534,31 @@ class Autopilot:
         p, v = dyn.pos_ned_m, dyn.vel_ned_m_s
         self._hold_ned_m = (p[0] + v[0] * tau, p[1] + v[1] * tau, min(0.0, p[2] + v[2] * tau))
 
-    def _fall_back_to_hold(self, dyn: DynState, text: str) -> None:
-        self.notify("failsafe", text)
-        self._enter(self.personality.hold_mode if self.personality is PX4 else self.mode, dyn)
-
     def update(self, now_s: float, dyn: DynState) -> Command:
         """One physics tick: land detection, auto-disarm, timeouts and phases; the command to fly."""
         s = self.settings
+        spooling = self._takeoff_go_s is not None and self._phase == _TAKEOFF  # still on the ground
+        if self._takeoff_detect_s is not None and now_s >= self._takeoff_detect_s:
+            self._takeoff_detect_s = None  # PX4's land detector: no longer landed while it ramps up
+            if self.landed and self._phase == _TAKEOFF:
+                self.landed = False
+                self._armed_ground_since_s = None
+                self._dirty = True
+                self.notify("info", "Takeoff detected" + PX4_TAB)
+        if spooling and not self.landed:
+            self._ground_since_s = None  # on the ground by its own choice: not a landing
         if dyn.on_ground:
             if self._ground_since_s is None:
                 self._ground_since_s = now_s
-            if not self.landed and now_s - self._ground_since_s >= self.land_detect_s:
+            if not self.landed and not spooling and now_s - self._ground_since_s >= self.land_detect_s:
                 self.landed = True
                 self._dirty = True
                 if self.armed:
                     self._armed_ground_since_s = now_s
                     if self.mode in (_LAND, _RTL) and self.personality is ARDUCOPTER:
                         self.disarm("landed")
+                    elif self.personality is PX4:
+                        self.notify("info", "Landing detected" + PX4_TAB)
         else:
             self._ground_since_s = None
             if self.armed:
@@ -533,16 +574,26 @@ class Autopilot:
                 self._armed_ground_since_s = t0 = now_s
             # PX4: COM_DISARM_LAND after a landing, COM_DISARM_PRFLT if it never took off;
             # ArduCopter: DISARM_DELAY either way (LAND/RTL disarm at touchdown above).
-            delay = s["disarm_land_s"] if (self.personality is PX4 and self._has_flown) else s["disarm_delay_s"]
+            landing = self.personality is PX4 and self._has_flown
+            delay = s["disarm_land_s"] if landing else s["disarm_delay_s"]
             if delay > 0.0 and now_s - t0 >= delay:
                 if self.personality is ARDUCOPTER:
                     self.disarm("disarmed")
-                else:
+                else:  # commander's arm_disarm_reason_str
                     self.disarm()
-                    self.notify("disarmed", "Auto disarmed")
+                    self.notify("disarmed", "Disarmed by " + ("landing" if landing else "auto preflight disarming")
+                                + PX4_TAB)
 
         if self.mode == _OFFBOARD and self.armed and now_s - self._last_sp_s > s["offboard_loss_s"]:
-            self._fall_back_to_hold(dyn, "Failsafe: offboard signal lost, holding")
+            # failsafe.cpp checkModeFallback: COM_OBL_RC_ACT 0 -> Position mode; the user's mode stays OFFBOARD
+            self._enter(FlightMode.POSCTL, dyn)
+            self._offboard_fallback = True
+            self.notify("failsafe_px4", "Failsafe activated" + PX4_TAB)
+        elif self._offboard_fallback and self.offboard_available(now_s):
+            self._offboard_fallback = False  # the fallback is not latched: OFFBOARD again
+            self.mode = _OFFBOARD
+            self._phase = _NONE
+            self._dirty = True
         if (self.mode == _GUIDED and self._setpoint is not None
                 and self._setpoint.vel_ned_m_s is not None
                 and now_s - self._last_sp_s > s["guided_timeout_s"]):
@@ -597,14 +648,17 @@ class Autopilot:
         if self._phase == _LAND_PAUSE:
             return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
                            speed_up_m_s=vup, speed_down_m_s=vdn)
-        if self._phase == _TAKEOFF and self._takeoff_go_s is not None:  # spooling up: still on the ground
-            h = self._hold_ned_m
-            return Command(_POSITION, pos_ned_m=(h[0], h[1], 0.0), speed_xy_m_s=vxy, speed_up_m_s=vup,
-                           speed_down_m_s=vdn)
         if self._phase == _DESCEND or self.mode == _LAND:
             h = self._hold_ned_m
             return Command(_POSITION, (0.0, 0.0, s["land_speed_m_s"]), (h[0], h[1], 0.0),
                            speed_xy_m_s=vxy, speed_up_m_s=vup, speed_down_m_s=s["land_speed_m_s"])
+        if self._phase == _TAKEOFF and self._takeoff_go_s is not None:  # spooling up: still on the ground
+            h = self._hold_ned_m
+            return Command(_POSITION, pos_ned_m=(h[0], h[1], 0.0), speed_xy_m_s=vxy, speed_up_m_s=vup,
+                           speed_down_m_s=vdn)
+        if self._phase == _TAKEOFF and self.personality is PX4:  # the climb at MPC_TKO_SPEED
+            return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
+                           speed_up_m_s=min(vup, PX4_TAKEOFF_SPEED_M_S), speed_down_m_s=vdn)
         if self._phase != _NONE:
             return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
                            speed_up_m_s=vup, speed_down_m_s=vdn)

@@ -248,10 +248,12 @@ PX4 = Personality(
     mode_names={FlightMode.POSCTL: "POSCTL", FlightMode.OFFBOARD: "OFFBOARD",
                 FlightMode.TAKEOFF: "AUTO.TAKEOFF", FlightMode.LOITER: "AUTO.LOITER",
                 FlightMode.RTL: "AUTO.RTL", FlightMode.LAND: "AUTO.LAND", FlightMode.AUTO: "AUTO.MISSION"},
-    base_flags={FlightMode.POSCTL: F_CUSTOM | F_STAB | F_MANUAL, FlightMode.OFFBOARD: _PX4_AUTO,
+    # HEARTBEAT.base_mode from vehicle_control_mode (streams/HEARTBEAT.hpp): OFFBOARD velocity
+    # control has no auto flag (so no AUTO/GUIDED bits), only attitude control's STABILIZE
+    base_flags={FlightMode.POSCTL: F_CUSTOM | F_STAB | F_MANUAL, FlightMode.OFFBOARD: F_CUSTOM | F_STAB,
                 FlightMode.TAKEOFF: _PX4_AUTO, FlightMode.LOITER: _PX4_AUTO,
                 FlightMode.RTL: _PX4_AUTO, FlightMode.LAND: _PX4_AUTO, FlightMode.AUTO: _PX4_AUTO},
-    default_mode=FlightMode.POSCTL,
+    default_mode=FlightMode.LOITER,       # UserModeIntention's initial mode (v1.14): Hold
     hold_mode=FlightMode.LOITER,
     params=(
         ParamSpec("MAV_SYS_ID", "system_id", 1.0, _INT32, True),
@@ -298,9 +300,9 @@ PX4 = Personality(
         mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
         mavlink.MAVLINK_MSG_ID_ATTITUDE: 5.0,
         mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
-        # ... and the status streams of PX4's MAVLINK_MODE_NORMAL (mavlink_main.cpp)
+        # ... and the status streams of PX4's MAVLINK_MODE_NORMAL (mavlink_main.cpp; SYSTEM_TIME
+        # is not one: only on request, or in the onboard modes)
         mavlink.MAVLINK_MSG_ID_VFR_HUD: 4.0,
-        mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
         mavlink.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 0.5,
         mavlink.MAVLINK_MSG_ID_RC_CHANNELS: 5.0,
         mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 1.0,
@@ -309,6 +311,10 @@ PX4 = Personality(
     bytewise_int_params=True,
     data_streams=False,
     stream_buckets=False,
+    # v1.14.3 SIH measured: spool-up (COM_SPOOLUP_TIME) and the takeoff ramp (MPC_TKO_RAMP_T, from
+    # -g / MPC_Z_VEL_P_ACC up to MPC_TKO_SPEED) hold it on the ground this long after the command;
+    # then at MPC_TKO_SPEED it is at 1.2 m 5.4-6.1 s after the command's ack
+    takeoff_spool_s=4.8,
 )
 
 
