@@ -161,7 +161,7 @@ class ReplayTimeline:
                 poly, counts, _ = clip_cells(x, self.region)
                 corners = [poly[j, : counts[j]] for j in range(len(x))]
             for k, cell in zip(generators, corners):
-                vehicles[k]["cell"] = [[round(float(p[0]), 4), round(float(p[1]), 4)] for p in cell]
+                vehicles[k]["cell"] = [round(c, 4) for c in np.asarray(cell, dtype=float).ravel().tolist()]
         counters = {"mission": dict(state["counters"]),
                     "invariants": {**state["invariants"], "total": int(row.get("violations", 0))},
                     "rejected": dict(row.get("rejected", {}))}

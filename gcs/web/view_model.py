@@ -11,7 +11,9 @@ the caller passes the mission time and the speed).
   mission saw them at the latest tick), link (``link_alive``, ``link_age_s`` since the last
   HEARTBEAT, flight ``mode``, ``armed``), ``cycles_done``, the autopilot it is configured with,
   ``model_rate`` (its pack's discharge against the ground model), its failsafe setup, and its
-  Voronoi ``cell`` (the corners of the latest control step's cell, None for a non-generator);
+  Voronoi ``cell`` (the corners of the latest control step's cell, flat: ``[n0, e0, n1, e1, ...]``
+  (K corners, 2K numbers: one list, not K + 1, for the garbage collector's sake at 10 Hz and 100
+  vehicles), None for a non-generator);
 - ``coverage`` and ``e_c`` of the station's latest metrics row (``metrics_t_s`` its time: the
   page shows the row as written to metrics.jsonl), ``e_c_now`` of the latest control step;
 - ``mission``: started / ending (why, return or land) / finished, launches held, pending releases;
@@ -80,7 +82,7 @@ def build_frame(station: GroundStation, now_s: float) -> dict[str, Any]:
             "model_rate": round(rate, 3) if math.isfinite(rate) else None,
             "battery_model_disagreement": bool(health.disagreeing[i]),
             "failsafes": "off" if setup is None else setup.describe(cfg.system_id),
-            "cell": None if cell is None else [[round(float(p[0]), 3), round(float(p[1]), 3)] for p in cell.tolist()],
+            "cell": None if cell is None else [round(c, 3) for c in cell.ravel().tolist()],
         })
     m = station.last_metrics or {}
     return {

@@ -79,7 +79,7 @@ def test_replay_cells_are_the_voronoi_cells_of_the_covering_vehicles(shipped: An
             continue
         area = 0.0
         for v in gens:
-            cell = np.array(v["cell"])
+            cell = np.array(v["cell"]).reshape(-1, 2)
             area += 0.5 * abs(np.dot(cell[:, 0], np.roll(cell[:, 1], -1)) - np.dot(cell[:, 1], np.roll(cell[:, 0], -1)))
             for corner in cell:
                 own = math.dist(corner, (v["north_m"], v["east_m"]))

@@ -183,7 +183,7 @@ def test_cells_are_the_voronoi_cells_of_the_covering_vehicles(flying: Any, demo_
     vm, frame, _ = flying
     snap = vm.station.last_snapshot
     assert snap is not None
-    gens = [(v["system_id"], np.array(v["cell"])) for v in frame["vehicles"] if v["cell"] is not None]
+    gens = [(v["system_id"], np.array(v["cell"]).reshape(-1, 2)) for v in frame["vehicles"] if v["cell"] is not None]
     assert [s for s, _ in gens] == [1, 2]
     x = {s: snap.positions_ned_m[snap.index_of(s)] for s, _ in gens}  # the tick's generators
     area = 0.0

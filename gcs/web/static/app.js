@@ -212,7 +212,9 @@ function drawFrame(frame) {
     const tag = `${PHASE_NAMES[v.phase] || v.phase}${v.returning ? " (returning)" : ""}${volts}`;
     if (L.tag && L.tagText !== tag) { L.tag.textContent = tag; L.tagText = tag; }
     if (v.cell) {
-      setAttr(L.cell, "points", pts(v.cell));
+      let cellPts = "";  // flat [n0, e0, n1, e1, ...]
+      for (let k = 0; k + 1 < v.cell.length; k += 2) cellPts += `${px(v.cell[k + 1]).toFixed(1)},${py(v.cell[k]).toFixed(1)} `;
+      setAttr(L.cell, "points", cellPts);
       setAttr(L.cell, "visibility", "visible");
     } else setAttr(L.cell, "visibility", "hidden");
     const trail = ecg.trails[v.system_id] || [];
