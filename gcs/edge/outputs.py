@@ -53,20 +53,20 @@ WRITER_PERIOD_S = 0.05
 within this of being logged)."""
 
 
-def _clean(value: Any) -> Any:
+def json_safe(value: Any) -> Any:
     """JSON has no NaN/inf: write null instead."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
+        return [json_safe(v) for v in value]
     return value
 
 
 def json_line(record: dict[str, Any]) -> bytes:
     """One compact JSON line, NaN/inf as null."""
-    return (json.dumps(_clean(record), separators=(",", ":")) + "\n").encode("utf-8")
+    return (json.dumps(json_safe(record), separators=(",", ":")) + "\n").encode("utf-8")
 
 
 class QueuedTlog:

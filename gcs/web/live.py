@@ -16,12 +16,12 @@ virtual clock as fast as it can), the measured one, and ``built_unix_s``: with e
 from __future__ import annotations
 
 import json
-import math
 import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from gcs.edge.outputs import json_safe
 from gcs.station.ground_station import GroundStation
 from gcs.station.operator import OPERATOR_COMMANDS
 from gcs.web.history import ChartHistory, EventFeed
@@ -33,22 +33,12 @@ SPEED_WINDOW_S = 3.0
 """Wall seconds over which the measured speed is averaged."""
 
 
-def _clean(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    return value
-
-
 def dumps(value: Any) -> str:
     """Compact JSON; NaN and infinities (rare: not worth a pass when there are none) as null."""
     try:
         return json.dumps(value, separators=(",", ":"), allow_nan=False)
     except ValueError:
-        return json.dumps(_clean(value), separators=(",", ":"), allow_nan=False)
+        return json.dumps(json_safe(value), separators=(",", ":"), allow_nan=False)
 
 
 class SpeedMeter:
