@@ -11,6 +11,12 @@ alone, before any CRC or decoding, and dropped (counted, never an event) when:
   ``rate_per_s`` datagrams a second decoded (``burst`` at once), and all strangers together
   ``total_rate_per_s``; at most ``max_sources`` addresses get their own bucket (idle ones are
   forgotten), the rest share one.
+- A lone HEARTBEAT (a datagram of one HEARTBEAT frame, at most ``HEARTBEAT_DATAGRAM_MAX`` bytes)
+  has a budget reserved for it on top (``heartbeat_rate_per_s`` per address,
+  ``heartbeat_total_rate_per_s`` for all), used first: slot binding (``gcs.station.binding``) needs a
+  vehicle's 1 Hz heartbeats, and an unbound vehicle that streams more than ``rate_per_s`` (stock
+  PX4 SITL sends over 400 datagrams a second) would otherwise see most of them crowded out by
+  its own telemetry and never earn its slot.
 
 The budgets run on ``budget_s = now_s * seconds_per_mission_s`` (the service sets the wall seconds
 a mission second takes, so that the decoding work bounded is CPU work whatever the speedup).
@@ -36,6 +42,13 @@ STRANGER_RATE_PER_S = 200.0
 STRANGER_BURST = 400.0
 STRANGERS_TOTAL_RATE_PER_S = 2000.0
 MAX_STRANGER_SOURCES = 256
+HEARTBEAT_RATE_PER_S = 10.0
+"""A stranger's lone HEARTBEATs decoded a second: a vehicle's 1 Hz at up to 10x speedup."""
+HEARTBEAT_BURST = 20.0
+HEARTBEATS_TOTAL_RATE_PER_S = 500.0
+HEARTBEAT_MSG_ID = 0
+HEARTBEAT_DATAGRAM_MAX = 10 + 9 + 2 + 13
+"""MAVLink 2 header, HEARTBEAT's 9-byte payload, CRC and a signature: one frame, no more."""
 
 
 class TokenBucket:
@@ -56,6 +69,15 @@ class TokenBucket:
         return False
 
 
+def header_msg_id(data: bytes) -> int | None:
+    """Message id of the MAVLink frame ``data`` starts with; None if it starts with none."""
+    if len(data) >= 10 and data[0] == MAVLINK2_MAGIC:
+        return data[7] | data[8] << 8 | data[9] << 16
+    if len(data) >= 6 and data[0] == MAVLINK1_MAGIC:
+        return data[5]
+    return None
+
+
 def header_system_id(data: bytes) -> int | None:
     """System id of the MAVLink frame ``data`` starts with; None if it starts with none."""
     if len(data) >= 10 and data[0] == MAVLINK2_MAGIC:
@@ -65,18 +87,50 @@ def header_system_id(data: bytes) -> int | None:
     return None
 
 
+class SourceBuckets:
+    """A token bucket per source address, at most ``max_sources`` of them (idle ones forgotten),
+    the rest sharing one."""
+
+    def __init__(self, rate_per_s: float, burst: float, max_sources: int) -> None:
+        self.rate_per_s, self.burst, self.max_sources = rate_per_s, burst, max_sources
+        self.buckets: dict[Hashable, TokenBucket] = {}
+        self._shared: TokenBucket | None = None
+        self._pruned_s = -1e300
+
+    def take(self, source: Hashable, t_s: float) -> bool:
+        """Spend one of ``source``'s tokens at ``t_s`` (budget seconds) if it has one."""
+        return self._bucket(source, t_s).take(t_s)
+
+    def _bucket(self, source: Hashable, t_s: float) -> TokenBucket:
+        bucket = self.buckets.get(source)
+        if bucket is not None:
+            return bucket
+        if len(self.buckets) >= self.max_sources and t_s - self._pruned_s >= 1.0:
+            self._pruned_s = t_s  # a bucket idle long enough to be full again is a new one
+            idle_s = self.burst / self.rate_per_s
+            for key in [k for k, b in self.buckets.items() if t_s - b.t_s >= idle_s]:
+                del self.buckets[key]
+        if len(self.buckets) < self.max_sources:
+            bucket = self.buckets[source] = TokenBucket(self.rate_per_s, self.burst, t_s)
+            return bucket
+        if self._shared is None:
+            self._shared = TokenBucket(self.rate_per_s, self.burst, t_s)
+        return self._shared
+
+
 class SourceGate:
     """Admits a stranger's datagram to full decoding, or drops it on its header (see module)."""
 
     def __init__(self, system_ids: frozenset[int], *, rate_per_s: float = STRANGER_RATE_PER_S, burst: float = STRANGER_BURST,
                  total_rate_per_s: float = STRANGERS_TOTAL_RATE_PER_S,
-                 max_sources: int = MAX_STRANGER_SOURCES) -> None:
+                 max_sources: int = MAX_STRANGER_SOURCES, heartbeat_rate_per_s: float = HEARTBEAT_RATE_PER_S,
+                 heartbeat_total_rate_per_s: float = HEARTBEATS_TOTAL_RATE_PER_S) -> None:
         self.system_ids = system_ids
-        self.rate_per_s, self.burst, self.max_sources = rate_per_s, burst, max_sources
+        self.sources = SourceBuckets(rate_per_s, burst, max_sources)
         self.total = TokenBucket(total_rate_per_s, max(burst, total_rate_per_s), 0.0)
-        self._buckets: dict[Hashable, TokenBucket] = {}
-        self._shared: TokenBucket | None = None
-        self._pruned_s = -1e300
+        self.heartbeat_sources = SourceBuckets(heartbeat_rate_per_s, max(HEARTBEAT_BURST, heartbeat_rate_per_s),
+                                               max_sources)
+        self.heartbeat_total = TokenBucket(heartbeat_total_rate_per_s, heartbeat_total_rate_per_s, 0.0)
         self.seconds_per_mission_s = 1.0
         self.counters: Counter[str] = Counter()
 
@@ -89,7 +143,9 @@ class SourceGate:
             reason = "stranger_unknown_system"
         else:
             t_s = now_s * self.seconds_per_mission_s
-            if self._bucket(source, t_s).take(t_s) and self.total.take(t_s):
+            reserved = (len(data) <= HEARTBEAT_DATAGRAM_MAX and header_msg_id(data) == HEARTBEAT_MSG_ID
+                        and self.heartbeat_sources.take(source, t_s) and self.heartbeat_total.take(t_s))
+            if reserved or (self.sources.take(source, t_s) and self.total.take(t_s)):
                 self.counters["stranger_admitted"] += 1
                 return None
             reason = "stranger_over_budget"
@@ -105,23 +161,7 @@ class SourceGate:
     @property
     def tracked_sources(self) -> int:
         """Stranger addresses with a bucket of their own (at most ``max_sources``)."""
-        return len(self._buckets)
-
-    def _bucket(self, source: Hashable, t_s: float) -> TokenBucket:
-        bucket = self._buckets.get(source)
-        if bucket is not None:
-            return bucket
-        if len(self._buckets) >= self.max_sources and t_s - self._pruned_s >= 1.0:
-            self._pruned_s = t_s  # a bucket idle long enough to be full again is a new one
-            idle_s = self.burst / self.rate_per_s
-            for key in [k for k, b in self._buckets.items() if t_s - b.t_s >= idle_s]:
-                del self._buckets[key]
-        if len(self._buckets) < self.max_sources:
-            bucket = self._buckets[source] = TokenBucket(self.rate_per_s, self.burst, t_s)
-            return bucket
-        if self._shared is None:
-            self._shared = TokenBucket(self.rate_per_s, self.burst, t_s)
-        return self._shared
+        return len(self.sources.buckets)
 
 
 EventSink = Callable[[float, str, "int | None", dict[str, Any]], None]

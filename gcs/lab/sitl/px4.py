@@ -20,8 +20,8 @@ folder, so the working directory (first on ``PATH``) holds both:
   (``udpout`` to that port: PX4 answers the address it last heard). The GCS link streams PX4's
   normal-mode set (about 60 messages a second), as a vehicle on a telemetry radio does: the stock
   file adds seven streams at 50 Hz for SITL viewers (420 datagrams a second an instance, 1260 at
-  3x), which cost the station its control rate on two busy cores and starve an unbound vehicle's
-  slot binding (``gcs.station.intake``: 200 decoded datagrams a second per stranger). The payload,
+  3x), which cost the station its control rate on two busy cores (an unbound vehicle's heartbeats
+  still get through the stranger budget, ``gcs.station.intake``, however much it streams). The payload,
   gimbal and SIH-display links are left out (nothing listens to them).
 """
 
