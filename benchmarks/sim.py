@@ -11,11 +11,19 @@
    other work, "busy" (wall time in the loop) exceeds "cpu" (time actually on the core). N is grown by
    doubling, then bisected. Fleets of up to 250 vehicles share
    the event loop (system ids are 1..254 per fleet). The process is pinned to one CPU.
+   The sink stands for the ground station. By default (`--sink process`) a child process empties
+   it every 5 ms from a 4 MB buffer, on the other CPUs when there are any, so that it takes every
+   datagram and the simulator's core does only the simulator's work (its sends and the kernel's
+   loopback delivery they cause). `--sink inline` is the method before 2026-12-24: the
+   simulator's own loop empties it every 50 ms from the default buffer, which at a few hundred
+   vehicles overflows between drains, so most datagrams are dropped by the kernel (cheaply) and
+   the figure flatters the simulator.
 2. Virtual clock: 7 vehicles, same telemetry, lockstep at 0.1 s, no ground station in the loop.
    By default the full 4 simulated hours are run; a shorter --virtual-span-s is extrapolated
    linearly (and the output says so).
 
-The last line is JSON: {"streams": str, "realtime_vehicles_one_core": int, "virtual_4h_7_vehicles_wall_s": float}.
+The last line is JSON: {"streams": str, "sink": str, "realtime_vehicles_one_core": int,
+"virtual_4h_7_vehicles_wall_s": float}.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ import asyncio
 import json
 import os
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -59,10 +68,58 @@ def _setups(count: int, first_id: int = 1, streams: str = "station") -> list[Veh
     return setups
 
 
-async def _realtime_run(count: int, duration_real_s: float, tick_s: float, streams: str) -> dict[str, float]:
+SINKS = ("process", "inline")
+SINK_RCVBUF_BYTES = 4 << 20
+"""The sink's receive buffer (the kernel caps it at net.core.rmem_max): 50 ms of 1000 vehicles'
+datagrams, so that a sink drained between ticks drops nothing."""
+SINK_POLL_S = 0.005
+_DRAIN = """
+import select, socket, sys
+sink = socket.socket(fileno=int(sys.argv[1]))
+sink.setblocking(False)
+poll_s = float(sys.argv[2])
+buf = bytearray(65536)
+count = 0
+while not select.select([sys.stdin], [], [], poll_s)[0]:
+    try:
+        while True:
+            sink.recv_into(buf)
+            count += 1
+    except BlockingIOError:
+        pass
+print(count, flush=True)
+"""
+
+
+class _SinkProcess:
+    """A child process that empties the sink socket every `SINK_POLL_S` (counting datagrams) until
+    `stop()`, on the CPUs other than the simulator's when the machine has any. It polls rather than
+    waits on the socket, as a station busy between ticks does: a reader waiting on the socket
+    would be woken by nearly every datagram, at the sender's expense."""
+
+    def __init__(self, sink: socket.socket) -> None:
+        self._proc = subprocess.Popen([sys.executable, "-c", _DRAIN, str(sink.fileno()), str(SINK_POLL_S)],
+                                      pass_fds=(sink.fileno(),), stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        if hasattr(os, "sched_getaffinity"):
+            others = set(range(os.cpu_count() or 1)) - os.sched_getaffinity(0)
+            if others:
+                os.sched_setaffinity(self._proc.pid, others)
+
+    def stop(self) -> int:
+        """Stop the child (waited for); the datagrams it received."""
+        out, _ = self._proc.communicate(timeout=30)
+        return int(out)
+
+
+async def _realtime_run(count: int, duration_real_s: float, tick_s: float, streams: str,
+                        sink_mode: str = "process") -> dict[str, float]:
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
+    drain = None
+    if sink_mode == "process":
+        sink.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SINK_RCVBUF_BYTES)
+        drain = _SinkProcess(sink)
     fleets: list[SimFleet] = []
     remaining = count
     while remaining > 0:
@@ -77,7 +134,9 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float, strea
         cpu_started = time.process_time()
         while time.monotonic() - started < duration_real_s:
             await asyncio.sleep(0.05)
-            # Drain the sink so the kernel does not drop (cheap: recv only, no parsing).
+            if drain is not None:
+                continue
+            # recv only, no parsing; most datagrams overflow the buffer between drains (see above)
             try:
                 while True:
                     sink.recv(4096)
@@ -94,6 +153,8 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float, strea
         vehicle_s = min(f.now_s() for f in fleets)
     finally:
         await asyncio.gather(*(fleet.stop() for fleet in fleets))
+        if drain is not None:
+            received = drain.stop()
         sink.close()
     return {"vehicles": count, "wall_s": wall_s, "busy_fraction": busy_s / wall_s,
             "mean_lag_tick_fraction": mean_lag_s / tick_s, "behind_tick_fraction": behind_s / tick_s,
@@ -106,15 +167,16 @@ def keeps_up(result: dict[str, float]) -> bool:
             and result["behind_tick_fraction"] < 1.0)
 
 
-def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: int, streams: str = "station") -> int:
+def realtime_capacity(duration_real_s: float, tick_s: float, start: int, limit: int, streams: str = "station",
+                      sink_mode: str = "process") -> int:
     def trial(count: int) -> bool:
-        result = asyncio.run(_realtime_run(count, duration_real_s, tick_s, streams))
+        result = asyncio.run(_realtime_run(count, duration_real_s, tick_s, streams, sink_mode))
         ok = keeps_up(result)
         print(f"realtime N={count:5d}: busy {100 * result['busy_fraction']:5.1f}%  "
               f"cpu {100 * result['cpu_fraction']:5.1f}%  "
               f"lag {100 * result['mean_lag_tick_fraction']:5.1f}% of tick  "
               f"behind {100 * result['behind_tick_fraction']:5.1f}% of tick  "
-              f"{result['datagrams_per_s']:8.0f} datagrams/s  "
+              f"{result['datagrams_per_s']:8.0f} datagrams/s ({result['sink_received_per_s']:8.0f} at the sink)  "
               f"-> {'keeps up' if ok else 'falls behind'}", flush=True)
         return ok
 
@@ -162,15 +224,17 @@ def main() -> None:
     parser.add_argument("--virtual-dt", type=float, default=0.1, help="lockstep step of the virtual run (s)")
     parser.add_argument("--streams", choices=STREAMS, default="station",
                         help="station: the station's 10 Hz set only; firmware: each personality's defaults too")
+    parser.add_argument("--sink", choices=SINKS, default="process",
+                        help="process: a child process drains the sink (default); inline: the simulator's loop does")
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-    capacity = realtime_capacity(args.trial_s, args.tick, args.start, args.limit, args.streams)
+    capacity = realtime_capacity(args.trial_s, args.tick, args.start, args.limit, args.streams, args.sink)
     wall_s = virtual_wall_s(args.virtual_span_s, args.virtual_dt, args.streams)
     four_hours_s = wall_s * FOUR_HOURS_S / args.virtual_span_s
     how = "measured" if args.virtual_span_s >= FOUR_HOURS_S else f"extrapolated from {args.virtual_span_s:.0f} s"
     print(f"virtual 4 h for 7 vehicles: {four_hours_s:.1f} s wall ({how})")
-    print(json.dumps({"streams": args.streams, "realtime_vehicles_one_core": capacity,
+    print(json.dumps({"streams": args.streams, "sink": args.sink, "realtime_vehicles_one_core": capacity,
                       "virtual_4h_7_vehicles_wall_s": round(four_hours_s, 2)}))
 
 
