@@ -53,6 +53,7 @@ def main() -> None:
     print(f"together: 10 vehicles in {together_total_s:.2f} s wall (per vehicle {min(together):.2f}-"
           f"{max(together):.2f} s), simulator busy {busy_together:.2f} s", flush=True)
     alone, alone_total_s, busy_alone = run_in_virtual_time(_run(True))
+    print("one by one, each:", [round(w, 2) for w in alone])
     print(f"one by one: per vehicle median {statistics.median(alone):.2f} s, max {max(alone):.2f} s "
           f"({alone_total_s:.2f} s in all), simulator busy {busy_alone:.2f} s", flush=True)
     print(json.dumps({"together_wall_s": round(together_total_s, 2),
