@@ -10,8 +10,8 @@ import math
 
 import pytest
 
-from vehicle_sim.autopilot.machine import PX4_TAKEOFF_DETECTED_S
 from vehicle_sim.autopilot.personality import PX4
+from vehicle_sim.autopilot.px4_commander import PX4_TAKEOFF_DETECTED_S
 from vehicle_sim.driver import VehicleDriver
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import VehicleParams

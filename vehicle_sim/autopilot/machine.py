@@ -10,21 +10,12 @@ defaults, then `VehicleParams.firmware_params`) are read by the failsafes (`fail
 which act through `enter_failsafe`. It never reads a clock and never touches bytes; events it
 reports (refusals, landing, auto-disarm) go to the `notify(kind, text)` it is handed.
 
-PX4 v1.14 commander/navigator behaviour it imitates: a disarm returns to the last mode the user
-asked for that allows arming (UserModeIntention: OFFBOARD after an offboard sortie, never LAND or
-RTL); an arm in OFFBOARD without an offboard signal is refused ("No offboard signal"); a takeoff
-is raised to MIS_TAKEOFF_ALT and ends within NAV_MC_ALT_RAD of its target, after which commander
-switches to AUTO.LOITER on its next cycle (`COMMANDER_CYCLE_S`), undoing a mode requested in
-between; NAV_LAND lands at the current position whatever its lat/lon ("Landing at current
-position") and touches down `land_drift_m` from there (SIH ~1 m). Measured on v1.14.3 SIH and
-imitated here: it boots in AUTO.LOITER (UserModeIntention's initial mode); a takeoff spools up and
-ramps (COM_SPOOLUP_TIME, MPC_TKO_RAMP_T) on the ground, "Takeoff detected" `PX4_TAKEOFF_DETECTED_S`
-after the command (landed no more), lifts off `Personality.takeoff_spool_s` after it and climbs at
-MPC_TKO_SPEED; offboard lost for COM_OF_LOSS_T falls back to POSCTL (COM_OBL_RC_ACT 0) while the
-user's mode stays OFFBOARD, and is back in OFFBOARD as soon as setpoints stream again; commander's
-texts end in a tab (sent as events too): "Armed by external command", "Takeoff detected",
-"Landing detected", "Disarmed by landing", "Failsafe activated" (CRITICAL), "Using minimum
-takeoff altitude" (CRITICAL).
+PX4 v1.14's commander/navigator behaviour (the user's mode intention, OFFBOARD's arming check and
+its loss fallback, the takeoff raised to MIS_TAKEOFF_ALT that ends in AUTO.LOITER, commander's
+texts) is `px4_commander.Px4Commander`'s, `px4` here (None for ArduCopter); NAV_LAND lands at the
+current position whatever its lat/lon ("Landing at current position") and touches down
+`land_drift_m` from there (SIH ~1 m); a takeoff spools up on the ground for
+`Personality.takeoff_spool_s` first.
 
 AUTO (ArduCopter AUTO, PX4 AUTO.MISSION) flies the uploaded mission (`mission`, a
 `mission_flight.MissionFlight`) through the navigation primitives (`nav_climb`, `nav_to`,
@@ -52,6 +43,7 @@ from vehicle_sim.autopilot.personality import (
     FlightMode,
     personality_for,
 )
+from vehicle_sim.autopilot.px4_commander import PX4_TAB, PX4_TAKEOFF_SPEED_M_S, Px4Commander
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.physics.dynamics import Command, CommandKind, DynState
 
@@ -78,17 +70,7 @@ class _Phase(IntEnum):
     LAND_PAUSE = 5  # ArduCopter: a failsafe's LAND holds 4 s before it descends
 
 
-COMMANDER_CYCLE_S = 0.01
-"""PX4: commander acts on the navigator's finished takeoff on its next cycle (Commander.hpp
-COMMANDER_MONITORING_INTERVAL 10 ms; here at the next physics step)."""
 _GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))
-
-PX4_TAKEOFF_DETECTED_S = 1.65
-"""PX4 v1.14.3 SIH: "Takeoff detected" 1.42-1.69 s after a takeoff's ack (6 takeoffs measured)."""
-PX4_TAKEOFF_SPEED_M_S = 1.5
-"""MPC_TKO_SPEED (v1.14 default)."""
-PX4_TAB = "\t"
-"""PX4 ends a STATUSTEXT it also sends as an event with a tab (QGC then shows the event instead)."""
 
 LAND_PAUSE_S = 4.0
 """ArduCopter `set_mode_land_with_pause`: a failsafe's LAND waits this long before descending."""
@@ -153,11 +135,7 @@ class Autopilot:
         self._dirty = True
         self.motors_failed = False
         self._has_flown = False
-        self._user_mode = self.mode                 # PX4: the mode a disarm returns to
-        self._offboard_fallback = False             # PX4: in POSCTL because offboard was lost
-        self._takeoff_detect_s: float | None = None  # PX4: when its land detector says "Takeoff detected"
-        self._loiter_due_s: float | None = None     # PX4: takeoff done, commander's switch pending
-        self._takeoff_target_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.px4 = Px4Commander(self.mode) if self.personality is PX4 else None
         self._landings = 0
         self._system_id = p.system_id
         self.mission = MissionFlight(self.personality, p.home_lat_deg, p.home_lon_deg, p.home_alt_m)
@@ -207,20 +185,18 @@ class Autopilot:
                     or (self.mode == _AUTO and not int(self.settings["auto_options"]) & 1)):
                 self.notify("rejected", "Arm: Mode not armable")  # AUTO: AUTO_OPTIONS bit 0
                 return FAILED
-            if self.mode == _OFFBOARD and not self.offboard_available(now_s):
-                # modeCheck.cpp: an arming-check failure reported as an EVENT only (no STATUSTEXT)
-                self.notify("rejected_event", "check_modes_offboard_signal: No offboard signal")
-                return TEMPORARILY_REJECTED
+            px4 = self.px4
+            refused = None if px4 is None else px4.arm_refused(self, now_s)
+            if refused is not None:
+                return refused
             self.armed = True
             self.motors_failed = False
             self._armed_ground_since_s = now_s if self.landed else None
             self._dirty = True
-            if self.personality is ARDUCOPTER:
+            if px4 is None:
                 self.notify("armed", "Arming motors")  # AP_Arming::arm's text
             else:
-                self.notify("info", "Armed by external command" + PX4_TAB)
-            if self.mode == _AUTO and self.personality is PX4:
-                self._start_mission()  # PX4 armed in AUTO.MISSION: the mission (its takeoff) begins
+                px4.armed(self)
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
@@ -228,7 +204,7 @@ class Autopilot:
             self.notify("rejected", "Disarm: vehicle in flight")
             return self.personality.refuse_result
         self.disarm()
-        if self.personality is PX4:
+        if self.px4 is not None:
             self.notify("info", "Disarmed by external command" + PX4_TAB)
         return ACCEPTED
 
@@ -236,13 +212,8 @@ class Autopilot:
         """Disarm; ArduCopter says "Disarming motors" whatever the reason (an event of ``kind``)."""
         if self.armed and self.personality is ARDUCOPTER:
             self.notify(kind, "Disarming motors")
-        if self.personality is PX4:
-            if self.mode == _AUTO:
-                self.mission.stop()
-            self.mode = self._user_mode
-            self._loiter_due_s = None
-            self._offboard_fallback = False
-            self._takeoff_detect_s = None
+        if self.px4 is not None:
+            self.px4.disarmed(self)
         else:
             self.mission.reset()  # AP_Arming_Copter::disarm resets the mission to its first item
         self.auto_armed = False
@@ -273,12 +244,9 @@ class Autopilot:
     def _auto_refused(self) -> int | None:
         """Why AUTO / AUTO.MISSION cannot be entered now (a MAV_RESULT), None if it can: no mission;
         ArduCopter armed on the ground with a mission that does not start with a takeoff."""
+        if self.px4 is not None:
+            return self.px4.auto_refused(self)
         items = self.mission.items
-        if self.personality is PX4:
-            if not items:
-                self.notify("rejected", "Switching to Mission is currently not available")
-                return TEMPORARILY_REJECTED
-            return None
         if items and self.armed and self.landed and not self.mission.starts_with_takeoff():
             self.notify("rejected", "Auto: Missing Takeoff Cmd")
         elif items:
@@ -292,13 +260,12 @@ class Autopilot:
         if result == ACCEPTED:
             self.auto_armed = self.armed
             if not self.mission.running:
-                self._start_mission()
+                self.begin_mission()
         return result
 
     def _note_user_mode(self, mode: FlightMode) -> None:
-        """PX4: a mode the user asked for is where a disarm returns, unless it prevents arming."""
-        if mode not in (FlightMode.LAND, FlightMode.RTL):
-            self._user_mode = mode
+        if self.px4 is not None:
+            self.px4.note_user_mode(mode)
 
     def request_takeoff(self, alt_m: float, now_s: float, dyn: DynState) -> int:
         """NAV_TAKEOFF to alt_m above home (ArduCopter: in GUIDED; PX4: enters AUTO.TAKEOFF, NaN:
@@ -310,23 +277,11 @@ class Autopilot:
             return FAILED if self.personality is ARDUCOPTER else ACCEPTED
         if self.personality is ARDUCOPTER and self.mode not in (FlightMode.GUIDED, FlightMode.LOITER):
             return FAILED
-        px4 = self.personality is PX4
-        if not (alt_m > 0.0 and math.isfinite(alt_m)) and not (px4 and math.isnan(alt_m)):
+        px4 = self.px4
+        if not (alt_m > 0.0 and math.isfinite(alt_m)) and not (px4 is not None and math.isnan(alt_m)):
             return DENIED
-        if px4:
-            self.mode = FlightMode.TAKEOFF
-            self._note_user_mode(FlightMode.TAKEOFF)
-            self._offboard_fallback = False
-            if self._takeoff_go_s is None:
-                self._takeoff_detect_s = now_s + PX4_TAKEOFF_DETECTED_S
-            floor_m = self.settings["takeoff_alt_m"]
-            # navigator takeoff.cpp: a target below the floor is raised and complained about; no
-            # target at all is the floor, said as information
-            if math.isnan(alt_m):
-                self.notify("info", f"Using minimum takeoff altitude: {floor_m:.2f} m" + PX4_TAB)
-            elif alt_m < floor_m - 0.1:
-                self.notify("critical", f"Using minimum takeoff altitude: {floor_m:.2f} m" + PX4_TAB)
-            alt_m = floor_m if math.isnan(alt_m) else max(alt_m, floor_m)
+        if px4 is not None:
+            alt_m = px4.takeoff(self, alt_m, now_s)
         self.auto_armed = True
         self.nav_climb(alt_m, dyn)
         spool_s = self.personality.takeoff_spool_s
@@ -349,9 +304,8 @@ class Autopilot:
                 return FAILED
             self._phase = _Phase.NONE
             self._setpoint = Setpoint(pos_ned_m, None, None, None, self._last_sp_s)
-        else:
-            self._enter(FlightMode.LOITER, dyn)
-            self._hold_ned_m = pos_ned_m
+        elif self.px4 is not None:
+            self.px4.reposition(self, pos_ned_m, dyn)
         self._dirty = True
         return ACCEPTED
 
@@ -362,7 +316,7 @@ class Autopilot:
 
     def handle_setpoint(self, sp: Setpoint) -> bool:
         """SET_POSITION_TARGET_*: returns whether it was taken (flown now or counted for OFFBOARD)."""
-        if self.personality is PX4:
+        if self.px4 is not None:
             self._last_sp_s = sp.t_s
             self._setpoint = sp
             if self.mode == _OFFBOARD:
@@ -427,7 +381,8 @@ class Autopilot:
     def reboot(self) -> None:
         self.mission.stop()  # the mission's progress is RAM; the plan is stored
         self.mode = self.personality.default_mode if self.landed else self.personality.hold_mode
-        self._user_mode = self.mode
+        if self.px4 is not None:
+            self.px4.user_mode = self.mode
         self._setpoint = None
         self._last_sp_s = -math.inf
         if self.landed:
@@ -439,8 +394,8 @@ class Autopilot:
         if self.mode == _AUTO and mode != _AUTO:
             self.mission.stop()
         self.mode = mode
-        self._offboard_fallback = False
-        self._takeoff_detect_s = None
+        if self.px4 is not None:
+            self.px4.clear_transients()
         self._phase = _Phase.NONE
         self._dirty = True
         p = dyn.pos_ned_m
@@ -454,12 +409,37 @@ class Autopilot:
         if mode == FlightMode.GUIDED:
             self._setpoint = None
         if mode == _AUTO and (self.personality is ARDUCOPTER or self.armed):
-            self._start_mission()  # ArduCopter runs its mission at once; PX4 once armed
+            self.begin_mission()  # ArduCopter runs its mission at once; PX4 once armed
 
-    def _start_mission(self) -> None:
+    def begin_mission(self) -> None:
+        """The uploaded mission starts from its current item (PX4 says so)."""
         self.mission.start()
-        if self.personality is PX4 and self.mission.running:
+        if self.px4 is not None and self.mission.running:
             self.notify("info", "Executing Mission")
+
+    # ---- primitives the firmware's own logic (px4_commander) acts through ----------------------
+    def enter_mode(self, mode: FlightMode, dyn: DynState) -> None:
+        """Switch to mode as the autopilot itself does (no checks, not the user's choice)."""
+        self._enter(mode, dyn)
+
+    def spooling_up(self) -> bool:
+        """An accepted takeoff is still spooling up on the ground."""
+        return self._takeoff_go_s is not None
+
+    def nav_climbing(self) -> bool:
+        """A takeoff climb (or its spool-up) is under way."""
+        return self._phase == _TAKEOFF
+
+    def mark_airborne(self) -> None:
+        """The land detector says in the air (PX4's "Takeoff detected" while still ramping up)."""
+        self.landed = False
+        self._armed_ground_since_s = None
+        self._dirty = True
+
+    def nav_release(self) -> None:
+        """End any navigation phase: the mode's own control (setpoints, hold) flies."""
+        self._phase = _NONE
+        self._dirty = True
 
     # ---- navigation primitives (RTL and the mission fly through these) ------------------------
     def nav_busy(self) -> bool:
@@ -511,9 +491,8 @@ class Autopilot:
 
     def mission_end_loiter(self, dyn: DynState) -> None:
         """PX4: the mission finished in the air; commander switches to AUTO.LOITER at the last target."""
-        self.mode = self._user_mode = FlightMode.LOITER
-        self._phase = _NONE
-        self._dirty = True
+        if self.px4 is not None:
+            self.px4.mission_end_loiter(self)
 
     def mission_rtl(self, dyn: DynState) -> None:
         """PX4: a mission's NAV_RETURN_TO_LAUNCH, carried out by commander as AUTO.RTL."""
@@ -538,13 +517,9 @@ class Autopilot:
         """One physics tick: land detection, auto-disarm, timeouts and phases; the command to fly."""
         s = self.settings
         spooling = self._takeoff_go_s is not None and self._phase == _TAKEOFF  # still on the ground
-        if self._takeoff_detect_s is not None and now_s >= self._takeoff_detect_s:
-            self._takeoff_detect_s = None  # PX4's land detector: no longer landed while it ramps up
-            if self.landed and self._phase == _TAKEOFF:
-                self.landed = False
-                self._armed_ground_since_s = None
-                self._dirty = True
-                self.notify("info", "Takeoff detected" + PX4_TAB)
+        px4 = self.px4
+        if px4 is not None and px4.takeoff_detect_s is not None and now_s >= px4.takeoff_detect_s:
+            px4.takeoff_detected(self)  # PX4's land detector: no longer landed while it ramps up
         if spooling and not self.landed:
             self._ground_since_s = None  # on the ground by its own choice: not a landing
         if dyn.on_ground:
@@ -557,7 +532,7 @@ class Autopilot:
                     self._armed_ground_since_s = now_s
                     if self.mode in (_LAND, _RTL) and self.personality is ARDUCOPTER:
                         self.disarm("landed")
-                    elif self.personality is PX4:
+                    elif px4 is not None:
                         self.notify("info", "Landing detected" + PX4_TAB)
         else:
             self._ground_since_s = None
@@ -574,26 +549,20 @@ class Autopilot:
                 self._armed_ground_since_s = t0 = now_s
             # PX4: COM_DISARM_LAND after a landing, COM_DISARM_PRFLT if it never took off;
             # ArduCopter: DISARM_DELAY either way (LAND/RTL disarm at touchdown above).
-            landing = self.personality is PX4 and self._has_flown
+            landing = px4 is not None and self._has_flown
             delay = s["disarm_land_s"] if landing else s["disarm_delay_s"]
             if delay > 0.0 and now_s - t0 >= delay:
-                if self.personality is ARDUCOPTER:
+                if px4 is None:
                     self.disarm("disarmed")
-                else:  # commander's arm_disarm_reason_str
+                else:
                     self.disarm()
-                    self.notify("disarmed", "Disarmed by " + ("landing" if landing else "auto preflight disarming")
-                                + PX4_TAB)
+                    self.notify("disarmed", px4.disarm_text(landing))
 
-        if self.mode == _OFFBOARD and self.armed and now_s - self._last_sp_s > s["offboard_loss_s"]:
-            # failsafe.cpp checkModeFallback: COM_OBL_RC_ACT 0 -> Position mode; the user's mode stays OFFBOARD
-            self._enter(FlightMode.POSCTL, dyn)
-            self._offboard_fallback = True
-            self.notify("failsafe_px4", "Failsafe activated" + PX4_TAB)
-        elif self._offboard_fallback and self.offboard_available(now_s):
-            self._offboard_fallback = False  # the fallback is not latched: OFFBOARD again
-            self.mode = _OFFBOARD
-            self._phase = _NONE
-            self._dirty = True
+        if px4 is not None:
+            if self.mode == _OFFBOARD and self.armed and now_s - self._last_sp_s > s["offboard_loss_s"]:
+                px4.offboard_lost(self, dyn)
+            elif px4.offboard_fallback and self.offboard_available(now_s):
+                px4.offboard_back(self)
         if (self.mode == _GUIDED and self._setpoint is not None
                 and self._setpoint.vel_ned_m_s is not None
                 and now_s - self._last_sp_s > s["guided_timeout_s"]):
@@ -606,17 +575,12 @@ class Autopilot:
             self._dirty = True
 
         p = dyn.pos_ned_m
-        if self._loiter_due_s is not None and now_s >= self._loiter_due_s:
-            self._loiter_due_s = None   # commander: takeoff finished -> AUTO.LOITER, whatever was asked
-            self.mode = self._user_mode = FlightMode.LOITER
-            self._phase = _NONE
-            self._hold_ned_m = self._takeoff_target_ned_m
-            self._dirty = True
+        if px4 is not None and px4.loiter_due_s is not None and now_s >= px4.loiter_due_s:
+            px4.loiter_after_takeoff(self)
         if self._phase == _TAKEOFF and -p[2] >= self._target_alt_m - s["alt_acceptance_m"]:
             self._phase = _NONE
-            if self.mode == FlightMode.TAKEOFF:
-                self._loiter_due_s = now_s + COMMANDER_CYCLE_S
-                self._takeoff_target_ned_m = self._hold_ned_m
+            if px4 is not None:
+                px4.takeoff_done(self, now_s, self._hold_ned_m)
             self._dirty = True
         elif self._phase == _RTL_CLIMB and -p[2] >= self._target_alt_m - 0.1:
             self._phase = _RTL_RETURN
@@ -656,7 +620,7 @@ class Autopilot:
             h = self._hold_ned_m
             return Command(_POSITION, pos_ned_m=(h[0], h[1], 0.0), speed_xy_m_s=vxy, speed_up_m_s=vup,
                            speed_down_m_s=vdn)
-        if self._phase == _TAKEOFF and self.personality is PX4:  # the climb at MPC_TKO_SPEED
+        if self._phase == _TAKEOFF and self.px4 is not None:  # the climb at MPC_TKO_SPEED
             return Command(_POSITION, pos_ned_m=self._hold_ned_m, speed_xy_m_s=vxy,
                            speed_up_m_s=min(vup, PX4_TAKEOFF_SPEED_M_S), speed_down_m_s=vdn)
         if self._phase != _NONE:
