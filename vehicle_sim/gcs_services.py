@@ -10,7 +10,9 @@ handlers the vehicle's dispatch tables take in (`COMMANDS`, `AFTER_ACK`, `MESSAG
   reported home in a RELATIVE_ALT frame); lat/lon out of range or both 0 DENIED. HOME_POSITION follows
   the ack. The reported home (HOME_POSITION, ArduCopter's mission item 0) and the point RTL returns
   to and lands at move (both firmwares return to their home); the fences, the relative altitudes
-  and the ground crew's pad stay on the boot origin.
+  and the ground crew's pad stay on the boot origin. PX4 also moves its home by itself
+  (`px4_commander`: where it arms, through `set_home_at`) unless a DO_SET_HOME at coordinates
+  pinned it.
 - PREFLIGHT_REBOOT_SHUTDOWN p1 = 1: reboot, landed and disarmed only, after the ack.
 - TIMESYNC: a request (tc1 0) is answered with the time since boot (ns) and its ts1.
 - FILE_TRANSFER_PROTOCOL (MAVFTP, 110): no file system, every request NAKed at once so that a client
@@ -107,20 +109,31 @@ def handle_get_message_interval(v: ServedVehicle, p: tuple[float, ...], frame: i
     return ACCEPTED
 
 
+def set_home_at(v: ServedVehicle, pos_ned_m: tuple[float, float, float]) -> None:
+    """The reported home and the point RTL returns to, at a local NED position (of the boot origin)."""
+    vp = v.params
+    lat, lon = ned_to_latlon(vp.home_lat_deg, vp.home_lon_deg, pos_ned_m[0], pos_ned_m[1],
+                             math.cos(math.radians(vp.home_lat_deg)))
+    v.missions.set_home(round(lat * 1e7), round(lon * 1e7), vp.home_alt_m - pos_ned_m[2])
+    v.autopilot.home_ned_m = latlon_to_ned(vp.home_lat_deg, vp.home_lon_deg, lat, lon)
+
+
 def handle_do_set_home(v: ServedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
-    home = v.missions.home
+    px4 = v.autopilot.px4
     if int(p[0]) == 1:
-        vp, pos = v.params, v.state.pos_ned_m
-        lat, lon = ned_to_latlon(vp.home_lat_deg, vp.home_lon_deg, pos[0], pos[1],
-                                 math.cos(math.radians(vp.home_lat_deg)))
-        alt_m = vp.home_alt_m - pos[2]
-    else:
-        lat, lon, alt_m = p[4], p[5], p[6]
-        if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt_m)) \
-                or abs(lat) > 90.0 or abs(lon) > 180.0 or (lat == 0.0 and lon == 0.0):
-            return DENIED
-        if frame in _RELATIVE_FRAMES:
-            alt_m += home.z
+        if px4 is not None:
+            px4.manual_home = False  # commander's setHomePosition(force): automatic again
+        pos = v.state.pos_ned_m
+        set_home_at(v, (pos[0], pos[1], pos[2]))
+        return ACCEPTED
+    lat, lon, alt_m = p[4], p[5], p[6]
+    if not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt_m)) \
+            or abs(lat) > 90.0 or abs(lon) > 180.0 or (lat == 0.0 and lon == 0.0):
+        return DENIED
+    if frame in _RELATIVE_FRAMES:
+        alt_m += v.missions.home.z
+    if px4 is not None:
+        px4.manual_home = True  # HomePosition::setManually: no home on arming or takeoff any more
     v.missions.set_home(round(lat * 1e7), round(lon * 1e7), alt_m)
     vp = v.params
     v.autopilot.home_ned_m = latlon_to_ned(vp.home_lat_deg, vp.home_lon_deg, lat, lon)

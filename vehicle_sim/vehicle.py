@@ -123,6 +123,8 @@ class SimVehicle:
         self.failsafes = Failsafes(self.autopilot, params.battery, self.counters, self._event)
         self.missions = MissionProtocol(self.autopilot.personality, params.home_lat_deg, params.home_lon_deg,
                                         params.home_alt_m)
+        if self.autopilot.px4 is not None:  # PX4 moves its home by itself (where it arms)
+            self.autopilot.px4.rehome = lambda pos_ned_m: gcs_services.set_home_at(self, pos_ned_m)
         self.state = dyn.DynState()
         self._bparams = params.battery
         self.battery = bat.fresh_state(self._bparams, bat.power_demand_w(0.0, 0.0, False, False, self._bparams))

@@ -2,17 +2,20 @@
 runs, README "Real SITL"), each checked here with MAVLink bytes on the vehicle's own clock: the
 boot mode, OFFBOARD's HEARTBEAT flags, the takeoff's time on the ground, the offboard-loss
 fallback that is not latched, BATTERY_STATUS as a power module reports it (a filtered pack voltage
-that stalls short of a step up), SYSTEM_TIME only on request, and commander's texts."""
+that stalls short of a step up), SYSTEM_TIME only on request, commander's texts, and the home that
+moves where it arms (and to where it landed, once disarmed) unless a DO_SET_HOME pinned it."""
 
 from __future__ import annotations
 
 import math
+import struct
 
 import pytest
 
 from vehicle_sim.autopilot.personality import PX4
 from vehicle_sim.autopilot.px4_commander import PX4_TAKEOFF_DETECTED_S
 from vehicle_sim.driver import VehicleDriver
+from vehicle_sim.geo import latlon_to_ned
 from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.vehicle import SimVehicle
@@ -165,3 +168,53 @@ def test_system_time_only_when_asked() -> None:
     d.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYSTEM_TIME)
     d.run_for(0.1)
     assert d.last("SYSTEM_TIME").time_boot_ms > 5000
+
+
+def _home_ned(d: VehicleDriver) -> tuple[float, float]:
+    """Where the last HOME_POSITION puts home, north/east of the boot origin (m)."""
+    h, p = d.last("HOME_POSITION"), d.vehicle.params
+    return latlon_to_ned(p.home_lat_deg, p.home_lon_deg, h.latitude / 1e7, h.longitude / 1e7)
+
+
+def _fly_to_and_land(d: VehicleDriver, north_m: float, east_m: float) -> None:
+    def there(drv: VehicleDriver) -> None:
+        drv.position(north_m, east_m, -2.5)
+
+    d.run_for(8.0, there)
+    d.command(M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 0)
+    d.run_for(12.0)
+    assert not d.vehicle.armed
+
+
+def test_home_moves_where_it_arms_and_where_it_landed_unless_set_by_hand() -> None:
+    """v1.14.3 SIH measured (3 vehicles, 9 sorties): HOME_POSITION changes at each arm and, disarmed
+    on the ground, whenever EKF2's position wanders more than 2 eph from it: after a landing ~1 m
+    off the base, at the landing point (HomePosition.cpp; commander sets it on arming)."""
+    d = _px4()
+    d.run_for(2.0)
+    assert _home_ned(d) == pytest.approx((0.0, 0.0), abs=0.01)
+    _takeoff(d)
+    _offboard(d)
+    _fly_to_and_land(d, 4.0, 0.0)
+    d.run_for(2.5)  # HOME_POSITION at its 0.5 Hz
+    down = d.vehicle.state.pos_ned_m
+    assert math.hypot(down[0] - 4.0, down[1]) < 1.5  # landed there (with SIH's drift)
+    assert _home_ned(d) == pytest.approx((down[0], down[1]), abs=0.02)  # re-homed once disarmed
+    assert d.vehicle.autopilot.home_ned_m == pytest.approx((down[0], down[1]), abs=0.02)  # RTL comes here
+    # a home given by hand (HomePosition::setManually) stays through the next arm
+    p = d.vehicle.params
+    lat, lon = (struct.unpack("<f", struct.pack("<f", x))[0] for x in (p.home_lat_deg, p.home_lon_deg))
+    pinned = latlon_to_ned(p.home_lat_deg, p.home_lon_deg, lat, lon)  # COMMAND_LONG's float32 degrees
+    d.command(M.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, lat, lon, 0.0)
+    d.command(M.MAV_CMD_DO_SET_MODE, F_CUSTOM, 4, 3)  # back in OFFBOARD since the disarm: Hold to arm
+    d.run_for(0.1)
+    d.command(ARM, 1)
+    d.run_for(2.5)
+    assert d.vehicle.armed and _home_ned(d) == pytest.approx(pinned, abs=0.02)
+    # "use current position" makes it automatic again: the next arm re-homes
+    d.command(ARM, 0)
+    d.command(M.MAV_CMD_DO_SET_HOME, 1, 0, 0, 0, 0, 0, 0)
+    d.run_for(0.1)
+    d.command(ARM, 1)
+    d.run_for(2.5)
+    assert _home_ned(d) == pytest.approx((down[0], down[1]), abs=0.02)

@@ -196,7 +196,7 @@ class Autopilot:
             if px4 is None:
                 self.notify("armed", "Arming motors")  # AP_Arming::arm's text
             else:
-                px4.armed(self)
+                px4.armed(self, dyn)
             return ACCEPTED
         if not self.armed:
             return ACCEPTED
@@ -519,7 +519,9 @@ class Autopilot:
         spooling = self._takeoff_go_s is not None and self._phase == _TAKEOFF  # still on the ground
         px4 = self.px4
         if px4 is not None and px4.takeoff_detect_s is not None and now_s >= px4.takeoff_detect_s:
-            px4.takeoff_detected(self)  # PX4's land detector: no longer landed while it ramps up
+            px4.takeoff_detected(self, dyn)  # PX4's land detector: no longer landed while it ramps up
+        if px4 is not None and px4.home_check and self.landed and not self.armed:
+            px4.check_home(self, dyn)
         if spooling and not self.landed:
             self._ground_since_s = None  # on the ground by its own choice: not a landing
         if dyn.on_ground:

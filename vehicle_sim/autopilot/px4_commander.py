@@ -17,6 +17,10 @@ and acts on its `Autopilot` through the machine's primitives. What it imitates:
   stays OFFBOARD, and is back in OFFBOARD as soon as setpoints stream again (not latched);
 - DO_REPOSITION holds at the point in AUTO.LOITER; AUTO.MISSION needs a mission, starts once armed,
   ends in AUTO.LOITER; a mission's RTL is AUTO.RTL;
+- home (HomePosition.cpp) is set where it arms and again at "Takeoff detected", and while it is
+  disarmed on the ground it follows the vehicle once it is more than `PX4_HOME_MOVED_M` (2 eph)
+  away (after a landing with drift: the landing point); a DO_SET_HOME at given coordinates pins it
+  (manual home) until a DO_SET_HOME at the current position; the vehicle applies it (`rehome`);
 - commander's texts end in a tab (sent as events too): "Armed by external command", "Takeoff
   detected", "Landing detected", "Disarmed by landing", "Failsafe activated" (CRITICAL), "Using
   minimum takeoff altitude".
@@ -25,6 +29,7 @@ and acts on its `Autopilot` through the machine's primitives. What it imitates:
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from vehicle_sim.autopilot.personality import TEMPORARILY_REJECTED, FlightMode
@@ -33,7 +38,8 @@ from vehicle_sim.physics.dynamics import DynState
 if TYPE_CHECKING:
     from vehicle_sim.autopilot.machine import Autopilot
 
-__all__ = ["COMMANDER_CYCLE_S", "PX4_TAB", "PX4_TAKEOFF_DETECTED_S", "PX4_TAKEOFF_SPEED_M_S", "Px4Commander"]
+__all__ = ["COMMANDER_CYCLE_S", "PX4_HOME_MOVED_M", "PX4_TAB", "PX4_TAKEOFF_DETECTED_S", "PX4_TAKEOFF_SPEED_M_S",
+           "Px4Commander"]
 
 COMMANDER_CYCLE_S = 0.01
 """PX4: commander acts on the navigator's finished takeoff on its next cycle (Commander.hpp
@@ -42,6 +48,9 @@ PX4_TAKEOFF_DETECTED_S = 1.65
 """PX4 v1.14.3 SIH: "Takeoff detected" 1.42-1.69 s after a takeoff's ack (6 takeoffs measured)."""
 PX4_TAKEOFF_SPEED_M_S = 1.5
 """MPC_TKO_SPEED (v1.14 default)."""
+PX4_HOME_MOVED_M = 0.6
+"""HomePosition::hasMovedFromCurrentHomeLocation: a disarmed, landed vehicle further than 2 eph from
+its home is re-homed (v1.14.3 SIH on the ground: EKF2 eph ~0.3 m; measured re-homes after 0.2-0.6 m)."""
 PX4_TAB = "\t"
 """PX4 ends a STATUSTEXT it also sends as an event with a tab (QGC then shows the event instead)."""
 
@@ -51,7 +60,8 @@ _OFFBOARD, _LOITER, _AUTO = FlightMode.OFFBOARD, FlightMode.LOITER, FlightMode.A
 class Px4Commander:
     """PX4's commander state of one Autopilot (see the module docstring); all times vehicle time (s)."""
 
-    __slots__ = ("loiter_due_s", "offboard_fallback", "takeoff_detect_s", "takeoff_target_ned_m", "user_mode")
+    __slots__ = ("home_check", "loiter_due_s", "manual_home", "offboard_fallback", "rehome", "takeoff_detect_s",
+                 "takeoff_target_ned_m", "user_mode")
 
     def __init__(self, boot_mode: FlightMode) -> None:
         self.user_mode = boot_mode                  # the mode a disarm returns to
@@ -59,6 +69,23 @@ class Px4Commander:
         self.takeoff_detect_s: float | None = None  # when its land detector says "Takeoff detected"
         self.loiter_due_s: float | None = None      # takeoff done, commander's switch pending
         self.takeoff_target_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.manual_home = False                    # DO_SET_HOME at coordinates: no automatic home
+        self.home_check = False                     # disarmed: see whether it moved from home once landed
+        self.rehome: Callable[[tuple[float, float, float]], None] | None = None
+        """Sets the vehicle's home (reported and returned to) at a local NED position (the vehicle's)."""
+
+    def set_home_here(self, dyn: DynState) -> None:
+        """commander's setHomePosition(): home where the vehicle is, unless a manual home holds."""
+        if not self.manual_home and self.rehome is not None:
+            p = dyn.pos_ned_m
+            self.rehome((p[0], p[1], p[2]))
+
+    def check_home(self, ap: Autopilot, dyn: DynState) -> None:
+        """Disarmed and landed: a home further than `PX4_HOME_MOVED_M` follows the vehicle."""
+        self.home_check = False
+        p, home = dyn.pos_ned_m, ap.home_ned_m
+        if math.hypot(p[0] - home[0], p[1] - home[1]) > PX4_HOME_MOVED_M:
+            self.set_home_here(dyn)
 
     def note_user_mode(self, mode: FlightMode) -> None:
         """A mode the user asked for is where a disarm returns, unless it prevents arming."""
@@ -79,8 +106,9 @@ class Px4Commander:
             return TEMPORARILY_REJECTED
         return None
 
-    def armed(self, ap: Autopilot) -> None:
+    def armed(self, ap: Autopilot, dyn: DynState) -> None:
         ap.notify("info", "Armed by external command" + PX4_TAB)
+        self.set_home_here(dyn)  # commander: home on arming
         if ap.mode == _AUTO:
             ap.begin_mission()  # armed in AUTO.MISSION: the mission (its takeoff) begins
 
@@ -92,6 +120,7 @@ class Px4Commander:
         self.loiter_due_s = None
         self.offboard_fallback = False
         self.takeoff_detect_s = None
+        self.home_check = True
 
     # ---- mode requests ------------------------------------------------------------------------
     def auto_refused(self, ap: Autopilot) -> int | None:
@@ -124,12 +153,14 @@ class Px4Commander:
         ap.nav_to(pos_ned_m)
 
     # ---- each tick ----------------------------------------------------------------------------
-    def takeoff_detected(self, ap: Autopilot) -> None:
-        """The land detector's "Takeoff detected" (the takeoff ramps up on the ground still)."""
+    def takeoff_detected(self, ap: Autopilot, dyn: DynState) -> None:
+        """The land detector's "Takeoff detected" (the takeoff ramps up on the ground still);
+        commander sets home again on leaving the ground."""
         self.takeoff_detect_s = None
         if ap.landed and ap.nav_climbing():
             ap.mark_airborne()
             ap.notify("info", "Takeoff detected" + PX4_TAB)
+            self.set_home_here(dyn)
 
     def takeoff_done(self, ap: Autopilot, now_s: float, target_ned_m: tuple[float, float, float]) -> None:
         """The navigator's takeoff reached its target: commander switches to AUTO.LOITER next cycle."""
