@@ -23,7 +23,9 @@ from typing import Any
 
 import yaml
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from gcs.common.geo import GeoOrigin, latlon_to_ned_m_scalar
 from gcs.config.loader import load_config
 from gcs.config.schema import MissionConfig
 from gcs.lab.sitl.arducopter import ArduCopter
@@ -88,6 +90,42 @@ def sitl_config(tmp_path: Path, port: int, config: str = "sitl-3.yaml", **missio
     path = tmp_path / "mission.yaml"
     path.write_text(yaml.safe_dump(doc))
     return path
+
+
+def first_positions(sock: socket.socket, proc: subprocess.Popen[str], origin: GeoOrigin, count: int,
+                    autopilot: int, fix_by_s: float, wall_s: float, ask_interval_us: int | None = None,
+                    after_boot_ms: int = 0) -> dict[int, tuple[float, float]]:
+    """The first position (north, east of ``origin``, m) of each of ``count`` vehicles talking to
+    ``sock`` (a fleet ``proc`` started), by system id: GLOBAL_POSITION_INT with a fix and
+    ``time_boot_ms`` past ``after_boot_ms``, which must come by ``fix_by_s`` vehicle seconds. Every
+    autopilot HEARTBEAT (component 1) must be a quadrotor's of ``autopilot``; ``ask_interval_us``
+    asks each vehicle for its position at that interval on its first HEARTBEAT (ArduPilot streams
+    nothing unasked). Fails if ``proc`` exits or ``wall_s`` pass (a hang)."""
+    codec = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    codec.robust_parsing = True
+    asked: set[int] = set()
+    at: dict[int, tuple[float, float]] = {}
+    wall_limit = time.monotonic() + wall_s
+    while len(at) < count:
+        assert time.monotonic() < wall_limit, f"positions of {sorted(at)} only"
+        assert proc.poll() is None, proc.communicate()[0]
+        try:
+            data, addr = sock.recvfrom(65536)
+        except TimeoutError:
+            continue
+        for msg in codec.parse_buffer(data) or []:
+            sid = msg.get_srcSystem()
+            if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                assert msg.autopilot == autopilot and msg.type == mav.MAV_TYPE_QUADROTOR, msg
+                if ask_interval_us is not None and sid not in asked:
+                    asked.add(sid)
+                    sock.sendto(codec.command_long_encode(sid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                                          mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, ask_interval_us,
+                                                          0, 0, 0, 0, 0).pack(codec), addr)
+            if msg.get_type() == "GLOBAL_POSITION_INT" and msg.lat != 0 and msg.time_boot_ms > after_boot_ms:
+                assert msg.time_boot_ms <= fix_by_s * 1000, f"vehicle {sid}: no position by {fix_by_s:g} s"
+                at[sid] = latlon_to_ned_m_scalar(msg.lat / 1e7, msg.lon / 1e7, origin)
+    return at
 
 
 @dataclass

@@ -10,15 +10,14 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
-from sitl_helpers import free_udp_port, sitl_config, speedups
+from sitl_helpers import first_positions, free_udp_port, sitl_config, speedups
 
-from gcs.common.geo import GeoOrigin, latlon_to_ned_m_scalar
+from gcs.common.geo import GeoOrigin
 from gcs.config.loader import load_config
 from gcs.lab.sitl.fleet import group_alive
 
@@ -43,30 +42,9 @@ def test_gcs_sitl_up_boots_the_fleet_at_the_bases(arducopter_bin: Path, tmp_path
     proc = spawn([sys.executable, "-m", "gcs", "sitl", "up", "--config", str(config), "--binary", str(arducopter_bin),
                   "--speedup", f"{speedup:g}", "--workdir", str(tmp_path / "sitl")],
                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    codec = mav.MAVLink(None, srcSystem=255, srcComponent=190)
-    codec.robust_parsing = True
-    asked: set[int] = set()
-    at: dict[int, tuple[float, float]] = {}
-    wall_limit = time.monotonic() + FIX_BY_S / speedup * 4 + 120
     with sock:
-        while len(at) < len(cfg.vehicles):
-            assert time.monotonic() < wall_limit, f"positions of {sorted(at)} only"
-            assert proc.poll() is None, proc.communicate()[0]
-            try:
-                data, addr = sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            for msg in codec.parse_buffer(data) or []:
-                sid = msg.get_srcSystem()
-                if msg.get_type() == "HEARTBEAT" and sid not in asked:
-                    assert msg.autopilot == mav.MAV_AUTOPILOT_ARDUPILOTMEGA and msg.type == mav.MAV_TYPE_QUADROTOR
-                    asked.add(sid)
-                    sock.sendto(codec.command_long_encode(sid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
-                                                          mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 500_000,
-                                                          0, 0, 0, 0, 0).pack(codec), addr)
-                if msg.get_type() == "GLOBAL_POSITION_INT" and msg.lat != 0:
-                    assert msg.time_boot_ms <= FIX_BY_S * 1000, f"vehicle {sid}: no position by {FIX_BY_S:g} s"
-                    at[sid] = latlon_to_ned_m_scalar(msg.lat / 1e7, msg.lon / 1e7, origin)
+        at = first_positions(sock, proc, origin, len(cfg.vehicles), mav.MAV_AUTOPILOT_ARDUPILOTMEGA, FIX_BY_S,
+                             FIX_BY_S / speedup * 4 + 120, ask_interval_us=500_000)
     assert sorted(at) == [v.system_id for v in cfg.vehicles]
     for v in cfg.vehicles:
         north_m, east_m = at[v.system_id]

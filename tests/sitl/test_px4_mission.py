@@ -29,9 +29,9 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
-from sitl_helpers import SitlMission, free_udp_port, sitl_config, tlog_messages
+from sitl_helpers import SitlMission, first_positions, free_udp_port, sitl_config, tlog_messages
 
-from gcs.common.geo import GeoOrigin, latlon_to_ned_m_scalar
+from gcs.common.geo import GeoOrigin
 from gcs.config.loader import load_config
 from gcs.lab.sitl.bench import BenchLink
 from gcs.lab.sitl.fleet import group_alive, plan_instances
@@ -86,25 +86,9 @@ def test_gcs_sitl_up_px4_boots_the_fleet_at_the_bases(px4_bin: Path, tmp_path: P
     proc = spawn([sys.executable, "-m", "gcs", "sitl", "up", "--config", str(config), "--firmware", "px4",
                   "--source", str(tree), "--speedup", f"{speedup:g}", "--drain-s", "240",
                   "--workdir", str(tmp_path / "sitl")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    codec = mav.MAVLink(None, srcSystem=255, srcComponent=190)
-    codec.robust_parsing = True
-    at: dict[int, tuple[float, float]] = {}
-    wall_limit = time.monotonic() + FIX_BY_S / speedup * 4 + 120
-    with sock:
-        while len(at) < len(cfg.vehicles):
-            assert time.monotonic() < wall_limit, f"positions of {sorted(at)} only"
-            assert proc.poll() is None, proc.communicate()[0]
-            try:
-                data, _ = sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            for msg in codec.parse_buffer(data) or []:
-                sid = msg.get_srcSystem()
-                if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
-                    assert msg.autopilot == mav.MAV_AUTOPILOT_PX4 and msg.type == mav.MAV_TYPE_QUADROTOR
-                if msg.get_type() == "GLOBAL_POSITION_INT" and msg.lat != 0 and msg.time_boot_ms > 10_000:
-                    assert msg.time_boot_ms <= FIX_BY_S * 1000, f"vehicle {sid}: no position by {FIX_BY_S:g} s"
-                    at[sid] = latlon_to_ned_m_scalar(msg.lat / 1e7, msg.lon / 1e7, origin)
+    with sock:  # PX4 streams positions unasked; those of its first 10 s (GPS and EKF2 coming up) are skipped
+        at = first_positions(sock, proc, origin, len(cfg.vehicles), mav.MAV_AUTOPILOT_PX4, FIX_BY_S,
+                             FIX_BY_S / speedup * 4 + 120, after_boot_ms=10_000)
     assert sorted(at) == [v.system_id for v in cfg.vehicles]
     for v in cfg.vehicles:
         north_m, east_m = at[v.system_id]
