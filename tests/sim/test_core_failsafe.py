@@ -313,7 +313,7 @@ def test_arducopter_lands_far_outside_and_reports_only_with_fence_off() -> None:
 
 def test_px4_geofence_holds_then_lands_and_is_off_without_gf_action() -> None:
     s = Setup(personality="px4", firmware_params={"GF_ACTION": 5, "GF_MAX_VER_DIST": 10})
-    assert s.fs.fence_sensor_bits() == (True, True, True)
+    assert s.fs.fence_sensor_bits() == (False, False, False)  # v1.14's SYS_STATUS has no geofence bits
     s.fs.step(0.0, _at(0.0, 0.0, 10.5), FULL)
     assert s.texts() == ["Geofence exceeded max vertical distance by 0.5 m", "Failsafe activated\t"]
     assert s.ap.mode is FlightMode.LOITER

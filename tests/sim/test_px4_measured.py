@@ -218,3 +218,23 @@ def test_home_moves_where_it_arms_and_where_it_landed_unless_set_by_hand() -> No
     d.command(ARM, 1)
     d.run_for(2.5)
     assert _home_ned(d) == pytest.approx((down[0], down[1]), abs=0.02)
+
+
+def test_sys_status_never_reports_a_geofence() -> None:
+    """v1.14's SYS_STATUS.hpp takes its sensor bits from commander's health report, which has no
+    geofence component: measured on SIH over 3 vehicles x 3 cycles, GEOFENCE (bit 20) was never
+    present, enabled nor healthy, whatever the fence; the fence still acts (a breach: Hold, Land)."""
+    d = _px4(firmware_params={"GF_ACTION": 5, "GF_MAX_VER_DIST": 3.0})
+    _takeoff(d)
+    _offboard(d)
+
+    def climb(drv: VehicleDriver) -> None:
+        drv.velocity(0.0, 0.0, -1.0)
+
+    d.run_for(4.0, climb)  # through GF_MAX_VER_DIST
+    assert any(t.startswith("Geofence exceeded max vertical distance") for t in d.texts())
+    statuses = d.by_type["SYS_STATUS"]
+    assert len(statuses) >= 10
+    fence = M.MAV_SYS_STATUS_GEOFENCE
+    assert not any((m.onboard_control_sensors_present | m.onboard_control_sensors_enabled
+                    | m.onboard_control_sensors_health) & fence for m in statuses)

@@ -122,13 +122,15 @@ class Failsafes:
         if a configured fence exists (altitude and circle always, polygons once a plan with zones is
         loaded), enabled if present, FENCE_ENABLE set and FENCE_ACTION not report-only, healthy
         unless breached (so, present or not, healthy until a breach: a station reads no breach on
-        connect). PX4: present, enabled and healthy while a fence is active by GF_ACTION."""
+        connect). PX4 v1.14 never reports it: SYS_STATUS.hpp fills the sensor bits from commander's
+        health report, which has no geofence component (measured on SIH: present 0x0220002d,
+        enabled 0x0221002d, health 0x2220803f or 0x3220803f, with or without a fence)."""
+        if not self._arducopter:
+            return False, False, False
         present = self._fence_mask() != 0
         s = self.autopilot.settings
-        if self._arducopter:
-            enabled = present and s["fence_enable"] >= 0.5 and int(s["fence_action"]) != 0
-            return present, enabled, not (present and self.fence.breached)
-        return present, present, present and not self.fence.breached
+        enabled = present and s["fence_enable"] >= 0.5 and int(s["fence_action"]) != 0
+        return present, enabled, not (present and self.fence.breached)
 
     # ---- inputs ------------------------------------------------------------------------------
     def note_heartbeat(self, system_id: int, mav_type: int, now_s: float) -> None:
