@@ -46,8 +46,10 @@ class MissionSettings:
     without a result.
 
     ``on_override``: what the station does when a vehicle it flies shows a flight mode it did not
-    command (an RC switch, another GCS, the autopilot's own failsafe): 'release' it (it leaves the
-    partition and is not commanded again until it is back at its base) or 'reassert' its mode.
+    command (an RC switch, another GCS, an unreported autopilot failsafe): 'release' it (it leaves the
+    partition and is not commanded again until it is back at its base) or 'reassert' its mode. A mode
+    change the autopilot reported as its own failsafe (PX4's "Failsafe activated") is released
+    either way, never fought (``gcs.mission.supervision``).
 
     ``swap_radius_m``: a vehicle landed within this distance (m) of its base is docked; None: the
     largest default of the fleet's autopilot profiles, and at least ``5 * arrive_radius_m``."""

@@ -159,6 +159,11 @@ class AutopilotProfile(abc.ABC):
         """Whether a STATUSTEXT says the autopilot found its vehicle crashed (none by default)."""
         return False
 
+    def is_failsafe_report(self, severity: int, text: str) -> bool:
+        """Whether a STATUSTEXT says the autopilot's own failsafe took over (none by default): the
+        mode change that follows is the autopilot's, not an operator's."""
+        return False
+
     def mode_name(self, custom_mode: int) -> str:
         """Mode name of a HEARTBEAT.custom_mode, or ``"MODE(<n>)"`` when unknown."""
         return mode_name(self.kind, custom_mode)
@@ -321,6 +326,12 @@ class PX4Profile(AutopilotProfile):
         """p7 is AMSL: without ``home_amsl_m`` it is NaN (PX4 then climbs to MIS_TAKEOFF_ALT)."""
         p7 = math.nan if home_amsl_m is None else home_amsl_m + altitude_rel_m
         return (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, p7)
+
+    def is_failsafe_report(self, severity: int, text: str) -> bool:
+        """commander's failsafe framework (failsafe/framework.cpp), CRITICAL: "Failsafe activated,
+        entering Hold for N seconds" (COM_FAIL_ACT_T before a Return or Land) or "Failsafe
+        activated" (measured on v1.14.3 SIH at a geofence breach: Hold, then Return)."""
+        return severity <= MAV_SEVERITY_CRITICAL and text.startswith("Failsafe activated")
 
 
 ARDUCOPTER_PROFILE = ArduCopterProfile()

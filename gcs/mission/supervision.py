@@ -21,6 +21,13 @@
   ``setpoint_gap`` invariant: a stalled station, not an operator) is explained: the mode step is redone (event
   ``mode_rerequested`` with ``cause: setpoint_gap``), at most ``MAX_FALLBACK_REREQUESTS`` times a
   sortie; then it is judged as above.
+- The autopilot's own failsafe (its report, PX4's "Failsafe activated", ``is_failsafe_report``)
+  followed within ``FAILSAFE_WINDOW_S`` by a HEARTBEAT in another mode (not a setpoint-loss
+  fallback the station explains), after the station's mode step succeeded, is no override: the
+  autopilot took the vehicle (PX4 v1.14.3 SIH measured: a geofence breach, Hold 5 s, Return), so
+  it is RELEASED (event ``autopilot_failsafe``, never counted as an override nor re-asserted with
+  ``on_override: reassert``: the station does not fight its failsafe); back on the ground at its
+  base it is swapped and flies its unfinished cycle again.
 - RELEASED: its field slot is freed (a standby vehicle is launched), nothing is commanded, until
   it is seen disarmed and on the ground within the swap radius of its base: then SWAP.
 - A vehicle disarmed during its launch after it was seen armed (ArduCopter's DISARM_DELAY) goes
@@ -60,6 +67,9 @@ FALLBACK_WINDOW_S = 10.0
 """Seconds from the start of the station's own setpoint gap within which a setpoint-loss fallback
 mode in a HEARTBEAT is the autopilot's answer to it (PX4 falls back 1 s into the gap, and stays
 until the setpoints are back; its HEARTBEAT comes at 1 Hz)."""
+FAILSAFE_WINDOW_S = 5.0
+"""Seconds after the autopilot's failsafe report within which a HEARTBEAT in another mode is that
+failsafe's (PX4 sends the report as it switches; its HEARTBEAT follows within 1 s)."""
 MAX_REARMS = 3
 CRASH_PHASES = FLYING_PHASES | {Phase.LAUNCH, Phase.LAND}
 """Phases in which an autopilot's crash report releases the vehicle."""
@@ -141,6 +151,11 @@ def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
                                                              "gap_at_s": gap_s})
         _redo_mode_step(vm, now_s)
         return False
+    fs_s = o.failsafe_rx_s
+    if fs_s is not None and fs_s >= owned and 0.0 <= o.mode_rx_s - fs_s <= FAILSAFE_WINDOW_S \
+            and o.mode_name not in vm.setpoint_loss_modes:
+        release(vm, now_s, "autopilot_failsafe", plan, {"mode": o.mode_name, "report": o.failsafe_text})
+        return True
     if o.mode_rx_s < owned + OVERRIDE_GRACE_S:
         return False
     plan.overrides += 1

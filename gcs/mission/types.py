@@ -77,7 +77,8 @@ class Observation:
     reported no landed state (the machine then decides from ``altitude_m``). ``guided``: the
     HEARTBEAT's flight mode is the station's own (its autopilot's guided mode), ``mode_name`` that
     mode, ``mode_rx_s`` when that HEARTBEAT arrived (mission time); ``crash_rx_s`` when the latest
-    crash report came (``AutopilotProfile.is_crash_report``).
+    crash report came (``AutopilotProfile.is_crash_report``), ``failsafe_rx_s`` and
+    ``failsafe_text`` the latest report of the autopilot's own failsafe (``is_failsafe_report``).
     """
     system_id: int
     alive: bool
@@ -94,6 +95,9 @@ class Observation:
     mode_rx_s: float | None = None
     crash_rx_s: float | None = None
     """When the autopilot last reported a crash (its STATUSTEXT; None: never)."""
+    failsafe_rx_s: float | None = None
+    """When the autopilot last said its own failsafe took over (its STATUSTEXT; None: never)."""
+    failsafe_text: str = ""
     setpoint_gap_s: float | None = None
     """When the station's own setpoint stream to it last stopped for longer than its autopilot's
     setpoint timeout while it flew (the start of the ``setpoint_gap`` invariant's gap; None: never)."""

@@ -174,9 +174,11 @@ class GroundStation:
         """The receive path: the gate, signing, rate-limited rejection events."""
         self.rejections = self.intake.rejections
         self.crash_reports_s: dict[int, float] = {}
+        """When each vehicle's autopilot last reported a crash (STATUSTEXT)."""
+        self.failsafe_reports: dict[int, tuple[float, str]] = {}
+        """When (and with what text) each vehicle's autopilot last said its own failsafe took over."""
         self.prearm_seen: dict[int, bool | None] = {}
         """The pre-arm state last logged per vehicle (a ``prearm`` event at each change)."""
-        """When each vehicle's autopilot last reported a crash (STATUSTEXT)."""
 
     # ----------------------------------------------------------------- input
     def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> bool:
@@ -199,9 +201,12 @@ class GroundStation:
                 continue
             if isinstance(message, (CommandAck, Heartbeat)):
                 self.commands.handle_message(message, now_s)
-            elif isinstance(message, StatusText) and message.system_id in self.cfg_ids \
-                    and self.profiles[message.system_id].is_crash_report(message.severity, message.text):
-                self.crash_reports_s[message.system_id] = now_s
+            elif isinstance(message, StatusText) and message.system_id in self.cfg_ids:
+                profile = self.profiles[message.system_id]
+                if profile.is_crash_report(message.severity, message.text):
+                    self.crash_reports_s[message.system_id] = now_s
+                elif profile.is_failsafe_report(message.severity, message.text):
+                    self.failsafe_reports[message.system_id] = (now_s, message.text.rstrip())
             self.streams.handle_message(message, now_s)
             if self.failsafe_setup is not None:
                 if isinstance(message, Heartbeat):
@@ -329,6 +334,7 @@ class GroundStation:
         hb_ages, volt_ages = snap.heartbeat_age_s[rows].tolist(), snap.voltage_age_s[rows].tolist()
         modes = [snap.mode_names[r] for r in rows.tolist()]
         records, crashes, gaps = self.fleet.records, self.crash_reports_s, self.invariants.gap_starts_s(now_s)
+        failsafes = self.failsafe_reports
         alive, volts = snap.alive[rows].tolist(), snap.voltages_v[rows].tolist()
         v_crits, alphas = v_crit.tolist(), step.alpha.tolist()
         switched = step.switched_to_docking.tolist()
@@ -354,6 +360,8 @@ class GroundStation:
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
                 guided=modes[i] == self._guided_modes[i] if mode_checked else None, mode_name=modes[i],
                 mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id),
+                failsafe_rx_s=failsafes[system_id][0] if system_id in failsafes else None,
+                failsafe_text=failsafes[system_id][1] if system_id in failsafes else "",
                 setpoint_gap_s=gaps[i],
                 prearm_ok=self._prearm_ok(rec, now_s)))
         return out

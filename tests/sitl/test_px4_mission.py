@@ -150,12 +150,17 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_relaunch_and_docking_cou
     # a launch whose arm stayed temporarily rejected (EKF2's pre-flight checks, on the ground
     # between sorties) goes back to STANDBY and is tried again: counted, never a fault
     deferred = [e for e in ev if e["event"] == "launch_deferred"]
+    # PX4's own failsafe taking a vehicle over (SIH's EKF2 once drifted one out of the geofence:
+    # Hold, then Return) releases it, reported as such, never an override; back at its base it
+    # flies its unfinished cycle again: one more launch and swap each
+    failsafed = [e for e in ev if e["event"] == "autopilot_failsafe"]
     notable = [(round(e["t_s"], 1), e.get("system_id"), e["event"]) for e in ev if e["event"] in (
         "launch", "launch_deferred", "link_lost", "link_back", "lost_slot_released", "fault", "action_failed",
-        "docking_failed", "landed_away", "override", "mode_rerequested", "predictive_release")]
-    assert end["launches"] == n * CYCLES + len(deferred), (end, notable)
+        "docking_failed", "landed_away", "override", "mode_rerequested", "predictive_release", "autopilot_failsafe")]
+    assert end["launches"] == n * CYCLES + len(deferred) + len(failsafed), (end, notable)
     assert end["dockings_succeeded"] == end["dockings_attempted"] == n * CYCLES, end
-    assert end["swaps"] == n * CYCLES and end["released"] == 0 and end["overrides"] == 0, end
+    assert end["swaps"] == n * CYCLES + len(failsafed) and end["released"] == len(failsafed), end
+    assert end["overrides"] == 0, (end, notable)
     assert end["invariants"]["total"] == 0 and not any(end.get("rejected", {}).values()), end
     bad = [e for e in ev if e["event"] in ("fault", "action_failed", "command_failed", "failsafe", "released",
                                            "docking_failed", "override")]
@@ -187,8 +192,10 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_relaunch_and_docking_cou
     wall_s = time.monotonic() - run.started_wall_s
     print(f"\nPX4 SIH x{run.speedup:g}, SIM_BAT_DRAIN {run.firmware.bench_params(run.cfg)['SIM_BAT_DRAIN']:g} s: "
           f"mission {end['t_s']:.0f} s in {wall_s:.0f} s wall; launches {end['launches']} ({len(deferred)} "
-          f"deferred), dockings {end['dockings_succeeded']}/{end['dockings_attempted']}, faults 0, dropped=0; "
-          f"vehicle/mission time {min(rates):.4f}-{max(rates):.4f}")
+          f"deferred, {len(failsafed)} after an autopilot failsafe), dockings {end['dockings_succeeded']}/"
+          f"{end['dockings_attempted']}, faults 0, dropped=0; vehicle/mission time {min(rates):.4f}-{max(rates):.4f}")
+    for e in failsafed:
+        print(f"autopilot failsafe: vehicle {e['system_id']} at {e['t_s']:.0f} s in {e['phase']}: {e['report']!r} -> {e['mode']}")
     print(f"OFFBOARD acks {len(race)}: undone by the takeoff-done LOITER {sum(r['undone'] for r in race)}, "
           f"mode_rerequested {len(rerequested)}; takeoff ack -> OFFBOARD ack median "
           f"{statistics.median(r['takeoff_to_offboard_s'] for r in race):.2f} s at "
