@@ -53,7 +53,7 @@ def test_a_px4_geofence_failsafe_in_cover_releases_the_vehicle_and_is_never_foug
     mine = [e for e in events if e.get("system_id") == BREACHED_SID]
     failsafed = [e for e in mine if e["event"] == "autopilot_failsafe"]
     assert len(failsafed) == 1 and failsafed[0]["phase"] == "cover" and failsafed[0]["mode"] == "LOITER"
-    assert failsafed[0]["report"].startswith("Failsafe activated")
+    assert failsafed[0]["report"] == "Failsafe activated, entering Hold for 5 seconds"  # as v1.14.3 says it
     t_fs = failsafed[0]["t_s"]
     assert t_fs - state["breach_s"] < 2.0
     # not an override, and the station never asked for OFFBOARD again while the autopilot flew it home

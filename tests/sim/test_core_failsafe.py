@@ -151,12 +151,12 @@ def test_px4_warns_at_low_and_acts_at_critical_after_holding(action: str, mode: 
     s.fs.step(0.1, AIR, _remaining(0.14))
     assert s.events == [("low_battery", "Low battery level! Return advised")] and s.counts.failsafes == 0
     s.fs.step(0.2, AIR, _remaining(0.06))
-    assert s.texts()[1:] == ["Critical battery level! Land now", "Failsafe activated\t"]
+    assert s.texts()[1:] == ["Critical battery level! Land now", "Failsafe activated, entering Hold for 5 seconds\t"]
     assert s.ap.mode is FlightMode.LOITER                      # COM_FAIL_ACT_T: hold 5 s first
     s.run(0.3, 5.1, battery=_remaining(0.06))
     assert s.ap.mode is FlightMode.LOITER
     s.fs.step(5.2, AIR, _remaining(0.06))
-    assert s.ap.mode is mode
+    assert s.ap.mode is mode and s.texts()[-1] == "Failsafe activated\t"  # the action begins
     assert s.counts == Counts(low_battery_warnings=1, failsafes=1)
     assert s.fs.prearm_failure(_remaining(0.08), GROUND) is None
     assert s.fs.prearm_failure(_remaining(0.06), GROUND) == "Arming denied: battery too low"
@@ -238,7 +238,7 @@ def test_px4_datalink_loss_holds_then_acts(act: int, mode: FlightMode) -> None:
     s.run(0.0, 10.0)                     # COM_DL_LOSS_T 10 s
     assert s.events == []
     s.fs.step(10.1, AIR, FULL)
-    assert s.texts() == ["Connection to ground station lost", "Failsafe activated\t"]
+    assert s.texts() == ["Connection to ground station lost", "Failsafe activated, entering Hold for 5 seconds\t"]
     assert s.ap.mode is FlightMode.LOITER
     s.run(10.2, 15.0)
     assert s.ap.mode is FlightMode.LOITER
@@ -257,7 +257,8 @@ def test_px4_datalink_loss_reported_without_action_by_default_and_cancelled_when
     back.run(0.0, 10.1)
     back.fs.note_heartbeat(7, GCS, 12.0)
     back.run(12.0, 20.0)
-    assert back.texts() == ["Connection to ground station lost", "Failsafe activated\t", "Data link regained"]
+    assert back.texts() == ["Connection to ground station lost", "Failsafe activated, entering Hold for 5 seconds\t",
+                            "Data link regained"]
     assert back.ap.mode is FlightMode.LOITER   # the Return never came
 
 
@@ -315,7 +316,7 @@ def test_px4_geofence_holds_then_lands_and_is_off_without_gf_action() -> None:
     s = Setup(personality="px4", firmware_params={"GF_ACTION": 5, "GF_MAX_VER_DIST": 10})
     assert s.fs.fence_sensor_bits() == (False, False, False)  # v1.14's SYS_STATUS has no geofence bits
     s.fs.step(0.0, _at(0.0, 0.0, 10.5), FULL)
-    assert s.texts() == ["Geofence exceeded max vertical distance by 0.5 m", "Failsafe activated\t"]
+    assert s.texts() == ["Geofence exceeded max vertical distance by 0.5 m", "Failsafe activated, entering Hold for 5 seconds\t"]
     assert s.ap.mode is FlightMode.LOITER
     s.run(0.1, 5.0, _at(0.0, 0.0, 10.5))
     assert s.ap.mode is FlightMode.LAND

@@ -352,7 +352,7 @@ def test_px4_max_altitude_breach_holds_then_lands() -> None:
     d.command(M.MAV_CMD_DO_REPOSITION, -1, 0, 0, math.nan, math.nan, math.nan, 6.0)  # AMSL = relative here
     d.run_for(30.0)
     assert any(t.startswith("Geofence exceeded max vertical distance by 0.") for t in d.texts())
-    t_hold = d.first("STATUSTEXT", cond=lambda m: m.text == "Failsafe activated\t")[0]
+    t_hold = d.first("STATUSTEXT", cond=lambda m: m.text == "Failsafe activated, entering Hold for 5 seconds\t")[0]
     t_land, _ = d.first("HEARTBEAT", after_s=t_hold, cond=lambda m: m.custom_mode == PX4_LAND)
     assert 5.0 <= t_land - t_hold <= 6.2
     assert d.vehicle.landed and not d.vehicle.armed

@@ -396,13 +396,17 @@ class Failsafes:
         self.autopilot.enter_failsafe(action, dyn, t_s, land_pause_s)
 
     def _act_px4(self, action: str, dyn: DynState, t_s: float, cause: str) -> None:
-        """PX4: a Return or Land holds COM_FAIL_ACT_T first; "Failsafe activated"."""
+        """PX4: a Return or Land holds COM_FAIL_ACT_T first (failsafe/framework.cpp notifyUser:
+        "Failsafe activated, entering Hold for N seconds", then "Failsafe activated" as the action
+        starts; measured so on v1.14.3 SIH), else acts at once ("Failsafe activated")."""
         delay_s = self.autopilot.settings["failsafe_delay_s"]
-        self._notify("failsafe_px4", "Failsafe activated\t")  # PX4's tab: sent as an event too
         if action in ("rtl", "land") and delay_s > 0.0:
+            # PX4's tab: sent as an event too
+            self._notify("failsafe_px4", f"Failsafe activated, entering Hold for {round(delay_s)} seconds\t")
             self._act("hold", dyn, t_s)
             self._pending = (action, t_s + delay_s, cause)
         else:
+            self._notify("failsafe_px4", "Failsafe activated\t")
             self._act(action, dyn, t_s)
             self._pending = None
 
@@ -414,4 +418,5 @@ class Failsafes:
             self._pending = None  # disarmed, down, or someone switched modes meanwhile
         elif t_s >= at_s:
             self._pending = None
+            self._notify("failsafe_px4", "Failsafe activated\t")
             ap.enter_failsafe(action, dyn, t_s)
