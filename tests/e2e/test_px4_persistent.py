@@ -5,6 +5,7 @@ messages outside pymavlink's dialect), on the virtual clock: every relaunch succ
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 from gcs.config.schema import MissionConfig
@@ -29,9 +30,14 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_docking_counted(demo_cfg
     # every relaunch found the vehicle back in OFFBOARD: the hold step before the arm made it armable
     holds = [e for e in events if e["event"] == "action" and e["action"] == "set_mode"]
     assert len(holds) >= 18
-    for sim in vm.vehicles.values():
+    for sid, sim in vm.vehicles.items():
         assert sim.counters.swaps == 3
         assert sum(e.kind == "rejected_event" for e in sim.events) == 0
+        # PX4 re-homes where it arms and, once disarmed, where it landed (~1 m off its base): the
+        # station's HOME_POSITION moved, and its takeoffs (above that home) and landings (at the
+        # base) stayed right, every docking counted
+        home = vm.station.fleet.records[sid].home
+        assert home is not None and 0.5 < math.hypot(home.pos_ned_m[0], home.pos_ned_m[1]) < 1.5
     # PX4's messages outside pymavlink's dialect are frames of an unknown id, not drops
     codec = vm.station.codec
     assert set(codec.counters) <= {"frames", "encoded"}, codec.counters
