@@ -29,9 +29,9 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
-from sitl_helpers import SitlMission, free_udp_port, sitl_config, tlog_messages
+from sitl_helpers import SitlMission, first_positions, free_udp_port, sitl_config, tlog_messages
 
-from gcs.common.geo import GeoOrigin, latlon_to_ned_m_scalar
+from gcs.common.geo import GeoOrigin
 from gcs.config.loader import load_config
 from gcs.lab.sitl.bench import BenchLink
 from gcs.lab.sitl.fleet import group_alive, plan_instances
@@ -86,25 +86,9 @@ def test_gcs_sitl_up_px4_boots_the_fleet_at_the_bases(px4_bin: Path, tmp_path: P
     proc = spawn([sys.executable, "-m", "gcs", "sitl", "up", "--config", str(config), "--firmware", "px4",
                   "--source", str(tree), "--speedup", f"{speedup:g}", "--drain-s", "240",
                   "--workdir", str(tmp_path / "sitl")], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    codec = mav.MAVLink(None, srcSystem=255, srcComponent=190)
-    codec.robust_parsing = True
-    at: dict[int, tuple[float, float]] = {}
-    wall_limit = time.monotonic() + FIX_BY_S / speedup * 4 + 120
-    with sock:
-        while len(at) < len(cfg.vehicles):
-            assert time.monotonic() < wall_limit, f"positions of {sorted(at)} only"
-            assert proc.poll() is None, proc.communicate()[0]
-            try:
-                data, _ = sock.recvfrom(65536)
-            except TimeoutError:
-                continue
-            for msg in codec.parse_buffer(data) or []:
-                sid = msg.get_srcSystem()
-                if msg.get_type() == "HEARTBEAT" and msg.get_srcComponent() == 1:
-                    assert msg.autopilot == mav.MAV_AUTOPILOT_PX4 and msg.type == mav.MAV_TYPE_QUADROTOR
-                if msg.get_type() == "GLOBAL_POSITION_INT" and msg.lat != 0 and msg.time_boot_ms > 10_000:
-                    assert msg.time_boot_ms <= FIX_BY_S * 1000, f"vehicle {sid}: no position by {FIX_BY_S:g} s"
-                    at[sid] = latlon_to_ned_m_scalar(msg.lat / 1e7, msg.lon / 1e7, origin)
+    with sock:  # PX4 streams positions unasked; those of its first 10 s (GPS and EKF2 coming up) are skipped
+        at = first_positions(sock, proc, origin, len(cfg.vehicles), mav.MAV_AUTOPILOT_PX4, FIX_BY_S,
+                             FIX_BY_S / speedup * 4 + 120, after_boot_ms=10_000)
     assert sorted(at) == [v.system_id for v in cfg.vehicles]
     for v in cfg.vehicles:
         north_m, east_m = at[v.system_id]
@@ -166,12 +150,17 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_relaunch_and_docking_cou
     # a launch whose arm stayed temporarily rejected (EKF2's pre-flight checks, on the ground
     # between sorties) goes back to STANDBY and is tried again: counted, never a fault
     deferred = [e for e in ev if e["event"] == "launch_deferred"]
+    # PX4's own failsafe taking a vehicle over (SIH's EKF2 once drifted one out of the geofence:
+    # Hold, then Return) releases it, reported as such, never an override; back at its base it
+    # flies its unfinished cycle again: one more launch and swap each
+    failsafed = [e for e in ev if e["event"] == "autopilot_failsafe"]
     notable = [(round(e["t_s"], 1), e.get("system_id"), e["event"]) for e in ev if e["event"] in (
         "launch", "launch_deferred", "link_lost", "link_back", "lost_slot_released", "fault", "action_failed",
-        "docking_failed", "landed_away", "override", "mode_rerequested", "predictive_release")]
-    assert end["launches"] == n * CYCLES + len(deferred), (end, notable)
+        "docking_failed", "landed_away", "override", "mode_rerequested", "predictive_release", "autopilot_failsafe")]
+    assert end["launches"] == n * CYCLES + len(deferred) + len(failsafed), (end, notable)
     assert end["dockings_succeeded"] == end["dockings_attempted"] == n * CYCLES, end
-    assert end["swaps"] == n * CYCLES and end["released"] == 0 and end["overrides"] == 0, end
+    assert end["swaps"] == n * CYCLES + len(failsafed) and end["released"] == len(failsafed), end
+    assert end["overrides"] == 0, (end, notable)
     assert end["invariants"]["total"] == 0 and not any(end.get("rejected", {}).values()), end
     bad = [e for e in ev if e["event"] in ("fault", "action_failed", "command_failed", "failsafe", "released",
                                            "docking_failed", "override")]
@@ -203,8 +192,10 @@ def test_three_px4_vehicles_fly_three_cycles_each_every_relaunch_and_docking_cou
     wall_s = time.monotonic() - run.started_wall_s
     print(f"\nPX4 SIH x{run.speedup:g}, SIM_BAT_DRAIN {run.firmware.bench_params(run.cfg)['SIM_BAT_DRAIN']:g} s: "
           f"mission {end['t_s']:.0f} s in {wall_s:.0f} s wall; launches {end['launches']} ({len(deferred)} "
-          f"deferred), dockings {end['dockings_succeeded']}/{end['dockings_attempted']}, faults 0, dropped=0; "
-          f"vehicle/mission time {min(rates):.4f}-{max(rates):.4f}")
+          f"deferred, {len(failsafed)} after an autopilot failsafe), dockings {end['dockings_succeeded']}/"
+          f"{end['dockings_attempted']}, faults 0, dropped=0; vehicle/mission time {min(rates):.4f}-{max(rates):.4f}")
+    for e in failsafed:
+        print(f"autopilot failsafe: vehicle {e['system_id']} at {e['t_s']:.0f} s in {e['phase']}: {e['report']!r} -> {e['mode']}")
     print(f"OFFBOARD acks {len(race)}: undone by the takeoff-done LOITER {sum(r['undone'] for r in race)}, "
           f"mode_rerequested {len(rerequested)}; takeoff ack -> OFFBOARD ack median "
           f"{statistics.median(r['takeoff_to_offboard_s'] for r in race):.2f} s at "

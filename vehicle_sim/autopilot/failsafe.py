@@ -122,13 +122,15 @@ class Failsafes:
         if a configured fence exists (altitude and circle always, polygons once a plan with zones is
         loaded), enabled if present, FENCE_ENABLE set and FENCE_ACTION not report-only, healthy
         unless breached (so, present or not, healthy until a breach: a station reads no breach on
-        connect). PX4: present, enabled and healthy while a fence is active by GF_ACTION."""
+        connect). PX4 v1.14 never reports it: SYS_STATUS.hpp fills the sensor bits from commander's
+        health report, which has no geofence component (measured on SIH: present 0x0220002d,
+        enabled 0x0221002d, health 0x2220803f or 0x3220803f, with or without a fence)."""
+        if not self._arducopter:
+            return False, False, False
         present = self._fence_mask() != 0
         s = self.autopilot.settings
-        if self._arducopter:
-            enabled = present and s["fence_enable"] >= 0.5 and int(s["fence_action"]) != 0
-            return present, enabled, not (present and self.fence.breached)
-        return present, present, present and not self.fence.breached
+        enabled = present and s["fence_enable"] >= 0.5 and int(s["fence_action"]) != 0
+        return present, enabled, not (present and self.fence.breached)
 
     # ---- inputs ------------------------------------------------------------------------------
     def note_heartbeat(self, system_id: int, mav_type: int, now_s: float) -> None:
@@ -394,13 +396,17 @@ class Failsafes:
         self.autopilot.enter_failsafe(action, dyn, t_s, land_pause_s)
 
     def _act_px4(self, action: str, dyn: DynState, t_s: float, cause: str) -> None:
-        """PX4: a Return or Land holds COM_FAIL_ACT_T first; "Failsafe activated"."""
+        """PX4: a Return or Land holds COM_FAIL_ACT_T first (failsafe/framework.cpp notifyUser:
+        "Failsafe activated, entering Hold for N seconds", then "Failsafe activated" as the action
+        starts; measured so on v1.14.3 SIH), else acts at once ("Failsafe activated")."""
         delay_s = self.autopilot.settings["failsafe_delay_s"]
-        self._notify("failsafe_px4", "Failsafe activated\t")  # PX4's tab: sent as an event too
         if action in ("rtl", "land") and delay_s > 0.0:
+            # PX4's tab: sent as an event too
+            self._notify("failsafe_px4", f"Failsafe activated, entering Hold for {round(delay_s)} seconds\t")
             self._act("hold", dyn, t_s)
             self._pending = (action, t_s + delay_s, cause)
         else:
+            self._notify("failsafe_px4", "Failsafe activated\t")
             self._act(action, dyn, t_s)
             self._pending = None
 
@@ -412,4 +418,5 @@ class Failsafes:
             self._pending = None  # disarmed, down, or someone switched modes meanwhile
         elif t_s >= at_s:
             self._pending = None
+            self._notify("failsafe_px4", "Failsafe activated\t")
             ap.enter_failsafe(action, dyn, t_s)
