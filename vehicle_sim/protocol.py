@@ -49,6 +49,16 @@ SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_AHRS
             | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_PREARM_CHECK)
 
+PX4_SENSORS_PRESENT = 0x0220002D
+"""PX4 v1.14.3's SYS_STATUS present bits on SIH (measured; SYS_STATUS.hpp takes them from commander's
+health report): gyro, magnetometer, barometer, GPS, AHRS (its local position estimate), battery."""
+PX4_SENSORS_ENABLED = 0x0221002D
+"""Present, or required and missing: the RC receiver (none on SIH)."""
+PX4_SENSORS_HEALTHY = 0x2220803F
+"""Healthy unless failing a check, present or not: gyro, accelerometer, magnetometer, barometer,
+differential pressure, GPS, motor outputs, AHRS, battery, obstacle avoidance; PREARM_CHECK is added
+while the vehicle could arm in its mode."""
+
 CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                  | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                  | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED

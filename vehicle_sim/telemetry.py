@@ -34,7 +34,7 @@ from vehicle_sim import sensor_streams, status_streams
 from vehicle_sim.autopilot.failsafe import Failsafes
 from vehicle_sim.autopilot.machine import Autopilot
 from vehicle_sim.autopilot.mission_protocol import MissionProtocol
-from vehicle_sim.autopilot.personality import ACCEPTED, ARDUCOPTER, DENIED
+from vehicle_sim.autopilot.personality import ACCEPTED, DENIED
 from vehicle_sim.geo import latlon_to_ned, ned_to_latlon
 from vehicle_sim.mavframe import FrameEncoder, mavlink
 from vehicle_sim.params import VehicleParams
@@ -45,6 +45,9 @@ from vehicle_sim.protocol import (
     DATA_STREAMS,
     NO_EXT_CELLS,
     ON_REQUEST_ONLY,
+    PX4_SENSORS_ENABLED,
+    PX4_SENSORS_HEALTHY,
+    PX4_SENSORS_PRESENT,
     SENSORS,
     STREAMABLE_MESSAGES,
     UINT16_MAX,
@@ -288,22 +291,30 @@ class Telemetry:
                                 self._system_status(v), 3)
 
     def _sys_status(self, v: TelemetrySource, t_us: int) -> bytes:
-        cells = self._cells_mv(v, t_us)
         b = v.battery
         fs = self._fs
-        health = SENSORS if not (b.depleted or fs.battery_latched) else SENSORS & ~M.MAV_SYS_STATUS_SENSOR_BATTERY
-        if self._ap.personality is ARDUCOPTER and not self._ap.armed and \
-                fs.prearm_failure(b, v.state, (t_us - self.boot_us) / 1e6) is not None:
-            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK  # AP_Notify's pre_arm_check: the checks, run while disarmed
-        present = enabled = SENSORS
-        fence_present, fence_enabled, fence_healthy = fs.fence_sensor_bits()
-        if fence_present:
-            present |= _GEOFENCE
-        if fence_enabled:
-            enabled |= _GEOFENCE
-        if fence_healthy:
-            health |= _GEOFENCE
-        pack_mv = self._pack_mv_px4(v) if self._px4 else min(sum(cells), UINT16_MAX - 1)
+        since_boot_s = (t_us - self.boot_us) / 1e6
+        if self._px4:
+            present, enabled, health, pack_mv = PX4_SENSORS_PRESENT, PX4_SENSORS_ENABLED, PX4_SENSORS_HEALTHY, \
+                self._pack_mv_px4(v)
+            px4 = self._ap.px4
+            assert px4 is not None
+            if fs.prearm_failure(b, v.state, since_boot_s) is None and px4.mode_armable(self._ap, t_us / 1e6):
+                health |= M.MAV_SYS_STATUS_PREARM_CHECK  # health_report.can_arm_mode_flags has its mode
+        else:
+            present = enabled = health = SENSORS
+            if not self._ap.armed and fs.prearm_failure(b, v.state, since_boot_s) is not None:
+                health &= ~M.MAV_SYS_STATUS_PREARM_CHECK  # AP_Notify's pre_arm_check: the checks, run while disarmed
+            fence_present, fence_enabled, fence_healthy = fs.fence_sensor_bits()
+            if fence_present:
+                present |= _GEOFENCE
+            if fence_enabled:
+                enabled |= _GEOFENCE
+            if fence_healthy:
+                health |= _GEOFENCE
+            pack_mv = min(sum(self._cells_mv(v, t_us)), UINT16_MAX - 1)
+        if b.depleted or fs.battery_latched:
+            health &= ~M.MAV_SYS_STATUS_SENSOR_BATTERY
         return v.encoder.encode(M.MAVLink_sys_status_message, present, enabled, health, 200, pack_mv,
                                 round(b.current_a * 100.0), self._remaining_pct(b),
                                 0, 0, 0, 0, 0, 0, 0, 0, 0)

@@ -238,3 +238,38 @@ def test_sys_status_never_reports_a_geofence() -> None:
     fence = M.MAV_SYS_STATUS_GEOFENCE
     assert not any((m.onboard_control_sensors_present | m.onboard_control_sensors_enabled
                     | m.onboard_control_sensors_health) & fence for m in statuses)
+
+
+def test_sys_status_sensor_bits_and_the_prearm_bit_of_the_mode() -> None:
+    """Measured on v1.14.3 SIH (3 vehicles, a 1x run): present 0x0220002d (gyro, magnetometer,
+    barometer, GPS, AHRS, battery: no accelerometer), enabled 0x0221002d (plus the missing RC
+    receiver), health 0x2220803f, with PREARM_CHECK while it could arm in its mode: not while EKF2
+    fails its pre-flight checks after boot, not in OFFBOARD without an offboard signal."""
+    d = _px4(prearm_wait_s=3.0)
+    d.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SYS_STATUS, 100_000)
+    d.run_for(0.3)
+
+    def bits() -> tuple[int, int, int]:
+        m = d.last("SYS_STATUS")
+        return m.onboard_control_sensors_present, m.onboard_control_sensors_enabled, m.onboard_control_sensors_health
+
+    prearm = M.MAV_SYS_STATUS_PREARM_CHECK
+    assert bits() == (0x0220002D, 0x0221002D, 0x2220803F)  # booting: EKF2 not ready
+    d.run_for(3.0)
+    assert bits() == (0x0220002D, 0x0221002D, 0x2220803F | prearm)  # AUTO.LOITER, checks passed
+    d.command(ARM, 1)
+    d.run_for(0.5)
+    assert d.acks(ARM)[-1] == (ARM, M.MAV_RESULT_ACCEPTED)
+    d.command(ARM, 0)
+    d.run_for(1.0, _stream)
+    d.command(M.MAV_CMD_DO_SET_MODE, F_CUSTOM, 6, 0)  # OFFBOARD while the setpoints come
+    d.run_for(0.5, _stream)
+    assert d.vehicle.autopilot.custom_mode() == OFFBOARD and bits()[2] & prearm
+    d.run_for(1.5)  # then none: no offboard signal (disarmed, it stays in OFFBOARD)
+    assert d.vehicle.autopilot.custom_mode() == OFFBOARD
+    assert bits()[2] & prearm == 0
+    d.command(ARM, 1)
+    d.run_for(0.2)
+    assert d.acks(ARM)[-1] == (ARM, M.MAV_RESULT_TEMPORARILY_REJECTED)  # as the bit said
+    d.run_for(1.5, _stream)  # an offboard signal: it could arm now
+    assert bits()[2] & prearm

@@ -98,9 +98,15 @@ class Px4Commander:
         self.takeoff_detect_s = None
 
     # ---- arm / disarm -------------------------------------------------------------------------
+    @staticmethod
+    def mode_armable(ap: Autopilot, now_s: float) -> bool:
+        """Whether the mode lets it arm now (health_report's can_arm_mode_flags for its mode: what
+        SYS_STATUS's PREARM_CHECK bit says); no side effect."""
+        return ap.mode != _OFFBOARD or ap.offboard_available(now_s)
+
     def arm_refused(self, ap: Autopilot, now_s: float) -> int | None:
         """Why an arm is refused in this mode (a MAV_RESULT), None if it is not."""
-        if ap.mode == _OFFBOARD and not ap.offboard_available(now_s):
+        if not self.mode_armable(ap, now_s):
             # modeCheck.cpp: an arming-check failure reported as an EVENT only (no STATUSTEXT)
             ap.notify("rejected_event", "check_modes_offboard_signal: No offboard signal")
             return TEMPORARILY_REJECTED
