@@ -80,7 +80,11 @@ sink.setblocking(False)
 poll_s = float(sys.argv[2])
 buf = bytearray(65536)
 count = 0
-while not select.select([sys.stdin], [], [], poll_s)[0]:
+while True:
+    if select.select([sys.stdin], [], [], poll_s)[0]:
+        if not sys.stdin.readline():
+            break  # the parent closed stdin: report
+        count = 0  # a line: the measured window starts
     try:
         while True:
             sink.recv_into(buf)
@@ -105,9 +109,17 @@ class _SinkProcess:
             if others:
                 os.sched_setaffinity(self._proc.pid, others)
 
+    def mark(self) -> None:
+        """The measured window starts: count from now."""
+        assert self._proc.stdin is not None
+        self._proc.stdin.write(b"\n")
+        self._proc.stdin.flush()
+
     def stop(self) -> int:
-        """Stop the child (waited for); the datagrams it received."""
+        """Stop the child (waited for); the datagrams it received since `mark()`."""
         out, _ = self._proc.communicate(timeout=30)
+        if self._proc.returncode != 0 or not out.strip().isdigit():
+            raise RuntimeError(f"the sink process failed (exit {self._proc.returncode}, output {out!r})")
         return int(out)
 
 
@@ -132,6 +144,8 @@ async def _realtime_run(count: int, duration_real_s: float, tick_s: float, strea
         await asyncio.gather(*(fleet.start() for fleet in fleets))
         started = time.monotonic()
         cpu_started = time.process_time()
+        if drain is not None:
+            drain.mark()
         while time.monotonic() - started < duration_real_s:
             await asyncio.sleep(0.05)
             if drain is not None:

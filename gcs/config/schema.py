@@ -47,9 +47,9 @@ class MissionSettings:
 
     ``on_override``: what the station does when a vehicle it flies shows a flight mode it did not
     command (an RC switch, another GCS, an unreported autopilot failsafe): 'release' it (it leaves the
-    partition and is not commanded again until it is back at its base) or 'reassert' its mode. A mode
-    change the autopilot reported as its own failsafe (PX4's "Failsafe activated") is released
-    either way, never fought (``gcs.mission.supervision``).
+    partition and is not commanded again until it is back at its base) or 'reassert' its mode. The
+    autopilot's own failsafe (PX4's "Failsafe activated") and its return or land modes are never
+    fought either way (``gcs.mission.supervision``).
 
     ``swap_radius_m``: a vehicle landed within this distance (m) of its base is docked; None: the
     largest default of the fleet's autopilot profiles, and at least ``5 * arrive_radius_m``."""

@@ -114,6 +114,10 @@ class AutopilotProfile(abc.ABC):
     modes it falls back to by itself when the setpoints stop for ``setpoint_timeout_s`` (after
     the station's own gap, a planned transition). ``swap_radius_m``: the default
     distance from the base within which a landing counts as docked (``mission.swap_radius_m``).
+    ``return_modes``: the modes in which the autopilot brings the vehicle home or down by itself
+    (never fought: an override into one is released even with ``on_override: reassert``).
+    ``failsafe_hold_s``: how long after its failsafe report (``is_failsafe_report``) it may hold
+    before it acts, a HEARTBEAT's period included (the station waits that long before it judges).
     ``land_at_position``: its NAV_LAND flies to the given lat/lon. ``launch_waits_for_prearm``:
     a launch waits until the autopilot's SYS_STATUS says its pre-arm checks pass (it refuses an
     arm before, and the refusal faults the launch).
@@ -128,6 +132,8 @@ class AutopilotProfile(abc.ABC):
     climb_acceptance_m: ClassVar[float | None] = None
     takeoff_done_mode: ClassVar[str | None] = None
     setpoint_loss_modes: ClassVar[tuple[str, ...]] = ()
+    return_modes: ClassVar[tuple[str, ...]] = ()
+    failsafe_hold_s: ClassVar[float] = 0.0
     swap_radius_m: ClassVar[float] = 0.5
     land_at_position: ClassVar[bool] = False
     launch_waits_for_prearm: ClassVar[bool] = False
@@ -218,6 +224,7 @@ class ArduCopterProfile(AutopilotProfile):
     setpoint_timeout_s = 3.0
     launch_steps = ("mode", "arm", "takeoff", "climb")
     launch_streams_from = None
+    return_modes = ("RTL", "SMART_RTL", "AUTO_RTL", "LAND")
     # 4.5.4 SITL refuses arming (FAILED, "Arm: Need Position Estimate") for ~40 s after boot, its
     # SYS_STATUS PREARM_CHECK unhealthy meanwhile; PX4's pre-arm bit depends on the mode it is in
     launch_waits_for_prearm = True
@@ -278,6 +285,8 @@ class PX4Profile(AutopilotProfile):
     # COM_OBL_RC_ACT 0 (v1.14 default): offboard lost -> Position mode, else Altitude, else
     # Stabilized (failsafe/framework.cpp); back in OFFBOARD once setpoints stream again
     setpoint_loss_modes = ("POSCTL", "ALTCTL", "STABILIZED")
+    return_modes = ("RTL", "LAND", "PRECLAND")
+    failsafe_hold_s = 8.0               # COM_FAIL_ACT_T 5 s (v1.14 default) + a 1 Hz HEARTBEAT + margin
     swap_radius_m = 1.5                 # SIH lands 0.85-1.1 m from where it was told
     land_at_position = False            # v1.14 Commander ignores NAV_LAND's lat/lon
     param_encoding = ParamEncoding({

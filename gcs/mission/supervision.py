@@ -21,13 +21,23 @@
   ``setpoint_gap`` invariant: a stalled station, not an operator) is explained: the mode step is redone (event
   ``mode_rerequested`` with ``cause: setpoint_gap``), at most ``MAX_FALLBACK_REREQUESTS`` times a
   sortie; then it is judged as above.
-- The autopilot's own failsafe (its report, PX4's "Failsafe activated", ``is_failsafe_report``)
-  followed within ``FAILSAFE_WINDOW_S`` by a HEARTBEAT in another mode (not a setpoint-loss
-  fallback the station explains), after the station's mode step succeeded, is no override: the
-  autopilot took the vehicle (PX4 v1.14.3 SIH measured: a geofence breach, Hold 5 s, Return), so
-  it is RELEASED (event ``autopilot_failsafe``, never counted as an override nor re-asserted with
-  ``on_override: reassert``: the station does not fight its failsafe); back on the ground at its
-  base it is swapped and flies its unfinished cycle again.
+- The autopilot's own failsafe (its report, PX4's "Failsafe activated", ``is_failsafe_report``),
+  reported after the station's mode step succeeded, is no override (PX4 v1.14.3 SIH measured: a
+  geofence breach, Hold 5 s, Return). It is judged before the planned transitions above (its
+  Hold is PX4's takeoff-done LOITER too), and never counted as an override:
+  - in one of the autopilot's return modes (``return_modes``: RTL, LAND) the vehicle is RELEASED
+    (event ``autopilot_failsafe``): the autopilot brings it down; back on the ground at its base
+    it is swapped and flies its unfinished cycle again;
+  - in another mode (its Hold) within ``failsafe_hold_s`` of the report, nothing is fought nor
+    judged: the setpoints stream on, the autopilot acts;
+  - still in it after that (the failsafe's cause went away, no return came), the mode step is
+    redone (``mode_rerequested`` with ``cause: autopilot_failsafe``), at most
+    ``MAX_FAILSAFE_REREQUESTS`` times a sortie; then the station lands it where it is
+    (``autopilot_failsafe`` with ``action: land``): a vehicle is never left hovering.
+- A vehicle in one of its autopilot's return modes is never re-asserted out of it, even with
+  ``on_override: reassert`` and no failsafe report received (it may have been lost): RELEASED.
+- One RELEASED as ``autopilot_failsafe`` yet seen armed in the air, out of the return modes,
+  ``AUTOPILOT_RETURN_NET_S`` after its release, is landed where it is.
 - RELEASED: its field slot is freed (a standby vehicle is launched), nothing is commanded, until
   it is seen disarmed and on the ground within the swap radius of its base: then SWAP.
 - A vehicle disarmed during its launch after it was seen armed (ArduCopter's DISARM_DELAY) goes
@@ -67,13 +77,14 @@ FALLBACK_WINDOW_S = 10.0
 """Seconds from the start of the station's own setpoint gap within which a setpoint-loss fallback
 mode in a HEARTBEAT is the autopilot's answer to it (PX4 falls back 1 s into the gap, and stays
 until the setpoints are back; its HEARTBEAT comes at 1 Hz)."""
-FAILSAFE_WINDOW_S = 5.0
-"""Seconds after the autopilot's failsafe report within which a HEARTBEAT in another mode is that
-failsafe's (PX4 sends the report as it switches; its HEARTBEAT follows within 1 s)."""
+MAX_FAILSAFE_REREQUESTS = 2
+"""Mode steps a sortie may redo after the autopilot's failsafe held without acting."""
+AUTOPILOT_RETURN_NET_S = 30.0
+"""Seconds after a release to the autopilot's failsafe by which it should be on its way down."""
 MAX_REARMS = 3
+"""Arm steps a launch may redo after the vehicle disarmed itself (DISARM_DELAY) or failed."""
 CRASH_PHASES = FLYING_PHASES | {Phase.LAUNCH, Phase.LAND}
 """Phases in which an autopilot's crash report releases the vehicle."""
-"""Arm steps a launch may redo after the vehicle disarmed itself (DISARM_DELAY) or failed."""
 
 
 def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
@@ -87,6 +98,11 @@ def supervise(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
             return True  # on the ground, never launched: its launch gate decides (set_launch_gate)
         if o.armed is False and vm.on_ground(tol) and at_base:
             vm.set_phase(Phase.SWAP, now_s, "released vehicle disarmed and landed at its base", plan)
+        elif vm.release_reason == "autopilot_failsafe" and o.armed is True and vm.airborne(tol) \
+                and o.mode_name not in vm.return_modes and now_s - vm.phase_since_s >= AUTOPILOT_RETURN_NET_S:
+            plan.event(now_s, "autopilot_failsafe", vm.system_id, {"mode": o.mode_name, "action": "land"})
+            vm.go_land(now_s, "released to its autopilot's failsafe, yet hovering", plan)
+            return False
         return True
     if o.crash_rx_s is not None and o.crash_rx_s >= vm.launch_s and vm.phase in CRASH_PHASES:
         release(vm, now_s, "crashed", plan, {"report": "autopilot"})
@@ -135,6 +151,10 @@ def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     o, owned = vm.obs, vm.mode_owned_s
     if owned is None or o.guided is not False or o.mode_rx_s is None:
         return False
+    if o.mode_rx_s > owned:
+        judged = _autopilot_failsafe(vm, now_s, plan)
+        if judged is not None:
+            return judged
     if o.mode_rx_s > owned and o.mode_name == vm.takeoff_done_mode and vm.phase in (Phase.LAUNCH, Phase.TRANSIT_IN) \
             and vm.mode_rerequests < MAX_MODE_REREQUESTS:
         vm.mode_rerequests += 1
@@ -151,22 +171,43 @@ def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
                                                              "gap_at_s": gap_s})
         _redo_mode_step(vm, now_s)
         return False
-    fs_s = o.failsafe_rx_s
-    if fs_s is not None and fs_s >= owned and 0.0 <= o.mode_rx_s - fs_s <= FAILSAFE_WINDOW_S \
-            and o.mode_name not in vm.setpoint_loss_modes:
-        release(vm, now_s, "autopilot_failsafe", plan, {"mode": o.mode_name, "report": o.failsafe_text})
-        return True
     if o.mode_rx_s < owned + OVERRIDE_GRACE_S:
         return False
     plan.overrides += 1
+    fight = plan.settings.on_override == "reassert" and o.mode_name not in vm.return_modes
     plan.event(now_s, "override", vm.system_id, {"mode": o.mode_name, "phase": vm.phase.value,
-                                                 "action": plan.settings.on_override})
-    if plan.settings.on_override == "reassert":
+                                                 "action": "reassert" if fight else "release"})
+    if fight:
         plan.event(now_s, "override_reasserted", vm.system_id, {"mode": o.mode_name})
         _redo_mode_step(vm, now_s)
         return False
     release(vm, now_s, "override", plan)
     return True
+
+
+def _autopilot_failsafe(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool | None:
+    """The autopilot's own failsafe, reported since the station's mode step (see the module
+    docstring); None: none was, the mode is judged as any other."""
+    o, owned = vm.obs, vm.mode_owned_s
+    fs_s = o.failsafe_rx_s
+    if fs_s is None or owned is None or fs_s < owned or o.mode_name in vm.setpoint_loss_modes:
+        return None
+    detail = {"mode": o.mode_name, "report": o.failsafe_text}
+    if o.mode_name in vm.return_modes:
+        release(vm, now_s, "autopilot_failsafe", plan, detail)
+        return True
+    if now_s - fs_s <= vm.failsafe_hold_s:
+        return False
+    if vm.failsafe_rerequests < MAX_FAILSAFE_REREQUESTS:
+        vm.failsafe_rerequests += 1
+        plan.event(now_s, "mode_rerequested", vm.system_id, {**detail, "phase": vm.phase.value,
+                                                             "tries": vm.failsafe_rerequests,
+                                                             "cause": "autopilot_failsafe"})
+        _redo_mode_step(vm, now_s)
+        return False
+    plan.event(now_s, "autopilot_failsafe", vm.system_id, {**detail, "phase": vm.phase.value, "action": "land"})
+    vm.go_land(now_s, "its autopilot's failsafe held and the mode could not be taken back", plan)
+    return False
 
 
 def _redo_mode_step(vm: VehicleMission, now_s: float) -> None:

@@ -135,8 +135,9 @@ class LaunchProgram(Protocol):
     (a climb is done this far below the altitude, in the air; None: the altitude tolerance),
     ``takeoff_done_mode`` (the mode its takeoff ends in by itself: re-requested, not an
     override), ``setpoint_loss_modes`` (the modes it falls back to by itself when the setpoints
-    stop: after the station's own setpoint gap, re-requested, not an override) and
-    ``swap_radius_m`` (its default docking radius).
+    stop: after the station's own setpoint gap, re-requested, not an override), ``return_modes``
+    (its own return and landing modes: never fought), ``failsafe_hold_s`` (how long after its
+    failsafe report it may hold before it acts) and ``swap_radius_m`` (its default docking radius).
     """
 
     @property

@@ -62,6 +62,8 @@ class VehicleMission:
         self.climb_acceptance_m: float | None = getattr(launch, "climb_acceptance_m", None)
         self.takeoff_done_mode: str | None = getattr(launch, "takeoff_done_mode", None)
         self.setpoint_loss_modes: tuple[str, ...] = tuple(getattr(launch, "setpoint_loss_modes", ()))
+        self.return_modes: tuple[str, ...] = tuple(getattr(launch, "return_modes", ()))
+        self.failsafe_hold_s = float(getattr(launch, "failsafe_hold_s", 0.0))
         self.swap_radius_m = 0.5  # the planner sets it (mission.swap_radius_m or the profile's)
         self.cfg = cfg
         self.launch_steps, self.launch_streams_from = steps, streams_from
@@ -104,6 +106,8 @@ class VehicleMission:
         """Mode steps redone this launch after the autopilot's own takeoff-done mode showed."""
         self.fallback_rerequests = 0
         """Mode steps redone this sortie after the autopilot's setpoint-loss fallback showed."""
+        self.failsafe_rerequests = 0
+        """Mode steps redone this sortie after the autopilot's failsafe held and did not act."""
         self.launch_deferrals = 0
         """Launches of this cycle given back to STANDBY because the arm stayed temporarily rejected."""
         self.launch_not_before_s = -math.inf
@@ -184,7 +188,7 @@ class VehicleMission:
         plan.launches += 1
         self.launch_s, self.replaced, self.cover_ref = now_s, False, None
         self.armed_seen, self.rearms, self.arm_acked_s, self.mode_rerequests = False, 0, None, 0
-        self.fallback_rerequests = 0
+        self.fallback_rerequests = self.failsafe_rerequests = 0
         plan.event(now_s, "launch", self.system_id, {"why": why, "cycle": self.cycles_done + 1})
         self.set_phase(Phase.LAUNCH, now_s, why, plan, self.launch_steps)
 

@@ -350,6 +350,7 @@ class GroundStation:
             # (which drops the mode, and is no override) would have shown by then
             mode_checked = heard[i] and rec.last_time_boot_rx_s is not None and rec.heartbeat_rx_s is not None \
                 and rec.last_time_boot_rx_s >= rec.heartbeat_rx_s
+            failsafe_rx_s, failsafe_text = failsafes.get(system_id, (None, ""))
             out.append(Observation(
                 system_id=system_id, alive=alive[i],
                 position_ned_m=tuple(positions[i]) if has_pos[i] else None,
@@ -360,8 +361,7 @@ class GroundStation:
                 alpha=alphas[i] if volt_known else None, switched_to_docking=switched[i] or volt_stale,
                 guided=modes[i] == self._guided_modes[i] if mode_checked else None, mode_name=modes[i],
                 mode_rx_s=now_s - hb_ages[i] if heard[i] else None, crash_rx_s=crashes.get(system_id),
-                failsafe_rx_s=failsafes[system_id][0] if system_id in failsafes else None,
-                failsafe_text=failsafes[system_id][1] if system_id in failsafes else "",
+                failsafe_rx_s=failsafe_rx_s, failsafe_text=failsafe_text,
                 setpoint_gap_s=gaps[i],
                 prearm_ok=self._prearm_ok(rec, now_s)))
         return out

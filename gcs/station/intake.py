@@ -11,7 +11,7 @@ alone, before any CRC or decoding, and dropped (counted, never an event) when:
   ``rate_per_s`` datagrams a second decoded (``burst`` at once), and all strangers together
   ``total_rate_per_s``; at most ``max_sources`` addresses get their own bucket (idle ones are
   forgotten), the rest share one.
-- A lone HEARTBEAT (a datagram of one HEARTBEAT frame, at most ``HEARTBEAT_DATAGRAM_MAX`` bytes)
+- A lone HEARTBEAT (a datagram that is exactly one HEARTBEAT frame, by its header's length)
   has a budget reserved for it on top (``heartbeat_rate_per_s`` per address,
   ``heartbeat_total_rate_per_s`` for all), used first: slot binding (``gcs.station.binding``) needs a
   vehicle's 1 Hz heartbeats, and an unbound vehicle that streams more than ``rate_per_s`` (stock
@@ -47,8 +47,6 @@ HEARTBEAT_RATE_PER_S = 10.0
 HEARTBEAT_BURST = 20.0
 HEARTBEATS_TOTAL_RATE_PER_S = 500.0
 HEARTBEAT_MSG_ID = 0
-HEARTBEAT_DATAGRAM_MAX = 10 + 9 + 2 + 13
-"""MAVLink 2 header, HEARTBEAT's 9-byte payload, CRC and a signature: one frame, no more."""
 
 
 class TokenBucket:
@@ -69,13 +67,14 @@ class TokenBucket:
         return False
 
 
-def header_msg_id(data: bytes) -> int | None:
-    """Message id of the MAVLink frame ``data`` starts with; None if it starts with none."""
-    if len(data) >= 10 and data[0] == MAVLINK2_MAGIC:
-        return data[7] | data[8] << 8 | data[9] << 16
-    if len(data) >= 6 and data[0] == MAVLINK1_MAGIC:
-        return data[5]
-    return None
+def is_lone_heartbeat(data: bytes) -> bool:
+    """Whether ``data`` is exactly one HEARTBEAT frame (by its header: the id and the length)."""
+    if len(data) >= 12 and data[0] == MAVLINK2_MAGIC:
+        signature = 13 if data[2] & 0x01 else 0
+        return len(data) == 12 + data[1] + signature and data[7] == data[8] == data[9] == HEARTBEAT_MSG_ID
+    if len(data) >= 8 and data[0] == MAVLINK1_MAGIC:
+        return len(data) == 8 + data[1] and data[5] == HEARTBEAT_MSG_ID
+    return False
 
 
 def header_system_id(data: bytes) -> int | None:
@@ -143,8 +142,9 @@ class SourceGate:
             reason = "stranger_unknown_system"
         else:
             t_s = now_s * self.seconds_per_mission_s
-            reserved = (len(data) <= HEARTBEAT_DATAGRAM_MAX and header_msg_id(data) == HEARTBEAT_MSG_ID
-                        and self.heartbeat_sources.take(source, t_s) and self.heartbeat_total.take(t_s))
+            # the source's own bucket first: one spraying address cannot drain the total
+            reserved = (is_lone_heartbeat(data) and self.heartbeat_sources.take(source, t_s)
+                        and self.heartbeat_total.take(t_s))
             if reserved or (self.sources.take(source, t_s) and self.total.take(t_s)):
                 self.counters["stranger_admitted"] += 1
                 return None

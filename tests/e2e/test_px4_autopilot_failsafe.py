@@ -1,7 +1,8 @@
 """An autopilot's own failsafe in the middle of a sortie is the autopilot's, not an operator's
-override: the station releases the vehicle (``autopilot_failsafe``), never re-asserts its mode
-against the failsafe, and once the autopilot has brought it home it is swapped and flies its
-unfinished cycle again. Virtual clock, real MAVLink bytes, the simulator's PX4 v1.14 personality.
+override: the station waits out its Hold, releases the vehicle at its Return
+(``autopilot_failsafe``), never re-asserts its mode against the failsafe, and once the autopilot
+has brought it home it is swapped and flies its unfinished cycle again. Virtual clock, real
+MAVLink bytes, the simulator's PX4 v1.14 personality.
 
 Found against PX4 v1.14.3 SIH at 3x (issue 17): EKF2 drifted vehicle 2 out of the geofence while it
 covered; PX4 said "Failsafe activated, entering Hold for 5 seconds", held in AUTO.LOITER, returned
@@ -52,10 +53,12 @@ def test_a_px4_geofence_failsafe_in_cover_releases_the_vehicle_and_is_never_foug
     plan = vm.station.planner
     mine = [e for e in events if e.get("system_id") == BREACHED_SID]
     failsafed = [e for e in mine if e["event"] == "autopilot_failsafe"]
-    assert len(failsafed) == 1 and failsafed[0]["phase"] == "cover" and failsafed[0]["mode"] == "LOITER"
-    assert failsafed[0]["report"] == "Failsafe activated, entering Hold for 5 seconds"  # as v1.14.3 says it
+    # its Hold (COM_FAIL_ACT_T, 5 s) waited out, released at its Return
+    assert len(failsafed) == 1 and failsafed[0]["phase"] == "cover" and failsafed[0]["mode"] == "RTL"
+    assert failsafed[0]["report"] == "Failsafe activated"  # v1.14.3's text as the delayed action starts
     t_fs = failsafed[0]["t_s"]
-    assert t_fs - state["breach_s"] < 2.0
+    assert 5.0 <= t_fs - state["breach_s"] < 8.0
+    assert not [e for e in mine if e["event"] == "mode_rerequested"]
     # not an override, and the station never asked for OFFBOARD again while the autopilot flew it home
     assert not [e for e in events if e["event"] in ("override", "override_reasserted", "fault")]
     assert plan.overrides == 0 and plan.released == 1
@@ -64,7 +67,7 @@ def test_a_px4_geofence_failsafe_in_cover_releases_the_vehicle_and_is_never_foug
     phases = [(e["from"], e["to"]) for e in mine if e["event"] == "phase" and e["t_s"] >= t_fs]
     assert phases[:3] == [("cover", "released"), ("released", "swap"), ("swap", "standby")]
     launches = [e for e in mine if e["event"] == "launch"]
-    assert [e["cycle"] for e in launches] == [1, 1, 2] or [e["cycle"] for e in launches] == [1, 2, 2]
+    assert [e["cycle"] for e in launches] == [1, 1, 2]  # its first cycle flown again, then its second
     assert vm.station.finished
     assert [(v.phase.value, v.cycles_done) for v in plan.vehicles] == [("done", 2)] * 3
     counters = plan.counters()

@@ -63,14 +63,17 @@ class FakeVehicle:
     switched: bool = False
     guided: bool | None = None
     mode_rx_s: float | None = None
+    mode: str | None = None  # the HEARTBEAT's mode name when not guided (None: LOITER)
+    failsafe_rx_s: float | None = None  # the autopilot's last failsafe report
 
     def observe(self) -> Observation:
+        mode = "" if self.guided is None else ("GUIDED" if self.guided else (self.mode or "LOITER"))
         return Observation(system_id=self.system_id, alive=self.alive, position_ned_m=self.pos,
                            altitude_m=self.alt_m, armed=self.armed, landed=self.landed,
                            voltage_v=self.voltage_v, v_crit_v=self.v_crit_v,
-                           switched_to_docking=self.switched, guided=self.guided,
-                           mode_name="" if self.guided is None else ("GUIDED" if self.guided else "LOITER"),
-                           mode_rx_s=self.mode_rx_s)
+                           switched_to_docking=self.switched, guided=self.guided, mode_name=mode,
+                           mode_rx_s=self.mode_rx_s, failsafe_rx_s=self.failsafe_rx_s,
+                           failsafe_text="" if self.failsafe_rx_s is None else "Failsafe activated")
 
 
 @dataclass

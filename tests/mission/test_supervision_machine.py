@@ -27,15 +27,20 @@ from gcs.mission.planner import (
     SetMode,
     Takeoff,
 )
-from gcs.mission.supervision import MAX_MODE_REREQUESTS, OVERRIDE_GRACE_S
+from gcs.mission.supervision import (
+    AUTOPILOT_RETURN_NET_S,
+    MAX_FAILSAFE_REREQUESTS,
+    MAX_MODE_REREQUESTS,
+    OVERRIDE_GRACE_S,
+)
 
 
-def _until(fleet: FakeFleet, t: float, cond, limit_s: float = 200.0, dt_s: float = 0.5) -> float:
+def _until(fleet: FakeFleet, t: float, cond, limit_s: float = 200.0, dt_s: float = 0.5, move: bool = True) -> float:
     end = t + limit_s
     while not cond():
         assert t < end, f"condition not reached by t={t}: {fleet.planner.status()}"
         t += dt_s
-        fleet.step(t)
+        fleet.step(t, move)
     return t
 
 
@@ -215,3 +220,99 @@ def test_px4_takeoff_done_loiter_after_the_mode_ack_is_re_requested_then_judged(
     fleet.step(t, move=False)
     assert fleet.planner.overrides == 1 and fleet.phase(3) == "released"
     assert fleet.phase(1) != "released" and not fleet.kinds("mode_rerequested", 1)  # ArduCopter: none
+
+
+def _px4_in(phase: str, on_override: str = "release") -> tuple[FakeFleet, float]:
+    """Vehicle 3 (PX4) flown to `phase` (its mode owned), the others guided."""
+    fleet = FakeFleet.build(make_config(field_count=3, duration_s=10_000, launch_interval_s=0,
+                                        on_override=on_override))
+    fleet.planner.start(0.0)
+    for v in fleet.vehicles.values():
+        v.guided = True
+    t = _until(fleet, 0.0, lambda: fleet.phase(3) == phase, dt_s=0.1, move=phase != "transit_in")
+    return fleet, t
+
+
+def _failsafe(fleet: FakeFleet, t: float, mode: str) -> None:
+    """PX4 reports its failsafe at t and shows `mode` in the HEARTBEAT that follows."""
+    v = fleet.vehicles[3]
+    v.failsafe_rx_s, v.guided, v.mode, v.mode_rx_s = t, False, mode, t + 0.2
+
+
+@pytest.mark.parametrize("phase", ["transit_in", "cover"])
+def test_an_autopilot_failsafe_hold_is_waited_out_then_its_return_is_released_never_fought(phase: str) -> None:
+    """PX4's failsafe: "Failsafe activated, entering Hold" (LOITER, which is also its takeoff-done
+    mode), then RTL. During the hold nothing is re-requested nor judged; the Return releases it;
+    with on_override: reassert too, and no override is counted."""
+    fleet, t = _px4_in(phase, "reassert")
+
+    def modes_sent() -> int:
+        return len([a for a in fleet.log if a.system_id == 3 and isinstance(a, SetMode)])
+
+    before = modes_sent()
+    _failsafe(fleet, t, "LOITER")
+    fleet.run(t, t + 6.0, dt_s=0.5, move=False)
+    assert fleet.phase(3) == phase and modes_sent() == before
+    assert not fleet.kinds("mode_rerequested", 3) and fleet.planner.overrides == 0
+    v = fleet.vehicles[3]
+    v.mode, v.mode_rx_s = "RTL", t + 6.2
+    fleet.step(t + 6.5, move=False)
+    assert fleet.phase(3) == "released" and fleet.planner.vehicle(3).release_reason == "autopilot_failsafe"
+    assert fleet.planner.overrides == 0 and fleet.kinds("autopilot_failsafe", 3)
+
+
+def test_a_failsafe_hold_that_never_acts_is_taken_back_then_landed_never_left_hovering() -> None:
+    """The failsafe's cause went away and no Return came: after failsafe_hold_s the mode step is
+    redone (cause autopilot_failsafe); a hold that persists through MAX_FAILSAFE_REREQUESTS of those
+    is landed where it is."""
+    fleet, t = _px4_in("cover")
+    v = fleet.vehicles[3]
+    for tries in range(1, MAX_FAILSAFE_REREQUESTS + 1):
+        _failsafe(fleet, t, "LOITER")
+        hold_s = fleet.planner.vehicle(3).failsafe_hold_s
+        fleet.run(t, t + hold_s - 0.5, dt_s=0.5, move=False)
+        assert not fleet.kinds("mode_rerequested", 3)[tries - 1:]
+        t = fleet.run(t + hold_s - 0.5, t + hold_s + 1.0, dt_s=0.5, move=False)
+        redone = fleet.kinds("mode_rerequested", 3)
+        assert len(redone) == tries and redone[-1]["cause"] == "autopilot_failsafe"
+        assert fleet.phase(3) == "cover" and fleet.planner.overrides == 0
+    _failsafe(fleet, t, "LOITER")
+    fleet.run(t, t + fleet.planner.vehicle(3).failsafe_hold_s + 1.0, dt_s=0.5, move=False)
+    assert fleet.phase(3) in ("land", "swap", "released", "faulted")
+    assert [e for e in fleet.kinds("autopilot_failsafe", 3) if e.get("action") == "land"]
+    assert any(isinstance(a, Land) and a.system_id == 3 for a in fleet.log)
+    assert fleet.planner.overrides == 0 and v.alt_m == 0.0
+
+
+def test_a_report_from_before_the_mode_step_does_not_excuse_a_later_mode_change() -> None:
+    fleet, t = _px4_in("cover")
+    _failsafe(fleet, fleet.planner.vehicle(3).mode_owned_s - 1.0, "LOITER")
+    fleet.vehicles[3].mode_rx_s = t + OVERRIDE_GRACE_S + 0.5
+    fleet.step(t + OVERRIDE_GRACE_S + 0.6, move=False)
+    assert fleet.phase(3) == "released" and fleet.planner.vehicle(3).release_reason == "override"
+    assert fleet.planner.overrides == 1
+
+
+def test_an_autopilot_return_is_never_reasserted_even_without_its_report() -> None:
+    """Its failsafe report lost (30 % loss), PX4 shows RTL: counted as an override but released,
+    not fought, with on_override: reassert; another mode is still reasserted."""
+    fleet, t = _px4_in("cover", "reassert")
+    v = fleet.vehicles[3]
+    v.guided, v.mode, v.mode_rx_s = False, "RTL", t + OVERRIDE_GRACE_S + 0.5
+    acts = fleet.step(t + OVERRIDE_GRACE_S + 0.6, move=False)
+    assert not [a for a in acts if a.system_id == 3 and isinstance(a, SetMode)]
+    assert fleet.phase(3) == "released" and fleet.kinds("override", 3)[-1]["action"] == "release"
+
+
+def test_a_vehicle_released_to_its_autopilot_yet_hovering_is_landed() -> None:
+    fleet, t = _px4_in("cover")
+    _failsafe(fleet, t, "RTL")
+    fleet.step(t + 0.5, move=False)
+    assert fleet.phase(3) == "released"
+    v = fleet.vehicles[3]
+    v.mode, v.mode_rx_s = "POSCTL", t + 2.0  # the Return was left: it hovers, armed
+    fleet.run(t + 0.5, t + AUTOPILOT_RETURN_NET_S - 1.0, dt_s=1.0, move=False)
+    assert fleet.phase(3) == "released"
+    fleet.run(t + AUTOPILOT_RETURN_NET_S - 1.0, t + AUTOPILOT_RETURN_NET_S + 2.0, dt_s=1.0, move=False)
+    assert any(isinstance(a, Land) and a.system_id == 3 for a in fleet.log)
+    assert fleet.phase(3) != "released" or v.alt_m == 0.0

@@ -13,7 +13,7 @@ from gcs.station.intake import (
     STRANGER_BURST,
     STRANGER_RATE_PER_S,
     SourceGate,
-    header_msg_id,
+    is_lone_heartbeat,
 )
 
 SOURCE = ("127.0.0.1", 14555)
@@ -27,13 +27,18 @@ def _frames(system_id: int = 1) -> tuple[bytes, bytes]:
     return heartbeat, position
 
 
-def test_header_msg_id_reads_both_versions() -> None:
+def test_a_lone_heartbeat_is_exactly_one_heartbeat_frame() -> None:
     heartbeat, position = _frames()
-    assert header_msg_id(heartbeat) == 0
-    assert header_msg_id(position) == 33
-    assert header_msg_id(bytes([0xFE, 9, 0, 1, 1, 0]) + bytes(11)) == 0  # MAVLink 1: id in byte 5
-    assert header_msg_id(bytes([0xFE, 28, 0, 1, 1, 33]) + bytes(30)) == 33
-    assert header_msg_id(b"\x00garbage") is None
+    assert is_lone_heartbeat(heartbeat)
+    assert not is_lone_heartbeat(position)
+    assert not is_lone_heartbeat(heartbeat + position)  # a second frame rides along: not lone
+    assert not is_lone_heartbeat(heartbeat[:-1])
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    status = bytes(mav.statustext_encode(6, b"hi").pack(mav))
+    assert not is_lone_heartbeat(heartbeat + status)
+    assert is_lone_heartbeat(bytes([0xFE, 9, 0, 1, 1, 0]) + bytes(11))  # MAVLink 1: id in byte 5
+    assert not is_lone_heartbeat(bytes([0xFE, 28, 0, 1, 1, 33]) + bytes(30))
+    assert not is_lone_heartbeat(b"\x00garbage")
 
 
 def test_a_chatty_unbound_vehicle_gets_every_heartbeat_decoded_and_earns_its_slot() -> None:

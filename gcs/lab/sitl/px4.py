@@ -21,7 +21,7 @@ folder, so the working directory (first on ``PATH``) holds both:
   normal-mode set (about 60 messages a second), as a vehicle on a telemetry radio does: the stock
   file adds seven streams at 50 Hz for SITL viewers (420 datagrams a second an instance, 1260 at
   3x), which cost the station its control rate on two busy cores (an unbound vehicle's heartbeats
-  still get through the stranger budget, ``gcs.station.intake``, however much it streams). The payload,
+  still get through the stranger budget, ``gcs.station.intake``, however much that address streams). The payload,
   gimbal and SIH-display links are left out (nothing listens to them).
 """
 
