@@ -81,7 +81,8 @@ class Px4Commander:
             self.rehome((p[0], p[1], p[2]))
 
     def check_home(self, ap: Autopilot, dyn: DynState) -> None:
-        """Disarmed and landed: a home further than `PX4_HOME_MOVED_M` follows the vehicle."""
+        """Once, landed after a disarm: a home further than `PX4_HOME_MOVED_M` moves to the vehicle
+        (PX4 keeps checking while disarmed; a disarmed vehicle does not move in the simulator)."""
         self.home_check = False
         p, home = dyn.pos_ned_m, ap.home_ned_m
         if math.hypot(p[0] - home[0], p[1] - home[1]) > PX4_HOME_MOVED_M:
