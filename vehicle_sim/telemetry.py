@@ -272,6 +272,8 @@ class Telemetry:
             return int(M.MAV_STATE_CRITICAL)
         if ap.personality.standby_until_airborne:  # ArduCopter: STANDBY while land_complete
             return int(M.MAV_STATE_STANDBY if ap.landed else M.MAV_STATE_ACTIVE)
+        if ap.armed and ap.px4 is not None and ap.px4.in_failsafe:
+            return int(M.MAV_STATE_CRITICAL)  # PX4: vehicle_status.failsafe
         return int(M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY)
 
     # ---- builders ----------------------------------------------------------------------------

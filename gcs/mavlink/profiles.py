@@ -70,6 +70,8 @@ LAND_HERE: Params7 = (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0)
 
 MAV_SEVERITY_CRITICAL = 2
 """STATUSTEXT severities at or below this (EMERGENCY 0, ALERT 1, CRITICAL 2) are the serious ones."""
+MAV_STATE_CRITICAL = 5
+"""HEARTBEAT.system_status: the system is in a failsafe or emergency mode (MAV_STATE)."""
 FAILSAFE_ACTIONS = ("rtl", "land", "none")
 """What a firmware failsafe does, as the config names it."""
 
@@ -168,6 +170,10 @@ class AutopilotProfile(abc.ABC):
     def is_failsafe_report(self, severity: int, text: str) -> bool:
         """Whether a STATUSTEXT says the autopilot's own failsafe took over (none by default): the
         mode change that follows is the autopilot's, not an operator's."""
+        return False
+
+    def is_failsafe_heartbeat(self, armed: bool, system_status: int) -> bool:
+        """Whether a HEARTBEAT says the autopilot's own failsafe is in effect (none by default)."""
         return False
 
     def mode_name(self, custom_mode: int) -> str:
@@ -341,6 +347,13 @@ class PX4Profile(AutopilotProfile):
         entering Hold for N seconds" (COM_FAIL_ACT_T before a Return or Land) or "Failsafe
         activated" (measured on v1.14.3 SIH at a geofence breach: Hold, then Return)."""
         return severity <= MAV_SEVERITY_CRITICAL and text.startswith("Failsafe activated")
+
+    def is_failsafe_heartbeat(self, armed: bool, system_status: int) -> bool:
+        """streams/HEARTBEAT.hpp: armed, ``system_status`` is MAV_STATE_CRITICAL while
+        vehicle_status.failsafe is set, else ACTIVE (measured on v1.14.3 SIH: CRITICAL from a
+        geofence Hold through its Return to the disarm). A second report beside the STATUSTEXT,
+        which a lossy link may drop."""
+        return armed and system_status == MAV_STATE_CRITICAL
 
 
 ARDUCOPTER_PROFILE = ArduCopterProfile()

@@ -177,10 +177,21 @@ class GroundStation:
         """When each vehicle's autopilot last reported a crash (STATUSTEXT)."""
         self.failsafe_reports: dict[int, tuple[float, str]] = {}
         """When (and with what text) each vehicle's autopilot last said its own failsafe took over."""
+        self.failsafe_heartbeats: dict[int, bool] = {}
+        """Whether each vehicle's last HEARTBEAT said its autopilot's failsafe is in effect."""
         self.prearm_seen: dict[int, bool | None] = {}
         """The pre-arm state last logged per vehicle (a ``prearm`` event at each change)."""
 
     # ----------------------------------------------------------------- input
+    def _note_failsafe_heartbeat(self, hb: Heartbeat, now_s: float) -> None:
+        """A HEARTBEAT that starts saying the autopilot's failsafe is in effect is a failsafe report
+        too (PX4's, beside its STATUSTEXT, which a lossy link may drop)."""
+        sid = hb.system_id
+        in_failsafe = self.profiles[sid].is_failsafe_heartbeat(hb.armed, hb.system_status)
+        if in_failsafe and not self.failsafe_heartbeats.get(sid, False):
+            self.failsafe_reports[sid] = (now_s, "HEARTBEAT system_status CRITICAL")
+        self.failsafe_heartbeats[sid] = in_failsafe
+
     def handle_bytes(self, data: bytes, source: Hashable, now_s: float, stream: bool = False) -> bool:
         """Decode a datagram (or, with ``stream``, a chunk of a byte stream) and fold it in; a
         datagram from a stranger passes the ``gate`` first (``gcs.station.intake``). Returns whether
@@ -207,6 +218,8 @@ class GroundStation:
                     self.crash_reports_s[message.system_id] = now_s
                 elif profile.is_failsafe_report(message.severity, message.text):
                     self.failsafe_reports[message.system_id] = (now_s, message.text.rstrip())
+            if isinstance(message, Heartbeat) and message.system_id in self.cfg_ids:
+                self._note_failsafe_heartbeat(message, now_s)
             self.streams.handle_message(message, now_s)
             if self.failsafe_setup is not None:
                 if isinstance(message, Heartbeat):

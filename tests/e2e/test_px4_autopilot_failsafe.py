@@ -14,6 +14,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import pytest
+
 from gcs.config.schema import MissionConfig
 from gcs.lab.harness import VirtualMission
 from gcs.mavlink.autopilots import AutopilotKind
@@ -25,7 +27,11 @@ CEILING_M = 1.0
 failsafe (GF_ACTION Return: Hold COM_FAIL_ACT_T 5 s, then Return)."""
 
 
-def test_a_px4_geofence_failsafe_in_cover_releases_the_vehicle_and_is_never_fought(demo_cfg: MissionConfig) -> None:
+@pytest.mark.parametrize("texts_lost", [False, True], ids=["reported", "statustext-lost"])
+def test_a_px4_geofence_failsafe_in_cover_releases_the_vehicle_and_is_never_fought(demo_cfg: MissionConfig,
+                                                                                   texts_lost: bool) -> None:
+    """statustext-lost: PX4's "Failsafe activated" texts never arrive (a lossy link; the simulator
+    is told not to send them), the HEARTBEAT's MAV_STATE_CRITICAL alone says it."""
     vehicles = tuple(dataclasses.replace(v, autopilot=AutopilotKind.PX4) for v in demo_cfg.vehicles)
     cfg = dataclasses.replace(
         demo_cfg, vehicles=vehicles,
@@ -33,6 +39,8 @@ def test_a_px4_geofence_failsafe_in_cover_releases_the_vehicle_and_is_never_foug
         autopilot_failsafes=dataclasses.replace(demo_cfg.autopilot_failsafes, enabled=True))
     vm = VirtualMission(cfg)
     sim = vm.vehicles[BREACHED_SID]
+    if texts_lost:
+        sim.failsafes._notify = lambda kind, text: sim._event(kind, text, send=kind != "failsafe_px4")
     events: list[dict[str, Any]] = []
     state: dict[str, float] = {}
 
@@ -55,7 +63,8 @@ def test_a_px4_geofence_failsafe_in_cover_releases_the_vehicle_and_is_never_foug
     failsafed = [e for e in mine if e["event"] == "autopilot_failsafe"]
     # its Hold (COM_FAIL_ACT_T, 5 s) waited out, released at its Return
     assert len(failsafed) == 1 and failsafed[0]["phase"] == "cover" and failsafed[0]["mode"] == "RTL"
-    assert failsafed[0]["report"] == "Failsafe activated"  # v1.14.3's text as the delayed action starts
+    # v1.14.3's text as the delayed action starts, or the HEARTBEAT's flag alone
+    assert failsafed[0]["report"] == ("HEARTBEAT system_status CRITICAL" if texts_lost else "Failsafe activated")
     t_fs = failsafed[0]["t_s"]
     assert 5.0 <= t_fs - state["breach_s"] < 8.0
     assert not [e for e in mine if e["event"] == "mode_rerequested"]

@@ -20,7 +20,7 @@ from vehicle_sim.mavframe import mavlink as M
 from vehicle_sim.params import VehicleParams
 from vehicle_sim.vehicle import SimVehicle
 
-OFFBOARD, LOITER, POSCTL = 6 << 16, (4 << 16) | (3 << 24), 3 << 16
+OFFBOARD, LOITER, POSCTL, RTL = 6 << 16, (4 << 16) | (3 << 24), 3 << 16, (4 << 16) | (5 << 24)
 ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
 F_CUSTOM, F_STAB, F_GUIDED, F_AUTO, F_ARMED = 1, 16, 8, 4, 128
 
@@ -273,3 +273,27 @@ def test_sys_status_sensor_bits_and_the_prearm_bit_of_the_mode() -> None:
     assert d.acks(ARM)[-1] == (ARM, M.MAV_RESULT_TEMPORARILY_REJECTED)  # as the bit said
     d.run_for(1.5, _stream)  # an offboard signal: it could arm now
     assert bits()[2] & prearm
+
+
+def test_heartbeat_says_critical_while_its_failsafe_is_in_effect() -> None:
+    """streams/HEARTBEAT.hpp: armed, system_status is CRITICAL while vehicle_status.failsafe is set,
+    else ACTIVE; measured on SIH at a geofence breach: ACTIVE while it covered, CRITICAL from its
+    Hold through its Return, STANDBY once disarmed. A mode the user asks for ends it."""
+    d = _px4(firmware_params={"GF_ACTION": 3, "GF_MAX_VER_DIST": 3.0})  # 3: Return
+    _takeoff(d)
+    _offboard(d)
+    assert d.last("HEARTBEAT").system_status == M.MAV_STATE_ACTIVE
+
+    def climb(drv: VehicleDriver) -> None:
+        drv.velocity(0.0, 0.0, -1.0)
+
+    d.run_for(4.0, climb)  # through GF_MAX_VER_DIST: Hold
+    assert any(t.startswith("Failsafe activated, entering Hold") for t in d.texts())
+    assert d.last("HEARTBEAT").system_status == M.MAV_STATE_CRITICAL
+    d.run_for(6.0)  # its Return
+    hb = d.last("HEARTBEAT")
+    assert hb.custom_mode == RTL and hb.system_status == M.MAV_STATE_CRITICAL
+    d.command(M.MAV_CMD_DO_SET_MODE, F_CUSTOM, 4, 3)  # the user takes it: AUTO.LOITER
+    d.run_for(1.5)
+    hb = d.last("HEARTBEAT")
+    assert hb.custom_mode == LOITER and hb.system_status == M.MAV_STATE_ACTIVE

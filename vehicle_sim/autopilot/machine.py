@@ -265,6 +265,7 @@ class Autopilot:
 
     def _note_user_mode(self, mode: FlightMode) -> None:
         if self.px4 is not None:
+            self.px4.in_failsafe = False  # the user's mode takes over
             self.px4.note_user_mode(mode)
 
     def request_takeoff(self, alt_m: float, now_s: float, dyn: DynState) -> int:

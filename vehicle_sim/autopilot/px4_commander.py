@@ -60,8 +60,8 @@ _OFFBOARD, _LOITER, _AUTO = FlightMode.OFFBOARD, FlightMode.LOITER, FlightMode.A
 class Px4Commander:
     """PX4's commander state of one Autopilot (see the module docstring); all times vehicle time (s)."""
 
-    __slots__ = ("home_check", "loiter_due_s", "manual_home", "offboard_fallback", "rehome", "takeoff_detect_s",
-                 "takeoff_target_ned_m", "user_mode")
+    __slots__ = ("home_check", "in_failsafe", "loiter_due_s", "manual_home", "offboard_fallback", "rehome",
+                 "takeoff_detect_s", "takeoff_target_ned_m", "user_mode")
 
     def __init__(self, boot_mode: FlightMode) -> None:
         self.user_mode = boot_mode                  # the mode a disarm returns to
@@ -71,6 +71,11 @@ class Px4Commander:
         self.takeoff_target_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.manual_home = False                    # DO_SET_HOME at coordinates: no automatic home
         self.home_check = False                     # disarmed: see whether it moved from home once landed
+        self.in_failsafe = False
+        """vehicle_status.failsafe: a failsafe action (its Hold, Return, Land, the offboard-loss
+        fallback) in effect, until a disarm or a mode the user asks for; an armed HEARTBEAT then
+        says MAV_STATE_CRITICAL (streams/HEARTBEAT.hpp; measured on SIH through a geofence Hold
+        and Return)."""
         self.rehome: Callable[[tuple[float, float, float]], None] | None = None
         """Sets the vehicle's home (reported and returned to) at a local NED position (the vehicle's)."""
 
@@ -125,7 +130,7 @@ class Px4Commander:
             ap.mission.stop()
         ap.mode = self.user_mode
         self.loiter_due_s = None
-        self.offboard_fallback = False
+        self.offboard_fallback = self.in_failsafe = False
         self.takeoff_detect_s = None
         self.home_check = True
 
@@ -184,12 +189,12 @@ class Px4Commander:
     def offboard_lost(self, ap: Autopilot, dyn: DynState) -> None:
         """failsafe.cpp checkModeFallback: COM_OBL_RC_ACT 0 -> Position mode; the user's mode stays OFFBOARD."""
         ap.enter_mode(FlightMode.POSCTL, dyn)
-        self.offboard_fallback = True
+        self.offboard_fallback = self.in_failsafe = True
         ap.notify("failsafe_px4", "Failsafe activated" + PX4_TAB)
 
     def offboard_back(self, ap: Autopilot) -> None:
         """The fallback is not latched: OFFBOARD again once setpoints stream."""
-        self.offboard_fallback = False
+        self.offboard_fallback = self.in_failsafe = False
         ap.mode = _OFFBOARD
         ap.nav_release()
 
