@@ -114,8 +114,14 @@ def set_home_at(v: ServedVehicle, pos_ned_m: tuple[float, float, float]) -> None
     vp = v.params
     lat, lon = ned_to_latlon(vp.home_lat_deg, vp.home_lon_deg, pos_ned_m[0], pos_ned_m[1],
                              math.cos(math.radians(vp.home_lat_deg)))
-    v.missions.set_home(round(lat * 1e7), round(lon * 1e7), vp.home_alt_m - pos_ned_m[2])
-    v.autopilot.home_ned_m = latlon_to_ned(vp.home_lat_deg, vp.home_lon_deg, lat, lon)
+    _set_home(v, lat, lon, vp.home_alt_m - pos_ned_m[2])
+
+
+def _set_home(v: ServedVehicle, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+    """The reported home and the point RTL returns to, at (lat, lon, AMSL altitude)."""
+    v.missions.set_home(round(lat_deg * 1e7), round(lon_deg * 1e7), alt_m)
+    vp = v.params
+    v.autopilot.home_ned_m = latlon_to_ned(vp.home_lat_deg, vp.home_lon_deg, lat_deg, lon_deg)
 
 
 def handle_do_set_home(v: ServedVehicle, p: tuple[float, ...], frame: int, now_s: float) -> int:
@@ -134,9 +140,7 @@ def handle_do_set_home(v: ServedVehicle, p: tuple[float, ...], frame: int, now_s
         alt_m += v.missions.home.z
     if px4 is not None:
         px4.manual_home = True  # HomePosition::setManually: no home on arming or takeoff any more
-    v.missions.set_home(round(lat * 1e7), round(lon * 1e7), alt_m)
-    vp = v.params
-    v.autopilot.home_ned_m = latlon_to_ned(vp.home_lat_deg, vp.home_lon_deg, lat, lon)
+    _set_home(v, lat, lon, alt_m)
     return ACCEPTED
 
 

@@ -152,7 +152,7 @@ def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     if owned is None or o.guided is not False or o.mode_rx_s is None:
         return False
     if o.mode_rx_s > owned:
-        judged = _autopilot_failsafe(vm, now_s, plan)
+        judged = _autopilot_failsafe(vm, owned, now_s, plan)
         if judged is not None:
             return judged
     if o.mode_rx_s > owned and o.mode_name == vm.takeoff_done_mode and vm.phase in (Phase.LAUNCH, Phase.TRANSIT_IN) \
@@ -185,12 +185,12 @@ def _check_mode(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool:
     return True
 
 
-def _autopilot_failsafe(vm: VehicleMission, now_s: float, plan: MissionPlanner) -> bool | None:
-    """The autopilot's own failsafe, reported since the station's mode step (see the module
-    docstring); None: none was, the mode is judged as any other."""
-    o, owned = vm.obs, vm.mode_owned_s
+def _autopilot_failsafe(vm: VehicleMission, owned_s: float, now_s: float, plan: MissionPlanner) -> bool | None:
+    """The autopilot's own failsafe, reported since the station's mode step succeeded at
+    ``owned_s`` (see the module docstring); None: none was, the mode is judged as any other."""
+    o = vm.obs
     fs_s = o.failsafe_rx_s
-    if fs_s is None or owned is None or fs_s < owned or o.mode_name in vm.setpoint_loss_modes:
+    if fs_s is None or fs_s < owned_s or o.mode_name in vm.setpoint_loss_modes:
         return None
     detail = {"mode": o.mode_name, "report": o.failsafe_text}
     if o.mode_name in vm.return_modes:

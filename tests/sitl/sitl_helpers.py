@@ -44,9 +44,9 @@ WALL_BASE_S = 120.0
 ARDUCOPTER_MODES = {"STABILIZE": 0, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
 
 
-def speedups() -> list[float]:
-    """The speedups each scenario flies at: ``SITL_SPEEDUPS`` (comma-separated), default 1 and 3."""
-    return [float(x) for x in os.environ.get(SPEEDUPS_ENV, "1,3").split(",") if x.strip()]
+def speedups(env: str = SPEEDUPS_ENV, default: str = "1,3") -> list[float]:
+    """The speedups each scenario flies at: ``env`` (comma-separated, ``SITL_SPEEDUPS``), else ``default``."""
+    return [float(x) for x in os.environ.get(env, default).split(",") if x.strip()]
 
 
 def free_udp_port() -> int:

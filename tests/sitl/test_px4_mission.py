@@ -29,7 +29,7 @@ from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
-from sitl_helpers import SitlMission, first_positions, free_udp_port, sitl_config, tlog_messages
+from sitl_helpers import SitlMission, first_positions, free_udp_port, sitl_config, speedups, tlog_messages
 
 from gcs.common.geo import GeoOrigin
 from gcs.config.loader import load_config
@@ -64,7 +64,7 @@ def px4_bin() -> Path:
 
 
 def _speedups() -> list[float]:
-    return [float(x) for x in os.environ.get(SPEEDUPS_ENV, "3").split(",") if x.strip()]
+    return speedups(SPEEDUPS_ENV, "3")
 
 
 def _firmware() -> PX4:

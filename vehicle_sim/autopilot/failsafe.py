@@ -401,8 +401,8 @@ class Failsafes:
         starts; measured so on v1.14.3 SIH), else acts at once ("Failsafe activated")."""
         delay_s = self.autopilot.settings["failsafe_delay_s"]
         px4 = self.autopilot.px4
-        if px4 is not None:
-            px4.in_failsafe = True
+        assert px4 is not None  # the PX4 failsafes' own path
+        px4.in_failsafe = True
         if action in ("rtl", "land") and delay_s > 0.0:
             # PX4's tab: sent as an event too
             self._notify("failsafe_px4", f"Failsafe activated, entering Hold for {round(delay_s)} seconds\t")
