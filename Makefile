@@ -5,7 +5,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-sitl lint bench clean
+COMPILED := vehicle_sim/_compiled.stamp
+
+.PHONY: demo test test-sitl lint bench clean compiled
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,10 +16,18 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --no-deps 'MAVProxy==1.8.75'  # headless: without its GUI/3D requirements
 	touch $(STAMP)
 
-demo: $(STAMP)
+# The simulator's hot modules compiled with mypyc (vehicle_sim/compiled.py; ~40 s, redone when they
+# change; without a C compiler it says so and the simulator runs from source).
+$(COMPILED): $(STAMP) $(wildcard vehicle_sim/*.py vehicle_sim/*/*.py)
+	$(BIN)/python tools/build_compiled.py
+
+compiled: $(STAMP)
+	$(BIN)/python tools/build_compiled.py --force
+
+demo: $(STAMP) $(COMPILED)
 	$(BIN)/gcs demo
 
-test: $(STAMP)
+test: $(STAMP) $(COMPILED)
 	$(BIN)/python -m pytest -n 2 -q
 
 # Real ArduCopter SITL (README "Flying real SITL"): ARDUPILOT_SITL_BIN=.../build/sitl/bin/arducopter;
@@ -34,4 +44,5 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/controller.py
 
 clean:
-	rm -rf $(VENV)
+	if [ -x $(BIN)/python ]; then $(BIN)/python tools/build_compiled.py --clean; fi
+	rm -rf $(VENV) build

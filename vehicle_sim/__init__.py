@@ -10,10 +10,16 @@ the join), ``fleet`` (``FleetStepper``: vehicles and their fault channels, sans-
 ``clock`` (sockets, clocks, pacing: the only I/O), ``__main__`` (the ``vehicle-sim`` CLI). Beside
 them: ``params``, ``fleet_config`` (the fleet YAML), ``faults``, ``protocol`` (MAVLink tables),
 ``mavframe`` / ``mavdecode`` / ``signing`` (the wire), ``geo``, ``driver`` (a test ground station).
+
+``compiled`` decides at import whether the hot modules run compiled (mypyc) or from source.
 """
 
-from vehicle_sim.params import BatteryParams, DynamicsParams, VehicleParams
-from vehicle_sim.vehicle import SimVehicle
+from vehicle_sim import compiled
+
+compiled.activate()  # before any compiled module is imported
+
+from vehicle_sim.params import BatteryParams, DynamicsParams, VehicleParams  # noqa: E402
+from vehicle_sim.vehicle import SimVehicle  # noqa: E402
 
 __version__ = "0.1.0"
 __all__ = ["BatteryParams", "DynamicsParams", "SimVehicle", "VehicleParams", "__version__"]

@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 from typing import TextIO
 
+from vehicle_sim import compiled
 from vehicle_sim.fleet import setups_from_config
 from vehicle_sim.fleet_config import FleetConfigError, load_fleet_config
 from vehicle_sim.runner import SimFleet, parse_address
@@ -83,7 +84,8 @@ async def serve(args: argparse.Namespace, out: TextIO | None = None) -> None:
         for sid, (host, port) in fleet.addresses.items():
             spec = next(v for v in config.vehicles if v.system_id == sid)
             print(f"vehicle {sid} ({spec.personality}) listening on {host}:{port} -> {targets}", file=out)
-        print(f"speedup {args.speedup:g}, tick {fleet.tick_s:g} s vehicle time; Ctrl-C to stop", file=out, flush=True)
+        print(f"speedup {args.speedup:g}, tick {fleet.tick_s:g} s vehicle time, {compiled.STATUS}; Ctrl-C to stop",
+              file=out, flush=True)
         end_s = None if args.duration is None else args.duration
         next_status = time.monotonic() + args.status_interval
         while fleet.running:

@@ -19,7 +19,7 @@ from __future__ import annotations
 import heapq
 import math
 import random
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from enum import Enum
 
 
@@ -108,7 +108,7 @@ class ChannelCounters:
 
     def as_dict(self) -> dict[str, int]:
         """The counters as a plain dict (for status lines and JSON)."""
-        return dict(self.__dict__)
+        return asdict(self)  # not vars(): a compiled (mypyc) class has no __dict__
 
 
 class FaultyChannel:

@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from mavwire import foreign
@@ -79,7 +79,7 @@ class SimCounters:
     signing_rejected: int = 0          # dropped by signing (per reason: signer.counters)
 
     def as_dict(self) -> dict[str, int]:
-        return dict(vars(self))
+        return asdict(self)  # not vars(): a compiled (mypyc) class has no __dict__
 
 
 @dataclass(frozen=True, slots=True)

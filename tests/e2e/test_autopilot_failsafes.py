@@ -78,13 +78,7 @@ def test_a_vehicle_whose_read_back_disagrees_is_never_launched() -> None:
     cfg = _cfg()
     vm = VirtualMission(cfg)
     ap = vm.vehicles[1].autopilot
-    original = ap.set_setting
-
-    def refuse_gcs_failsafe(key: str, value: float) -> None:  # firmware that keeps FS_GCS_ENABLE 0
-        if key != "gcs_failsafe":
-            original(key, value)
-
-    ap.set_setting = refuse_gcs_failsafe
+    ap.fixed_settings.add("gcs_failsafe")  # firmware that keeps FS_GCS_ENABLE 0
     events = _run(vm, 60.0)
     mismatch = [e for e in events if e["event"] == "failsafe_params_mismatch"]
     assert mismatch == [{"t_s": mismatch[0]["t_s"], "event": "failsafe_params_mismatch", "system_id": 1,

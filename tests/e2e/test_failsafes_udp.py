@@ -390,13 +390,7 @@ def test_failsafe_read_back_mismatch_is_released_on_the_ground_and_shown(tmp_pat
     async def body(m: Mission) -> None:
         assert m.fleet is not None
         ap = m.fleet.vehicles[1].autopilot
-        original = ap.set_setting
-
-        def refuse_gcs_failsafe(key: str, value: float) -> None:  # firmware that keeps FS_GCS_ENABLE 0
-            if key != "gcs_failsafe":
-                original(key, value)
-
-        ap.set_setting = refuse_gcs_failsafe  # type: ignore[method-assign]
+        ap.fixed_settings.add("gcs_failsafe")  # firmware that keeps FS_GCS_ENABLE 0
         station = GroundStation(cfg)
         out["armed"] = False
 

@@ -69,7 +69,7 @@ def test_ensure_sets_and_verifies_and_survives_lost_requests(profile: AutopilotP
 
 def test_ensure_reports_a_mismatch_and_a_timeout() -> None:
     vehicle = SimVehicle(VehicleParams(system_id=7, personality="px4"))
-    vehicle.autopilot.set_setting = lambda key, value: None  # type: ignore[method-assign]
+    vehicle.autopilot.fixed_settings.update(vehicle.autopilot.settings)  # keeps every value
     codec = MavlinkCodec()
     client = ParamClient(codec, {7: PX4_PROFILE.param_encoding, 8: PX4_PROFILE.param_encoding},
                          timeout_s=0.5, retries=2)
@@ -113,7 +113,7 @@ def test_a_stale_read_back_does_not_make_a_mismatch() -> None:
     assert vehicle.autopilot.settings["gcs_timeout_s"] == 20.0
 
     stubborn = SimVehicle(VehicleParams(system_id=7, personality="arducopter"))
-    stubborn.autopilot.set_setting = lambda key, value: None  # type: ignore[method-assign]
+    stubborn.autopilot.fixed_settings.update(stubborn.autopilot.settings)  # keeps every value
     sets = []
     client = ParamClient(codec, {7: ARDUCOPTER_PROFILE.param_encoding}, timeout_s=0.5, retries=3)
     job = client.ensure(7, "FS_GCS_TIMEOUT", 20.0, 0.0)

@@ -116,6 +116,9 @@ class Autopilot:
             if spec is None or not math.isfinite(float(raw)):
                 raise ValueError(f"firmware_params: {name!r} is not a finite {self.personality.name} parameter")
             self.settings[spec.key] = float(round(raw)) / spec.scale if spec.integer else float(raw) / spec.scale
+        self.fixed_settings: set[str] = set()
+        """Settings this firmware keeps whatever it is sent (as a read-only parameter, or firmware that
+        ignores the set): a fault for read-back checks; PARAM_SET answers with the value kept."""
         self.offboard_min_rate_hz = p.offboard_min_rate_hz
         self._tau = dyn.time_constant_s
         self.land_detect_s = self.personality.land_detect_s if p.land_detect_s is None else p.land_detect_s
@@ -292,7 +295,10 @@ class Autopilot:
         return ACCEPTED
 
     def set_setting(self, key: str, value: float) -> None:
-        """Change a setting (from PARAM_SET or a command); it takes effect at the next tick."""
+        """Change a setting (from PARAM_SET or a command); it takes effect at the next tick. One
+        of `fixed_settings` is left as it is."""
+        if key in self.fixed_settings:
+            return
         self.settings[key] = value
         self._dirty = True
 

@@ -1,0 +1,120 @@
+"""The compiled simulator (vehicle_sim.compiled): used when built and current, never when stale or
+switched off, and the same bytes as its sources.
+
+The equality runs the same seeded work twice in fresh interpreters, compiled and with
+``ECG_COMPILED=0``: the persistent demo mission through the station (both personalities, every
+phase, both directions of the link, in the tlog) and a fleet streaming every firmware stream."""
+
+from __future__ import annotations
+
+import importlib.machinery
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from vehicle_sim import compiled
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _build_tool() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("build_compiled", ROOT / "tools" / "build_compiled.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_decision() -> None:
+    n = len(compiled.MODULES)
+    assert compiled.decide(None, "abc\n", "abc", n, n) == (True, f"compiled ({n} modules, mypyc)")
+    assert compiled.decide("1", "abc", "abc", n, n)[0]
+    assert compiled.decide("0", "abc", "abc", n, n) == (False, "source (ECG_COMPILED=0)")
+    assert compiled.decide(None, None, "abc", 0, n) == (False, "source (not compiled: make compiled)")
+    assert "incomplete" in compiled.decide(None, "abc", "abc", n - 1, n)[1]
+    assert "incomplete" in compiled.decide(None, None, "abc", n, n)[1]  # the stamp is written last
+    stale = compiled.decide(None, "abc", "abd", n, n)
+    assert stale == (False, "source (the sources changed since the compiled build: make compiled)")
+    with pytest.raises(ValueError, match="ECG_COMPILED='yes'"):
+        compiled.decide("yes", "abc", "abc", n, n)
+
+
+def test_the_digest_follows_every_compiled_source(tmp_path: Path) -> None:
+    digest = compiled.sources_digest()
+    assert digest == compiled.sources_digest() and len(digest) == 64
+    assert compiled.sources_digest(compiled.MODULES[:-1]) != digest
+    for module in compiled.MODULES:
+        assert compiled.source_path(module).is_file(), module
+
+
+def _in_use() -> dict[str, str]:
+    return {m: sys.modules[m].__file__ or "" for m in compiled.MODULES if m in sys.modules}
+
+
+def test_built_and_in_use_wherever_it_can_be_built() -> None:
+    """Where this machine can compile (CI can), ``make`` has built it and the tests run it."""
+    missing = _build_tool().missing_prerequisites()
+    if missing:
+        pytest.skip(f"this machine cannot compile the simulator: {missing}")
+    if os.environ.get(compiled.ENV_VAR, "").strip() == "0":
+        pytest.skip("ECG_COMPILED=0")
+    assert compiled.ACTIVE, f"{compiled.STATUS}: `make test` builds it (tools/build_compiled.py)"
+    import vehicle_sim.vehicle  # noqa: F401  (imports every compiled module)
+
+    assert all(path.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)) for path in _in_use().values())
+    assert set(_in_use()) == set(compiled.MODULES)
+
+
+_SCRIPT = """
+import hashlib, json, sys, tempfile
+from pathlib import Path
+from vehicle_sim import compiled
+from gcs.config.loader import load_config
+from gcs.lab.experiments import run_persistent
+sys.path.insert(0, str(Path(sys.argv[1]) / "benchmarks"))
+from sim import _setups
+from vehicle_sim.runner import VirtualFleet
+out = {"status": compiled.STATUS, "modules": {m: sys.modules[m].__file__ for m in compiled.MODULES}}
+with tempfile.TemporaryDirectory() as d:
+    r = run_persistent(load_config(Path(sys.argv[1]) / "config" / "demo-3.yaml"), duration_s=float(sys.argv[2]),
+                       out_dir=d, tlog=True)
+    out["tlog"] = hashlib.sha256((Path(d) / "telemetry.tlog").read_bytes()).hexdigest()
+    out["events"] = hashlib.sha256(json.dumps(r.events, sort_keys=True, default=str).encode()).hexdigest()
+    out["launches"] = sum(e["event"] == "launch" for e in r.events)
+    out["dockings"] = r.summary.get("dockings")
+h = hashlib.sha256()
+fleet = VirtualFleet(_setups(6, streams="firmware"), seed=3, dt_s=0.1)
+for now_s in range(300):
+    for sid, datagram in fleet.step():
+        h.update(bytes([sid]) + datagram)
+out["fleet"] = h.hexdigest()
+print(json.dumps(out))
+"""
+
+
+def test_compiled_and_source_give_the_same_bytes() -> None:
+    if not compiled.ACTIVE:
+        pytest.skip(f"the simulator is not compiled here: {compiled.STATUS}")
+    runs = {}
+    procs = {}
+    for switch in ("1", "0"):
+        env = {**os.environ, compiled.ENV_VAR: switch}
+        procs[switch] = subprocess.Popen([sys.executable, "-c", _SCRIPT, str(ROOT), "420"], env=env, cwd=ROOT,
+                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for switch, proc in procs.items():
+        out, err = proc.communicate(timeout=600)
+        assert proc.returncode == 0, err
+        runs[switch] = json.loads(out.splitlines()[-1])
+    fast, source = runs["1"], runs["0"]
+    assert fast["status"].startswith("compiled") and source["status"] == "source (ECG_COMPILED=0)"
+    assert all(path.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)) for path in fast["modules"].values())
+    assert all(path.endswith(".py") for path in source["modules"].values())
+    assert fast["launches"] >= 3 and fast["dockings"] >= 1  # the run flew: launches, a docking
+    for key in ("tlog", "events", "fleet", "launches", "dockings"):
+        assert fast[key] == source[key], key
