@@ -22,8 +22,9 @@
    By default the full 4 simulated hours are run; a shorter --virtual-span-s is extrapolated
    linearly (and the output says so).
 
-The last line is JSON: {"streams": str, "sink": str, "realtime_vehicles_one_core": int,
-"virtual_4h_7_vehicles_wall_s": float}.
+The first line says whether the simulator runs compiled (`vehicle_sim.compiled`; `ECG_COMPILED=0`
+runs it from source, for a side-by-side). The last line is JSON: {"simulator": str, "streams": str,
+"sink": str, "realtime_vehicles_one_core": int, "virtual_4h_7_vehicles_wall_s": float}.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from vehicle_sim import compiled  # noqa: E402
 from vehicle_sim.autopilot.personality import personality_for  # noqa: E402
 from vehicle_sim.fleet import VehicleSetup  # noqa: E402
 from vehicle_sim.params import VehicleParams  # noqa: E402
@@ -243,13 +245,14 @@ def main() -> None:
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    print(f"simulator: {compiled.STATUS}", flush=True)
     capacity = realtime_capacity(args.trial_s, args.tick, args.start, args.limit, args.streams, args.sink)
     wall_s = virtual_wall_s(args.virtual_span_s, args.virtual_dt, args.streams)
     four_hours_s = wall_s * FOUR_HOURS_S / args.virtual_span_s
     how = "measured" if args.virtual_span_s >= FOUR_HOURS_S else f"extrapolated from {args.virtual_span_s:.0f} s"
     print(f"virtual 4 h for 7 vehicles: {four_hours_s:.1f} s wall ({how})")
-    print(json.dumps({"streams": args.streams, "sink": args.sink, "realtime_vehicles_one_core": capacity,
-                      "virtual_4h_7_vehicles_wall_s": round(four_hours_s, 2)}))
+    print(json.dumps({"simulator": compiled.STATUS, "streams": args.streams, "sink": args.sink,
+                      "realtime_vehicles_one_core": capacity, "virtual_4h_7_vehicles_wall_s": round(four_hours_s, 2)}))
 
 
 if __name__ == "__main__":

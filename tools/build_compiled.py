@@ -27,9 +27,8 @@ from types import ModuleType
 ROOT = Path(__file__).resolve().parents[1]
 BUILD_DIR = ROOT / "build" / "mypyc"
 GROUP = "vehicle_sim_native"
-"""mypyc's group: its shared library (``compiled.GROUP_LIBRARY``) is built at the project root, then
-moved into the package, where ``compiled.activate()`` loads it (an editable install does not put the
-project root on sys.path)."""
+"""mypyc's group: its shared library (``compiled.GROUP_LIBRARY``) is built at the project root,
+beside the package, where ``compiled.activate()`` loads it from."""
 
 
 def _compiled_module() -> ModuleType:
@@ -61,8 +60,7 @@ def clean(compiled: ModuleType) -> int:
     if stamp.exists():
         stamp.unlink()
         removed += 1
-    for path in [*compiled.built_extensions(), *ROOT.glob(f"{GROUP}__mypyc*"),
-                 *compiled.PACKAGE_DIR.glob(f"{compiled.GROUP_LIBRARY}*")]:
+    for path in [*compiled.built_extensions(), *ROOT.glob(f"{GROUP}__mypyc*")]:
         path.unlink()  # unlinked, not overwritten: a running process keeps its mapped copy
         removed += 1
     return removed
@@ -107,8 +105,6 @@ def main() -> int:
     clean(compiled)
     os.chdir(ROOT)  # mypyc names the modules from paths relative to here, and reads pyproject's [tool.mypy]
     build(compiled)
-    for library in ROOT.glob(f"{compiled.GROUP_LIBRARY}*"):
-        library.replace(compiled.PACKAGE_DIR / library.name)
     missing_built = len(compiled.MODULES) - len(compiled.built_extensions())
     if missing_built or compiled.group_library() is None:
         print(f"build_compiled: {missing_built} modules were not built", file=sys.stderr)

@@ -32,6 +32,7 @@ __all__ = ["ACTIVE", "ENV_VAR", "GROUP_LIBRARY", "MODULES", "STAMP", "STATUS", "
 MODULES: tuple[str, ...] = (
     "vehicle_sim.geo",
     "vehicle_sim.mavframe",
+    "vehicle_sim.faults",
     "vehicle_sim.physics.battery",
     "vehicle_sim.physics.dynamics",
     "vehicle_sim.autopilot.fence",
@@ -44,15 +45,16 @@ MODULES: tuple[str, ...] = (
     "vehicle_sim.telemetry",
     "vehicle_sim.vehicle",
 )
-"""What runs per physics step and per frame. Not here: what the fleet and the tests plug their own
-objects into (``fleet``, ``faults``: a vehicle factory may return any object with a vehicle's
-methods), the I/O (``runner``, ``clock``) and what runs per received message only."""
+"""What runs per physics step, per frame and per vehicle tick. Not here: ``fleet``, which drives
+whatever object a vehicle factory returns (tests wrap and replace vehicles), the I/O (``runner``,
+``clock``) and what runs per received message only."""
 ENV_VAR = "ECG_COMPILED"
 """``0``: run every module from its source even when compiled; ``1`` or unset: compiled if built."""
 PACKAGE_DIR = Path(__file__).resolve().parent
 GROUP_LIBRARY = "vehicle_sim_native__mypyc"
-"""The compiled modules' shared library (mypyc's group), in the package directory; the modules
-import it by this top-level name."""
+"""The compiled modules' shared library (mypyc's group), beside the package, where mypyc puts it and
+derives the modules' ``__file__`` from; `activate()` loads it from there by path (an editable
+install does not put the project root on sys.path) and the modules import it by this name."""
 STAMP = PACKAGE_DIR / "_compiled.stamp"
 """Written by the build: the `sources_digest()` of what it compiled."""
 
@@ -83,13 +85,13 @@ def built_extensions(modules: Sequence[str] = MODULES) -> list[Path]:
 def group_library() -> Path | None:
     """The group library's file for this interpreter, if built."""
     for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        if (PACKAGE_DIR / f"{GROUP_LIBRARY}{suffix}").is_file():
-            return PACKAGE_DIR / f"{GROUP_LIBRARY}{suffix}"
+        if (PACKAGE_DIR.parent / f"{GROUP_LIBRARY}{suffix}").is_file():
+            return PACKAGE_DIR.parent / f"{GROUP_LIBRARY}{suffix}"
     return None
 
 
 def _load_group_library(path: Path) -> None:
-    """Import the group library from the package directory under its top-level name."""
+    """Import the group library from beside the package under its top-level name."""
     spec = importlib.util.spec_from_file_location(GROUP_LIBRARY, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

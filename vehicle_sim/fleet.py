@@ -135,7 +135,12 @@ class FleetStepper:
 
     def step(self, now_s: float) -> list[tuple[int, bytes]]:
         """Feed arrived datagrams, advance every vehicle to `now_s`, return what the ground gets."""
-        out: list[tuple[int, bytes]] = []
+        return [(sid, datagram) for sid, sent in self.step_by_vehicle(now_s) for datagram in sent]
+
+    def step_by_vehicle(self, now_s: float) -> list[tuple[int, list[bytes]]]:
+        """`step`, its datagrams as (system id, that vehicle's datagrams in order) for the vehicles
+        that sent any (a runner sends each vehicle's from its own socket)."""
+        out: list[tuple[int, list[bytes]]] = []
         link_out: list[tuple[int, int, bytes]] = []
         self.link_datagrams = link_out
         for link in self._links:
@@ -148,8 +153,7 @@ class FleetStepper:
                     log.exception("vehicle %d: receive failed on %r", link.system_id, datagram[:32])
             sent = link.downlink.relay(vehicle.advance(now_s), now_s)
             if sent:
-                sid = link.system_id
-                out += [(sid, datagram) for datagram in sent]
+                out.append((link.system_id, sent))
             take = getattr(vehicle, "take_link_frames", None)
             if take is not None:
                 for peer, frames in take(now_s).items():

@@ -231,6 +231,10 @@ class _Endpoint(asyncio.DatagramProtocol):
 
     def send(self, datagram: bytes) -> None:
         """Send to the link-0 peers (see the class docstring)."""
+        self.send_all((datagram,))
+
+    def send_all(self, datagrams: Sequence[bytes]) -> None:
+        """Send each datagram, in order, to the link-0 peers (see the class docstring)."""
         if not self._open:
             return
         transport = self.transport
@@ -238,20 +242,26 @@ class _Endpoint(asyncio.DatagramProtocol):
         sock = self._sock
         if self._queued and not transport.get_write_buffer_size():  # type: ignore[attr-defined]  # selector transports have it
             self._queued = False
+        targets = self._targets
+        self.tx_datagrams += len(targets) * len(datagrams)
         if sock is None or self._queued or not fastpaths.ENABLED:
-            for peer in self._targets:
-                transport.sendto(datagram, peer)
-            self.tx_datagrams += len(self._targets)
+            for datagram in datagrams:
+                for peer in targets:
+                    transport.sendto(datagram, peer)
             return
-        for peer in self._targets:
-            try:
-                sock.sendto(datagram, peer)
-            except (BlockingIOError, InterruptedError):
-                transport.sendto(datagram, peer)  # the kernel's buffer is full: the transport queues it
-                self._queued = True
-            except OSError as exc:
-                self.error_received(exc)
-        self.tx_datagrams += len(self._targets)
+        sendto = sock.sendto
+        for datagram in datagrams:
+            for peer in targets:
+                if self._queued:  # the kernel refused one: the rest queue behind it, in order
+                    transport.sendto(datagram, peer)
+                    continue
+                try:
+                    sendto(datagram, peer)
+                except (BlockingIOError, InterruptedError):
+                    transport.sendto(datagram, peer)  # the kernel's buffer is full: the transport queues it
+                    self._queued = True
+                except OSError as exc:
+                    self.error_received(exc)
 
     def send_link(self, link: int, datagram: bytes) -> None:
         """Send to the one peer on link >= 1."""
@@ -481,7 +491,7 @@ class SimFleet:
         than real time, as SITL does) instead of each late tick making the next one longer.
         """
         clock, stats, tick_s = self.clock, self.pacing, self.tick_s
-        step, endpoints = self.stepper.step, self._endpoints
+        step, endpoints = self.stepper.step_by_vehicle, self._endpoints
         max_step_s = MAX_CATCHUP_TICKS * tick_s
         due_s = self._sim_s
         while not self._stopping:
@@ -489,8 +499,8 @@ class SimFleet:
             target_s = min(clock_s, self._sim_s + max_step_s)
             started = time.perf_counter()
             try:
-                for sid, datagram in step(target_s):
-                    endpoints[sid].send(datagram)
+                for sid, datagrams in step(target_s):
+                    endpoints[sid].send_all(datagrams)
                 for sid, link, datagram in self.stepper.link_datagrams:
                     endpoints[sid].send_link(link, datagram)
             except Exception:
