@@ -16,9 +16,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --no-deps 'MAVProxy==1.8.75'  # headless: without its GUI/3D requirements
 	touch $(STAMP)
 
-# The simulator's hot modules compiled with mypyc (vehicle_sim/compiled.py; ~40 s, redone when they
-# change; without a C compiler it says so and the simulator runs from source).
-$(COMPILED): $(STAMP) $(wildcard vehicle_sim/*.py vehicle_sim/*/*.py)
+# The simulator's hot modules compiled with mypyc (vehicle_sim/compiled.py; ~40 s, redone when a
+# simulator or wire source changes; without a C compiler it says so and the simulator runs from source).
+$(COMPILED): $(STAMP) $(wildcard vehicle_sim/*.py vehicle_sim/*/*.py mavwire/*.py)
 	$(BIN)/python tools/build_compiled.py
 
 compiled: $(STAMP)

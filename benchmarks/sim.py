@@ -9,7 +9,7 @@
    time is less than a tick behind the clock at the end (an overloaded SimFleet runs slower than
    real time rather than bursting). The process's CPU share is printed too: on a machine shared with
    other work, "busy" (wall time in the loop) exceeds "cpu" (time actually on the core). N is grown by
-   doubling, then bisected. Fleets of up to 250 vehicles share
+   doubling, then bisected; each trial runs 6 s (60 ticks). Fleets of up to 250 vehicles share
    the event loop (system ids are 1..254 per fleet). The process is pinned to one CPU.
    The sink stands for the ground station. By default (`--sink process`) a child process empties
    it every 5 ms from a 4 MB buffer, on the other CPUs when there are any, so that it takes every
@@ -231,7 +231,9 @@ def virtual_wall_s(span_s: float, dt_s: float, streams: str = "station") -> floa
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--trial-s", type=float, default=3.0, help="real seconds per real-time trial")
+    parser.add_argument("--trial-s", type=float, default=6.0,
+                        help="real seconds per real-time trial (3 before 2026-12-24: 30 ticks, where one stall of "
+                             "the machine decided a trial)")
     parser.add_argument("--tick", type=float, default=0.1, help="pacing tick in the real-time trials (s)")
     parser.add_argument("--start", type=int, default=50, help="first N tried")
     parser.add_argument("--limit", type=int, default=3200, help="largest N tried")

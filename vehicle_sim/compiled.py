@@ -1,10 +1,11 @@
 """The simulator's compiled hot path: which modules mypyc compiles, and whether they are used.
 
 ``tools/build_compiled.py`` (``make`` runs it) compiles `MODULES` with mypyc into extension
-modules beside their sources, then writes `STAMP`: the digest of the sources it compiled. At import
+modules beside their sources, then writes `STAMP`: the digest of the sources it compiled against. At import
 (``vehicle_sim/__init__``) `activate()` decides once:
 
-- compiled: the extension modules exist, the stamp matches the sources as they are now and
+- compiled: the extension modules exist, the stamp matches the sources as they are now (the
+  package's and the wire layer's) and
   ``ECG_COMPILED`` is not ``0``;
 - from source otherwise, and then every module of `MODULES` loads from its ``.py`` file (a finder
   ahead of the extension modules), so that an edited source never runs stale compiled code.
@@ -26,8 +27,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
 
-__all__ = ["ACTIVE", "ENV_VAR", "GROUP_LIBRARY", "MODULES", "STAMP", "STATUS", "activate", "decide", "group_library",
-           "sources_digest"]
+__all__ = ["ACTIVE", "ENV_VAR", "GROUP_LIBRARY", "MODULES", "STAMP", "STATUS", "activate", "decide",
+           "digested_sources", "group_library", "sources_digest"]
 
 MODULES: tuple[str, ...] = (
     "vehicle_sim.geo",
@@ -64,11 +65,19 @@ def source_path(module: str) -> Path:
     return PACKAGE_DIR.joinpath(*module.split(".")[1:]).with_suffix(".py")
 
 
-def sources_digest(modules: Sequence[str] = MODULES) -> str:
-    """sha256 (hex) over the modules' names and source bytes, and the interpreter's version."""
+def digested_sources() -> list[Path]:
+    """What the stamp covers: every source of the package and of the wire layer it imports, not only
+    `MODULES` (mypyc compiles a module against the types of what it imports)."""
+    return sorted([*PACKAGE_DIR.rglob("*.py"), *(PACKAGE_DIR.parent / "mavwire").rglob("*.py")])
+
+
+def sources_digest(paths: Sequence[Path] | None = None, root: Path | None = None) -> str:
+    """sha256 (hex) over the interpreter's version and the files' paths (relative to `root`, default
+    the project's) and bytes (default files: `digested_sources()`)."""
     h = hashlib.sha256(sys.version.encode())
-    for module in modules:
-        h.update(module.encode() + b"\0" + source_path(module).read_bytes() + b"\0")
+    root = PACKAGE_DIR.parent if root is None else root
+    for path in digested_sources() if paths is None else paths:
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
 

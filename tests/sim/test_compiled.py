@@ -45,12 +45,22 @@ def test_the_decision() -> None:
         compiled.decide("yes", "abc", "abc", n, n)
 
 
-def test_the_digest_follows_every_compiled_source(tmp_path: Path) -> None:
+def test_the_digest_covers_every_source_it_was_compiled_against(tmp_path: Path) -> None:
     digest = compiled.sources_digest()
     assert digest == compiled.sources_digest() and len(digest) == 64
-    assert compiled.sources_digest(compiled.MODULES[:-1]) != digest
-    for module in compiled.MODULES:
-        assert compiled.source_path(module).is_file(), module
+    covered = set(compiled.digested_sources())
+    assert {compiled.source_path(m) for m in compiled.MODULES} <= covered
+    assert {ROOT / "vehicle_sim" / "params.py", ROOT / "mavwire" / "frame.py"} <= covered  # imported, not compiled
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("x = 1\n")
+    b.write_text("y = 2\n")
+    before = compiled.sources_digest([a, b], tmp_path)
+    b.write_text("y = 3\n")
+    assert compiled.sources_digest([a, b], tmp_path) != before
+    b.write_text("y = 2\n")
+    assert compiled.sources_digest([a, b], tmp_path) == before
+    b.rename(tmp_path / "c.py")
+    assert compiled.sources_digest([a, tmp_path / "c.py"], tmp_path) != before  # a name is part of it
 
 
 def _in_use() -> dict[str, str]:
