@@ -74,7 +74,7 @@ def build(compiled: ModuleType) -> None:
     extensions = mypycify(sources, opt_level="3", group_name=GROUP, target_dir=str(BUILD_DIR), multi_file=True)
     # A bare Distribution: setup() would read pyproject.toml, whose metadata is for pip, not for this.
     dist = Distribution({"name": GROUP, "ext_modules": extensions})
-    dist.script_args = ["build_ext", "--inplace", "--parallel", "2", "--build-temp", str(BUILD_DIR / "temp"),
+    dist.script_args = ["--quiet", "build_ext", "--inplace", "--parallel", "2", "--build-temp", str(BUILD_DIR / "temp"),
                         "--build-lib", str(BUILD_DIR / "lib")]
     dist.parse_command_line()
     dist.run_commands()
