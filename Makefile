@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-COMPILED := vehicle_sim/_compiled.stamp
+COMPILED := $(VENV)/.compiled
 
 .PHONY: demo test test-sitl lint bench clean compiled
 
@@ -20,6 +20,7 @@ $(STAMP): pyproject.toml
 # simulator or wire source changes; without a C compiler it says so and the simulator runs from source).
 $(COMPILED): $(STAMP) $(wildcard vehicle_sim/*.py vehicle_sim/*/*.py mavwire/*.py)
 	$(BIN)/python tools/build_compiled.py
+	touch $(COMPILED)
 
 compiled: $(STAMP)
 	$(BIN)/python tools/build_compiled.py --force
@@ -44,5 +45,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/controller.py
 
 clean:
-	if [ -x $(BIN)/python ]; then $(BIN)/python tools/build_compiled.py --clean; fi
 	rm -rf $(VENV) build

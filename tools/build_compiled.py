@@ -1,15 +1,17 @@
-"""Compile the simulator's hot modules (``vehicle_sim.compiled.MODULES``) with mypyc, in place.
+"""Compile the simulator's hot modules (``vehicle_sim.compiled.MODULES``) with mypyc.
 
     python tools/build_compiled.py [--require] [--force | --clean]
 
 ``make`` runs it after installing and whenever a simulator source changes; it does nothing while the
-stamp matches the sources (``--force`` builds anyway). It needs mypyc
-(part of mypy, in the ``test`` extra) and a C compiler with the Python headers; without them it says
-what is missing and leaves the simulator on its sources (exit 0; with ``--require`` exit 1). It
-removes the stamp and the old extension modules first (a process that has them loaded keeps its
-copy), builds in ``build/mypyc`` on two jobs, and writes ``vehicle_sim/_compiled.stamp`` last, so a
-half-finished build is never used. ``--clean`` only removes them. mypyc reads the project's mypy
-settings from pyproject.toml; the sources must pass ``mypy --strict`` (they do: ``make lint``).
+build matches the sources (``--force`` builds anyway). It needs mypyc (part of mypy, in the ``test``
+extra), setuptools, and a C compiler with the Python headers; without them it says what is missing
+and the simulator runs from source (exit 0; with ``--require`` exit 1).
+
+The build goes to ``vehicle_sim.compiled.build_dir()`` (``build/compiled/<interpreter>/``), never
+beside the sources. It digests the sources first, compiles into a fresh directory, writes the digest
+there as the stamp, refuses the result if a source changed meanwhile, and only then renames the
+directory into place: a process importing meanwhile sees the old build or none, never half of one.
+mypyc reads the project's mypy settings from pyproject.toml; the sources pass ``mypy --strict``.
 """
 
 from __future__ import annotations
@@ -25,14 +27,12 @@ from pathlib import Path
 from types import ModuleType
 
 ROOT = Path(__file__).resolve().parents[1]
-BUILD_DIR = ROOT / "build" / "mypyc"
 GROUP = "vehicle_sim_native"
-"""mypyc's group: its shared library (``compiled.GROUP_LIBRARY``) is built at the project root,
-beside the package, where ``compiled.activate()`` loads it from."""
+"""mypyc's group: its shared library is ``compiled.GROUP_LIBRARY`` at the top of the build."""
 
 
 def _compiled_module() -> ModuleType:
-    """vehicle_sim/compiled.py by path: importing the package would load the modules we replace."""
+    """vehicle_sim/compiled.py by path: importing the package would load the modules being built."""
     spec = importlib.util.spec_from_file_location("_vehicle_sim_compiled", ROOT / "vehicle_sim" / "compiled.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -45,37 +45,36 @@ def missing_prerequisites() -> list[str]:
     missing = []
     if importlib.util.find_spec("mypyc") is None:
         missing.append("mypyc (pip install mypy)")
-    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
-    if shutil.which(os.environ.get("CC", cc).split()[0]) is None:
-        missing.append(f"a C compiler ({cc})")
-    if not (Path(sysconfig.get_paths()["include"]) / "Python.h").is_file():
-        missing.append(f"the Python headers (Python.h in {sysconfig.get_paths()['include']})")
+    if importlib.util.find_spec("setuptools") is None:
+        missing.append("setuptools (pip install setuptools)")
+    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+    if shutil.which(cc.split()[0]) is None:
+        missing.append(f"a C compiler ({cc.split()[0]})")
+    include = sysconfig.get_paths()["include"]
+    if not (Path(include) / "Python.h").is_file():
+        missing.append(f"the Python headers (Python.h in {include})")
     return missing
 
 
-def clean(compiled: ModuleType) -> int:
-    """Remove the stamp, then the extension modules and the group library; how many files."""
-    removed = 0
-    stamp: Path = compiled.STAMP
-    if stamp.exists():
-        stamp.unlink()
-        removed += 1
-    for path in [*compiled.built_extensions(), *ROOT.glob(f"{GROUP}__mypyc*")]:
-        path.unlink()  # unlinked, not overwritten: a running process keeps its mapped copy
-        removed += 1
-    return removed
+def is_current(compiled: ModuleType) -> bool:
+    directory: Path = compiled.build_dir()
+    stamp = directory / compiled.STAMP_NAME
+    built = all(compiled.extension_path(directory, m).is_file() for m in [*compiled.MODULES, compiled.GROUP_LIBRARY])
+    return built and stamp.is_file() and stamp.read_text().strip() == compiled.sources_digest()
 
 
-def build(compiled: ModuleType) -> None:
+def build(compiled: ModuleType, out_dir: Path) -> None:
+    """Compile into out_dir (the C sources and objects under build/mypyc)."""
     from mypyc.build import mypycify
     from setuptools import Distribution
 
+    work = ROOT / "build" / "mypyc" / sys.implementation.cache_tag
     sources = [str(compiled.source_path(m).relative_to(ROOT)) for m in compiled.MODULES]
-    extensions = mypycify(sources, opt_level="3", group_name=GROUP, target_dir=str(BUILD_DIR), multi_file=True)
+    extensions = mypycify(sources, opt_level="3", group_name=GROUP, target_dir=str(work), multi_file=True)
     # A bare Distribution: setup() would read pyproject.toml, whose metadata is for pip, not for this.
     dist = Distribution({"name": GROUP, "ext_modules": extensions})
-    dist.script_args = ["--quiet", "build_ext", "--inplace", "--parallel", "2", "--build-temp", str(BUILD_DIR / "temp"),
-                        "--build-lib", str(BUILD_DIR / "lib")]
+    dist.script_args = ["--quiet", "build_ext", "--parallel", "2", "--build-temp", str(work / "temp"),
+                        "--build-lib", str(out_dir)]
     dist.parse_command_line()
     dist.run_commands()
 
@@ -84,33 +83,48 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--require", action="store_true", help="fail (exit 1) if it cannot build")
     parser.add_argument("--force", action="store_true", help="build even if the build is current")
-    parser.add_argument("--clean", action="store_true", help="only remove the compiled modules")
+    parser.add_argument("--clean", action="store_true", help="only remove the compiled build")
     args = parser.parse_args()
     compiled = _compiled_module()
+    final: Path = compiled.build_dir()
     if args.clean:
-        print(f"build_compiled: removed {clean(compiled)} files; the simulator runs from source")
+        shutil.rmtree(final, ignore_errors=True)
+        print(f"build_compiled: removed {final}; the simulator runs from source")
         return 0
-    current = compiled.STAMP.is_file() and compiled.STAMP.read_text().strip() == compiled.sources_digest()
-    if current and len(compiled.built_extensions()) == len(compiled.MODULES) and not args.force:
-        compiled.STAMP.touch()  # for make: checked against the sources now
+    if is_current(compiled) and not args.force:
+        (final / compiled.STAMP_NAME).touch()  # for make: checked against the sources now
         print("build_compiled: the compiled simulator is current")
         return 0
     missing = missing_prerequisites()
     if missing:
-        clean(compiled)
+        shutil.rmtree(final, ignore_errors=True)
         print(f"build_compiled: cannot compile the simulator here (missing {', '.join(missing)}); "
               "it runs from source, about 2x slower per vehicle", file=sys.stderr)
         return 1 if args.require else 0
     started = time.monotonic()
-    clean(compiled)
     os.chdir(ROOT)  # mypyc names the modules from paths relative to here, and reads pyproject's [tool.mypy]
-    build(compiled)
-    missing_built = len(compiled.MODULES) - len(compiled.built_extensions())
-    if missing_built or compiled.group_library() is None:
-        print(f"build_compiled: {missing_built} modules were not built", file=sys.stderr)
-        return 1
-    compiled.STAMP.write_text(compiled.sources_digest() + "\n")
-    print(f"build_compiled: {len(compiled.MODULES)} modules compiled in {time.monotonic() - started:.0f} s")
+    digest = compiled.sources_digest()
+    fresh = final.with_name(f".{final.name}.building-{os.getpid()}")
+    shutil.rmtree(fresh, ignore_errors=True)
+    try:
+        build(compiled, fresh)
+        absent = [m for m in [*compiled.MODULES, compiled.GROUP_LIBRARY]
+                  if not compiled.extension_path(fresh, m).is_file()]
+        if absent:
+            print(f"build_compiled: not built: {', '.join(absent)}", file=sys.stderr)
+            return 1
+        if compiled.sources_digest() != digest:
+            print("build_compiled: a source changed during the build; run it again", file=sys.stderr)
+            return 1
+        (fresh / compiled.STAMP_NAME).write_text(digest + "\n")
+        old = final.with_name(f".{final.name}.old-{os.getpid()}")
+        if final.exists():
+            final.rename(old)  # a running process keeps the files it has mapped
+        fresh.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        shutil.rmtree(fresh, ignore_errors=True)
+    print(f"build_compiled: {len(compiled.MODULES)} modules compiled into {final} in {time.monotonic() - started:.0f} s")
     return 0
 
 

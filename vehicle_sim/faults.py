@@ -11,7 +11,8 @@ Delay and jitter alone keep the order of datagrams (a link with a variable laten
 queue); only the reorder knob reorders. All times are vehicle (simulation) time in seconds, so a
 run at a speedup or on a virtual clock sees the same faults as one in real time. The random knobs
 (loss, delay, jitter, duplication, reordering) apply to the directions named in `directions`;
-blackouts always concern the vehicle's outgoing telemetry and silence always concerns both.
+blackouts always concern the vehicle's outgoing telemetry and silence always concerns both. The
+settings (`Faults`, `Direction`) are in `vehicle_sim.fault_spec`, re-exported here.
 """
 
 from __future__ import annotations
@@ -19,78 +20,12 @@ from __future__ import annotations
 import heapq
 import math
 import random
-from dataclasses import asdict, dataclass, field
-from enum import Enum
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
 
+from vehicle_sim.fault_spec import PERFECT_LINK, Direction, Faults
 
-class Direction(str, Enum):
-    """Which way a channel carries datagrams."""
-
-    UPLINK = "uplink"  # ground station -> vehicle
-    DOWNLINK = "downlink"  # vehicle -> ground station
-
-
-@dataclass(frozen=True)
-class Faults:
-    """Fault knobs for one vehicle's link; the default is a perfect link.
-
-    Probabilities are per datagram in [0, 1]; times are vehicle time in seconds.
-    `blackout_windows_s` are half-open [start_s, end_s) spans in which the vehicle's outgoing
-    datagrams are lost; `silent_after_s` is the time from which nothing goes in or out.
-    """
-
-    loss_prob: float = 0.0
-    delay_s: float = 0.0
-    jitter_s: float = 0.0
-    duplicate_prob: float = 0.0
-    reorder_prob: float = 0.0
-    reorder_window_s: float = 0.2
-    blackout_windows_s: tuple[tuple[float, float], ...] = ()
-    silent_after_s: float | None = None
-    directions: frozenset[Direction] = field(
-        default_factory=lambda: frozenset({Direction.UPLINK, Direction.DOWNLINK})
-    )
-
-    def __post_init__(self) -> None:
-        for name in ("loss_prob", "duplicate_prob", "reorder_prob"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-                raise ValueError(f"{name} must be a probability in [0, 1], got {value!r}")
-        for name in ("delay_s", "jitter_s", "reorder_window_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"{name} must be a finite time >= 0 s, got {value!r}")
-        windows = tuple((float(start), float(end)) for start, end in self.blackout_windows_s)
-        for start_s, end_s in windows:
-            if not (math.isfinite(start_s) and math.isfinite(end_s) and end_s > start_s):
-                raise ValueError(f"blackout window must have end_s > start_s, got {(start_s, end_s)!r}")
-        object.__setattr__(self, "blackout_windows_s", tuple(sorted(windows)))
-        if self.silent_after_s is not None and not math.isfinite(self.silent_after_s):
-            raise ValueError(f"silent_after_s must be finite or None, got {self.silent_after_s!r}")
-        object.__setattr__(self, "directions", frozenset(Direction(d) for d in self.directions))
-
-    def random_knobs_active(self, direction: Direction) -> bool:
-        """Whether loss, delay, jitter, duplication or reordering act on `direction`."""
-        if direction not in self.directions:
-            return False
-        return (
-            self.loss_prob > 0.0
-            or self.delay_s > 0.0
-            or self.jitter_s > 0.0
-            or self.duplicate_prob > 0.0
-            or self.reorder_prob > 0.0
-        )
-
-    def in_blackout(self, now_s: float) -> bool:
-        """Whether `now_s` falls in a telemetry blackout window."""
-        return any(start_s <= now_s < end_s for start_s, end_s in self.blackout_windows_s)
-
-    def is_silent(self, now_s: float) -> bool:
-        """Whether the vehicle's radio is dead at `now_s`."""
-        return self.silent_after_s is not None and now_s >= self.silent_after_s
-
-
-PERFECT_LINK = Faults()
+__all__ = ["PERFECT_LINK", "ChannelCounters", "Direction", "Faults", "FaultyChannel"]
 
 
 @dataclass
@@ -122,7 +57,7 @@ class FaultyChannel:
         self,
         faults: Faults = PERFECT_LINK,
         rng: random.Random | None = None,
-        direction: Direction = Direction.DOWNLINK,
+        direction: Direction | str = Direction.DOWNLINK,
     ) -> None:
         self.faults = faults
         self.direction = Direction(direction)
@@ -177,7 +112,7 @@ class FaultyChannel:
             if deliver_s > now_s:
                 counters.delayed += 1
 
-    def push_many(self, datagrams: list[bytes], now_s: float) -> None:
+    def push_many(self, datagrams: Sequence[bytes], now_s: float) -> None:
         """`push` each datagram at `now_s` (one call for a vehicle's whole tick)."""
         faults = self.faults
         if (not self._random and not self._blackouts
@@ -188,16 +123,16 @@ class FaultyChannel:
         for datagram in datagrams:
             self.push(datagram, now_s)
 
-    def relay(self, datagrams: list[bytes], now_s: float) -> list[bytes]:
+    def relay(self, datagrams: Sequence[bytes], now_s: float) -> list[bytes]:
         """`push_many(datagrams, now_s)` then `pop_ready(now_s)`; an idle fault-free channel hands
-        the list itself through (the caller gives it up)."""
+        a list itself through (the caller gives it up)."""
         faults = self.faults
         if (not self._random and not self._blackouts and not self._ready and not self._heap
                 and faults.silent_after_s is None):
             counters = self.counters
             counters.pushed += len(datagrams)
             counters.delivered += len(datagrams)
-            return datagrams
+            return datagrams if isinstance(datagrams, list) else list(datagrams)
         self.push_many(datagrams, now_s)
         return self.pop_ready(now_s)
 

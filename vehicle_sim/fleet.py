@@ -83,10 +83,11 @@ class SimLink:
     uplink: FaultyChannel
     downlink: FaultyChannel
     receive_errors: int = 0  # datagrams the vehicle raised on (logged; the fleet goes on)
+    advance_errors: int = 0  # steps the vehicle raised in (the first logged; the fleet goes on)
 
     def counters(self) -> dict[str, Any]:
         return {"uplink": self.uplink.counters.as_dict(), "downlink": self.downlink.counters.as_dict(),
-                "receive_errors": self.receive_errors}
+                "receive_errors": self.receive_errors, "advance_errors": self.advance_errors}
 
 
 class FleetStepper:
@@ -151,7 +152,14 @@ class FleetStepper:
                 except Exception:  # one bad datagram must not stop the fleet
                     link.receive_errors += 1
                     log.exception("vehicle %d: receive failed on %r", link.system_id, datagram[:32])
-            sent = link.downlink.relay(vehicle.advance(now_s), now_s)
+            try:
+                frames = vehicle.advance(now_s)
+            except Exception:  # a vehicle that breaks must not stop the others
+                link.advance_errors += 1
+                if link.advance_errors == 1:
+                    log.exception("vehicle %d: advance failed at t=%.3f s (logged once, counted)", link.system_id, now_s)
+                continue
+            sent = link.downlink.relay(frames, now_s)
             if sent:
                 out.append((link.system_id, sent))
             take = getattr(vehicle, "take_link_frames", None)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 PERSONALITIES = ("arducopter", "px4")
 
@@ -18,6 +18,15 @@ PERSONALITIES = ("arducopter", "px4")
 # (gcs/data/lipo3s-hover-discharge.csv): with these values the model reproduces the CSV to ~0.06 mV.
 HOVER_POWER_W = 79.3538
 CELL_RESISTANCE_OHM = 0.01221
+
+
+def _require_ints(params: object) -> None:
+    """Every field declared ``int`` holds an int (not a bool, not 4.0): the compiled simulator
+    (`vehicle_sim.compiled`) refuses anything else where it reads one, so it is refused here, by name."""
+    for f in fields(params):  # type: ignore[arg-type]
+        value = getattr(params, f.name)
+        if f.type == "int" and (isinstance(value, bool) or not isinstance(value, int)):
+            raise ValueError(f"{type(params).__name__}.{f.name} must be an integer, got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,6 +87,7 @@ class BatteryParams:
     idle_power_w: float = 2.0
 
     def __post_init__(self) -> None:
+        _require_ints(self)
         if self.cells < 1:
             raise ValueError("BatteryParams.cells must be >= 1")
         if not (self.capacity_ah > 0.0 and self.capacity_scale > 0.0):
@@ -103,6 +113,7 @@ class SigningParams:
     link_id: int = 0
 
     def __post_init__(self) -> None:
+        _require_ints(self)
         if not isinstance(self.key, bytes) or len(self.key) != 32:
             raise ValueError("SigningParams.key must be 32 bytes")
         if not 0 <= self.link_id <= 255:
@@ -176,6 +187,7 @@ class VehicleParams:
     firmware_params: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
+        _require_ints(self)
         if self.personality not in PERSONALITIES:
             raise ValueError(f"personality must be one of {PERSONALITIES}, got {self.personality!r}")
         if not (1 <= self.system_id <= 255 and 0 <= self.component_id <= 255):

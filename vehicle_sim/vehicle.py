@@ -177,10 +177,12 @@ class SimVehicle:
         """True (noise-free, unbiased) pack voltage."""
         return self.battery.voltage_v
 
-    def receive(self, datagram: bytes, now_s: float, link: int = 0) -> None:
+    def receive(self, datagram: bytes | bytearray | memoryview, now_s: float, link: int = 0) -> None:
         """Parse a datagram (MAVLink 1 or 2 frames; garbage is skipped and counted, a partial frame
         at its end too); the messages are handled at now_s by advance(). Never raises. `link`: the
         peer it came from (0: the station's); a link >= 1 gets its own streams (`take_link_frames`)."""
+        if not isinstance(datagram, bytes):
+            datagram = bytes(datagram)
         t_us = self._to_us(now_s)
         if link and link not in self._links:
             self._open_link(link)

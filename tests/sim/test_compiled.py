@@ -3,7 +3,9 @@ switched off, and the same bytes as its sources.
 
 The equality runs the same seeded work twice in fresh interpreters, compiled and with
 ``ECG_COMPILED=0``: the persistent demo mission through the station (both personalities, every
-phase, both directions of the link, in the tlog) and a fleet streaming every firmware stream."""
+phase, both directions of the link, in the tlog) and a fleet streaming every firmware stream over
+lossy, delaying, duplicating, reordering, blacked-out and dying links, one vehicle signing, a second
+ground station with its own rates, arm commands."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import importlib.machinery
 import importlib.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -98,12 +101,33 @@ with tempfile.TemporaryDirectory() as d:
     out["events"] = hashlib.sha256(json.dumps(r.events, sort_keys=True, default=str).encode()).hexdigest()
     out["launches"] = sum(e["event"] == "launch" for e in r.events)
     out["dockings"] = r.summary.get("dockings")
+import dataclasses
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from vehicle_sim.fault_spec import Faults
+from vehicle_sim.fleet import VehicleSetup
+from vehicle_sim.params import SigningParams
 h = hashlib.sha256()
-fleet = VirtualFleet(_setups(6, streams="firmware"), seed=3, dt_s=0.1)
-for now_s in range(300):
+setups = _setups(6, streams="firmware")
+knobs = [Faults(loss_prob=0.2, delay_s=0.1, jitter_s=0.05), Faults(duplicate_prob=0.3, reorder_prob=0.3),
+         Faults(blackout_windows_s=((5.0, 9.0),), silent_after_s=25.0)]
+setups = [VehicleSetup(s.params, faults=knobs[i % 3]) for i, s in enumerate(setups)]
+setups[1] = VehicleSetup(dataclasses.replace(setups[1].params, signing=SigningParams(b"k" * 32, require=False)),
+                         faults=setups[1].faults)
+fleet = VirtualFleet(setups, seed=3, dt_s=0.1)
+peer = mavlink.MAVLink(None, srcSystem=200, srcComponent=190)
+for tick in range(300):
+    if tick % 10 == 0:  # a second ground station asks for its own rate, and every vehicle is asked to arm
+        for sid in fleet.vehicles:
+            fleet.stepper.deliver(peer.command_long_encode(sid, 1, 511, 0, 33, 250000, 0, 0, 0, 0, 0).pack(peer),
+                                  fleet.now_s(), sid, peer=1)
+            fleet.send(peer.command_long_encode(sid, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(peer), sid)
     for sid, datagram in fleet.step():
         h.update(bytes([sid]) + datagram)
+    for sid, link, datagram in fleet.stepper.link_datagrams:
+        h.update(bytes([sid, link]) + datagram)
 out["fleet"] = h.hexdigest()
+out["fleet_counters"] = json.dumps(fleet.counters(), sort_keys=True)
+out["fleet_vehicle_counters"] = json.dumps({sid: v.counters.as_dict() for sid, v in fleet.vehicles.items()})
 print(json.dumps(out))
 """
 
@@ -126,5 +150,66 @@ def test_compiled_and_source_give_the_same_bytes() -> None:
     assert all(path.endswith(tuple(importlib.machinery.EXTENSION_SUFFIXES)) for path in fast["modules"].values())
     assert all(path.endswith(".py") for path in source["modules"].values())
     assert fast["launches"] >= 3 and fast["dockings"] >= 1  # the run flew: launches, a docking
-    for key in ("tlog", "events", "fleet", "launches", "dockings"):
+    for key in ("tlog", "events", "fleet", "fleet_counters", "fleet_vehicle_counters", "launches", "dockings"):
         assert fast[key] == source[key], key
+
+
+_STATUS = """
+import json, sys
+import vehicle_sim.vehicle as v
+from vehicle_sim import compiled
+print(json.dumps({"status": compiled.STATUS, "file": v.__file__}))
+"""
+
+
+def _status_with(directory: Path) -> dict[str, str]:
+    env = {**os.environ, compiled.DIR_ENV_VAR: str(directory)}
+    env.pop(compiled.ENV_VAR, None)
+    done = subprocess.run([sys.executable, "-c", _STATUS], env=env, cwd=ROOT, capture_output=True, text=True,
+                          timeout=120, check=True)
+    result: dict[str, str] = json.loads(done.stdout)
+    return result
+
+
+def test_a_stale_or_partial_build_is_never_imported(tmp_path: Path) -> None:
+    """Through the import itself (fresh interpreters): a copy of the build runs from where it is; with
+    its stamp of other sources, or without its group library, the sources run."""
+    if not compiled.ACTIVE:
+        pytest.skip(f"the simulator is not compiled here: {compiled.STATUS}")
+    copy = tmp_path / "build"
+    shutil.copytree(compiled.build_dir(), copy)
+    good = _status_with(copy)
+    assert good["status"].startswith("compiled") and good["file"].startswith(str(copy))
+    (copy / compiled.STAMP_NAME).write_text("0" * 64 + "\n")
+    stale = _status_with(copy)
+    assert stale == {"status": "source (the sources changed since the compiled build: make compiled)",
+                     "file": str(ROOT / "vehicle_sim" / "vehicle.py")}
+    shutil.copy(compiled.build_dir() / compiled.STAMP_NAME, copy / compiled.STAMP_NAME)
+    compiled.extension_path(copy, compiled.GROUP_LIBRARY).unlink()
+    partial = _status_with(copy)
+    assert partial["status"] == "source (the compiled build is incomplete: make compiled)"
+    assert partial["file"] == str(ROOT / "vehicle_sim" / "vehicle.py")
+    assert _status_with(tmp_path / "nothing")["status"] == "source (not compiled: make compiled)"
+
+
+def test_what_the_compiled_code_reads_as_an_int_is_refused_by_name_when_it_is_not_one() -> None:
+    from vehicle_sim.params import BatteryParams, VehicleParams
+
+    with pytest.raises(ValueError, match=r"BatteryParams.cells must be an integer, got 4.0"):
+        BatteryParams(cells=4.0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"VehicleParams.gcs_system_id must be an integer, got True"):
+        VehicleParams(gcs_system_id=True)
+
+
+def test_a_datagram_may_be_any_bytes_like_object() -> None:
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from vehicle_sim.params import VehicleParams
+    from vehicle_sim.vehicle import SimVehicle
+
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    frame = mav.heartbeat_encode(6, 8, 0, 0, 0, 3).pack(mav)
+    vehicle = SimVehicle(VehicleParams(system_id=1))
+    for datagram in (frame, bytearray(frame), memoryview(frame)):
+        vehicle.receive(datagram, 0.0)
+    assert vehicle.counters.received_messages == 3 and vehicle.counters.garbage_bytes == 0

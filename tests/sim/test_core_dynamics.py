@@ -115,7 +115,7 @@ def test_step_returns_a_new_state_and_leaves_inputs_alone() -> None:
 
 @pytest.mark.parametrize("module", ["dynamics.py", "battery.py"])
 def test_pure_modules_import_no_io_and_no_mavlink(module: str) -> None:
-    tree = ast.parse((Path(dyn.__file__).parent / module).read_text())
+    tree = ast.parse((Path(__file__).resolve().parents[2] / "vehicle_sim" / "physics" / module).read_text())
     imported = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):

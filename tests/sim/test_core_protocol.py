@@ -301,3 +301,18 @@ def test_timesync_is_answered_and_px4_ignores_request_data_stream() -> None:
     assert reply.ts1 == 123456789 and reply.tc1 > 0
     # beside each HEARTBEAT PX4 sends LINK_NODE_STATUS, CURRENT_EVENT_SEQUENCE, TIME_ESTIMATE_TO_TARGET
     assert set(d.by_type) == {"HEARTBEAT", "TIMESYNC", "UNKNOWN_8", "UNKNOWN_411", "UNKNOWN_380"}
+
+
+@pytest.mark.parametrize("raw", [math.inf, -math.inf, math.nan])
+def test_a_non_finite_param_set_is_refused_with_the_value_kept(raw: float) -> None:
+    """An integer parameter cannot take inf (it used to raise OverflowError in the vehicle); none
+    takes NaN or inf: the PARAM_VALUE reply carries the value kept, and the vehicle streams on."""
+    d = _driver("arducopter")
+    d.run_for(0.5)
+    d.send(d.enc.param_set_encode(1, 1, b"FS_GCS_ENABLE", raw, M.MAV_PARAM_TYPE_INT8))
+    d.run_for(0.3)
+    reply = d.last("PARAM_VALUE")
+    assert reply.param_id == "FS_GCS_ENABLE" and reply.param_value == 0.0
+    before = d.last("HEARTBEAT")
+    d.run_for(1.5)
+    assert d.last("HEARTBEAT") is not before

@@ -349,3 +349,63 @@ def test_the_direct_socket_send_delivers_what_the_transport_does(shared: bool, m
     monkeypatch.setattr(fastpaths, "ENABLED", True)
     assert len(fast) > 100 and fast == reference
     assert _record(shared, full_buffer_sends=7) == fast
+
+
+class _HoldingTransport:
+    """A transport that holds what it is handed until `flush()`, as asyncio's does while the kernel
+    refuses writes (a fake: a real kernel buffer cannot be made full on cue)."""
+
+    def __init__(self, wire: list[tuple[tuple[str, int], bytes]]) -> None:
+        self.wire, self.held = wire, []  # type: ignore[var-annotated]
+
+    def sendto(self, data: bytes, address: tuple[str, int]) -> None:
+        self.held.append((address, data))
+
+    def get_write_buffer_size(self) -> int:
+        return len(self.held)
+
+    def flush(self) -> None:
+        self.wire += self.held
+        self.held = []
+
+    def close(self) -> None:
+        pass
+
+
+class _RefusingSocket:
+    """A socket that puts datagrams on `wire` and refuses (EAGAIN) the sends numbered in `refuse`."""
+
+    def __init__(self, wire: list[tuple[tuple[str, int], bytes]], refuse: set[int]) -> None:
+        self.wire, self.refuse, self.calls = wire, refuse, 0
+
+    def sendto(self, data: bytes, address: tuple[str, int]) -> int:
+        self.calls += 1
+        if self.calls in self.refuse:
+            raise BlockingIOError
+        self.wire.append((address, data))
+        return len(data)
+
+
+def test_a_vehicles_batch_keeps_its_order_to_every_peer_when_the_kernel_refuses_one() -> None:
+    """send_all: once the kernel refuses a write, the rest of the batch (and what follows, until the
+    transport has sent what it holds) goes through the transport, so each peer gets a, b, c, d."""
+    from vehicle_sim.runner import _Endpoint
+
+    async def body() -> None:
+        wire: list[tuple[tuple[str, int], bytes]] = []
+        peers = [("127.0.0.1", 1), ("127.0.0.1", 2)]
+        sock = _RefusingSocket(wire, refuse={2})  # a to the first peer goes, a to the second is refused
+        endpoint = _Endpoint("v", lambda data, link: None, peers, False, sock)  # type: ignore[arg-type]
+        transport = _HoldingTransport(wire)
+        endpoint.connection_made(transport)  # type: ignore[arg-type]
+        endpoint.send_all([b"a", b"b", b"c", b"d"])
+        assert endpoint.tx_datagrams == 8 and len(transport.held) == 7
+        endpoint.send(b"e")  # still held: queued behind them
+        transport.flush()
+        endpoint.send_all([b"f"])  # the transport is empty again: the socket's own send
+        assert transport.held == [] and sock.calls == 4
+        for peer in peers:
+            assert [data for address, data in wire if address == peer] == [b"a", b"b", b"c", b"d", b"e", b"f"]
+        assert endpoint.tx_datagrams == 12
+
+    asyncio.run(body())

@@ -187,3 +187,30 @@ def test_bare_vehicle_params_fly_on_a_perfect_link() -> None:
     gcs = ScriptedGcs([3], fly=False)
     fleet.run(3.0, gcs)
     assert gcs.of(3, "HEARTBEAT") and fleet.counters()[3]["downlink"]["dropped"] == 0
+
+
+def test_a_vehicle_that_breaks_in_its_step_does_not_stop_the_others() -> None:
+    """One vehicle raising in advance() (here from its 3rd step on) is counted and skipped; its
+    teammate streams on."""
+    from vehicle_sim.vehicle import SimVehicle
+
+    class Breaks:
+        def __init__(self, params: Any, seed: int) -> None:
+            self.inner, self.steps = SimVehicle(params, seed), 0
+
+        def receive(self, datagram: bytes, now_s: float) -> None:
+            self.inner.receive(datagram, now_s)
+
+        def advance(self, now_s: float) -> list[bytes]:
+            self.steps += 1
+            if self.steps >= 3 and self.inner.system_id == 1:
+                raise ZeroDivisionError("broken")
+            return self.inner.advance(now_s)
+
+    fleet = VirtualFleet(fleet_setups(["arducopter", "px4"]), dt_s=0.1, vehicle_factory=Breaks)
+    got: dict[int, int] = {1: 0, 2: 0}
+    for _ in range(50):
+        for sid, _datagram in fleet.step():
+            got[sid] += 1
+    assert fleet.counters()[1]["advance_errors"] == 48 and fleet.counters()[2]["advance_errors"] == 0
+    assert got[2] > 10 * got[1] > 0
