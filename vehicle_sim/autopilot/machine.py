@@ -299,7 +299,7 @@ class Autopilot:
         of `fixed_settings` is left as it is."""
         if key in self.fixed_settings:
             return
-        self.settings[key] = value
+        self.settings[key] = float(value)  # a float either way (compiled code would make an int one)
         self._dirty = True
 
     def request_reposition(self, pos_ned_m: tuple[float, float, float], dyn: DynState) -> int:
