@@ -52,15 +52,17 @@ def _vehicle_brief(vehicle: SimVehicle) -> str:
 
 
 def status_line(fleet: SimFleet) -> str:
-    """One line: vehicle time, pacing, and per vehicle its state, datagrams out/in and (signing)
-    the frames it rejected."""
+    """One line: vehicle time, pacing, and per vehicle its state, datagrams out/in, (signing) the
+    frames it rejected and (if any) the steps in which it raised."""
     counters = fleet.counters()
     pieces = [f"t={fleet.now_s():8.1f}s", f"busy={100 * fleet.pacing.busy_fraction():4.1f}%"]
     for sid, vehicle in fleet.vehicles.items():
         down = counters[sid]["downlink"]
         up = counters[sid]["uplink"]
         signing = "" if vehicle.signer is None else f" sig-rejected {vehicle.counters.signing_rejected}"
-        pieces.append(f"[{sid} {_vehicle_brief(vehicle)} tx {down['delivered']} rx {up['delivered']}{signing}]")
+        broken = counters[sid]["advance_errors"]
+        failing = f" FAILING: {broken} steps raised (see the log)" if broken else ""
+        pieces.append(f"[{sid} {_vehicle_brief(vehicle)} tx {down['delivered']} rx {up['delivered']}{signing}{failing}]")
     return " ".join(pieces)
 
 

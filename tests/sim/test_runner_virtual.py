@@ -198,6 +198,9 @@ def test_a_vehicle_that_breaks_in_its_step_does_not_stop_the_others() -> None:
         def __init__(self, params: Any, seed: int) -> None:
             self.inner, self.steps = SimVehicle(params, seed), 0
 
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self.inner, name)
+
         def receive(self, datagram: bytes, now_s: float) -> None:
             self.inner.receive(datagram, now_s)
 
@@ -214,3 +217,12 @@ def test_a_vehicle_that_breaks_in_its_step_does_not_stop_the_others() -> None:
             got[sid] += 1
     assert fleet.counters()[1]["advance_errors"] == 48 and fleet.counters()[2]["advance_errors"] == 0
     assert got[2] > 10 * got[1] > 0
+    # ... and vehicle-sim's status line says so
+    from vehicle_sim.__main__ import status_line
+    from vehicle_sim.runner import SimFleet
+
+    sim = SimFleet(fleet_setups(["arducopter", "px4"]), vehicle_factory=Breaks)
+    for tick in range(5):
+        sim.stepper.step(0.1 * tick)
+    line = status_line(sim)
+    assert "[1 " in line and "FAILING: 3 steps raised" in line and line.count("FAILING") == 1  # steps 3, 4, 5
