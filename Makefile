@@ -45,4 +45,5 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/controller.py
 
 clean:
+	if [ -x $(BIN)/python ]; then $(BIN)/python tools/build_compiled.py --clean; fi
 	rm -rf $(VENV) build

@@ -17,6 +17,7 @@ mypyc reads the project's mypy settings from pyproject.toml; the sources pass ``
 from __future__ import annotations
 
 import argparse
+import fcntl
 import importlib.util
 import os
 import shutil
@@ -87,10 +88,21 @@ def main() -> int:
     args = parser.parse_args()
     compiled = _compiled_module()
     final: Path = compiled.build_dir()
+    for stray in compiled.stray_extensions():  # an in-place build's leftovers: a plain import prefers them
+        stray.unlink()
+        print(f"build_compiled: removed {stray} (left beside the sources by an older build)")
     if args.clean:
         shutil.rmtree(final, ignore_errors=True)
         print(f"build_compiled: removed {final}; the simulator runs from source")
         return 0
+    (ROOT / "build").mkdir(exist_ok=True)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    with open(ROOT / "build" / f".compiled-{sys.implementation.cache_tag}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # one build at a time: they share build/mypyc
+        return _build_locked(args, compiled, final)
+
+
+def _build_locked(args: argparse.Namespace, compiled: ModuleType, final: Path) -> int:
     if is_current(compiled) and not args.force:
         (final / compiled.STAMP_NAME).touch()  # for make: checked against the sources now
         print("build_compiled: the compiled simulator is current")

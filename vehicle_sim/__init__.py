@@ -21,5 +21,8 @@ compiled.activate()  # before any compiled module is imported
 from vehicle_sim.params import BatteryParams, DynamicsParams, VehicleParams  # noqa: E402
 from vehicle_sim.vehicle import SimVehicle  # noqa: E402
 
+if compiled.ACTIVE:
+    compiled.import_all()  # all of them while the build just checked is there (a rebuild renames it)
+
 __version__ = "0.1.0"
 __all__ = ["BatteryParams", "DynamicsParams", "SimVehicle", "VehicleParams", "__version__"]

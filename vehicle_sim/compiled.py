@@ -29,7 +29,8 @@ from pathlib import Path
 from types import ModuleType
 
 __all__ = ["ACTIVE", "DIR_ENV_VAR", "ENV_VAR", "GROUP_LIBRARY", "MODULES", "STAMP_NAME", "STATUS", "activate",
-           "build_dir", "decide", "digested_sources", "extension_path", "sources_digest"]
+           "build_dir", "decide", "digested_sources", "extension_path", "import_all", "sources_digest",
+           "stray_extensions"]
 
 MODULES: tuple[str, ...] = (
     "vehicle_sim.geo",
@@ -54,7 +55,8 @@ received message only."""
 ENV_VAR = "ECG_COMPILED"
 """``0``: run every module from its source even when compiled; ``1`` or unset: compiled if built."""
 DIR_ENV_VAR = "ECG_COMPILED_DIR"
-"""Where the compiled build is (default `build_dir()`'s)."""
+"""Where the compiled build is (default `build_dir()`'s; a relative path is taken from the working
+directory)."""
 GROUP_LIBRARY = "vehicle_sim_native__mypyc"
 """The compiled modules' shared library (mypyc's group), at the top of the build directory, where
 mypyc derives the modules' ``__file__`` from; the modules import it by this name."""
@@ -67,7 +69,7 @@ _SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]  # the interpreter's own tag
 def build_dir() -> Path:
     """The compiled build's directory for this interpreter."""
     given = os.environ.get(DIR_ENV_VAR)
-    return Path(given) if given else ROOT / "build" / "compiled" / sys.implementation.cache_tag
+    return Path(given).resolve() if given else ROOT / "build" / "compiled" / sys.implementation.cache_tag
 
 
 def source_path(module: str) -> Path:
@@ -124,6 +126,23 @@ class _CompiledFirst(importlib.abc.MetaPathFinder):
         if fullname not in MODULES:
             return None
         return importlib.util.spec_from_file_location(fullname, extension_path(self.directory, fullname))
+
+
+def import_all() -> None:
+    """Import every module of `MODULES` now, while the build just checked is there."""
+    for module in MODULES:
+        importlib.import_module(module)
+
+
+def stray_extensions() -> list[Path]:
+    """Extension modules of `MODULES` beside their sources, or a group library at the project root:
+    what an in-place build (before the build directory) left, which a plain import would prefer."""
+    found = [*ROOT.glob(f"{GROUP_LIBRARY}*")]
+    for module in MODULES:
+        base = source_path(module).with_suffix("")
+        found += [Path(f"{base}{suffix}") for suffix in importlib.machinery.EXTENSION_SUFFIXES
+                  if Path(f"{base}{suffix}").is_file()]
+    return found
 
 
 def _load_group_library(path: Path) -> None:

@@ -94,7 +94,11 @@ class FleetStepper:
     """Vehicles plus fault channels, stepped by the caller's time. Sans-I/O."""
 
     def __init__(self, setups: Sequence[VehicleSetup | VehicleParams], seed: int = 1,
-                 vehicle_factory: VehicleFactory | None = None) -> None:
+                 vehicle_factory: VehicleFactory | None = None, isolate_failures: bool = False) -> None:
+        """isolate_failures: a vehicle raising in its step is counted (`advance_errors`), logged and
+        skipped, so that the others fly on (a running simulator: `runner.SimFleet`); False (tests and
+        virtual runs): the exception propagates."""
+        self.isolate_failures = isolate_failures
         setups = as_setups(setups)
         ids = [setup.system_id for setup in setups]
         if len(set(ids)) != len(ids):
@@ -154,10 +158,13 @@ class FleetStepper:
                     log.exception("vehicle %d: receive failed on %r", link.system_id, datagram[:32])
             try:
                 frames = vehicle.advance(now_s)
-            except Exception:  # a vehicle that breaks must not stop the others
-                link.advance_errors += 1
-                if link.advance_errors == 1:
-                    log.exception("vehicle %d: advance failed at t=%.3f s (logged once, counted)", link.system_id, now_s)
+            except Exception:
+                if not self.isolate_failures:
+                    raise
+                link.advance_errors += 1  # a vehicle that breaks must not stop the others
+                n = link.advance_errors
+                if n & (n - 1) == 0:  # the 1st, 2nd, 4th, 8th ... time
+                    log.exception("vehicle %d: step %d failed at t=%.3f s", link.system_id, n, now_s)
                 continue
             sent = link.downlink.relay(frames, now_s)
             if sent:

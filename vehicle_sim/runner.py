@@ -63,12 +63,12 @@ class VirtualFleet:
     """
 
     def __init__(self, setups: Sequence[VehicleSetup | VehicleParams], *, seed: int = 1, dt_s: float = 0.02,
-                 vehicle_factory: VehicleFactory | None = None) -> None:
+                 vehicle_factory: VehicleFactory | None = None, isolate_failures: bool = False) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0.0):
             raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
         self.dt_s = float(dt_s)
         self.clock = VirtualClock()
-        self.stepper = FleetStepper(setups, seed, vehicle_factory)
+        self.stepper = FleetStepper(setups, seed, vehicle_factory, isolate_failures)
         self._ticks = 0
 
     @classmethod
@@ -331,7 +331,7 @@ class SimFleet:
         speedup_now = self.clock.speedup
         self.tick_s = max(float(tick_s), MIN_REAL_TICK_S * speedup_now) if math.isfinite(speedup_now) else float(tick_s)
         self.learn_peers = learn_peers
-        self.stepper = FleetStepper(setups, seed, vehicle_factory)
+        self.stepper = FleetStepper(setups, seed, vehicle_factory, isolate_failures=True)  # one breaks, the rest fly
         self._setups = {setup.system_id: setup for setup in as_setups(setups)}
         self._endpoints: dict[int, _Endpoint] = {}  # by system id (all the same one if shared)
         self._task: asyncio.Task[None] | None = None

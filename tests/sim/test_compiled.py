@@ -213,3 +213,19 @@ def test_a_datagram_may_be_any_bytes_like_object() -> None:
     for datagram in (frame, bytearray(frame), memoryview(frame)):
         vehicle.receive(datagram, 0.0)
     assert vehicle.counters.received_messages == 3 and vehicle.counters.garbage_bytes == 0
+
+
+def test_an_in_place_builds_leftovers_are_found(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """What an in-place build left beside the sources (a plain import would prefer it) is found, for
+    the build to remove; a source alone is not."""
+    package = tmp_path / "vehicle_sim"
+    package.mkdir()
+    (package / "geo.py").write_text("")
+    (package / "telemetry.py").write_text("")
+    suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
+    (package / f"geo{suffix}").write_bytes(b"")
+    (tmp_path / f"{compiled.GROUP_LIBRARY}{suffix}").write_bytes(b"")
+    monkeypatch.setattr(compiled, "ROOT", tmp_path)
+    monkeypatch.setattr(compiled, "PACKAGE_DIR", package)
+    assert sorted(compiled.stray_extensions()) == sorted([package / f"geo{suffix}",
+                                                          tmp_path / f"{compiled.GROUP_LIBRARY}{suffix}"])

@@ -190,8 +190,8 @@ def test_bare_vehicle_params_fly_on_a_perfect_link() -> None:
 
 
 def test_a_vehicle_that_breaks_in_its_step_does_not_stop_the_others() -> None:
-    """One vehicle raising in advance() (here from its 3rd step on) is counted and skipped; its
-    teammate streams on."""
+    """With isolate_failures (SimFleet's), one vehicle raising in advance() (here from its 3rd step
+    on) is counted and skipped; its teammate streams on."""
     from vehicle_sim.vehicle import SimVehicle
 
     class Breaks:
@@ -210,7 +210,11 @@ def test_a_vehicle_that_breaks_in_its_step_does_not_stop_the_others() -> None:
                 raise ZeroDivisionError("broken")
             return self.inner.advance(now_s)
 
-    fleet = VirtualFleet(fleet_setups(["arducopter", "px4"]), dt_s=0.1, vehicle_factory=Breaks)
+    strict = VirtualFleet(fleet_setups(["arducopter", "px4"]), dt_s=0.1, vehicle_factory=Breaks)
+    with pytest.raises(ZeroDivisionError):  # by default (tests, virtual runs) it propagates
+        for _ in range(5):
+            strict.step()
+    fleet = VirtualFleet(fleet_setups(["arducopter", "px4"]), dt_s=0.1, vehicle_factory=Breaks, isolate_failures=True)
     got: dict[int, int] = {1: 0, 2: 0}
     for _ in range(50):
         for sid, _datagram in fleet.step():
