@@ -22,7 +22,6 @@ import importlib.util
 import os
 import shutil
 import sys
-import sysconfig
 import time
 from pathlib import Path
 from types import ModuleType
@@ -41,27 +40,9 @@ def _compiled_module() -> ModuleType:
     return module
 
 
-def missing_prerequisites() -> list[str]:
-    """What the build needs and this machine lacks (empty: it can build)."""
-    missing = []
-    if importlib.util.find_spec("mypyc") is None:
-        missing.append("mypyc (pip install mypy)")
-    if importlib.util.find_spec("setuptools") is None:
-        missing.append("setuptools (pip install setuptools)")
-    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
-    if shutil.which(cc.split()[0]) is None:
-        missing.append(f"a C compiler ({cc.split()[0]})")
-    include = sysconfig.get_paths()["include"]
-    if not (Path(include) / "Python.h").is_file():
-        missing.append(f"the Python headers (Python.h in {include})")
-    return missing
-
-
 def is_current(compiled: ModuleType) -> bool:
     directory: Path = compiled.build_dir()
-    stamp = directory / compiled.STAMP_NAME
-    built = all(compiled.extension_path(directory, m).is_file() for m in [*compiled.MODULES, compiled.GROUP_LIBRARY])
-    return built and stamp.is_file() and stamp.read_text().strip() == compiled.sources_digest()
+    return not compiled.missing_extensions(directory) and compiled.stamp_of(directory) == compiled.sources_digest()
 
 
 def build(compiled: ModuleType, out_dir: Path) -> None:
@@ -107,7 +88,7 @@ def _build_locked(args: argparse.Namespace, compiled: ModuleType, final: Path) -
         (final / compiled.STAMP_NAME).touch()  # for make: checked against the sources now
         print("build_compiled: the compiled simulator is current")
         return 0
-    missing = missing_prerequisites()
+    missing = compiled.missing_prerequisites()
     if missing:
         shutil.rmtree(final, ignore_errors=True)
         print(f"build_compiled: cannot compile the simulator here (missing {', '.join(missing)}); "
@@ -120,8 +101,7 @@ def _build_locked(args: argparse.Namespace, compiled: ModuleType, final: Path) -
     shutil.rmtree(fresh, ignore_errors=True)
     try:
         build(compiled, fresh)
-        absent = [m for m in [*compiled.MODULES, compiled.GROUP_LIBRARY]
-                  if not compiled.extension_path(fresh, m).is_file()]
+        absent = compiled.missing_extensions(fresh)
         if absent:
             print(f"build_compiled: not built: {', '.join(absent)}", file=sys.stderr)
             return 1

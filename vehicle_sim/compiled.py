@@ -23,14 +23,16 @@ import importlib.abc
 import importlib.machinery
 import importlib.util
 import os
+import shutil
 import sys
+import sysconfig
 from collections.abc import Sequence
 from pathlib import Path
 from types import ModuleType
 
 __all__ = ["ACTIVE", "DIR_ENV_VAR", "ENV_VAR", "GROUP_LIBRARY", "MODULES", "STAMP_NAME", "STATUS", "activate",
-           "build_dir", "decide", "digested_sources", "extension_path", "import_all", "sources_digest",
-           "stray_extensions"]
+           "build_dir", "decide", "digested_sources", "extension_path", "import_all", "missing_extensions",
+           "missing_prerequisites", "sources_digest", "stamp_of", "stray_extensions"]
 
 MODULES: tuple[str, ...] = (
     "vehicle_sim.geo",
@@ -80,6 +82,33 @@ def source_path(module: str) -> Path:
 def extension_path(directory: Path, module: str) -> Path:
     """Where the build puts a module's (or, for `GROUP_LIBRARY`, the group's) extension module."""
     return directory.joinpath(*module.split(".")).with_name(module.split(".")[-1] + _SUFFIX)
+
+
+def missing_extensions(directory: Path) -> list[str]:
+    """The modules of `MODULES`, and the group library, that `directory` lacks."""
+    return [m for m in (*MODULES, GROUP_LIBRARY) if not extension_path(directory, m).is_file()]
+
+
+def stamp_of(directory: Path) -> str | None:
+    """The digest a build in `directory` was compiled against (None: no stamp)."""
+    stamp = directory / STAMP_NAME
+    return stamp.read_text().strip() if stamp.is_file() else None
+
+
+def missing_prerequisites() -> list[str]:
+    """What the build (``tools/build_compiled.py``) needs and this machine lacks (empty: it can build)."""
+    missing = []
+    if importlib.util.find_spec("mypyc") is None:
+        missing.append("mypyc (pip install mypy)")
+    if importlib.util.find_spec("setuptools") is None:
+        missing.append("setuptools (pip install setuptools)")
+    cc = os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc"
+    if shutil.which(cc.split()[0]) is None:
+        missing.append(f"a C compiler ({cc.split()[0]})")
+    include = sysconfig.get_paths()["include"]
+    if not (Path(include) / "Python.h").is_file():
+        missing.append(f"the Python headers (Python.h in {include})")
+    return missing
 
 
 def digested_sources() -> list[Path]:
@@ -166,11 +195,10 @@ def activate() -> None:
         return
     _DECIDED = True
     directory = build_dir()
-    wanted = [*MODULES, GROUP_LIBRARY]
-    built = sum(extension_path(directory, m).is_file() for m in wanted)
-    stamp_path = directory / STAMP_NAME
-    stamp = stamp_path.read_text() if stamp_path.is_file() else None
-    ACTIVE, STATUS = decide(os.environ.get(ENV_VAR), stamp, sources_digest() if stamp else "", built, len(wanted))
+    wanted = len(MODULES) + 1  # the group library too
+    built = wanted - len(missing_extensions(directory))
+    stamp = stamp_of(directory)
+    ACTIVE, STATUS = decide(os.environ.get(ENV_VAR), stamp, sources_digest() if stamp else "", built, wanted)
     if ACTIVE:
         if GROUP_LIBRARY not in sys.modules:
             _load_group_library(extension_path(directory, GROUP_LIBRARY))

@@ -83,7 +83,7 @@ class SimLink:
     uplink: FaultyChannel
     downlink: FaultyChannel
     receive_errors: int = 0  # datagrams the vehicle raised on (logged; the fleet goes on)
-    advance_errors: int = 0  # steps the vehicle raised in (the first logged; the fleet goes on)
+    advance_errors: int = 0  # steps the vehicle raised in (isolate_failures: logged 1st, 2nd, 4th...; the fleet goes on)
 
     def counters(self) -> dict[str, Any]:
         return {"uplink": self.uplink.counters.as_dict(), "downlink": self.downlink.counters.as_dict(),

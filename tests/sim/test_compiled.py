@@ -10,28 +10,18 @@ ground station with its own rates, arm commands."""
 from __future__ import annotations
 
 import importlib.machinery
-import importlib.util
 import json
 import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
 from vehicle_sim import compiled
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _build_tool() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("build_compiled", ROOT / "tools" / "build_compiled.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_the_decision() -> None:
@@ -72,7 +62,7 @@ def _in_use() -> dict[str, str]:
 
 def test_built_and_in_use_wherever_it_can_be_built() -> None:
     """Where this machine can compile (CI can), ``make`` has built it and the tests run it."""
-    missing = _build_tool().missing_prerequisites()
+    missing = compiled.missing_prerequisites()
     if missing:
         pytest.skip(f"this machine cannot compile the simulator: {missing}")
     if os.environ.get(compiled.ENV_VAR, "").strip() == "0":

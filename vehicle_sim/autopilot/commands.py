@@ -280,9 +280,6 @@ def handle_param_set(v: CommandedVehicle, msg: Any, now_s: float) -> None:
     if idx is None:
         return
     spec = ap.personality.params[idx]
-    if not math.isfinite(msg.param_value):  # NaN or inf: refused (an integer one could not be rounded)
-        v.reply(_param_value(v, idx))
-        return
     value = ap.personality.decode_param(spec, msg.param_value)
     if math.isfinite(value):
         ap.set_setting(spec.key, value)

@@ -36,6 +36,7 @@ behaviours the simulator flies, `failsafe.Failsafes`):
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -159,12 +160,12 @@ class Personality:
         return float(v)
 
     def decode_param(self, spec: ParamSpec, raw: float) -> float:
-        """PARAM_SET.param_value -> setting value."""
+        """PARAM_SET.param_value -> setting value (NaN or inf as it came: the caller refuses it)."""
         if spec.integer and self.bytewise_int_params:
-            v = float(struct.unpack("<i", struct.pack("<f", raw))[0])
+            v = float(struct.unpack("<i", struct.pack("<f", raw))[0])  # any bit pattern is an int
         else:
             v = float(raw)
-        if spec.integer:
+        if spec.integer and math.isfinite(v):
             v = float(round(v))
         return v / spec.scale
 
